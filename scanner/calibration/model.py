@@ -1,0 +1,86 @@
+"""The calibration of a rig: camera and projector lenses, their extrinsics, turntable axis."""
+
+from __future__ import annotations
+
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from ..geometry import make_transform, rotation_from_rotvec
+from ..optics import Lens
+
+Vec3 = tuple[float, float, float]
+PositiveSize = tuple[Annotated[int, Field(gt=0)], Annotated[int, Field(gt=0)]]
+
+
+class StrictModel(BaseModel):
+    """Base of every config and calibration model: unknown fields are errors."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class LensParams(StrictModel):
+    """Pinhole intrinsics in pixels with OpenCV distortion (k1, k2, p1, p2, k3)."""
+
+    size_wh: PositiveSize
+    fx: float = Field(gt=0)
+    fy: float = Field(gt=0)
+    cx: float
+    cy: float
+    dist: list[float] = Field(default_factory=lambda: [0.0] * 5, max_length=5)
+
+    def lens(self) -> Lens:
+        return Lens.from_params(self.size_wh, self.fx, self.fy, self.cx, self.cy, self.dist)
+
+
+class RigidTransform(StrictModel):
+    """A rotation (axis-angle vector in degrees) followed by a translation in mm."""
+
+    rotvec_deg: Vec3 = (0.0, 0.0, 0.0)
+    translation_mm: Vec3 = (0.0, 0.0, 0.0)
+
+    def matrix(self) -> np.ndarray:
+        rot = rotation_from_rotvec(np.radians(self.rotvec_deg))
+        return make_transform(rot, self.translation_mm)
+
+    @classmethod
+    def from_matrix(cls, m: np.ndarray) -> "RigidTransform":
+        from ..geometry import rotvec_from_rotation
+
+        rv = np.degrees(rotvec_from_rotation(m[:3, :3]))
+        return cls(rotvec_deg=tuple(map(float, rv)), translation_mm=tuple(map(float, m[:3, 3])))
+
+
+class TurntableAxis(StrictModel):
+    """The turntable's rotation axis in camera coordinates; positive angles turn right-handed."""
+
+    point_mm: Vec3
+    direction: Vec3
+
+    @field_validator("direction")
+    @classmethod
+    def _nonzero(cls, v: Vec3) -> Vec3:
+        if float(np.linalg.norm(v)) < 1e-9:
+            raise ValueError("direction must be a non-zero vector")
+        return v
+
+
+class Calibration(StrictModel):
+    """Everything triangulation needs, with provenance so a user can tell where it came from."""
+
+    schema_version: Literal[1] = 1
+    camera: LensParams
+    projector: LensParams
+    proj_from_cam: RigidTransform
+    turntable: TurntableAxis | None = None
+    source: str = "unknown"
+    created: str = Field(default_factory=lambda: datetime.now(timezone.utc).isoformat())
+    errors: dict[str, float] = Field(default_factory=dict)
+
+    def save(self, path: Path) -> None:
+        import yaml
+
+        Path(path).write_text(yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False))

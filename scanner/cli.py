@@ -1,0 +1,163 @@
+"""Command line: ``scanner capture``, ``scanner process``, ``scanner check``.
+
+User errors print one line and exit non-zero (2 for bad input, 3 for devices); there
+is never a traceback for them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from . import __version__
+from .errors import ConfigError, ScannerError
+
+console = Console(stderr=True)
+out = Console()
+
+
+class RichProgress:
+    """Scan progress as two bars: views, and patterns of the current view."""
+
+    def __init__(self, progress: Progress) -> None:
+        self.p = progress
+        self.views = None
+        self.patterns = None
+
+    def view_started(self, view: int, n_views: int, n_patterns: int) -> None:
+        if self.views is None:
+            self.views = self.p.add_task("views", total=n_views)
+            self.patterns = self.p.add_task("patterns", total=n_patterns)
+        self.p.reset(self.patterns, total=n_patterns, description=f"view {view:03d} patterns")
+
+    def pattern_done(self, view: int, index: int) -> None:
+        self.p.advance(self.patterns)
+
+    def view_done(self, record: dict) -> None:
+        self.p.advance(self.views)
+
+
+def _summary_table(title: str, views: list[dict], total_s: float | None = None) -> Table:
+    table = Table(title=title)
+    for col in ("view", "angle°", "points", "coverage", "capture", "decode", "3D", "write"):
+        table.add_column(col, justify="right", no_wrap=True)
+    for r in views:
+        t = r.get("timings", {})
+        table.add_row(f"{r['index']:03d}", f"{r['angle_deg']:.1f}", f"{r['points']:,}",
+                      f"{100 * r['coverage']:.1f} %", *(f"{t.get(k, 0.0):.2f}" for k in
+                      ("capture_s", "decode_s", "triangulate_s", "write_s")))
+    total_points = sum(r["points"] for r in views)
+    table.caption = f"{total_points:,} points in {len(views)} view(s)" + (
+        f", {total_s:.1f} s in all" if total_s is not None else "") + "; stage times in s"
+    return table
+
+
+def cmd_capture(args: argparse.Namespace) -> int:
+    from .config import load_rig
+    from .controller import ScanController
+    from .rig import build_rig
+
+    config = load_rig(args.rig)
+    out_dir = Path(args.out) if args.out else Path("scans") / time.strftime("%Y%m%d-%H%M%S")
+    if (out_dir / "session.json").exists():
+        raise ConfigError(f"{out_dir}: already holds a session (choose another --out)")
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with build_rig(config) as rig:
+        with Progress(*columns, console=console, transient=False, disable=args.quiet) as bar:
+            result = ScanController(rig, out_dir=out_dir, save_frames=not args.no_frames,
+                                    progress=RichProgress(bar)).run()
+    out.print(_summary_table(f"scan {out_dir}", result.views, result.timings.get("total_s")))
+    out.print(f"wrote {out_dir / 'scan.ply'}")
+    return 0
+
+
+def cmd_process(args: argparse.Namespace) -> int:
+    from .processing import process_session
+
+    codec = {k: v for k, v in {"shadow_threshold": args.shadow_threshold,
+                               "bit_threshold": args.bit_threshold, "rule": args.rule}.items()
+             if v is not None}
+    tri = {k: v for k, v in {"method": args.method, "max_gap_mm": args.max_gap_mm}.items()
+           if v is not None}
+    t0 = time.perf_counter()
+    result = process_session(args.session, codec, tri)
+    out.print(_summary_table(f"processed {args.session}", result.views, time.perf_counter() - t0))
+    out.print(f"wrote {Path(args.session) / 'scan.ply'}")
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from .config import load_rig
+    from .rig import build_rig
+
+    config = load_rig(args.rig)
+    out.print(f"{args.rig}: valid rig file '{config.name}'")
+    rig = build_rig(config)
+    failed = 0
+    for role, dev in rig.devices():
+        label = getattr(dev, "describe", lambda: type(dev).__name__)()
+        try:
+            dev.open()
+        except ScannerError as exc:
+            out.print(f"  {role:<10} {label}: FAILED to open: {exc}")
+            failed += 1
+            continue
+        try:
+            dev.close()
+            out.print(f"  {role:<10} {label}: opened and closed")
+        except ScannerError as exc:
+            out.print(f"  {role:<10} {label}: FAILED to close: {exc}")
+            failed += 1
+    if failed:
+        console.print(f"scanner: error: {failed} device(s) failed")
+        return 3
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="scanner", description="Structured-light 3D scanner.")
+    p.add_argument("--version", action="version", version=f"scanner {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    c = sub.add_parser("capture", help="scan with a rig and write a session folder")
+    c.add_argument("--rig", default="configs/sim-rig.yaml", help="rig file (default: the sim rig)")
+    c.add_argument("--out", help="session folder to create (default: scans/DATE-TIME)")
+    c.add_argument("--no-frames", action="store_true", help="do not save the raw frames")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(func=cmd_capture)
+
+    r = sub.add_parser("process", help="recompute every cloud of a session from its frames")
+    r.add_argument("session", help="session folder written by 'scanner capture'")
+    r.add_argument("--shadow-threshold", type=float, help="min white - black, grey levels")
+    r.add_argument("--bit-threshold", type=float, help="min |pattern - inverse|, grey levels")
+    r.add_argument("--rule", choices=["robust", "opencv"], help="bit reliability rule")
+    r.add_argument("--method", choices=["ray-ray", "ray-plane"], help="triangulation")
+    r.add_argument("--max-gap-mm", type=float, help="drop points whose rays pass farther apart")
+    r.set_defaults(func=cmd_process)
+
+    k = sub.add_parser("check", help="validate a rig file and open and close each device")
+    k.add_argument("--rig", required=True)
+    k.set_defaults(func=cmd_check)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ScannerError as exc:
+        console.print(f"scanner: error: {exc}", markup=False, highlight=False, soft_wrap=True)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        console.print("scanner: interrupted; what was captured is in the session folder")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

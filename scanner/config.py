@@ -1,0 +1,306 @@
+"""Rig configuration: pydantic v2 models loaded from YAML with safe loading.
+
+Every device section picks its implementation with ``kind:``; the rig factory turns a
+kind into a class. Errors name the file, the field path and what was expected.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+import yaml
+from pydantic import Field, ValidationError, model_validator
+
+from .calibration.model import (
+    Calibration,
+    LensParams,
+    PositiveSize,
+    RigidTransform,
+    StrictModel,
+    TurntableAxis,
+    Vec3,
+)
+from .errors import ConfigError
+
+Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
+NonNegative = Annotated[float, Field(ge=0.0)]
+
+
+# ------------------------------------------------------------------ cameras
+class SimCameraConfig(StrictModel):
+    """The simulated camera: true lens, optics and sensor of the sim world."""
+
+    kind: Literal["sim"]
+    lens: LensParams
+    blur_sigma_px: NonNegative = 0.7
+    read_noise_dn: NonNegative = 1.5
+    full_well_e: float = Field(10000.0, gt=0)
+    white_level_dn: float = Field(230.0, gt=0, description="grey level of an albedo-1 surface "
+                                  "facing the projector at the reference distance, under full white")
+    reference_distance_mm: float = Field(650.0, gt=0)
+    supersampling: int = Field(2, ge=1, le=4)
+    seed: int = 0
+
+
+class OpenCVCameraConfig(StrictModel):
+    """A UVC / V4L2 camera through OpenCV."""
+
+    kind: Literal["opencv"]
+    device: str | int = Field(0, description="index, /dev/video path or USB vendor:product[:serial]")
+    size_wh: PositiveSize = (1280, 1024)
+    pixel_format: Literal["MJPG", "YUYV", "GREY"] = "YUYV"
+    exposure_us: float | None = Field(None, gt=0)
+    gain: float | None = Field(None, ge=0)
+    fps: float | None = Field(None, gt=0)
+
+
+CameraConfig = Annotated[Union[SimCameraConfig, OpenCVCameraConfig], Field(discriminator="kind")]
+
+
+# ------------------------------------------------------------------ projectors
+class SimProjectorConfig(StrictModel):
+    """The simulated projector: true lens, pose in camera coordinates, response and blur."""
+
+    kind: Literal["sim"]
+    lens: LensParams
+    world_from_projector: RigidTransform
+    gamma: float = Field(2.2, gt=0.1, le=5.0)
+    black_level: Fraction = 0.02
+    blur_sigma_px: NonNegative = 0.5
+
+
+class WindowProjectorConfig(StrictModel):
+    """A projector driven as a fullscreen (or windowed) moderngl display."""
+
+    kind: Literal["moderngl"]
+    monitor: str | int = 1
+    size_wh: PositiveSize = (1280, 800)
+    fullscreen: bool = True
+    latency_s: NonNegative = 0.1
+
+
+class OffscreenProjectorConfig(StrictModel):
+    """The same renderer into an off-screen framebuffer (no projector attached)."""
+
+    kind: Literal["offscreen"]
+    size_wh: PositiveSize = (1280, 800)
+
+
+ProjectorConfig = Annotated[
+    Union[SimProjectorConfig, WindowProjectorConfig, OffscreenProjectorConfig],
+    Field(discriminator="kind"),
+]
+
+
+# ------------------------------------------------------------------ turntables
+class SimTurntableConfig(StrictModel):
+    """A simulated turntable: objects with ``on_turntable`` turn about its true axis."""
+
+    kind: Literal["sim"]
+    axis: TurntableAxis
+    speed_deg_s: float = Field(90.0, gt=0)
+
+
+class SerialTurntableConfig(StrictModel):
+    """A turntable speaking the scanner's G-code line protocol over a serial port."""
+
+    kind: Literal["serial"]
+    port: str
+    baudrate: int = Field(115200, gt=0)
+    reply_timeout_s: float = Field(2.0, gt=0)
+
+
+TurntableConfig = Annotated[
+    Union[SimTurntableConfig, SerialTurntableConfig], Field(discriminator="kind")
+]
+
+
+# ------------------------------------------------------------------ scene (sim only)
+class NoiseTexture(StrictModel):
+    """A smooth seeded albedo texture between ``low`` and ``high``."""
+
+    kind: Literal["noise"] = "noise"
+    low: Fraction = 0.4
+    high: Fraction = 0.9
+    scale_mm: float = Field(40.0, gt=0)
+    seed: int = 0
+
+
+class _SceneObject(StrictModel):
+    name: str = ""
+    pose: RigidTransform = RigidTransform()
+    albedo: Fraction = 0.8
+    on_turntable: bool = False
+
+
+class PlaneObject(_SceneObject):
+    """A rectangle in its local z = 0 plane, centred on the origin, normal +z."""
+
+    kind: Literal["plane"]
+    size_mm: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]]
+    texture: NoiseTexture | None = None
+
+
+class SphereObject(_SceneObject):
+    kind: Literal["sphere"]
+    radius_mm: float = Field(gt=0)
+
+
+class BoxObject(_SceneObject):
+    kind: Literal["box"]
+    size_mm: tuple[
+        Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]
+    ]
+
+
+class MeshObject(_SceneObject):
+    """A triangle mesh from a PLY or OBJ file (path relative to the rig file), in mm."""
+
+    kind: Literal["mesh"]
+    path: Path
+    scale: float = Field(1.0, gt=0)
+
+
+SceneObject = Annotated[
+    Union[PlaneObject, SphereObject, BoxObject, MeshObject], Field(discriminator="kind")
+]
+
+
+class SceneConfig(StrictModel):
+    """The simulated world in camera coordinates (mm); ambient is a fraction of projector white."""
+
+    ambient: Fraction = 0.03
+    objects: list[SceneObject] = Field(min_length=1)
+
+
+# ------------------------------------------------------------------ scan plan
+class GrayCodeConfig(StrictModel):
+    kind: Literal["graycode"] = "graycode"
+    shadow_threshold: float = Field(15.0, ge=0, le=255)
+    shadow_threshold_rel: Fraction = 0.5
+    bit_threshold: float = Field(5.0, ge=0, le=255)
+    bit_threshold_rel: Fraction = 0.08
+    rule: Literal["robust", "opencv"] = "robust"
+    rows: bool = True
+
+
+CodecConfig = Annotated[Union[GrayCodeConfig], Field(discriminator="kind")]
+
+
+class TriangulationConfig(StrictModel):
+    method: Literal["ray-ray", "ray-plane"] = "ray-ray"
+    max_gap_mm: float = Field(1.5, gt=0, description="drop points whose rays pass farther apart")
+    normals: bool = True
+
+
+class TimeoutConfig(StrictModel):
+    show_s: float = Field(2.0, gt=0)
+    frame_s: float = Field(5.0, gt=0)
+    move_s: float = Field(60.0, gt=0)
+
+
+class ScanPlan(StrictModel):
+    """What one scan does: codec, views (turntable angles), triangulation, storage."""
+
+    codec: CodecConfig = GrayCodeConfig()
+    angles_deg: list[float] = Field(default_factory=lambda: [0.0], min_length=1)
+    triangulation: TriangulationConfig = TriangulationConfig()
+    timeouts: TimeoutConfig = TimeoutConfig()
+    save_frames: bool = True
+
+
+# ------------------------------------------------------------------ the rig
+class RigConfig(StrictModel):
+    """A whole rig file. ``calibration`` is inline, a path to a calibration file, or
+    ``sim-truth`` (the sim's true parameters; only for a fully simulated rig)."""
+
+    name: str = "rig"
+    camera: CameraConfig
+    projector: ProjectorConfig
+    turntable: TurntableConfig | None = None
+    calibration: Calibration | str = "sim-truth"
+    scan: ScanPlan = ScanPlan()
+    scene: SceneConfig | None = None
+
+    @model_validator(mode="after")
+    def _check_sim(self) -> "RigConfig":
+        sims = [s.kind == "sim" for s in (self.camera, self.projector, self.turntable) if s]
+        if any(sims) and self.scene is None:
+            raise ValueError("a rig with sim devices needs a 'scene' section")
+        if self.calibration == "sim-truth" and not all(sims):
+            raise ValueError("calibration 'sim-truth' needs sim camera and projector; "
+                             "give a calibration file or an inline calibration")
+        if len(self.scan.angles_deg) > 1 and self.turntable is None:
+            raise ValueError("scan.angles_deg lists several views but the rig has no turntable")
+        return self
+
+    @property
+    def is_sim(self) -> bool:
+        return self.camera.kind == "sim" and self.projector.kind == "sim"
+
+
+# ------------------------------------------------------------------ loading
+def _format_error(path: Path, err: ValidationError) -> str:
+    errors = err.errors(include_url=False)
+    # in unions pydantic reports every branch: the deepest location is the real mistake
+    e = max(errors, key=lambda item: len(item["loc"]))
+    loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+    msg = e["msg"]
+    if e["type"] == "extra_forbidden":
+        msg = "unknown field (misspelt?)"
+    got = e.get("input")
+    shown = "" if e["type"] in ("missing", "extra_forbidden") or isinstance(got, dict) else f" (got {got!r})"
+    return f"{path}: {loc}: {msg}{shown}"
+
+
+def _read_yaml(path: Path) -> dict:
+    if not path.is_file():
+        raise ConfigError(f"{path}: file not found")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark else ""
+        raise ConfigError(f"{path}:{where}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of rig sections at the top level")
+    return data
+
+
+def load_calibration(path: Path) -> Calibration:
+    """A calibration file (YAML written by ``Calibration.save`` or the wizard)."""
+    path = Path(path)
+    try:
+        return Calibration.model_validate(_read_yaml(path))
+    except ValidationError as exc:
+        raise ConfigError(_format_error(path, exc)) from None
+
+
+def parse_rig(data: dict, source: Path = Path("<rig>")) -> RigConfig:
+    """A validated rig from an already loaded mapping; paths resolve against ``source``."""
+    try:
+        rig = RigConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(_format_error(source, exc)) from None
+    base = source.parent
+    if isinstance(rig.calibration, str) and rig.calibration != "sim-truth":
+        cal_path = (base / rig.calibration).resolve()
+        rig = rig.model_copy(update={"calibration": load_calibration(cal_path)})
+    if rig.scene is not None:
+        objs = []
+        for i, obj in enumerate(rig.scene.objects):
+            if isinstance(obj, MeshObject):
+                p = obj.path if obj.path.is_absolute() else (base / obj.path).resolve()
+                if not p.is_file():
+                    raise ConfigError(f"{source}: scene.objects.{i}.path: file not found ({p})")
+                obj = obj.model_copy(update={"path": p})
+            objs.append(obj)
+        rig = rig.model_copy(update={"scene": rig.scene.model_copy(update={"objects": objs})})
+    return rig
+
+
+def load_rig(path: str | Path) -> RigConfig:
+    """Load and validate a rig file. Raises ConfigError with one line on bad input."""
+    path = Path(path)
+    return parse_rig(_read_yaml(path), path)

@@ -1,0 +1,172 @@
+"""The scan loop: the only code that talks to devices.
+
+For each view: turn the table, show each pattern and grab a frame exposed after it is on
+screen, feed the frame to the incremental decoder. The view is then decoded,
+triangulated and written on a worker thread while the next view is captured.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from . import __version__
+from .calibration import Calibration
+from .codecs import make_codec
+from .config import ScanPlan
+from .errors import ScannerError
+from .pipeline import points_of_view
+from .rig import Rig
+from .session import SessionWriter
+from .types import PointCloud
+
+
+class ScanProgress(Protocol):
+    """What a user interface hears about a running scan."""
+
+    def view_started(self, view: int, n_views: int, n_patterns: int) -> None: ...
+
+    def pattern_done(self, view: int, index: int) -> None: ...
+
+    def view_done(self, record: dict) -> None: ...
+
+
+@dataclass
+class ScanResult:
+    session_dir: Path | None
+    views: list[dict]
+    cloud: PointCloud
+    status: str
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+class ScanController:
+    """Runs one scan plan on an open rig and writes the session folder (if ``out_dir``)."""
+
+    def __init__(
+        self,
+        rig: Rig,
+        plan: ScanPlan | None = None,
+        calibration: Calibration | None = None,
+        out_dir: str | Path | None = None,
+        save_frames: bool | None = None,
+        progress: ScanProgress | None = None,
+    ) -> None:
+        self.rig = rig
+        self.plan = plan or rig.config.scan
+        self.calibration = calibration or rig.calibration()
+        self.out_dir = Path(out_dir) if out_dir is not None else None
+        self.save_frames = self.plan.save_frames if save_frames is None else save_frames
+        self.progress = progress
+        self.codec = make_codec(self.plan.codec.model_dump())
+        self.projector_size = tuple(self.rig.projector.size_wh)
+        self.sequence = self.codec.generate(self.projector_size)
+
+    def manifest(self) -> dict:
+        w, h = self.rig.camera.size_wh
+        return {
+            "software": {"name": "scanner", "version": __version__},
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "rig": self.rig.config.model_dump(mode="json"),
+            "calibration": self.calibration.model_dump(mode="json"),
+            "codec": self.codec.params(),
+            "pattern_names": list(self.sequence.names),
+            "projector_size_wh": list(self.projector_size),
+            "camera_size_wh": [w, h],
+            "save_frames": self.save_frames,
+        }
+
+    def run(self) -> ScanResult:
+        plan, rig = self.plan, self.rig
+        writer = SessionWriter(self.out_dir, self.manifest()) if self.out_dir else None
+        t_start = time.perf_counter()
+        records: list[dict] = []
+        clouds: dict[int, PointCloud] = {}
+        pending: list[Future] = []
+        status = "failed"
+        w, h = rig.camera.size_wh
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="scan-worker") as worker:
+            try:
+                rig.projector.load(self.sequence)
+                for view, angle_deg in enumerate(plan.angles_deg):
+                    angle = float(np.radians(angle_deg))
+                    t0 = time.perf_counter()
+                    if rig.turntable is not None:
+                        angle = rig.turntable.move_to(angle, plan.timeouts.move_s)
+                    t_move = time.perf_counter() - t0
+                    decoder = self.codec.decoder(self.projector_size, (h, w))
+                    if self.progress:
+                        self.progress.view_started(view, len(plan.angles_deg), len(self.sequence))
+                    t1 = time.perf_counter()
+                    for i, name in enumerate(self.sequence.names):
+                        t_on = rig.projector.show(i, plan.timeouts.show_s)
+                        frame = rig.camera.grab(t_on, plan.timeouts.frame_s)
+                        decoder.feed(i, frame.image)
+                        if writer and self.save_frames:
+                            pending.append(worker.submit(writer.write_frame, view, i, name, frame.image))
+                        if self.progress:
+                            self.progress.pattern_done(view, i)
+                    t_capture = time.perf_counter() - t1
+                    timings = {"move_s": t_move, "capture_s": t_capture}
+                    pending.append(worker.submit(self._process_view, writer, view, angle, decoder,
+                                                 timings, records, clouds))
+                    self._raise_finished(pending)
+                for fut in pending:
+                    fut.result()
+                status = "complete"
+            except (ScannerError, KeyboardInterrupt) as exc:
+                status = f"failed: {exc}" if isinstance(exc, ScannerError) else "aborted by user"
+                raise
+            finally:
+                for fut in pending:  # what was captured is written before we leave
+                    if not fut.cancelled():
+                        try:
+                            fut.result()
+                        except Exception:  # noqa: BLE001 - the first error is already raised
+                            pass
+                order = sorted(clouds)
+                cloud = PointCloud.concatenate([clouds[k] for k in order])
+                total = time.perf_counter() - t_start
+                summary = self._summary(records, total)
+                if writer:
+                    writer.finish(status, cloud if len(cloud) else None, summary)
+        return ScanResult(self.out_dir, sorted(records, key=lambda r: r["index"]), cloud, status, summary)
+
+    @staticmethod
+    def _raise_finished(pending: list[Future]) -> None:
+        for fut in pending:
+            if fut.done() and fut.exception() is not None:
+                raise fut.exception()
+
+    def _process_view(self, writer, view, angle, decoder, timings, records, clouds) -> None:
+        t0 = time.perf_counter()
+        corr = decoder.result()
+        t_decode = time.perf_counter() - t0
+        vc = points_of_view(corr, self.calibration, self.plan.triangulation, angle)
+        record = {
+            "index": view,
+            "angle_deg": float(np.degrees(angle)),
+            "points": len(vc.camera_frame),
+            "coverage": corr.coverage,
+            "timings": {**timings, "decode_s": t_decode, "triangulate_s": vc.triangulate_s},
+        }
+        t1 = time.perf_counter()
+        if writer:
+            writer.write_view(view, vc.camera_frame, record)
+        record["timings"]["write_s"] = time.perf_counter() - t1
+        records.append(record)
+        clouds[view] = vc.common_frame
+        if self.progress:
+            self.progress.view_done(record)
+
+    @staticmethod
+    def _summary(records: list[dict], total_s: float) -> dict:
+        stages = ["move_s", "capture_s", "decode_s", "triangulate_s", "write_s"]
+        sums = {s: float(sum(r["timings"].get(s, 0.0) for r in records)) for s in stages}
+        return {"views": len(records), "points": int(sum(r["points"] for r in records)),
+                "total_s": total_s, **sums}

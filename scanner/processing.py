@@ -1,0 +1,73 @@
+"""Offline processing: recompute every view's cloud from a session's saved frames with
+the same decoder and triangulation as a live scan (optionally other settings)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .calibration import Calibration
+from .codecs import make_codec
+from .config import TriangulationConfig
+from .errors import SessionError
+from .pipeline import points_of_view
+from .ply import write_ply
+from .session import SavedSession, view_dir, write_json_atomic
+from .types import PointCloud
+
+
+@dataclass
+class ProcessResult:
+    views: list[dict]
+    cloud: PointCloud
+
+
+def process_session(
+    root: str | Path,
+    codec_overrides: dict | None = None,
+    triangulation_overrides: dict | None = None,
+) -> ProcessResult:
+    """Re-decode and re-triangulate a saved session in place.
+
+    Every frame of every view is read and checked before anything is written, so a
+    missing or damaged frame leaves the session exactly as it was."""
+    session = SavedSession.open(root)
+    m = session.manifest
+    if not m.get("save_frames", True):
+        raise SessionError(f"{root}: this session was captured with --no-frames; nothing to process")
+    codec_params = {**m["codec"], **(codec_overrides or {})}
+    try:
+        codec = make_codec(codec_params)
+        tri = TriangulationConfig.model_validate(
+            {**m["rig"]["scan"]["triangulation"], **(triangulation_overrides or {})})
+        calibration = Calibration.model_validate(m["calibration"])
+    except (ValueError, TypeError) as exc:
+        raise SessionError(f"{Path(root) / 'session.json'}: {exc}") from None
+    w, h = m["camera_size_wh"]
+    proj = tuple(m["projector_size_wh"])
+    if list(codec.pattern_names(proj)) != m["pattern_names"]:
+        raise SessionError(f"{root}: the decode settings change the pattern sequence; "
+                           "only decoding options can differ from the capture")
+    stacks = {v: session.load_frames(v, (h, w)) for v in session.view_indices}
+    records, clouds = [], []
+    for rec in m["views"]:
+        view = rec["index"]
+        t0 = time.perf_counter()
+        corr = codec.decode(stacks[view], proj)
+        t_decode = time.perf_counter() - t0
+        vc = points_of_view(corr, calibration, tri, float(np.radians(rec["angle_deg"])))
+        records.append({**rec, "points": len(vc.camera_frame), "coverage": corr.coverage,
+                        "timings": {**rec.get("timings", {}), "decode_s": t_decode,
+                                    "triangulate_s": vc.triangulate_s}})
+        clouds.append((view, vc))
+    for view, vc in clouds:
+        write_ply(view_dir(session.root, view) / "cloud.ply", vc.camera_frame)
+    cloud = PointCloud.concatenate([vc.common_frame for _, vc in clouds])
+    write_ply(session.root / "scan.ply", cloud)
+    m = {**m, "views": records, "codec": codec.params(), "processed": {
+        "at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "triangulation": tri.model_dump()}}
+    write_json_atomic(session.root / "session.json", m)
+    return ProcessResult(records, cloud)

@@ -1,0 +1,92 @@
+"""The roles a rig's parts play. Drivers and the sim implement these; nothing here
+assumes either (DESIGN.md: tiny one-verb Protocols, implementations by technology)."""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from .types import CaptureStack, CorrespondenceMap, Frame, PatternSequence
+
+
+@runtime_checkable
+class Camera(Protocol):
+    """A grey-level camera that delivers frames exposed after a given time."""
+
+    size_wh: tuple[int, int]
+
+    def open(self) -> None: ...
+
+    def close(self) -> None: ...
+
+    def grab(self, not_before: float, timeout_s: float) -> Frame:
+        """A frame whose exposure started at or after ``not_before`` (monotonic s).
+
+        Raises DeviceTimeoutError when none arrives within ``timeout_s``."""
+        ...
+
+
+@runtime_checkable
+class Projector(Protocol):
+    """A display that shows one pattern of an uploaded sequence at a time."""
+
+    size_wh: tuple[int, int]
+
+    def open(self) -> None: ...
+
+    def close(self) -> None: ...
+
+    def load(self, sequence: PatternSequence) -> None:
+        """Upload every pattern of ``sequence`` once, before a view is captured."""
+        ...
+
+    def show(self, index: int, timeout_s: float) -> float:
+        """Put pattern ``index`` on screen; return the monotonic time it is visible."""
+        ...
+
+
+@runtime_checkable
+class Turntable(Protocol):
+    """A rotary stage holding the object; angles in radians."""
+
+    def open(self) -> None: ...
+
+    def close(self) -> None: ...
+
+    def move_to(self, angle_rad: float, timeout_s: float) -> float:
+        """Rotate to ``angle_rad`` and return the angle actually reached."""
+        ...
+
+
+class Decoder(Protocol):
+    """Turns the frames of one view into a correspondence map, frame by frame."""
+
+    def feed(self, index: int, image: np.ndarray) -> None:
+        """Consume the frame captured under pattern ``index`` (any order)."""
+        ...
+
+    def result(self) -> CorrespondenceMap:
+        """The map, once every frame was fed."""
+        ...
+
+
+@runtime_checkable
+class Codec(Protocol):
+    """A pattern family: generates its patterns and decodes what the camera saw."""
+
+    name: str
+
+    def params(self) -> dict:
+        """Parameters that reproduce this codec (stored in session.json)."""
+        ...
+
+    def generate(self, projector_size_wh: tuple[int, int]) -> PatternSequence: ...
+
+    def decoder(
+        self, projector_size_wh: tuple[int, int], camera_shape: tuple[int, int]
+    ) -> Decoder: ...
+
+    def decode(
+        self, stack: CaptureStack, projector_size_wh: tuple[int, int]
+    ) -> CorrespondenceMap: ...

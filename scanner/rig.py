@@ -1,0 +1,107 @@
+"""The rig factory: turns a RigConfig into open devices, importing each ``kind`` lazily,
+so ``import scanner`` never pulls in a window system, OpenGL or a simulator."""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+from typing import Any
+
+from .calibration import Calibration
+from .config import RigConfig
+from .errors import ConfigError, DeviceError
+from .protocols import Camera, Projector, Turntable
+
+DEVICE_KINDS: dict[tuple[str, str], str] = {
+    ("camera", "sim"): "sim.devices:SimCamera",
+    ("camera", "opencv"): "drivers.opencv_camera:OpenCVCamera",
+    ("projector", "sim"): "sim.devices:SimProjector",
+    ("projector", "moderngl"): "drivers.window_projector:ModernGLProjector",
+    ("projector", "offscreen"): "drivers.offscreen_projector:OffscreenProjector",
+    ("turntable", "sim"): "sim.devices:SimTurntable",
+    ("turntable", "serial"): "drivers.serial_turntable:SerialTurntable",
+}
+
+
+def _device_class(role: str, kind: str) -> type:
+    target = DEVICE_KINDS.get((role, kind))
+    if target is None:
+        raise ConfigError(f"{role}.kind: no driver for kind {kind!r}")
+    module, _, name = target.partition(":")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as exc:
+        raise DeviceError(f"{role} kind {kind!r}: driver {target} is not available ({exc})") from None
+
+
+@dataclass
+class Rig:
+    """The devices of one rig. Use as a context manager: devices close in ``finally``."""
+
+    config: RigConfig
+    camera: Camera
+    projector: Projector
+    turntable: Turntable | None
+    shared: dict[str, Any] = field(default_factory=dict)
+    opened: list[str] = field(default_factory=list)
+
+    def devices(self) -> list[tuple[str, Any]]:
+        out = [("camera", self.camera), ("projector", self.projector)]
+        if self.turntable is not None:
+            out.append(("turntable", self.turntable))
+        return out
+
+    def open(self) -> None:
+        """Open every device; on failure close those opened and name every one that failed."""
+        failures = []
+        for role, dev in self.devices():
+            try:
+                dev.open()
+                self.opened.append(role)
+            except Exception as exc:  # noqa: BLE001 - collected and reported together
+                failures.append(f"{role}: {exc}")
+        if failures:
+            self.close()
+            raise DeviceError("could not open " + "; ".join(failures))
+
+    def close(self) -> None:
+        errors = []
+        for role, dev in reversed(self.devices()):
+            if role in self.opened:
+                try:
+                    dev.close()
+                except Exception as exc:  # noqa: BLE001
+                    errors.append(f"{role}: {exc}")
+        self.opened.clear()
+        if errors:
+            raise DeviceError("could not close " + "; ".join(errors))
+
+    def __enter__(self) -> "Rig":
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def calibration(self) -> Calibration:
+        """The calibration to triangulate with: the rig file's, or the sim's truth."""
+        cal = self.config.calibration
+        if isinstance(cal, Calibration):
+            return cal
+        world = self.shared.get("sim_world")
+        if world is None:
+            raise ConfigError("calibration 'sim-truth' needs a simulated camera and projector")
+        return world.true_calibration()
+
+
+def build_rig(config: RigConfig) -> Rig:
+    """Devices for every section of ``config`` (not yet open)."""
+    shared: dict[str, Any] = {}
+
+    def make(role: str, section):
+        return _device_class(role, section.kind)(section, config, shared)
+
+    camera = make("camera", config.camera)
+    projector = make("projector", config.projector)
+    turntable = make("turntable", config.turntable) if config.turntable is not None else None
+    return Rig(config, camera, projector, turntable, shared)

@@ -1,0 +1,116 @@
+"""Data that flows between the stages of a scan (see DESIGN.md, data flow)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One camera image with the times its exposure started and ended (monotonic s)."""
+
+    image: np.ndarray  # (H, W) uint8 grey
+    t_start: float
+    t_end: float
+
+
+@dataclass(frozen=True)
+class PatternSequence:
+    """All patterns of one codec for one projector, as a single (N, Hp, Wp) uint8 array."""
+
+    images: np.ndarray
+    names: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        if self.images.ndim != 3 or self.images.dtype != np.uint8:
+            raise ValueError("pattern images must be an (N, H, W) uint8 array")
+        if len(self.names) != self.images.shape[0]:
+            raise ValueError("one name per pattern is required")
+
+    def __len__(self) -> int:
+        return int(self.images.shape[0])
+
+    @property
+    def size_wh(self) -> tuple[int, int]:
+        return int(self.images.shape[2]), int(self.images.shape[1])
+
+
+@dataclass(frozen=True)
+class CaptureStack:
+    """The frames of one view, one per pattern, in pattern order: (N, H, W) uint8."""
+
+    frames: np.ndarray
+    pattern_names: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        if self.frames.ndim != 3 or self.frames.dtype != np.uint8:
+            raise ValueError("capture frames must be an (N, H, W) uint8 array")
+        if len(self.pattern_names) != self.frames.shape[0]:
+            raise ValueError("one pattern name per frame is required")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return int(self.frames.shape[1]), int(self.frames.shape[2])
+
+
+@dataclass(frozen=True)
+class CorrespondenceMap:
+    """Per camera pixel: projector coordinates (u column, v row), validity and photometry.
+
+    u and v are float32 projector pixel coordinates (pixel centres at integers) and NaN
+    where ``valid`` is False; ``v`` is None for codecs that code columns only.
+    ``confidence`` is in [0, 1]; ``texture`` is the fully lit image and ``ambient`` the
+    unlit one (both uint8), so texture - ambient is the projector's contribution.
+    """
+
+    u: np.ndarray
+    v: np.ndarray | None
+    valid: np.ndarray
+    confidence: np.ndarray
+    texture: np.ndarray
+    ambient: np.ndarray
+    subpixel: bool = False
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return int(self.valid.shape[0]), int(self.valid.shape[1])
+
+    @property
+    def coverage(self) -> float:
+        return float(np.count_nonzero(self.valid)) / self.valid.size
+
+
+@dataclass
+class PointCloud:
+    """Points in mm with optional uint8 colours, unit normals and source pixel indices."""
+
+    points: np.ndarray  # (N, 3) float32
+    colors: np.ndarray | None = None  # (N, 3) uint8
+    normals: np.ndarray | None = None  # (N, 3) float32
+    pixels: np.ndarray | None = None  # (N,) int64 flat camera pixel index
+    gaps: np.ndarray | None = field(default=None)  # (N,) float32 ray gap in mm
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+    def transformed(self, dst_from_src: np.ndarray) -> "PointCloud":
+        """The same cloud with points and normals mapped by a 4x4 rigid transform."""
+        rot = dst_from_src[:3, :3].astype(np.float64)
+        t = dst_from_src[:3, 3].astype(np.float64)
+        pts = (self.points.astype(np.float64) @ rot.T + t).astype(np.float32)
+        nrm = None if self.normals is None else (self.normals @ rot.T.astype(np.float32))
+        return PointCloud(pts, self.colors, nrm, self.pixels, self.gaps)
+
+    @staticmethod
+    def concatenate(clouds: list["PointCloud"]) -> "PointCloud":
+        """One cloud holding all points of ``clouds`` (attributes kept where all have them)."""
+        if not clouds:
+            return PointCloud(np.zeros((0, 3), np.float32))
+
+        def cat(name: str) -> np.ndarray | None:
+            parts = [getattr(c, name) for c in clouds]
+            return None if any(p is None for p in parts) else np.concatenate(parts)
+
+        return PointCloud(cat("points"), cat("colors"), cat("normals"), None, cat("gaps"))

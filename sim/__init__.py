@@ -1,0 +1,1 @@
+"""The simulated rig: exact scenes, a physically honest renderer and sim devices."""

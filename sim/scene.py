@@ -1,0 +1,205 @@
+"""Exact scene geometry for the simulator: planes, spheres, boxes and triangle meshes.
+
+Each shape intersects rays in its own local frame; ``SceneBody`` places a shape in the
+world with a pose (which a turntable may change) and gives it an albedo.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from scanner.config import BoxObject, MeshObject, NoiseTexture, PlaneObject, SceneObject, SphereObject
+from scanner.errors import ConfigError
+
+MISS = np.inf
+
+
+class Shape:
+    """Ray intersection in the shape's local frame: distances (inf on miss) and normals."""
+
+    def intersect(self, o: np.ndarray, d: np.ndarray, t_min: float) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def distance(self, p: np.ndarray) -> np.ndarray:
+        """Unsigned distance of local points to the surface."""
+        raise NotImplementedError
+
+
+@dataclass
+class Sphere(Shape):
+    radius: float
+
+    def intersect(self, o, d, t_min):
+        b = np.einsum("ij,ij->i", o, d)
+        c = np.einsum("ij,ij->i", o, o) - self.radius**2
+        disc = b * b - c
+        hit = disc >= 0
+        root = np.sqrt(np.where(hit, disc, 0.0))
+        t_near, t_far = -b - root, -b + root
+        t = np.where(t_near > t_min, t_near, t_far)
+        t = np.where(hit & (t > t_min), t, MISS)
+        p = o + d * np.where(np.isfinite(t), t, 0.0)[:, None]
+        return t, p / self.radius
+
+    def distance(self, p):
+        return np.abs(np.linalg.norm(p, axis=1) - self.radius)
+
+
+@dataclass
+class Plane(Shape):
+    """Rectangle of size (w, h) in local z = 0."""
+
+    size: tuple[float, float]
+
+    def intersect(self, o, d, t_min):
+        dz = d[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = -o[:, 2] / dz
+        x = o[:, 0] + t * d[:, 0]
+        y = o[:, 1] + t * d[:, 1]
+        inside = (np.abs(x) <= self.size[0] / 2) & (np.abs(y) <= self.size[1] / 2)
+        t = np.where(inside & (t > t_min) & np.isfinite(t), t, MISS)
+        n = np.zeros_like(o)
+        n[:, 2] = 1.0
+        return t, n
+
+    def distance(self, p):
+        half = np.asarray(self.size) / 2
+        outside = np.maximum(np.abs(p[:, :2]) - half, 0.0)
+        return np.sqrt((outside**2).sum(axis=1) + p[:, 2] ** 2)
+
+
+@dataclass
+class Box(Shape):
+    """Axis-aligned box of full size (sx, sy, sz) centred on the local origin."""
+
+    size: tuple[float, float, float]
+
+    def intersect(self, o, d, t_min):
+        half = np.asarray(self.size) / 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / d
+            t1 = (-half - o) * inv
+            t2 = (half - o) * inv
+        t_lo = np.nanmax(np.minimum(t1, t2), axis=1)
+        t_hi = np.nanmin(np.maximum(t1, t2), axis=1)
+        t = np.where(t_lo > t_min, t_lo, t_hi)
+        hit = (t_hi >= t_lo) & (t > t_min)
+        t = np.where(hit, t, MISS)
+        p = o + d * np.where(hit, t, 0.0)[:, None]
+        face = np.argmax(np.abs(p) / half, axis=1)
+        n = np.zeros_like(o)
+        n[np.arange(len(o)), face] = np.sign(p[np.arange(len(o)), face])
+        return t, n
+
+    def distance(self, p):
+        q = np.abs(p) - np.asarray(self.size) / 2
+        outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+        inside = np.minimum(q.max(axis=1), 0.0)
+        return np.abs(outside + inside)
+
+
+class Mesh(Shape):
+    """Triangle mesh intersected with Open3D's ray casting (Embree)."""
+
+    def __init__(self, vertices: np.ndarray, triangles: np.ndarray) -> None:
+        import open3d as o3d
+
+        self.vertices = np.asarray(vertices, np.float32)
+        self.triangles = np.asarray(triangles, np.uint32)
+        self._scene = o3d.t.geometry.RaycastingScene()
+        self._scene.add_triangles(
+            o3d.core.Tensor(self.vertices), o3d.core.Tensor(self.triangles)
+        )
+        self._o3c = o3d.core
+
+    def intersect(self, o, d, t_min):
+        rays = np.concatenate([o + d * t_min, d], axis=1).astype(np.float32)
+        ans = self._scene.cast_rays(self._o3c.Tensor(rays))
+        t = ans["t_hit"].numpy().astype(np.float64)
+        t = np.where(np.isfinite(t), t + t_min, MISS)
+        return t, ans["primitive_normals"].numpy().astype(np.float64)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Unsigned distance of points (local frame) to the surface."""
+        q = self._o3c.Tensor(np.asarray(points, np.float32))
+        return self._scene.compute_distance(q).numpy().astype(np.float64)
+
+    @classmethod
+    def load(cls, path, scale: float = 1.0) -> "Mesh":
+        import open3d as o3d
+
+        mesh = o3d.io.read_triangle_mesh(str(path))
+        if len(mesh.triangles) == 0:
+            raise ConfigError(f"{path}: no triangles found (expected a PLY or OBJ mesh)")
+        return cls(np.asarray(mesh.vertices) * scale, np.asarray(mesh.triangles))
+
+
+def noise_albedo(tex: NoiseTexture, xy: np.ndarray) -> np.ndarray:
+    """Smooth seeded albedo in [low, high] from a sum of random plane waves over local x, y."""
+    rng = np.random.default_rng(tex.seed)
+    n = 12
+    freqs = rng.normal(size=(n, 2))
+    freqs /= np.linalg.norm(freqs, axis=1, keepdims=True)
+    freqs *= rng.uniform(0.5, 1.5, size=(n, 1)) * (2 * np.pi / tex.scale_mm)
+    phases = rng.uniform(0, 2 * np.pi, size=n)
+    f = np.cos(xy @ freqs.T + phases).sum(axis=1) / np.sqrt(n / 2)  # ~unit variance
+    f = np.tanh(f / 1.5)  # soft-limit to (-1, 1)
+    return tex.low + (tex.high - tex.low) * (f + 1) / 2
+
+
+@dataclass
+class SceneBody:
+    """A shape placed in the world, with albedo and whether it rides the turntable."""
+
+    name: str
+    shape: Shape
+    world_from_local: np.ndarray
+    albedo: float
+    on_turntable: bool
+    texture: NoiseTexture | None = None
+    pose: np.ndarray = field(default=None)  # current pose (changes with the turntable)
+
+    def __post_init__(self) -> None:
+        self.pose = self.world_from_local.copy()
+
+    def to_local(self, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rot, t = self.pose[:3, :3], self.pose[:3, 3]
+        return (o - t) @ rot, d @ rot
+
+    def intersect(self, o: np.ndarray, d: np.ndarray, t_min: float = 1e-6):
+        """World-frame distances and normals of rays (o, d) with this body."""
+        ol, dl = self.to_local(o, d)
+        t, n_local = self.shape.intersect(ol, dl, t_min)
+        return t, n_local @ self.pose[:3, :3].T
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Unsigned distance of world points to this body's surface."""
+        rot, t = self.pose[:3, :3], self.pose[:3, 3]
+        return self.shape.distance((points - t) @ rot)
+
+    def albedo_at(self, points: np.ndarray) -> np.ndarray:
+        if self.texture is None:
+            return np.full(len(points), self.albedo)
+        rot, t = self.pose[:3, :3], self.pose[:3, 3]
+        local = (points - t) @ rot
+        return noise_albedo(self.texture, local[:, :2])
+
+
+def build_body(obj: SceneObject) -> SceneBody:
+    """A SceneBody from its config."""
+    if isinstance(obj, SphereObject):
+        shape: Shape = Sphere(obj.radius_mm)
+    elif isinstance(obj, PlaneObject):
+        shape = Plane(tuple(obj.size_mm))
+    elif isinstance(obj, BoxObject):
+        shape = Box(tuple(obj.size_mm))
+    elif isinstance(obj, MeshObject):
+        shape = Mesh.load(obj.path, obj.scale)
+    else:  # pragma: no cover - the config union is closed
+        raise ConfigError(f"unknown scene object kind {obj.kind!r}")
+    texture = obj.texture if isinstance(obj, PlaneObject) else None
+    return SceneBody(obj.name or obj.kind, shape, obj.pose.matrix(), obj.albedo,
+                     obj.on_turntable, texture)
