@@ -94,18 +94,20 @@ def cmd_process(args: argparse.Namespace) -> int:
 
 def cmd_check(args: argparse.Namespace) -> int:
     from .config import load_rig
-    from .rig import build_rig
+    from .rig import build_device, device_sections
 
     config = load_rig(args.rig)
     out.print(f"{args.rig}: valid rig file '{config.name}'")
-    rig = build_rig(config)
+    shared: dict = {}
     failed = 0
-    for role, dev in rig.devices():
-        label = getattr(dev, "describe", lambda: type(dev).__name__)()
+    for role, section in device_sections(config):
+        label = f"kind {section.kind}"
         try:
+            dev = build_device(role, section, config, shared)
+            label = getattr(dev, "describe", lambda: label)()
             dev.open()
         except ScannerError as exc:
-            out.print(f"  {role:<10} {label}: FAILED to open: {exc}")
+            out.print(f"  {role:<10} {label}: FAILED to open: {exc}", soft_wrap=True)
             failed += 1
             continue
         try:

@@ -94,14 +94,21 @@ class Rig:
         return world.true_calibration()
 
 
+def device_sections(config: RigConfig) -> list[tuple[str, Any]]:
+    """(role, config section) of every device the rig file names."""
+    out = [("camera", config.camera), ("projector", config.projector)]
+    if config.turntable is not None:
+        out.append(("turntable", config.turntable))
+    return out
+
+
+def build_device(role: str, section: Any, config: RigConfig, shared: dict[str, Any]) -> Any:
+    """One device (not yet open); devices built with the same ``shared`` share a sim world."""
+    return _device_class(role, section.kind)(section, config, shared)
+
+
 def build_rig(config: RigConfig) -> Rig:
     """Devices for every section of ``config`` (not yet open)."""
     shared: dict[str, Any] = {}
-
-    def make(role: str, section):
-        return _device_class(role, section.kind)(section, config, shared)
-
-    camera = make("camera", config.camera)
-    projector = make("projector", config.projector)
-    turntable = make("turntable", config.turntable) if config.turntable is not None else None
-    return Rig(config, camera, projector, turntable, shared)
+    devs = {role: build_device(role, sec, config, shared) for role, sec in device_sections(config)}
+    return Rig(config, devs["camera"], devs["projector"], devs.get("turntable"), shared)

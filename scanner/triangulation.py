@@ -81,10 +81,14 @@ class Triangulator:
     def _projector_rays(self, u: np.ndarray, v: np.ndarray, subpixel: bool) -> np.ndarray:
         if not subpixel:
             return self._proj_rays[v.astype(np.intp), u.astype(np.intp)]
-        mu = np.ascontiguousarray(u, np.float32).reshape(1, -1)
-        mv = np.ascontiguousarray(v, np.float32).reshape(1, -1)
-        r = cv2.remap(self._proj_rays, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        r = r.reshape(-1, 3)
+        n, width = len(u), 4096  # remap wants both map sides below 32767
+        rows = -(-n // width)
+        mu = np.zeros(rows * width, np.float32)
+        mv = np.zeros(rows * width, np.float32)
+        mu[:n], mv[:n] = u, v
+        r = cv2.remap(self._proj_rays, mu.reshape(rows, width), mv.reshape(rows, width),
+                      cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        r = r.reshape(-1, 3)[:n]
         return r / np.linalg.norm(r, axis=1, keepdims=True)
 
     def _ray_ray(self, d1: np.ndarray, u, v, subpixel: bool):

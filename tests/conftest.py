@@ -1,0 +1,67 @@
+"""Shared fixtures: the default sim rig scanned once per test session, its ground truth,
+and the real captures in ../shared/data."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scanner import build_rig, load_rig
+from scanner.codecs import GrayCodeCodec
+from scanner.types import CaptureStack
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "configs"
+SHARED_DATA = ROOT.parent / "shared" / "data"
+
+
+def require_shared(name: str) -> Path:
+    """A data set in ../shared/data: missing fails in CI (CI=true), skips elsewhere."""
+    path = SHARED_DATA / name
+    if not path.is_dir():
+        msg = f"real data {path} not found (it lives in ../shared/data beside the checkout)"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(msg)
+        pytest.skip(msg)
+    return path
+
+
+@dataclass
+class SimCapture:
+    """One view of the default sim rig: frames, codec, ground truth and calibration."""
+
+    config: object
+    stack: CaptureStack
+    codec: GrayCodeCodec
+    projector_size: tuple[int, int]
+    truth: object
+    world: object
+    calibration: object
+
+
+@pytest.fixture(scope="session")
+def default_rig():
+    return load_rig(CONFIGS / "sim-rig.yaml")
+
+
+@pytest.fixture(scope="session")
+def sim_capture(default_rig) -> SimCapture:
+    """Capture the default rig's 44 frames through the sim devices (as a scan does)."""
+    cfg = default_rig
+    codec = GrayCodeCodec(**{k: v for k, v in cfg.scan.codec.model_dump().items() if k != "kind"})
+    with build_rig(cfg) as rig:
+        seq = codec.generate(rig.projector.size_wh)
+        rig.projector.load(seq)
+        frames = []
+        for i in range(len(seq)):
+            t = rig.projector.show(i, 2.0)
+            frames.append(rig.camera.grab(t, 5.0).image)
+        world = rig.shared["sim_world"]
+        truth = world.ground_truth()
+        cal = rig.calibration()
+    return SimCapture(cfg, CaptureStack(np.stack(frames), seq.names), codec,
+                      tuple(cfg.projector.lens.size_wh), truth, world, cal)
