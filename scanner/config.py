@@ -241,11 +241,30 @@ class RigConfig(StrictModel):
 
 
 # ------------------------------------------------------------------ loading
-def _format_error(path: Path, err: ValidationError) -> str:
+def _field_path(loc: tuple, data: object) -> str:
+    """The dotted path as the user wrote it: pydantic adds the ``kind`` tag of a
+    discriminated union (and union branch names) to the location; leave those out."""
+    parts, node = [], data
+    for item in loc:
+        if isinstance(node, dict) and item not in node and node.get("kind") == item:
+            continue  # a union tag, not a field
+        if isinstance(node, dict) and item not in node and isinstance(item, str) and item[:1].isupper():
+            continue  # a union branch (a model name)
+        parts.append(str(item))
+        if isinstance(node, dict):
+            node = node.get(item)
+        elif isinstance(node, list) and isinstance(item, int) and item < len(node):
+            node = node[item]
+        else:
+            node = None
+    return ".".join(parts) or "(top level)"
+
+
+def _format_error(path: Path, err: ValidationError, data: object = None) -> str:
     errors = err.errors(include_url=False)
     # in unions pydantic reports every branch: the deepest location is the real mistake
     e = max(errors, key=lambda item: len(item["loc"]))
-    loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+    loc = _field_path(tuple(e["loc"]), data)
     msg = e["msg"]
     if e["type"] == "extra_forbidden":
         msg = "unknown field (misspelt?)"
@@ -272,9 +291,10 @@ def load_calibration(path: Path) -> Calibration:
     """A calibration file (YAML written by ``Calibration.save`` or the wizard)."""
     path = Path(path)
     try:
-        return Calibration.model_validate(_read_yaml(path))
+        data = _read_yaml(path)
+        return Calibration.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(_format_error(path, exc)) from None
+        raise ConfigError(_format_error(path, exc, data)) from None
 
 
 def parse_rig(data: dict, source: Path = Path("<rig>")) -> RigConfig:
@@ -282,7 +302,7 @@ def parse_rig(data: dict, source: Path = Path("<rig>")) -> RigConfig:
     try:
         rig = RigConfig.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(_format_error(source, exc)) from None
+        raise ConfigError(_format_error(source, exc, data)) from None
     base = source.parent
     if isinstance(rig.calibration, str) and rig.calibration != "sim-truth":
         cal_path = (base / rig.calibration).resolve()

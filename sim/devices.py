@@ -70,6 +70,7 @@ class SimProjector(_SimDevice):
     def close(self) -> None:
         if self.is_open:
             self.world.set_pattern(None)
+        self._sequence = None  # as a real projector frees its textures
         super().close()
 
 

@@ -1,0 +1,104 @@
+"""One contract per Protocol, run on every implementation available here."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from scanner import DeviceError, build_rig, load_rig
+from scanner.codecs import GrayCodeCodec
+from scanner.errors import DeviceTimeoutError
+from scanner.protocols import Camera, Projector, Turntable
+
+from .conftest import CONFIGS
+
+
+@pytest.fixture(scope="module")
+def sim_rig():
+    rig = build_rig(load_rig(CONFIGS / "sim-turntable.yaml"))
+    yield rig
+
+
+CAMERAS = ["sim"]
+PROJECTORS = ["sim"]
+TURNTABLES = ["sim"]
+
+
+@pytest.fixture(params=CAMERAS)
+def camera(request, sim_rig):
+    return {"sim": sim_rig.camera}[request.param]
+
+
+@pytest.fixture(params=PROJECTORS)
+def projector(request, sim_rig):
+    return {"sim": sim_rig.projector}[request.param]
+
+
+@pytest.fixture(params=TURNTABLES)
+def turntable(request, sim_rig):
+    return {"sim": sim_rig.turntable}[request.param]
+
+
+def test_camera_contract(camera, projector):
+    assert isinstance(camera, Camera)
+    with pytest.raises(DeviceError):
+        camera.grab(time.monotonic(), 1.0)  # not open
+    camera.open()
+    projector.open()
+    try:
+        projector.load(GrayCodeCodec().generate(projector.size_wh))
+        t = projector.show(0, 1.0)
+        frame = camera.grab(t, 5.0)
+        w, h = camera.size_wh
+        assert frame.image.shape == (h, w) and frame.image.dtype == np.uint8
+        assert frame.t_start >= t and frame.t_end >= frame.t_start
+        with pytest.raises(DeviceTimeoutError):
+            camera.grab(time.monotonic() + 60.0, 0.1)  # nothing can arrive in time
+        with pytest.raises(TimeoutError):  # timeouts are also the built-in TimeoutError
+            camera.grab(time.monotonic() + 60.0, 0.1)
+    finally:
+        camera.close()
+        projector.close()
+
+
+def test_projector_contract(projector):
+    assert isinstance(projector, Projector)
+    with pytest.raises(DeviceError):
+        projector.show(0, 1.0)
+    projector.open()
+    try:
+        with pytest.raises(DeviceError):
+            projector.show(0, 1.0)  # nothing loaded
+        with pytest.raises(DeviceError):
+            projector.load(GrayCodeCodec().generate((64, 32)))  # wrong size
+        seq = GrayCodeCodec().generate(projector.size_wh)
+        projector.load(seq)
+        t0 = time.monotonic()
+        assert projector.show(len(seq) - 1, 1.0) >= t0
+    finally:
+        projector.close()
+
+
+def test_turntable_contract(turntable):
+    assert isinstance(turntable, Turntable)
+    with pytest.raises(DeviceError):
+        turntable.move_to(0.5, 10.0)
+    turntable.open()
+    try:
+        assert turntable.move_to(np.radians(45), 10.0) == pytest.approx(np.radians(45))
+        with pytest.raises(DeviceTimeoutError):
+            turntable.move_to(np.radians(3600), 0.01)  # too far for the timeout
+    finally:
+        turntable.move_to(0.0, 10.0)
+        turntable.close()
+
+
+def test_rig_closes_devices_when_the_block_fails():
+    rig = build_rig(load_rig(CONFIGS / "sim-rig.yaml"))
+    with pytest.raises(RuntimeError):
+        with rig:
+            assert rig.camera.is_open and rig.projector.is_open
+            raise RuntimeError("boom")
+    assert not rig.camera.is_open and not rig.projector.is_open
