@@ -22,14 +22,23 @@ from .types import CorrespondenceMap, PointCloud
 Method = Literal["ray-ray", "ray-plane"]
 
 
+TILE = 1 << 15  # pixels per tile: the temporaries of a tile stay in cache
+
+
 @dataclass
 class Triangulator:
-    """Precomputed rays of one calibration; call it on correspondence maps."""
+    """Precomputed rays of one calibration; call it on correspondence maps.
+
+    Tables are structure-of-arrays float32: camera ray per camera pixel; per projector
+    pixel its ray, ray . C and ray x C (C: projector centre in the camera frame), so a
+    point costs a few gathers and about twenty multiply-adds."""
 
     calibration: Calibration
     method: Method = "ray-ray"
     max_gap_mm: float = 1.5
-    _cam_rays: np.ndarray = field(init=False, repr=False)
+    _cam: np.ndarray = field(init=False, repr=False)
+    _cam_dot_c: np.ndarray = field(init=False, repr=False)
+    _proj: np.ndarray = field(init=False, repr=False)
     _proj_rays: np.ndarray = field(init=False, repr=False)
     _planes: np.ndarray = field(init=False, repr=False)
     _center: np.ndarray = field(init=False, repr=False)
@@ -37,23 +46,24 @@ class Triangulator:
     def __post_init__(self) -> None:
         cal = self.calibration
         cam, proj = cal.camera.lens(), cal.projector.lens()
-        w, h = cam.size_wh
-        self._cam_rays = cam.rays(cam.pixel_grid()).astype(np.float32).reshape(h * w, 3)
         cam_from_proj = invert_transform(cal.proj_from_cam.matrix())
-        rot = cam_from_proj[:3, :3]
-        self._center = cam_from_proj[:3, 3].astype(np.float64)
+        c = cam_from_proj[:3, 3]
+        self._center = c
+        cam_rays = cam.rays(cam.pixel_grid())
+        self._cam = np.ascontiguousarray(cam_rays.T, np.float32)
+        self._cam_dot_c = (cam_rays @ c).astype(np.float32)
         pw, ph = proj.size_wh
-        rays = proj.rays(proj.pixel_grid()) @ rot.T  # projector rays in camera frame
+        rays = proj.rays(proj.pixel_grid()) @ cam_from_proj[:3, :3].T  # in the camera frame
         self._proj_rays = rays.astype(np.float32).reshape(ph, pw, 3)
+        self._proj = np.ascontiguousarray(
+            np.concatenate([rays, (rays @ c)[:, None], np.cross(rays, c)], axis=1).T, np.float32)
         # plane of each projector column through the projector centre: the direction
         # least aligned with its rays' span (exact without distortion, best fit with it)
         cols = rays.reshape(ph, pw, 3).transpose(1, 0, 2)
-        scatter = np.einsum("cvi,cvj->cij", cols, cols)
-        _, vecs = np.linalg.eigh(scatter)
+        _, vecs = np.linalg.eigh(np.einsum("cvi,cvj->cij", cols, cols))
         normals = vecs[:, :, 0]
-        self._planes = np.concatenate(
-            [normals, -(normals @ self._center)[:, None]], axis=1
-        ).astype(np.float32)  # n . X + d = 0
+        self._planes = np.ascontiguousarray(
+            np.concatenate([normals, -(normals @ c)[:, None]], axis=1).T, np.float32)
 
     @property
     def camera_shape(self) -> tuple[int, int]:
@@ -63,63 +73,82 @@ class Triangulator:
     def __call__(self, corr: CorrespondenceMap) -> PointCloud:
         if corr.shape != self.camera_shape:
             raise ValueError(f"correspondence map is {corr.shape}, calibration camera is {self.camera_shape}")
-        pix = np.flatnonzero(corr.valid)
-        u = corr.u.ravel()[pix]
-        d_cam = self._cam_rays[pix]
-        if self.method == "ray-plane":
-            pts, gaps = self._ray_plane(d_cam, u)
-        else:
-            if corr.v is None:
-                raise ValueError("ray-ray triangulation needs decoded rows; use ray-plane")
-            pts, gaps = self._ray_ray(d_cam, u, corr.v.ravel()[pix], corr.subpixel)
-        keep = np.isfinite(pts[:, 2]) & (pts[:, 2] > 0) & (gaps <= self.max_gap_mm)
-        pix, pts, gaps = pix[keep], pts[keep], gaps[keep]
-        grey = corr.texture.ravel()[pix]
-        colors = np.repeat(grey[:, None], 3, axis=1)
-        return PointCloud(pts, colors, None, pix, gaps)
+        if self.method == "ray-ray" and corr.v is None:
+            raise ValueError("ray-ray triangulation needs decoded rows; use ray-plane")
+        n = corr.valid.size
+        valid, u = corr.valid.ravel(), corr.u.ravel()
+        v = corr.v.ravel() if corr.v is not None else None
+        pix, pts, gaps = [], [], []
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for a in range(0, n, TILE):
+                b = min(n, a + TILE)
+                if self.method == "ray-plane":
+                    res = self._ray_plane(a, b, valid[a:b], u[a:b])
+                else:
+                    res = self._ray_ray(a, b, valid[a:b], u[a:b], v[a:b], corr.subpixel)
+                pix.append(res[0])
+                pts.append(res[1])
+                gaps.append(res[2])
+        pix_all = np.concatenate(pix)
+        points = np.concatenate(pts, axis=1).T.copy() if pix_all.size else np.zeros((0, 3), np.float32)
+        grey = corr.texture.ravel()[pix_all]
+        return PointCloud(points, np.repeat(grey[:, None], 3, axis=1), None, pix_all,
+                          np.concatenate(gaps))
 
-    def _projector_rays(self, u: np.ndarray, v: np.ndarray, subpixel: bool) -> np.ndarray:
+    def _projector_table(self, u, v, subpixel: bool) -> np.ndarray:
+        """(7, n): projector ray, ray . C, ray x C for each decoded (u, v)."""
+        pw = self._proj_rays.shape[1]
         if not subpixel:
-            return self._proj_rays[v.astype(np.intp), u.astype(np.intp)]
+            k = (v * pw + u).astype(np.int32)  # NaN (invalid pixels) casts to garbage ...
+            return np.take(self._proj, k, axis=1, mode="clip")  # ... which clip keeps in range
         n, width = len(u), 4096  # remap wants both map sides below 32767
         rows = -(-n // width)
         mu = np.zeros(rows * width, np.float32)
         mv = np.zeros(rows * width, np.float32)
-        mu[:n], mv[:n] = u, v
+        mu[:n], mv[:n] = np.nan_to_num(u), np.nan_to_num(v)
         r = cv2.remap(self._proj_rays, mu.reshape(rows, width), mv.reshape(rows, width),
-                      cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        r = r.reshape(-1, 3)[:n]
-        return r / np.linalg.norm(r, axis=1, keepdims=True)
-
-    def _ray_ray(self, d1: np.ndarray, u, v, subpixel: bool):
-        d2 = self._projector_rays(u, v, subpixel)
+                      cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)[:n]
+        r = r / np.linalg.norm(r, axis=1, keepdims=True)
         c = self._center.astype(np.float32)
-        b = np.einsum("ij,ij->i", d1, d2)
-        dc = d1 @ c  # d1 . C
-        ec = d2 @ c  # d2 . C
-        denom = 1.0 - b * b
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = (dc - b * ec) / denom  # along the camera ray
-            t = (b * dc - ec) / denom  # along the projector ray
-        p1 = d1 * s[:, None]
-        p2 = d2 * t[:, None]
-        p2 += c
-        gap_vec = p1 - p2
-        gaps = np.sqrt(np.einsum("ij,ij->i", gap_vec, gap_vec))
-        p1 += p2
-        p1 *= 0.5
-        return p1, gaps
+        return np.concatenate([r.T, (r @ c)[None], np.cross(r, c).T], axis=0)
 
-    def _ray_plane(self, d: np.ndarray, u: np.ndarray):
-        col = np.clip(u, 0, self._planes.shape[0] - 1)
-        i0 = np.floor(col).astype(np.intp)
-        frac = (col - i0).astype(np.float32)[:, None]
-        i1 = np.minimum(i0 + 1, self._planes.shape[0] - 1)
-        plane = self._planes[i0] * (1 - frac) + self._planes[i1] * frac
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = -plane[:, 3] / np.einsum("ij,ij->i", plane[:, :3], d)
-        pts = d * t[:, None]
-        return pts, np.zeros(len(t), np.float32)
+    def _ray_ray(self, a, b, valid, u, v, subpixel):
+        """Point on the camera ray closest to the projector ray (the camera ray is exact,
+        the decoded projector ray is quantised), and the distance between the rays."""
+        d1 = self._cam[:, a:b]
+        p = self._projector_table(u, v, subpixel)
+        bb = d1[0] * p[0]
+        bb += d1[1] * p[1]
+        bb += d1[2] * p[2]  # cos of the angle between the rays
+        denom = 1.0 - bb * bb  # |d1 x d2|^2
+        s = self._cam_dot_c[a:b] - bb * p[3]
+        s /= denom  # distance along the camera ray
+        num = d1[0] * p[4]
+        num += d1[1] * p[5]
+        num += d1[2] * p[6]  # C . (d1 x d2): gap = |num| / |d1 x d2|
+        keep = valid & (num * num <= (self.max_gap_mm**2) * denom) & (s > 0)
+        idx = np.flatnonzero(keep)
+        sk = s[idx]
+        pts = d1[:, idx] * sk
+        gaps = np.abs(num[idx]) / np.sqrt(denom[idx])
+        return idx + a, pts, gaps
+
+    def _ray_plane(self, a, b, valid, u):
+        """Camera ray meets the plane of the decoded column (interpolated if sub-pixel)."""
+        d1 = self._cam[:, a:b]
+        col = np.nan_to_num(u)
+        i0 = col.astype(np.int32)
+        pl = np.take(self._planes, i0, axis=1, mode="clip")
+        frac = col - i0
+        if np.any(frac):
+            pl += (np.take(self._planes, i0 + 1, axis=1, mode="clip") - pl) * frac
+        den = d1[0] * pl[0]
+        den += d1[1] * pl[1]
+        den += d1[2] * pl[2]
+        t = -pl[3] / den
+        keep = valid & (t > 0) & np.isfinite(t)
+        idx = np.flatnonzero(keep)
+        return idx + a, d1[:, idx] * t[idx], np.zeros(len(idx), np.float32)
 
 
 _cache: dict[tuple, Triangulator] = {}

@@ -36,6 +36,10 @@ def gray_to_binary(gray: np.ndarray) -> np.ndarray:
     return b
 
 
+_GRAY_TO_BINARY = gray_to_binary(np.arange(1 << 16, dtype=np.uint16))
+_KERNEL_3X3 = np.ones((3, 3), np.uint8)
+
+
 @dataclass(frozen=True)
 class GrayCodeCodec:
     """Gray code columns and rows with inverse frames (44 patterns at 1280x800).
@@ -113,10 +117,11 @@ class GrayCodeCodec:
             raise ValueError("capture stack does not hold this codec's patterns in order")
         dec = GrayCodeDecoder(self, projector_size_wh, stack.shape)
         frames = stack.frames
+        dec.set_reference(frames[0], frames[1])
         for r0 in range(0, stack.shape[0], ROW_TILE):
             rows = slice(r0, min(r0 + ROW_TILE, stack.shape[0]))
             dec.process_rows(rows, frames[:, rows])
-        return dec.finish()
+        return dec.finish_batch()
 
 
 class GrayCodeDecoder:
@@ -137,16 +142,26 @@ class GrayCodeDecoder:
         self.size_wh = projector_size_wh
         self.shape = camera_shape
         self.nbits = (gray_bits(projector_size_wh[0]), gray_bits(projector_size_wh[1]))
+        self._pairs = [self._pair_info(i) for i in range(2, len(self.names), 2)]
         h, w = camera_shape
         # per axis: code and unreliable-bit masks as low and high bytes (uint8 ops are fastest)
         self._code = np.zeros((2, 2, h, w), np.uint8)  # [axis, byte]
         self._unrel = np.zeros((2, 2, h, w), np.uint8)
         self._min_contrast = np.full((h, w), 255, np.uint8)
-        self._white: np.ndarray | None = None
-        self._black: np.ndarray | None = None
-        self._thr: np.ndarray | None = None
+        self._white = np.empty((h, w), np.uint8)
+        self._black = np.empty((h, w), np.uint8)
+        self._thr = np.empty((h, w), np.uint8)
+        self._have_reference = False
         self._pending: dict[int, np.ndarray] = {}
         self._done: set[int] = set()
+        self._out: CorrespondenceMap | None = None
+
+    def _pair_info(self, index: int) -> tuple[int, int, int]:
+        """(axis, byte, bit value) of the pattern pair starting at ``index``."""
+        axis = 0 if self.names[index].startswith("col") else 1
+        k = int(self.names[index][7:9])
+        byte, bit = divmod(self.nbits[axis] - 1 - k, 8)  # position from the least significant
+        return axis, byte, 1 << bit
 
     # -- frame-by-frame interface
     def feed(self, index: int, image: np.ndarray) -> None:
@@ -165,83 +180,145 @@ class GrayCodeDecoder:
 
     def _drain(self) -> None:
         p = self._pending
-        if self._white is None and 0 in p and 1 in p:
-            self._set_reference(slice(None), p.pop(0), p.pop(1))
+        every = slice(None)
+        if not self._have_reference and 0 in p and 1 in p:
+            self._set_reference(every, p.pop(0), p.pop(1))
+            self._have_reference = True
             self._done.update((0, 1))
-        if self._white is None:
+        if not self._have_reference:
             return
+        scratch = _Scratch(self.shape)
         for i in sorted(k for k in p if k % 2 == 0 and k + 1 in p):
-            self._accumulate(slice(None), i, p.pop(i), p.pop(i + 1))
+            self._accumulate(every, self._pairs[i // 2 - 1], p.pop(i), p.pop(i + 1), scratch)
             self._done.update((i, i + 1))
 
     # -- batch interface over a band of rows
+    def set_reference(self, white: np.ndarray, black: np.ndarray) -> None:
+        """White and black frames for the batch interface (before ``process_rows``)."""
+        self._set_reference(slice(None), white, black)
+        self._have_reference = True
+
     def process_rows(self, rows: slice, frames: np.ndarray) -> None:
-        self._set_reference(rows, frames[0], frames[1])
-        for i in range(2, len(self.names), 2):
-            self._accumulate(rows, i, frames[i], frames[i + 1])
+        """Decode one band of rows from all of its frames and finish it (cache-friendly)."""
+        scratch = _Scratch(frames.shape[1:])
+        for j, info in enumerate(self._pairs):
+            self._accumulate(rows, info, frames[2 + 2 * j], frames[3 + 2 * j], scratch)
+        self._finish_rows(rows)
+
+    def finish_batch(self) -> CorrespondenceMap:
         self._done.update(range(len(self.names)))
+        return self._output()
 
     # -- kernels
     def _set_reference(self, rows: slice, white: np.ndarray, black: np.ndarray) -> None:
         c = self.codec
-        if self._white is None:
-            self._white = np.empty(self.shape, np.uint8)
-            self._black = np.empty(self.shape, np.uint8)
-            self._thr = np.empty(self.shape, np.uint8)
         self._white[rows] = white
         self._black[rows] = black
         if c.rule == "opencv":
             self._thr[rows] = min(255, math.ceil(c.bit_threshold))
         else:
-            contrast = np.subtract(white, black, dtype=np.float32)
-            thr = np.maximum(contrast * c.bit_threshold_rel, c.bit_threshold)
-            self._thr[rows] = np.clip(np.ceil(thr), 0, 255)
+            contrast = cv2.subtract(white, black)
+            rel = cv2.multiply(contrast, c.bit_threshold_rel, dtype=cv2.CV_8U)  # rounds
+            self._thr[rows] = cv2.max(rel, min(255, math.ceil(c.bit_threshold)))
 
-    def _accumulate(self, rows: slice, index: int, pat: np.ndarray, inv: np.ndarray) -> None:
-        axis = 0 if self.names[index].startswith("col") else 1
-        k = int(self.names[index][7:9])
-        pos = self.nbits[axis] - 1 - k  # bit position from the least significant
-        byte, bit = divmod(pos, 8)
-        one = np.uint8(1 << bit)
-        absdiff = np.maximum(pat, inv) - np.minimum(pat, inv)
-        unrel = absdiff < self._thr[rows]
+    def _accumulate(self, rows: slice, info, pat: np.ndarray, inv: np.ndarray, s: "_Scratch") -> None:
+        axis, byte, one = info
         code = self._code[axis, byte, rows]
-        code |= np.greater(pat, inv).view(np.uint8) * one
         mask = self._unrel[axis, byte, rows]
-        mask |= unrel.view(np.uint8) * one
-        absdiff[unrel] = 255
-        np.minimum(self._min_contrast[rows], absdiff, out=self._min_contrast[rows])
+        cv2.absdiff(pat, inv, dst=s.absdiff)
+        cv2.compare(pat, inv, cv2.CMP_GT, dst=s.flag)  # 255 where the bit is 1
+        cv2.bitwise_and(s.flag, one, dst=s.flag)
+        cv2.bitwise_or(code, s.flag, dst=code)
+        cv2.compare(s.absdiff, self._thr[rows], cv2.CMP_LT, dst=s.flag)  # 255: unreliable
+        cv2.bitwise_or(s.absdiff, s.flag, dst=s.absdiff)  # unreliable bits do not set the minimum
+        cv2.min(self._min_contrast[rows], s.absdiff, dst=self._min_contrast[rows])
+        cv2.bitwise_and(s.flag, one, dst=s.flag)
+        cv2.bitwise_or(mask, s.flag, dst=mask)
 
-    def finish(self) -> CorrespondenceMap:
+    def _finish_rows(self, rows: slice) -> None:
         c = self.codec
-        white, black = self._white, self._black
-        contrast = white.astype(np.float32) - black
+        if self._out is None:
+            h, w = self.shape
+            v = np.empty((h, w), np.float32) if c.rows else None
+            self._out = CorrespondenceMap(np.empty((h, w), np.float32), v, np.empty((h, w), bool),
+                                          np.empty((h, w), np.float32), self._white, self._black)
+        white, black = self._white[rows], self._black[rows]
         if c.rule == "opencv":
-            lit = np.abs(contrast) > c.shadow_threshold
+            contrast = cv2.absdiff(white, black)
+            lit = contrast > c.shadow_threshold
         else:
+            contrast = cv2.subtract(white, black)
             lit = contrast > c.shadow_threshold
             if c.shadow_threshold_rel > 0:
-                brightest = cv2.dilate(contrast, np.ones((3, 3), np.uint8))
-                lit &= contrast >= c.shadow_threshold_rel * brightest
+                brightest = self._brightest_neighbour(rows)
+                lit &= contrast >= cv2.multiply(brightest, c.shadow_threshold_rel, dtype=cv2.CV_8U)
         valid = lit
-        coords = []
+        codes = []
         for axis in range(2 if c.rows else 1):
-            code = gray_to_binary(self._combine(self._code[axis]))
-            unrel = self._combine(self._unrel[axis])
-            ok = unrel == 0
+            code = np.take(_GRAY_TO_BINARY, self._combine(self._code[axis, :, rows]))
+            unrel = self._combine(self._unrel[axis, :, rows])
             if c.rule == "robust":
-                single = (unrel & (unrel - 1)) == 0  # exactly one bit (zero handled above)
-                low = code & (2 * unrel - 1)
-                ok |= single & ((low == unrel - 1) | (low == unrel))
+                ok = self._boundary_rule(code, unrel)
+            else:
+                ok = unrel == 0
             ok &= code < self.size_wh[axis]
-            valid = valid & ok
-            coords.append(code)
-        u = np.where(valid, coords[0], np.nan).astype(np.float32)
-        v = np.where(valid, coords[1], np.nan).astype(np.float32) if c.rows else None
-        conf = np.clip(self._min_contrast / np.maximum(contrast, 1.0), 0.0, 1.0)
-        conf[~valid] = 0.0
-        return CorrespondenceMap(u, v, valid, conf.astype(np.float32), white.copy(), black.copy())
+            valid &= ok
+            codes.append(code)
+        out = self._out
+        out.valid[rows] = valid
+        invalid = np.logical_not(valid).view(np.uint8)
+        nan = np.full(valid.shape, np.nan, np.float32)
+        for dst, code in zip((out.u, out.v), codes):
+            band = dst[rows]
+            band[...] = code
+            cv2.copyTo(nan, invalid, dst=band)
+        conf = out.confidence[rows]
+        np.divide(self._min_contrast[rows], np.maximum(contrast, 1, dtype=np.float32), out=conf)
+        np.minimum(conf, 1.0, out=conf)
+        conf *= valid
+
+    @staticmethod
+    def _boundary_rule(code: np.ndarray, unrel: np.ndarray) -> np.ndarray:
+        """True where no bit is unreliable, or the only unreliable bit is the one that
+        flips between the decoded code and its neighbour (a stripe-boundary pixel)."""
+        ok = unrel == 0
+        sel = np.flatnonzero(~ok)
+        m = unrel.ravel()[sel]
+        low = code.ravel()[sel] & (2 * m - 1)
+        single = (m & (m - 1)) == 0
+        ok.ravel()[sel] = single & ((low == m - 1) | (low == m))
+        return ok
+
+    def _brightest_neighbour(self, rows: slice) -> np.ndarray:
+        """Max of white - black over each pixel's 3x3 neighbourhood; the rows just outside
+        the band are read too, so bands agree exactly with a whole-image pass."""
+        h = self.shape[0]
+        start, stop, _ = rows.indices(h)
+        lo, hi = max(0, start - 1), min(h, stop + 1)
+        contrast = cv2.subtract(self._white[lo:hi], self._black[lo:hi])
+        grown = cv2.dilate(contrast, _KERNEL_3X3, borderType=cv2.BORDER_REPLICATE)
+        return grown[start - lo:start - lo + (stop - start)]
+
+    def finish(self) -> CorrespondenceMap:
+        self._finish_rows(slice(0, self.shape[0]))
+        return self._output()
+
+    def _output(self) -> CorrespondenceMap:
+        out = self._out
+        return CorrespondenceMap(out.u, out.v, out.valid, out.confidence, self._white, self._black)
 
     @staticmethod
     def _combine(pair: np.ndarray) -> np.ndarray:
-        return (pair[1].astype(np.uint16) << 8) | pair[0]
+        """One uint16 from the low and high byte planes."""
+        out = pair[1].astype(np.uint16)
+        out <<= 8
+        out |= pair[0]
+        return out
+
+
+class _Scratch:
+    """Work buffers of one band, reused for every bit pair."""
+
+    def __init__(self, shape: tuple[int, int]) -> None:
+        self.absdiff = np.empty(shape, np.uint8)
+        self.flag = np.empty(shape, np.uint8)
