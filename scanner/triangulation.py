@@ -29,15 +29,14 @@ TILE = 1 << 15  # pixels per tile: the temporaries of a tile stay in cache
 class Triangulator:
     """Precomputed rays of one calibration; call it on correspondence maps.
 
-    Tables are structure-of-arrays float32: camera ray per camera pixel; per projector
-    pixel its ray, ray . C and ray x C (C: projector centre in the camera frame), so a
-    point costs a few gathers and about twenty multiply-adds."""
+    Tables are structure-of-arrays float32: per camera pixel its ray d1, d1 . C and
+    C x d1; per projector pixel its ray d2 and d2 . C (C: the projector centre in the
+    camera frame), so a point costs four gathers and about twenty multiply-adds."""
 
     calibration: Calibration
     method: Method = "ray-ray"
     max_gap_mm: float = 1.5
     _cam: np.ndarray = field(init=False, repr=False)
-    _cam_dot_c: np.ndarray = field(init=False, repr=False)
     _proj: np.ndarray = field(init=False, repr=False)
     _proj_rays: np.ndarray = field(init=False, repr=False)
     _planes: np.ndarray = field(init=False, repr=False)
@@ -50,13 +49,15 @@ class Triangulator:
         c = cam_from_proj[:3, 3]
         self._center = c
         cam_rays = cam.rays(cam.pixel_grid())
-        self._cam = np.ascontiguousarray(cam_rays.T, np.float32)
-        self._cam_dot_c = (cam_rays @ c).astype(np.float32)
+        # per camera pixel: ray d1, d1 . C and C x d1 (so the gap needs no projector gather)
+        self._cam = np.ascontiguousarray(
+            np.concatenate([cam_rays, (cam_rays @ c)[:, None], np.cross(c, cam_rays)], axis=1).T,
+            np.float32)
         pw, ph = proj.size_wh
         rays = proj.rays(proj.pixel_grid()) @ cam_from_proj[:3, :3].T  # in the camera frame
         self._proj_rays = rays.astype(np.float32).reshape(ph, pw, 3)
         self._proj = np.ascontiguousarray(
-            np.concatenate([rays, (rays @ c)[:, None], np.cross(rays, c)], axis=1).T, np.float32)
+            np.concatenate([rays, (rays @ c)[:, None]], axis=1).T, np.float32)
         # plane of each projector column through the projector centre: the direction
         # least aligned with its rays' span (exact without distortion, best fit with it)
         cols = rays.reshape(ph, pw, 3).transpose(1, 0, 2)
@@ -78,25 +79,31 @@ class Triangulator:
         n = corr.valid.size
         valid, u = corr.valid.ravel(), corr.u.ravel()
         v = corr.v.ravel() if corr.v is not None else None
-        pix, pts, gaps = [], [], []
+        cap = int(np.count_nonzero(valid))
+        points = np.empty((cap, 3), np.float32)  # filled tile by tile, trimmed at the end
+        pixels = np.empty(cap, np.int64)
+        gaps = np.empty(cap, np.float32)
+        count = 0
         with np.errstate(divide="ignore", invalid="ignore"):
             for a in range(0, n, TILE):
                 b = min(n, a + TILE)
                 if self.method == "ray-plane":
-                    res = self._ray_plane(a, b, valid[a:b], u[a:b])
+                    idx, s, d1, gap = self._ray_plane(a, b, valid[a:b], u[a:b])
                 else:
-                    res = self._ray_ray(a, b, valid[a:b], u[a:b], v[a:b], corr.subpixel)
-                pix.append(res[0])
-                pts.append(res[1])
-                gaps.append(res[2])
-        pix_all = np.concatenate(pix)
-        points = np.concatenate(pts, axis=1).T.copy() if pix_all.size else np.zeros((0, 3), np.float32)
-        grey = corr.texture.ravel()[pix_all]
-        return PointCloud(points, np.repeat(grey[:, None], 3, axis=1), None, pix_all,
-                          np.concatenate(gaps))
+                    idx, s, d1, gap = self._ray_ray(a, b, valid[a:b], u[a:b], v[a:b], corr.subpixel)
+                m = len(idx)
+                sk = np.take(s, idx)
+                for axis in range(3):  # point = distance along the camera ray x its direction
+                    np.multiply(np.take(d1[axis], idx), sk, out=points[count:count + m, axis])
+                np.add(idx, a, out=pixels[count:count + m])
+                gaps[count:count + m] = gap
+                count += m
+        grey = np.take(corr.texture.ravel(), pixels[:count])
+        return PointCloud(points[:count], np.repeat(grey[:, None], 3, axis=1), None,
+                          pixels[:count], gaps[:count])
 
     def _projector_table(self, u, v, subpixel: bool) -> np.ndarray:
-        """(7, n): projector ray, ray . C, ray x C for each decoded (u, v)."""
+        """(4, n): projector ray and ray . C for each decoded (u, v)."""
         pw = self._proj_rays.shape[1]
         if not subpixel:
             k = (v * pw + u).astype(np.int32)  # NaN (invalid pixels) casts to garbage ...
@@ -110,28 +117,26 @@ class Triangulator:
                       cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)[:n]
         r = r / np.linalg.norm(r, axis=1, keepdims=True)
         c = self._center.astype(np.float32)
-        return np.concatenate([r.T, (r @ c)[None], np.cross(r, c).T], axis=0)
+        return np.concatenate([r.T, (r @ c)[None]], axis=0)
 
     def _ray_ray(self, a, b, valid, u, v, subpixel):
-        """Point on the camera ray closest to the projector ray (the camera ray is exact,
-        the decoded projector ray is quantised), and the distance between the rays."""
+        """Distance along the camera ray to its closest point to the projector ray (the
+        camera ray is exact, the decoded projector ray is quantised), and the ray gap."""
         d1 = self._cam[:, a:b]
         p = self._projector_table(u, v, subpixel)
         bb = d1[0] * p[0]
         bb += d1[1] * p[1]
         bb += d1[2] * p[2]  # cos of the angle between the rays
         denom = 1.0 - bb * bb  # |d1 x d2|^2
-        s = self._cam_dot_c[a:b] - bb * p[3]
-        s /= denom  # distance along the camera ray
-        num = d1[0] * p[4]
-        num += d1[1] * p[5]
-        num += d1[2] * p[6]  # C . (d1 x d2): gap = |num| / |d1 x d2|
+        s = d1[3] - bb * p[3]
+        s /= denom
+        num = d1[4] * p[0]
+        num += d1[5] * p[1]
+        num += d1[6] * p[2]  # d2 . (C x d1) = C . (d1 x d2): gap = |num| / |d1 x d2|
         keep = valid & (num * num <= (self.max_gap_mm**2) * denom) & (s > 0)
         idx = np.flatnonzero(keep)
-        sk = s[idx]
-        pts = d1[:, idx] * sk
-        gaps = np.abs(num[idx]) / np.sqrt(denom[idx])
-        return idx + a, pts, gaps
+        gap = np.abs(np.take(num, idx)) / np.sqrt(np.take(denom, idx))
+        return idx, s, d1, gap
 
     def _ray_plane(self, a, b, valid, u):
         """Camera ray meets the plane of the decoded column (interpolated if sub-pixel)."""
@@ -146,9 +151,8 @@ class Triangulator:
         den += d1[1] * pl[1]
         den += d1[2] * pl[2]
         t = -pl[3] / den
-        keep = valid & (t > 0) & np.isfinite(t)
-        idx = np.flatnonzero(keep)
-        return idx + a, d1[:, idx] * t[idx], np.zeros(len(idx), np.float32)
+        idx = np.flatnonzero(valid & (t > 0) & np.isfinite(t))
+        return idx, t, d1, np.zeros(len(idx), np.float32)
 
 
 _cache: dict[tuple, Triangulator] = {}

@@ -6,6 +6,10 @@ unreliable bit. The default ``robust`` rule also keeps a pixel whose only unreli
 is the one that changes at the stripe boundary next to its decoded code: such a pixel
 straddles two adjacent projector pixels, and either value of that bit gives one of them
 (the Gray code property), so it is within one projector pixel either way.
+
+Confidence is the weakest bit's |pattern - inverse| over white - black: near 1 for a
+clean pixel, low on a stripe edge (where the code is only known to one pixel) or where
+the contrast is poor.
 """
 
 from __future__ import annotations
@@ -222,18 +226,22 @@ class GrayCodeDecoder:
             self._thr[rows] = cv2.max(rel, min(255, math.ceil(c.bit_threshold)))
 
     def _accumulate(self, rows: slice, info, pat: np.ndarray, inv: np.ndarray, s: "_Scratch") -> None:
+        """Fold one (pattern, inverse) pair into the code, unreliable-bit and contrast planes.
+        In-place numpy uint8 ops (faster here than OpenCV's for these)."""
         axis, byte, one = info
+        one = np.uint8(one)
         code = self._code[axis, byte, rows]
         mask = self._unrel[axis, byte, rows]
-        cv2.absdiff(pat, inv, dst=s.absdiff)
-        cv2.compare(pat, inv, cv2.CMP_GT, dst=s.flag)  # 255 where the bit is 1
-        cv2.bitwise_and(s.flag, one, dst=s.flag)
-        cv2.bitwise_or(code, s.flag, dst=code)
-        cv2.compare(s.absdiff, self._thr[rows], cv2.CMP_LT, dst=s.flag)  # 255: unreliable
-        cv2.bitwise_or(s.absdiff, s.flag, dst=s.absdiff)  # unreliable bits do not set the minimum
-        cv2.min(self._min_contrast[rows], s.absdiff, dst=self._min_contrast[rows])
-        cv2.bitwise_and(s.flag, one, dst=s.flag)
-        cv2.bitwise_or(mask, s.flag, dst=mask)
+        np.greater(pat, inv, out=s.flag)
+        np.multiply(s.flag.view(np.uint8), one, out=s.tmp)
+        np.bitwise_or(code, s.tmp, out=code)
+        np.maximum(pat, inv, out=s.tmp)
+        np.minimum(pat, inv, out=s.absdiff)
+        np.subtract(s.tmp, s.absdiff, out=s.absdiff)
+        np.less(s.absdiff, self._thr[rows], out=s.flag)
+        np.multiply(s.flag.view(np.uint8), one, out=s.tmp)
+        np.bitwise_or(mask, s.tmp, out=mask)
+        np.minimum(self._min_contrast[rows], s.absdiff, out=self._min_contrast[rows])
 
     def _finish_rows(self, rows: slice) -> None:
         c = self.codec
@@ -242,30 +250,26 @@ class GrayCodeDecoder:
             v = np.empty((h, w), np.float32) if c.rows else None
             self._out = CorrespondenceMap(np.empty((h, w), np.float32), v, np.empty((h, w), bool),
                                           np.empty((h, w), np.float32), self._white, self._black)
+        out = self._out
         white, black = self._white[rows], self._black[rows]
+        valid = out.valid[rows]
         if c.rule == "opencv":
             contrast = cv2.absdiff(white, black)
-            lit = contrast > c.shadow_threshold
+            np.greater(contrast, c.shadow_threshold, out=valid)
         else:
             contrast = cv2.subtract(white, black)
-            lit = contrast > c.shadow_threshold
+            np.greater(contrast, c.shadow_threshold, out=valid)
             if c.shadow_threshold_rel > 0:
                 brightest = self._brightest_neighbour(rows)
-                lit &= contrast >= cv2.multiply(brightest, c.shadow_threshold_rel, dtype=cv2.CV_8U)
-        valid = lit
+                valid &= contrast >= cv2.multiply(brightest, c.shadow_threshold_rel, dtype=cv2.CV_8U)
         codes = []
         for axis in range(2 if c.rows else 1):
             code = np.take(_GRAY_TO_BINARY, self._combine(self._code[axis, :, rows]))
             unrel = self._combine(self._unrel[axis, :, rows])
-            if c.rule == "robust":
-                ok = self._boundary_rule(code, unrel)
-            else:
-                ok = unrel == 0
-            ok &= code < self.size_wh[axis]
+            ok = self._boundary_rule(code, unrel) if c.rule == "robust" else unrel == 0
             valid &= ok
+            valid &= code < self.size_wh[axis]
             codes.append(code)
-        out = self._out
-        out.valid[rows] = valid
         invalid = np.logical_not(valid).view(np.uint8)
         nan = np.full(valid.shape, np.nan, np.float32)
         for dst, code in zip((out.u, out.v), codes):
@@ -273,7 +277,8 @@ class GrayCodeDecoder:
             band[...] = code
             cv2.copyTo(nan, invalid, dst=band)
         conf = out.confidence[rows]
-        np.divide(self._min_contrast[rows], np.maximum(contrast, 1, dtype=np.float32), out=conf)
+        np.maximum(contrast, 1, out=contrast)
+        conf[...] = cv2.divide(self._min_contrast[rows], contrast, dtype=cv2.CV_32F)
         np.minimum(conf, 1.0, out=conf)
         conf *= valid
 
@@ -321,4 +326,5 @@ class _Scratch:
 
     def __init__(self, shape: tuple[int, int]) -> None:
         self.absdiff = np.empty(shape, np.uint8)
-        self.flag = np.empty(shape, np.uint8)
+        self.tmp = np.empty(shape, np.uint8)
+        self.flag = np.empty(shape, bool)
