@@ -72,7 +72,7 @@ def measure(width: int, height: int) -> dict:
     proj = tuple(rig.projector.lens.size_wh)
     tri = Triangulator(world.true_calibration(), "ray-ray", 1.5)
     flat = stack.frames.reshape(-1)
-    t_floor = best(lambda: flat.max())
+    t_floor = best(lambda: flat.max(), repeats=40)  # cheap and noisy: take many
     t_decode = best(lambda: codec.decode(stack, proj))
     corr = codec.decode(stack, proj)
     t_tri = best(lambda: tri(corr))
