@@ -19,7 +19,6 @@ from . import __version__
 from .calibration import Calibration
 from .codecs import make_codec
 from .config import ScanPlan
-from .errors import ScannerError
 from .pipeline import points_of_view
 from .rig import Rig
 from .session import SessionWriter
@@ -119,8 +118,11 @@ class ScanController:
                 for fut in pending:
                     fut.result()
                 status = "complete"
-            except (ScannerError, KeyboardInterrupt) as exc:
-                status = f"failed: {exc}" if isinstance(exc, ScannerError) else "aborted by user"
+            except KeyboardInterrupt:
+                status = "aborted by user"
+                raise
+            except Exception as exc:
+                status = f"failed: {exc}"
                 raise
             finally:
                 for fut in pending:  # what was captured is written before we leave
@@ -139,9 +141,11 @@ class ScanController:
 
     @staticmethod
     def _raise_finished(pending: list[Future]) -> None:
-        for fut in pending:
-            if fut.done() and fut.exception() is not None:
+        """Re-raise a worker's error here, and forget the work that went well."""
+        for fut in [f for f in pending if f.done()]:
+            if fut.exception() is not None:
                 raise fut.exception()
+            pending.remove(fut)
 
     def _process_view(self, writer, view, angle, decoder, timings, records, clouds) -> None:
         t0 = time.perf_counter()

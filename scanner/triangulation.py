@@ -12,11 +12,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-import cv2
 import numpy as np
 
 from .calibration import Calibration
 from .geometry import invert_transform
+from .sampling import sample_bilinear
 from .types import CorrespondenceMap, PointCloud
 
 Method = Literal["ray-ray", "ray-plane"]
@@ -108,13 +108,7 @@ class Triangulator:
         if not subpixel:
             k = (v * pw + u).astype(np.int32)  # NaN (invalid pixels) casts to garbage ...
             return np.take(self._proj, k, axis=1, mode="clip")  # ... which clip keeps in range
-        n, width = len(u), 4096  # remap wants both map sides below 32767
-        rows = -(-n // width)
-        mu = np.zeros(rows * width, np.float32)
-        mv = np.zeros(rows * width, np.float32)
-        mu[:n], mv[:n] = np.nan_to_num(u), np.nan_to_num(v)
-        r = cv2.remap(self._proj_rays, mu.reshape(rows, width), mv.reshape(rows, width),
-                      cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)[:n]
+        r = sample_bilinear(self._proj_rays, np.nan_to_num(u), np.nan_to_num(v))
         r = r / np.linalg.norm(r, axis=1, keepdims=True)
         c = self._center.astype(np.float32)
         return np.concatenate([r.T, (r @ c)[None]], axis=0)

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
 from scanner.config import BoxObject, MeshObject, NoiseTexture, PlaneObject, SceneObject, SphereObject
 from scanner.errors import ConfigError
+from scanner.sampling import sample_bilinear
 
 MISS = np.inf
 TEXEL_MM = 0.5
@@ -203,15 +203,9 @@ class SceneBody:
             self._texture_image = values.reshape(ny, nx).astype(np.float32)
             self._texture_origin = (-w / 2 - TEXEL_MM, -h / 2 - TEXEL_MM)
         ox, oy = self._texture_origin
-        mx = ((xy[:, 0] - ox) / TEXEL_MM).astype(np.float32)
-        my = ((xy[:, 1] - oy) / TEXEL_MM).astype(np.float32)
-        n, width = len(mx), 4096  # remap wants both map sides below 32767
-        rows = -(-n // width)
-        pad = rows * width - n
-        out = cv2.remap(self._texture_image, np.pad(mx, (0, pad)).reshape(rows, width),
-                        np.pad(my, (0, pad)).reshape(rows, width), cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_REPLICATE)
-        return out.ravel()[:n].astype(np.float64)
+        values = sample_bilinear(self._texture_image, (xy[:, 0] - ox) / TEXEL_MM,
+                                 (xy[:, 1] - oy) / TEXEL_MM)
+        return values.astype(np.float64)
 
 
 def build_body(obj: SceneObject) -> SceneBody:

@@ -92,3 +92,11 @@ def test_incremental_decode_in_any_order_equals_batch():
     np.testing.assert_array_equal(inc.valid, batch.valid)
     np.testing.assert_array_equal(inc.u[inc.valid], batch.u[batch.valid])
     np.testing.assert_array_equal(inc.v[inc.valid], batch.v[batch.valid])
+
+
+def test_codec_defaults_match_the_rig_file_defaults():
+    """Scans build the codec from the rig file; the Python API's defaults must agree."""
+    from scanner.codecs import make_codec
+    from scanner.config import GrayCodeConfig
+
+    assert make_codec(GrayCodeConfig().model_dump()) == GrayCodeCodec()
