@@ -231,6 +231,9 @@ class RigConfig(StrictModel):
         if self.calibration == "sim-truth" and not all(sims):
             raise ValueError("calibration 'sim-truth' needs sim camera and projector; "
                              "give a calibration file or an inline calibration")
+        if self.scan.triangulation.method == "ray-ray" and not self.scan.codec.rows:
+            raise ValueError("scan.triangulation.method ray-ray needs scan.codec.rows: true "
+                             "(or use ray-plane)")
         if len(self.scan.angles_deg) > 1 and self.turntable is None:
             raise ValueError("scan.angles_deg lists several views but the rig has no turntable")
         return self
@@ -268,9 +271,13 @@ def _format_error(path: Path, err: ValidationError, data: object = None) -> str:
     msg = e["msg"]
     if e["type"] == "extra_forbidden":
         msg = "unknown field (misspelt?)"
+    elif e["type"] == "value_error" and "error" in e.get("ctx", {}):
+        msg = str(e["ctx"]["error"])  # our own check: its text says it all
     got = e.get("input")
-    shown = "" if e["type"] in ("missing", "extra_forbidden") or isinstance(got, dict) else f" (got {got!r})"
-    return f"{path}: {loc}: {msg}{shown}"
+    quiet = e["type"] in ("missing", "extra_forbidden") or isinstance(got, (dict, list))
+    shown = "" if quiet else f" (got {got!r})"
+    where = "" if loc == "(top level)" else f"{loc}: "
+    return f"{path}: {where}{msg}{shown}"
 
 
 def _read_yaml(path: Path) -> dict:

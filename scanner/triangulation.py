@@ -15,6 +15,7 @@ from typing import Literal
 import numpy as np
 
 from .calibration import Calibration
+from .errors import ConfigError
 from .geometry import invert_transform
 from .sampling import sample_bilinear
 from .types import CorrespondenceMap, PointCloud
@@ -75,7 +76,8 @@ class Triangulator:
         if corr.shape != self.camera_shape:
             raise ValueError(f"correspondence map is {corr.shape}, calibration camera is {self.camera_shape}")
         if self.method == "ray-ray" and corr.v is None:
-            raise ValueError("ray-ray triangulation needs decoded rows; use ray-plane")
+            raise ConfigError("triangulation.method: ray-ray needs decoded rows (codec rows: true); "
+                              "use ray-plane")
         n = corr.valid.size
         valid, u = corr.valid.ravel(), corr.u.ravel()
         v = corr.v.ravel() if corr.v is not None else None

@@ -95,3 +95,17 @@ def test_invalid_yaml_and_sim_truth_on_real_rig(tmp_path):
     (tmp_path / "real.yaml").write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError, match="sim-truth"):
         load_rig(tmp_path / "real.yaml")
+
+
+def test_inconsistent_scan_plan_is_a_config_error(tmp_path):
+    def columns_only(d):
+        d["scan"]["codec"]["rows"] = False
+
+    with pytest.raises(ConfigError, match="ray-ray needs scan.codec.rows"):
+        load_rig(broken_rig(tmp_path, columns_only))
+
+    def views_without_table(d):
+        d["scan"]["angles_deg"] = [0, 90]
+
+    with pytest.raises(ConfigError, match="no turntable"):
+        load_rig(broken_rig(tmp_path, views_without_table))
