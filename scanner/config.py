@@ -263,7 +263,7 @@ def _field_path(loc: tuple, data: object) -> str:
     return ".".join(parts) or "(top level)"
 
 
-def _format_error(path: Path, err: ValidationError, data: object = None) -> str:
+def format_validation_error(path: Path, err: ValidationError, data: object = None) -> str:
     errors = err.errors(include_url=False)
     # in unions pydantic reports every branch: the deepest location is the real mistake
     e = max(errors, key=lambda item: len(item["loc"]))
@@ -280,7 +280,7 @@ def _format_error(path: Path, err: ValidationError, data: object = None) -> str:
     return f"{path}: {where}{msg}{shown}"
 
 
-def _read_yaml(path: Path) -> dict:
+def read_yaml_mapping(path: Path) -> dict:
     if not path.is_file():
         raise ConfigError(f"{path}: file not found")
     try:
@@ -298,10 +298,10 @@ def load_calibration(path: Path) -> Calibration:
     """A calibration file (YAML written by ``Calibration.save`` or the wizard)."""
     path = Path(path)
     try:
-        data = _read_yaml(path)
+        data = read_yaml_mapping(path)
         return Calibration.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(_format_error(path, exc, data)) from None
+        raise ConfigError(format_validation_error(path, exc, data)) from None
 
 
 def parse_rig(data: dict, source: Path = Path("<rig>")) -> RigConfig:
@@ -309,7 +309,7 @@ def parse_rig(data: dict, source: Path = Path("<rig>")) -> RigConfig:
     try:
         rig = RigConfig.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(_format_error(source, exc, data)) from None
+        raise ConfigError(format_validation_error(source, exc, data)) from None
     base = source.parent
     if isinstance(rig.calibration, str) and rig.calibration != "sim-truth":
         cal_path = (base / rig.calibration).resolve()
@@ -330,4 +330,4 @@ def parse_rig(data: dict, source: Path = Path("<rig>")) -> RigConfig:
 def load_rig(path: str | Path) -> RigConfig:
     """Load and validate a rig file. Raises ConfigError with one line on bad input."""
     path = Path(path)
-    return parse_rig(_read_yaml(path), path)
+    return parse_rig(read_yaml_mapping(path), path)

@@ -6,6 +6,7 @@ world with a pose (which a turntable may change) and gives it an albedo.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,15 +19,16 @@ MISS = np.inf
 TEXEL_MM = 0.5
 
 
-class Shape:
+class Shape(ABC):
     """Ray intersection in the shape's local frame: distances (inf on miss) and normals."""
 
+    @abstractmethod
     def intersect(self, o: np.ndarray, d: np.ndarray, t_min: float) -> tuple[np.ndarray, np.ndarray]:
-        raise NotImplementedError
+        """Distance along unit rays (o, d) to the first hit beyond ``t_min``, and its normal."""
 
+    @abstractmethod
     def distance(self, p: np.ndarray) -> np.ndarray:
         """Unsigned distance of local points to the surface."""
-        raise NotImplementedError
 
 
 @dataclass

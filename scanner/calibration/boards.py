@@ -1,0 +1,72 @@
+"""Calibration boards (configs/boards/*.yaml) and their detection in camera images."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import numpy as np
+from pydantic import Field, ValidationError
+
+from ..errors import CalibrationError, ConfigError
+from .model import StrictModel
+
+
+class CheckerboardConfig(StrictModel):
+    """A printed chessboard; corners are counted between squares (inner corners)."""
+
+    kind: Literal["checkerboard"] = "checkerboard"
+    inner_corners: tuple[int, int] = Field(description="(columns, rows) of inner corners")
+    square_mm: float = Field(gt=0)
+
+    def object_points(self) -> np.ndarray:
+        """Inner corners in board coordinates (mm, z = 0), in OpenCV's detection order."""
+        cols, rows = self.inner_corners
+        grid = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * self.square_mm
+        return np.concatenate([grid, np.zeros((len(grid), 1))], axis=1).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class BoardDetection:
+    """Corners found in one image: pixel positions (N, 2) and their board points (N, 3)."""
+
+    image_points: np.ndarray
+    object_points: np.ndarray
+
+    def region(self, shape: tuple[int, int]) -> np.ndarray:
+        """Camera pixels inside the corners' convex hull: surely on the board plane."""
+        mask = np.zeros(shape, np.uint8)
+        hull = cv2.convexHull(self.image_points.astype(np.float32)).astype(np.int32)
+        cv2.fillConvexPoly(mask, hull, 1)
+        return mask.astype(bool)
+
+
+def load_board(path: str | Path) -> CheckerboardConfig:
+    """A board file; errors name the file and field, as rig files do."""
+    from ..config import format_validation_error, read_yaml_mapping
+
+    path = Path(path)
+    data = read_yaml_mapping(path)
+    try:
+        return CheckerboardConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(path, exc, data)) from None
+
+
+def detect_board(image: np.ndarray, board: CheckerboardConfig) -> BoardDetection:
+    """Find every inner corner with sub-pixel accuracy, or raise CalibrationError."""
+    size = tuple(board.inner_corners)
+    found, corners = cv2.findChessboardCornersSB(
+        image, size, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
+    if not found:
+        found, corners = cv2.findChessboardCorners(image, size)
+        if found:
+            criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
+            corners = cv2.cornerSubPix(image, corners, (11, 11), (-1, -1), criteria)
+    if not found:
+        raise CalibrationError(
+            f"no {size[0]}x{size[1]} chessboard found: make the whole board visible, "
+            "evenly lit and in focus, and check inner_corners in the board file")
+    return BoardDetection(corners.reshape(-1, 2).astype(np.float64), board.object_points())

@@ -1,0 +1,55 @@
+"""Camera and projector calibration from the five real captures (procam-kamino410),
+against the figures of upstream's own method re-run on the same images (README.txt)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scanner.calibration.boards import detect_board, load_board
+from scanner.calibration.solve import calibrate_lens, calibrate_stereo, projector_samples
+from scanner.codecs import GrayCodeCodec
+
+from .conftest import CONFIGS, require_shared
+from .test_real_data import PROJECTOR, load_capture
+
+CAMERA = (1280, 1024)
+
+
+@pytest.fixture(scope="module")
+def calibration():
+    root = require_shared("procam-kamino410")
+    board = load_board(CONFIGS / "boards" / "checker-9x7-75mm.yaml")
+    codec = GrayCodeCodec(rule="opencv", shadow_threshold=40, bit_threshold=5)
+    stacks = [load_capture(root, n, codec) for n in range(5)]
+    detections = [detect_board(s.frames[0], board) for s in stacks]  # under the white pattern
+    cam = calibrate_lens([d.object_points for d in detections],
+                         [d.image_points for d in detections], CAMERA)
+    samples = [projector_samples(codec.decode(s, PROJECTOR), d, cam.lens, cam.rvecs[i], cam.tvecs[i],
+                                 PROJECTOR) for i, (s, d) in enumerate(zip(stacks, detections))]
+    proj = calibrate_lens([s.board_points for s in samples], [s.projector_pixels for s in samples],
+                          PROJECTOR, fix_k3=True)
+    stereo = calibrate_stereo(samples, cam.lens, proj.lens)
+    return cam, proj, stereo
+
+
+def test_camera_intrinsics_from_real_chessboard(calibration):
+    cam, _, _ = calibration
+    print(f"camera fx {cam.lens.fx:.1f} fy {cam.lens.fy:.1f} cx {cam.lens.cx:.1f} "
+          f"cy {cam.lens.cy:.1f} rms {cam.rms_px:.3f} px")
+    assert cam.used_views == [0, 1, 2, 3, 4]
+    assert abs(cam.lens.fx / 3452.4 - 1) <= 0.01
+    assert cam.rms_px <= 0.5
+
+
+def test_projector_as_inverse_camera_from_real_captures(calibration):
+    _, proj, stereo = calibration
+    print(f"projector fx {proj.lens.fx:.1f} fy {proj.lens.fy:.1f} cx {proj.lens.cx:.1f} "
+          f"cy {proj.lens.cy:.1f} rms {proj.rms_px:.3f} px; stereo rms {stereo.rms_px:.3f} px, "
+          f"T {np.round(stereo.proj_from_cam.translation_mm, 1)}")
+    assert abs(proj.lens.fx / 1896.0 - 1) <= 0.03
+    assert proj.lens.cy > 768  # the lens shift upstream found too
+    assert proj.rms_px <= 0.5 and stereo.rms_px <= 0.5
+    # camera -> projector translation near upstream's re-run (94.2, -626.0, -238.2) mm
+    np.testing.assert_allclose(stereo.proj_from_cam.translation_mm, [94.2, -626.0, -238.2], atol=10.0)
+    assert abs(stereo.projector.fx / 1896.0 - 1) <= 0.03
