@@ -53,3 +53,27 @@ def test_projector_as_inverse_camera_from_real_captures(calibration):
     # camera -> projector translation near upstream's re-run (94.2, -626.0, -238.2) mm
     np.testing.assert_allclose(stereo.proj_from_cam.translation_mm, [94.2, -626.0, -238.2], atol=10.0)
     assert abs(stereo.projector.fx / 1896.0 - 1) <= 0.03
+
+
+def test_opencv_filestorage_round_trip_and_upstream_import(calibration, tmp_path):
+    from scanner.calibration import Calibration
+    from scanner.calibration.opencv_io import export_opencv, import_opencv
+
+    cam, proj, stereo = calibration
+    ours = Calibration(camera=stereo.camera, projector=stereo.projector,
+                       proj_from_cam=stereo.proj_from_cam, source="test")
+    for ext in ("yaml", "xml"):
+        export_opencv(ours, tmp_path / f"cal.{ext}")
+        back = import_opencv(tmp_path / f"cal.{ext}")
+        assert back.camera.size_wh == (1280, 1024) and back.projector.size_wh == (1024, 768)
+        np.testing.assert_allclose(back.camera.lens().K, ours.camera.lens().K, rtol=1e-12)
+        np.testing.assert_allclose(back.projector.dist, ours.projector.dist, rtol=1e-12)
+        np.testing.assert_allclose(back.proj_from_cam.matrix(), ours.proj_from_cam.matrix(), atol=1e-9)
+    # upstream's re-run result, in its own names (it stores no image sizes)
+    root = require_shared("procam-kamino410")
+    up = import_opencv(root / "derived" / "rerun_calibration_result_768x1024.xml", CAMERA, PROJECTOR)
+    assert up.camera.fx == pytest.approx(3452.39, abs=0.01)
+    assert up.projector.cy == pytest.approx(849.84, abs=0.01)
+    np.testing.assert_allclose(up.proj_from_cam.translation_mm, [94.17, -625.99, -238.24], atol=0.01)
+    # and ours agrees with it
+    assert abs(stereo.projector.fx / up.projector.fx - 1) < 0.03
