@@ -127,6 +127,22 @@ class NoiseTexture(StrictModel):
     seed: int = 0
 
 
+class CheckerTexture(StrictModel):
+    """A printed chessboard centred on a plane: (columns + 1) x (rows + 1) squares, the
+    rest of the plane light. Edges are smoothed over ``edge_mm`` (print and paper blur)
+    symmetrically, so the corners stay exactly where they are drawn."""
+
+    kind: Literal["checker"]
+    inner_corners: tuple[Annotated[int, Field(ge=2)], Annotated[int, Field(ge=2)]]
+    square_mm: float = Field(gt=0)
+    dark: Fraction = 0.08
+    light: Fraction = 0.85
+    edge_mm: float = Field(0.2, gt=0)
+
+
+Texture = Annotated[Union[NoiseTexture, CheckerTexture], Field(discriminator="kind")]
+
+
 class _SceneObject(StrictModel):
     name: str = ""
     pose: RigidTransform = RigidTransform()
@@ -139,7 +155,7 @@ class PlaneObject(_SceneObject):
 
     kind: Literal["plane"]
     size_mm: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]]
-    texture: NoiseTexture | None = None
+    texture: Texture | None = None
 
 
 class SphereObject(_SceneObject):

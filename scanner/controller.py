@@ -11,18 +11,37 @@ import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Callable, Protocol
 
 import numpy as np
 
 from . import __version__
 from .calibration import Calibration
 from .codecs import make_codec
-from .config import ScanPlan
+from .config import ScanPlan, TimeoutConfig
 from .pipeline import points_of_view
 from .rig import Rig
 from .session import SessionWriter
-from .types import PointCloud
+from .types import CaptureStack, PatternSequence, PointCloud
+
+
+def capture_frames(
+    rig: Rig,
+    sequence: PatternSequence,
+    timeouts: TimeoutConfig,
+    on_frame: Callable[[int, str, np.ndarray], None] | None = None,
+) -> CaptureStack:
+    """Show each pattern (already loaded into the projector) and grab a frame exposed
+    after it is on screen; ``on_frame`` sees each frame as it arrives."""
+    w, h = rig.camera.size_wh
+    frames = np.empty((len(sequence), h, w), np.uint8)
+    for i, name in enumerate(sequence.names):
+        t_on = rig.projector.show(i, timeouts.show_s)
+        image = rig.camera.grab(t_on, timeouts.frame_s).image
+        frames[i] = image
+        if on_frame is not None:
+            on_frame(i, name, image)
+    return CaptureStack(frames, sequence.names)
 
 
 class ScanProgress(Protocol):
@@ -102,14 +121,15 @@ class ScanController:
                     if self.progress:
                         self.progress.view_started(view, len(plan.angles_deg), len(self.sequence))
                     t1 = time.perf_counter()
-                    for i, name in enumerate(self.sequence.names):
-                        t_on = rig.projector.show(i, plan.timeouts.show_s)
-                        frame = rig.camera.grab(t_on, plan.timeouts.frame_s)
-                        decoder.feed(i, frame.image)
+
+                    def on_frame(i: int, name: str, image: np.ndarray, view: int = view, decoder=decoder):
+                        decoder.feed(i, image)
                         if writer and self.save_frames:
-                            pending.append(worker.submit(writer.write_frame, view, i, name, frame.image))
+                            pending.append(worker.submit(writer.write_frame, view, i, name, image))
                         if self.progress:
                             self.progress.pattern_done(view, i)
+
+                    capture_frames(rig, self.sequence, plan.timeouts, on_frame)
                     t_capture = time.perf_counter() - t1
                     timings = {"move_s": t_move, "capture_s": t_capture}
                     pending.append(worker.submit(self._process_view, writer, view, angle, decoder,

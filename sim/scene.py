@@ -11,7 +11,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from scanner.config import BoxObject, MeshObject, NoiseTexture, PlaneObject, SceneObject, SphereObject
+from scanner.config import (
+    BoxObject,
+    CheckerTexture,
+    MeshObject,
+    NoiseTexture,
+    PlaneObject,
+    SceneObject,
+    SphereObject,
+)
 from scanner.errors import ConfigError
 from scanner.sampling import sample_bilinear
 
@@ -154,6 +162,23 @@ def noise_albedo(tex: NoiseTexture, xy: np.ndarray) -> np.ndarray:
     return tex.low + (tex.high - tex.low) * (f + 1) / 2
 
 
+def checker_albedo(tex: CheckerTexture, xy: np.ndarray) -> np.ndarray:
+    """Chessboard albedo at local plane points: the sign of sin(x) sin(y) over the
+    squares, each factor softened with tanh over ``edge_mm``, so every inner corner is a
+    point of exact symmetry. Squares are centred on the plane's origin."""
+    cols, rows = tex.inner_corners
+    sq = tex.square_mm
+    half = np.array([(cols + 1) * sq / 2, (rows + 1) * sq / 2])
+    k = sq / (np.pi * tex.edge_mm)  # slope of sin(pi x / sq) at a zero, per edge width
+    # an inner corner sits at the origin when the number of squares is even
+    fx = np.tanh(k * np.sin(np.pi * (xy[:, 0] + half[0]) / sq))
+    fy = np.tanh(k * np.sin(np.pi * (xy[:, 1] + half[1]) / sq))
+    sign = -fx * fy  # the first square, at (-half, -half), is dark
+    inside = (np.abs(xy[:, 0]) <= half[0]) & (np.abs(xy[:, 1]) <= half[1])
+    mid, amp = (tex.light + tex.dark) / 2, (tex.light - tex.dark) / 2
+    return np.where(inside, mid + amp * sign, tex.light)
+
+
 @dataclass
 class SceneBody:
     """A shape placed in the world, with albedo and whether it rides the turntable."""
@@ -163,7 +188,7 @@ class SceneBody:
     world_from_local: np.ndarray
     albedo: float
     on_turntable: bool
-    texture: NoiseTexture | None = None
+    texture: NoiseTexture | CheckerTexture | None = None
     pose: np.ndarray = field(default=None)  # current pose (changes with the turntable)
     _texture_image: np.ndarray | None = field(default=None, repr=False)
     _texture_origin: tuple[float, float] = (0.0, 0.0)
@@ -191,6 +216,8 @@ class SceneBody:
             return np.full(len(points), self.albedo)
         rot, t = self.pose[:3, :3], self.pose[:3, 3]
         local = (points - t) @ rot
+        if isinstance(self.texture, CheckerTexture):
+            return checker_albedo(self.texture, local[:, :2])
         return self._texture_lookup(local[:, :2])
 
     def _texture_lookup(self, xy: np.ndarray) -> np.ndarray:

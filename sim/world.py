@@ -88,6 +88,18 @@ class SimWorld:
             self._cast = None
             self._truth = None
 
+    def set_body_pose(self, name: str, world_from_local: np.ndarray) -> None:
+        """Move a body (the scripted board mover uses this); the next frame recasts."""
+        with self.lock:
+            for body in self.bodies:
+                if body.name == name:
+                    body.world_from_local = np.asarray(world_from_local, np.float64).copy()
+                    body.pose = body.world_from_local.copy()
+                    break
+            else:
+                raise KeyError(f"no scene body named {name!r}")
+            self.set_turntable_angle(self.turntable_angle)  # re-applies the table, clears caches
+
     def set_pattern(self, pattern: np.ndarray | None) -> None:
         """Show a uint8 pattern (None: projector dark). Stores the blurred linear emission."""
         with self.lock:

@@ -7,11 +7,11 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from scanner import build_rig, load_rig
 from scanner.codecs import GrayCodeCodec
+from scanner.controller import capture_frames
 from scanner.types import CaptureStack
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,12 +56,9 @@ def sim_capture(default_rig) -> SimCapture:
     with build_rig(cfg) as rig:
         seq = codec.generate(rig.projector.size_wh)
         rig.projector.load(seq)
-        frames = []
-        for i in range(len(seq)):
-            t = rig.projector.show(i, 2.0)
-            frames.append(rig.camera.grab(t, 5.0).image)
+        stack = capture_frames(rig, seq, cfg.scan.timeouts)
         world = rig.shared["sim_world"]
         truth = world.ground_truth()
         cal = rig.calibration()
-    return SimCapture(cfg, CaptureStack(np.stack(frames), seq.names), codec,
+    return SimCapture(cfg, stack, codec,
                       tuple(cfg.projector.lens.size_wh), truth, world, cal)

@@ -1,0 +1,48 @@
+"""A scripted board mover: the calibration board at a planned set of poses in front of
+the rig (tilted both ways, moved across the image), as a careful user would hold it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from scanner.calibration.boards import CheckerboardConfig
+from scanner.config import CheckerTexture, PlaneObject, RigConfig, SceneConfig
+from scanner.geometry import make_transform, rotation_from_rotvec
+
+# (tilt about x deg, tilt about y deg, in-plane deg, x mm, y mm, distance mm)
+PLAN = [
+    (0, 0, 0, 0, 0, 600),
+    (28, 0, 5, 0, -25, 620),
+    (-28, 0, -5, 0, 25, 620),
+    (0, 30, 3, -35, 0, 630),
+    (0, -30, -3, 35, 0, 630),
+    (22, 22, 10, -25, -20, 650),
+    (-22, 22, -10, -25, 20, 650),
+    (22, -22, -8, 25, -20, 650),
+    (-22, -22, 8, 25, 20, 650),
+    (12, -15, 0, 0, 0, 560),
+]
+
+
+def planned_board_poses(center_mm=(0.0, 0.0, 0.0)) -> list[np.ndarray]:
+    """world_from_board (4x4) for each pose of PLAN, offset by ``center_mm``."""
+    poses = []
+    for ax, ay, az, x, y, z in PLAN:
+        tilt = rotation_from_rotvec(np.radians([ax, 0, 0])) @ rotation_from_rotvec(np.radians([0, ay, 0]))
+        rot = tilt @ rotation_from_rotvec(np.radians([0, 0, az]))
+        poses.append(make_transform(rot, np.add(center_mm, (x, y, z))))
+    return poses
+
+
+BOARD_BODY = "calibration-board"
+
+
+def rig_with_board(rig: RigConfig, board: CheckerboardConfig, margin_mm: float = 20.0) -> RigConfig:
+    """The same rig with its scene replaced by the printed board on a plate."""
+    cols, rows = board.inner_corners
+    size = ((cols + 1) * board.square_mm + 2 * margin_mm, (rows + 1) * board.square_mm + 2 * margin_mm)
+    plate = PlaneObject(kind="plane", name=BOARD_BODY, size_mm=size, albedo=0.85,
+                        texture=CheckerTexture(kind="checker", inner_corners=board.inner_corners,
+                                               square_mm=board.square_mm))
+    ambient = rig.scene.ambient if rig.scene is not None else 0.03
+    return rig.model_copy(update={"scene": SceneConfig(ambient=ambient, objects=[plate])})
