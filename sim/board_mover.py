@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from scanner.calibration.boards import CheckerboardConfig
+from scanner.calibration.model import RigidTransform
 from scanner.config import CheckerTexture, PlaneObject, RigConfig, SceneConfig
 from scanner.geometry import make_transform, rotation_from_rotvec
 
@@ -46,3 +47,24 @@ def rig_with_board(rig: RigConfig, board: CheckerboardConfig, margin_mm: float =
                                                square_mm=board.square_mm))
     ambient = rig.scene.ambient if rig.scene is not None else 0.03
     return rig.model_copy(update={"scene": SceneConfig(ambient=ambient, objects=[plate])})
+
+
+def rig_with_board_on_table(rig: RigConfig, board: CheckerboardConfig, margin_mm: float = 20.0) -> RigConfig:
+    """The rig with its scene replaced by the board on a stand on the turntable: its
+    centre on the table's axis, level with the camera's optical axis, its face toward the
+    camera at angle 0."""
+    if rig.turntable is None or rig.turntable.kind != "sim":
+        raise ValueError("the rig has no sim turntable")
+    plated = rig_with_board(rig, board, margin_mm)
+    plate = plated.scene.objects[0]
+    p = np.asarray(rig.turntable.axis.point_mm, np.float64)
+    d = np.asarray(rig.turntable.axis.direction, np.float64)
+    d /= np.linalg.norm(d)
+    # the point of the axis closest to the optical axis (the line through 0 along z)
+    z = np.array([0.0, 0.0, 1.0])
+    b = d @ z
+    s = ((p @ z) * b - p @ d) / (1.0 - b * b)
+    centre = p + s * d
+    pose = RigidTransform(translation_mm=tuple(map(float, centre)))
+    plate = plate.model_copy(update={"on_turntable": True, "pose": pose})
+    return plated.model_copy(update={"scene": plated.scene.model_copy(update={"objects": [plate]})})

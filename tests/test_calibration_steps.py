@@ -1,0 +1,61 @@
+"""Projector response (gamma) and turntable axis on the sim rigs, against the truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scanner import build_rig, load_rig
+from scanner.calibration import detect_board, load_board
+from scanner.calibration.response import fit_response, grey_patterns
+from scanner.calibration.turntable_axis import fit_axis
+from scanner.config import TimeoutConfig
+from scanner.controller import capture_frames
+from scanner.types import PatternSequence
+from sim.board_mover import rig_with_board_on_table
+
+from .conftest import CONFIGS
+
+pytestmark = pytest.mark.slow
+LEVELS = (0, 32, 64, 96, 128, 160, 192, 224, 255)
+
+
+def grey_sequence(size_wh, levels) -> PatternSequence:
+    return PatternSequence(grey_patterns(size_wh, levels), tuple(f"grey-{g}" for g in levels))
+
+
+def test_projector_gamma_from_grey_frames(default_rig):
+    with build_rig(default_rig) as rig:
+        seq = grey_sequence(rig.projector.size_wh, LEVELS)
+        rig.projector.load(seq)
+        stack = capture_frames(rig, seq, TimeoutConfig())
+    resp = fit_response(stack.frames, LEVELS)
+    print(f"gamma {resp.gamma:.4f} (true {default_rig.projector.gamma}), fit rms {resp.rms:.5f}")
+    assert abs(resp.gamma - default_rig.projector.gamma) <= 0.05
+    # pre-compensated patterns come out linear
+    ramp = np.arange(256, dtype=np.uint8)[None, :]
+    light = (resp.precompensate(ramp) / 255.0) ** default_rig.projector.gamma
+    assert np.max(np.abs(light - ramp / 255.0)) < 0.01
+
+
+def test_turntable_axis_from_board_on_the_table():
+    board = load_board(CONFIGS / "boards" / "sim-checker-9x7-30mm.yaml")
+    cfg = rig_with_board_on_table(load_rig(CONFIGS / "sim-turntable.yaml"), board)
+    angles = np.radians([-45, -30, -15, 0, 15, 30, 45])
+    corners = []
+    with build_rig(cfg) as rig:
+        truth = rig.calibration()
+        white = grey_sequence(rig.projector.size_wh, (255,))
+        rig.projector.load(white)
+        for a in angles:
+            reached = rig.turntable.move_to(float(a), 10.0)
+            stack = capture_frames(rig, white, TimeoutConfig())
+            corners.append(detect_board(stack.frames[0], board).image_points)
+            assert reached == pytest.approx(a)
+    fit = fit_axis(list(angles), board.object_points(), corners, truth.camera)
+    true_dir = np.asarray(truth.turntable.direction) / np.linalg.norm(truth.turntable.direction)
+    angle = np.degrees(np.arccos(np.clip(np.asarray(fit.axis.direction) @ true_dir, -1, 1)))
+    off = np.asarray(fit.axis.point_mm) - np.asarray(truth.turntable.point_mm)
+    dist = np.linalg.norm(off - (off @ true_dir) * true_dir)  # from the true axis line
+    print(f"axis direction error {angle:.4f} deg, point {dist:.4f} mm off the axis, rms {fit.rms_px:.3f} px")
+    assert angle <= 0.1 and dist <= 0.5
