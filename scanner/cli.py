@@ -122,6 +122,38 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from .calibration.boards import load_board
+    from .calibration.station import STEPS
+    from .calibration.wizard import CalibrationWizard
+    from .config import load_calibration, load_rig
+    from .rig import calibration_station
+
+    config = load_rig(args.rig)
+    board = load_board(args.board)
+    out_dir = Path(args.out)
+    steps = args.step or list(STEPS)
+    previous = None
+    earlier = Path(args.from_file) if args.from_file else out_dir / "calibration.yaml"
+    if args.step and earlier.is_file():
+        previous = load_calibration(earlier)
+        out.print(f"keeping the other steps from {earlier}")
+    station = calibration_station(config, board, args.auto)
+    wizard = CalibrationWizard(config, board, station, out_dir, previous,
+                               say=lambda m: out.print(m, soft_wrap=True, markup=False, highlight=False))
+    cal = wizard.run(steps)
+    table = Table(title=f"calibration {out_dir}")
+    table.add_column("step")
+    table.add_column("images", justify="right")
+    table.add_column("errors")
+    for name, rec in cal.steps.items():
+        table.add_row(name, str(rec.images), ", ".join(f"{k} {v:.3f}" for k, v in rec.errors.items()))
+    out.print(table)
+    out.print(f"wrote {out_dir / 'calibration.yaml'} (and opencv.yaml, report PNGs); "
+              f"use it with 'calibration: {out_dir / 'calibration.yaml'}' in the rig file")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="scanner", description="Structured-light 3D scanner.")
     p.add_argument("--version", action="version", version=f"scanner {__version__}")
@@ -142,6 +174,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--method", choices=["ray-ray", "ray-plane"], help="triangulation")
     r.add_argument("--max-gap-mm", type=float, help="drop points whose rays pass farther apart")
     r.set_defaults(func=cmd_process)
+
+    b = sub.add_parser("calibrate", help="calibrate the rig step by step (wizard)")
+    b.add_argument("--rig", default="configs/sim-rig.yaml", help="rig file (default: the sim rig)")
+    b.add_argument("--board", default="configs/boards/sim-checker-9x7-30mm.yaml", help="board file")
+    b.add_argument("--out", default="calibration", help="calibration folder (default: calibration)")
+    b.add_argument("--step", action="append", choices=["response", "camera", "projector", "turntable"],
+                   help="run only this step (repeatable); the rest is kept from the earlier result")
+    b.add_argument("--from", dest="from_file", help="earlier calibration.yaml to start from")
+    b.add_argument("--auto", action="store_true", help="no prompts (sim rig: scripted board mover)")
+    b.set_defaults(func=cmd_calibrate)
 
     k = sub.add_parser("check", help="validate a rig file and open and close each device")
     k.add_argument("--rig", required=True)

@@ -68,3 +68,37 @@ def rig_with_board_on_table(rig: RigConfig, board: CheckerboardConfig, margin_mm
     pose = RigidTransform(translation_mm=tuple(map(float, centre)))
     plate = plate.model_copy(update={"on_turntable": True, "pose": pose})
     return plated.model_copy(update={"scene": plated.scene.model_copy(update={"objects": [plate]})})
+
+
+class SimStation:
+    """The scripted board mover of the sim: the board at PLAN's poses for the camera and
+    projector steps (the first of them for the response step), standing on the turntable
+    for the axis step. Implements scanner.calibration.station.Station."""
+
+    def __init__(self, config: RigConfig, board: CheckerboardConfig,
+                 table_angles_deg=(-45, -30, -15, 0, 15, 30, 45)) -> None:
+        if not config.is_sim:
+            raise ValueError("the sim station needs a sim rig")
+        self.config = config
+        self.board = board
+        self.table_angles_deg = table_angles_deg
+
+    def config_for(self, step: str) -> RigConfig:
+        if step == "turntable":
+            return rig_with_board_on_table(self.config, self.board)
+        return rig_with_board(self.config, self.board)
+
+    def poses(self, step: str, rig, hint):
+        world = rig.shared["sim_world"]
+        if step == "turntable":
+            for a in self.table_angles_deg:
+                yield float(np.radians(a))
+            return
+        if step == "response":
+            # the board itself: the response fit uses its light squares only
+            world.set_body_pose(BOARD_BODY, planned_board_poses()[0])
+            yield 0.0
+            return
+        for pose in planned_board_poses():
+            world.set_body_pose(BOARD_BODY, pose)
+            yield 0.0

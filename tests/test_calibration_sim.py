@@ -1,86 +1,146 @@
-"""Calibration on the default sim rig with the scripted board mover, against the sim's
-true parameters; then a scan with the calibrated (not the true) parameters."""
+"""`scanner calibrate --auto` on the sim turntable rig (the default rig's camera and
+projector), against the sim's true parameters; then a scan with the calibrated (not the
+true) parameters; and the wizard's failure paths."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from scanner import build_rig
-from scanner.calibration import (
-    Calibration,
-    calibrate_lens,
-    calibrate_stereo,
-    detect_board,
-    load_board,
-    projector_samples,
-)
-from scanner.controller import capture_frames
+from scanner import load_calibration, load_rig
+from scanner.calibration import CalibrationWizard, calibrate_lens, load_board
+from scanner.errors import CalibrationError
 from scanner.geometry import rotation_angle_deg
 from scanner.triangulation import Triangulator
-from sim.board_mover import BOARD_BODY, planned_board_poses, rig_with_board
+from sim.board_mover import SimStation, planned_board_poses
+from sim.world import SimWorld
 
 from .conftest import CONFIGS
+from .test_config_errors import run_cli
 from .test_sim_accuracy import check_3d
 
 pytestmark = pytest.mark.slow
+BOARD = CONFIGS / "boards" / "sim-checker-9x7-30mm.yaml"
 
 
 @pytest.fixture(scope="module")
-def calibrated(default_rig):
-    board = load_board(CONFIGS / "boards" / "sim-checker-9x7-30mm.yaml")
-    cfg = rig_with_board(default_rig, board)
-    codec = default_rig.scan.codec
-    from scanner.codecs import make_codec
-
-    codec = make_codec(codec.model_dump())
-    detections, corrs = [], []
-    with build_rig(cfg) as rig:
-        world = rig.shared["sim_world"]
-        truth = world.true_calibration()
-        seq = codec.generate(rig.projector.size_wh)
-        rig.projector.load(seq)
-        for pose in planned_board_poses():
-            world.set_body_pose(BOARD_BODY, pose)
-            stack = capture_frames(rig, seq, cfg.scan.timeouts)
-            detections.append(detect_board(stack.frames[0], board))  # under the white pattern
-            corrs.append(codec.decode(stack, rig.projector.size_wh))
-    cam = calibrate_lens([d.object_points for d in detections],
-                         [d.image_points for d in detections], truth.camera.size_wh)
-    samples = [projector_samples(c, d, cam.lens, cam.rvecs[i], cam.tvecs[i], truth.projector.size_wh)
-               for i, (c, d) in enumerate(zip(corrs, detections))]
-    proj = calibrate_lens([s.board_points for s in samples], [s.projector_pixels for s in samples],
-                          truth.projector.size_wh, fix_k3=True)
-    stereo = calibrate_stereo(samples, cam.lens, proj.lens)
-    return truth, cam, proj, stereo
+def wizard_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("calib") / "cal"
+    res = run_cli("calibrate", "--rig", str(CONFIGS / "sim-turntable.yaml"), "--board", str(BOARD),
+                  "--auto", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    truth = SimWorld(load_rig(CONFIGS / "sim-turntable.yaml")).true_calibration()
+    return load_calibration(out / "calibration.yaml"), truth, out, res.stdout
 
 
 def _rel(a, b):
     return abs(a / b - 1)
 
 
-def test_camera_and_projector_intrinsics_and_extrinsics(calibrated):
-    truth, cam, proj, stereo = calibrated
-    for name, got, want, tol in (("camera", stereo.camera, truth.camera, 0.002),
-                                 ("projector", stereo.projector, truth.projector, 0.005)):
+def test_wizard_recovers_the_true_parameters(wizard_run):
+    cal, truth, out, stdout = wizard_run
+    for name, got, want, tol in (("camera", cal.camera, truth.camera, 0.002),
+                                 ("projector", cal.projector, truth.projector, 0.005)):
         errs = [_rel(getattr(got, k), getattr(want, k)) for k in ("fx", "fy", "cx", "cy")]
         print(f"{name}: fx fy cx cy relative errors " + " ".join(f"{e:.5f}" for e in errs))
         assert max(errs) <= tol
-    dt = np.subtract(stereo.proj_from_cam.translation_mm, truth.proj_from_cam.translation_mm)
-    rot = stereo.proj_from_cam.matrix()[:3, :3] @ truth.proj_from_cam.matrix()[:3, :3].T
-    print(f"translation error {np.round(dt, 3)} mm, rotation error {rotation_angle_deg(rot):.4f} deg; "
-          f"RMS camera {cam.rms_px:.3f} px, projector {proj.rms_px:.3f} px, stereo {stereo.rms_px:.3f} px")
-    assert np.linalg.norm(dt) <= 0.5
-    assert rotation_angle_deg(rot) <= 0.05
-    assert cam.rms_px <= 0.5 and proj.rms_px <= 0.5 and stereo.rms_px <= 0.5
+    dt = np.subtract(cal.proj_from_cam.translation_mm, truth.proj_from_cam.translation_mm)
+    rot = cal.proj_from_cam.matrix()[:3, :3] @ truth.proj_from_cam.matrix()[:3, :3].T
+    d_true = np.asarray(truth.turntable.direction) / np.linalg.norm(truth.turntable.direction)
+    axis_deg = np.degrees(np.arccos(np.clip(np.asarray(cal.turntable.direction) @ d_true, -1, 1)))
+    off = np.asarray(cal.turntable.point_mm) - np.asarray(truth.turntable.point_mm)
+    axis_mm = np.linalg.norm(off - (off @ d_true) * d_true)
+    print(f"extrinsics: {np.linalg.norm(dt):.3f} mm, {rotation_angle_deg(rot):.4f} deg; axis "
+          f"{axis_deg:.4f} deg, {axis_mm:.3f} mm; gamma {cal.projector_gamma:.4f}; errors {cal.errors}")
+    assert np.linalg.norm(dt) <= 0.5 and rotation_angle_deg(rot) <= 0.05
+    assert axis_deg <= 0.1 and axis_mm <= 0.5
+    assert abs(cal.projector_gamma - 2.2) <= 0.05
+    assert cal.errors["camera_rms_px"] <= 0.5 and cal.errors["projector_rms_px"] <= 0.5
+    assert set(cal.steps) == {"response", "camera", "projector", "turntable"}
+    for name in ("opencv.yaml", "coverage.png", "residuals.png", "residual-vectors.png"):
+        assert (out / name).is_file()
+    assert "RMS" in stdout and "next:" in stdout  # it says what it found and what to add
 
 
-def test_scan_with_calibrated_parameters_meets_3d_targets(calibrated, sim_capture):
-    _, _, _, stereo = calibrated
-    cal = Calibration(camera=stereo.camera, projector=stereo.projector,
-                      proj_from_cam=stereo.proj_from_cam, source="sim board calibration")
+def test_scan_with_the_calibrated_parameters_meets_3d_targets(wizard_run, sim_capture):
+    cal = wizard_run[0]
     corr = sim_capture.codec.decode(sim_capture.stack, sim_capture.projector_size)
     cloud = Triangulator(cal, "ray-ray", 1.5)(corr)
     spheres, spacing, plane, angle, rms = check_3d(sim_capture, cloud)
     print(f"calibrated: radii {spheres[0].radius:.3f} {spheres[1].radius:.3f} spacing {spacing:.3f} "
           f"plane rms {plane.rms:.3f} normal {angle:.4f} deg surface rms {rms:.3f}")
+
+
+def test_rerunning_one_step_keeps_the_others(wizard_run, tmp_path):
+    cal, _, out, _ = wizard_run
+    res = run_cli("calibrate", "--rig", str(CONFIGS / "sim-turntable.yaml"), "--board", str(BOARD),
+                  "--auto", "--out", str(tmp_path / "again"), "--from", str(out / "calibration.yaml"),
+                  "--step", "response")
+    assert res.returncode == 0, res.stderr
+    again = load_calibration(tmp_path / "again" / "calibration.yaml")
+    assert again.camera == cal.camera and again.turntable == cal.turntable
+    assert again.steps["response"].date >= cal.steps["response"].date
+
+
+class FewPoses(SimStation):
+    """The scripted mover, but with only some of its poses, plus one with no board in view."""
+
+    def __init__(self, config, board, keep: int, lost_pose: bool = False):
+        super().__init__(config, board)
+        self.keep, self.lost_pose = keep, lost_pose
+
+    def poses(self, step, rig, hint):
+        world = rig.shared["sim_world"]
+        plan = planned_board_poses()[: self.keep]
+        for pose in plan:
+            world.set_body_pose("calibration-board", pose)
+            yield 0.0
+        if self.lost_pose:
+            far = plan[0].copy()
+            far[0, 3] += 2000.0  # out of the camera's view
+            world.set_body_pose("calibration-board", far)
+            yield 0.0
+
+
+def test_no_board_found_is_said_and_the_pose_kept_and_too_few_poses_fail_clearly(tmp_path):
+    cfg = load_rig(CONFIGS / "sim-rig.yaml")
+    board = load_board(BOARD)
+    said = []
+    wiz = CalibrationWizard(cfg, board, FewPoses(cfg, board, keep=2, lost_pose=True), tmp_path,
+                            say=said.append)
+    with pytest.raises(CalibrationError, match="2 usable board pose.s.; at least 3 are needed"):
+        wiz.run(["camera"])
+    assert any("pose 2: no 9x7 chessboard found" in m for m in said), said
+    kept = sorted(p.name for p in (tmp_path / "poses").iterdir())
+    assert kept == ["pose-00-corners.npy", "pose-00-white.png", "pose-01-corners.npy",
+                    "pose-01-white.png", "pose-02-white.png"]
+
+
+def test_a_projector_that_lights_nothing_says_what_to_do(tmp_path):
+    cfg = load_rig(CONFIGS / "sim-rig.yaml")
+    away = cfg.projector.model_copy(update={"world_from_projector": cfg.projector.world_from_projector.model_copy(
+        update={"rotvec_deg": (0.0, 180.0, 0.0)})})
+    room_light = cfg.scene.model_copy(update={"ambient": 0.6})  # the board is seen in room light
+    cfg = cfg.model_copy(update={"projector": away, "scene": room_light})
+    board = load_board(BOARD)
+    wiz = CalibrationWizard(cfg, board, FewPoses(cfg, board, keep=3), tmp_path, say=lambda m: None)
+    with pytest.raises(CalibrationError, match="projector lights almost nothing"):
+        wiz.run(["camera", "projector"])
+    assert (tmp_path / "poses" / "pose-02-projector.npz").is_file()  # what was captured is kept
+
+
+def test_a_diverging_pose_is_left_out():
+    board = load_board(BOARD)
+    lens_truth = SimWorld(load_rig(CONFIGS / "sim-rig.yaml")).true_calibration().camera.lens()
+    import cv2
+
+    obj, img = [], []
+    for pose in planned_board_poses():
+        rvec = cv2.Rodrigues(pose[:3, :3])[0]
+        pts, _ = cv2.projectPoints(board.object_points(), rvec, pose[:3, 3], lens_truth.K, lens_truth.dist)
+        obj.append(board.object_points())
+        img.append(pts.reshape(-1, 2) + np.random.default_rng(len(img)).normal(0, 0.05, (63, 2)))
+    img[4] = img[4] + np.random.default_rng(9).normal(0, 4.0, img[4].shape)  # a bad detection
+    cal = calibrate_lens(obj, img, (1280, 1024))
+    assert 4 not in cal.used_views and len(cal.used_views) == 9
+    assert abs(cal.lens.fx / 1800.0 - 1) < 0.002

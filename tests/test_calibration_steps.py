@@ -59,3 +59,22 @@ def test_turntable_axis_from_board_on_the_table():
     dist = np.linalg.norm(off - (off @ true_dir) * true_dir)  # from the true axis line
     print(f"axis direction error {angle:.4f} deg, point {dist:.4f} mm off the axis, rms {fit.rms_px:.3f} px")
     assert angle <= 0.1 and dist <= 0.5
+
+
+def test_interactive_station_prompts_with_the_hint_until_done():
+    from scanner.calibration.station import InteractiveStation
+
+    answers = iter(["", "", "d"])
+    prompts = []
+
+    def ask(text):
+        prompts.append(text)
+        return next(answers)
+
+    station = InteractiveStation(load_rig(CONFIGS / "rig.example.yaml"), ask=ask)
+    hints = iter(["move left.", "tilt it."])
+    poses = list(station.poses("camera", None, lambda: next(hints, "enough.")))
+    assert len(poses) == 2 and len(prompts) == 3
+    assert "Pose 1: move left." in prompts[0] and "Pose 2: tilt it." in prompts[1]
+    turns = list(station.poses("turntable", None, lambda: ""))
+    assert np.degrees(turns).round().tolist() == [-45, -30, -15, 0, 15, 30, 45]

@@ -13,8 +13,10 @@ from .solve import (
     projector_samples,
 )
 
+from .wizard import CalibrationWizard  # noqa: E402
+
 __all__ = [
-    "BoardDetection", "Calibration", "CheckerboardConfig", "LensCalibration", "LensParams",
+    "BoardDetection", "Calibration", "CalibrationWizard", "CheckerboardConfig", "LensCalibration", "LensParams",
     "ProjectorSamples", "RigidTransform", "StereoCalibration", "StrictModel", "TurntableAxis",
     "calibrate_lens", "calibrate_stereo", "detect_board", "export_opencv", "import_opencv",
     "load_board", "projector_samples",

@@ -66,7 +66,10 @@ def detect_board(image: np.ndarray, board: CheckerboardConfig) -> BoardDetection
             criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
             corners = cv2.cornerSubPix(image, corners, (11, 11), (-1, -1), criteria)
     if not found:
-        raise CalibrationError(
-            f"no {size[0]}x{size[1]} chessboard found: make the whole board visible, "
-            "evenly lit and in focus, and check inner_corners in the board file")
+        mean = float(image.mean())
+        why = (f"the image is very dark (mean grey {mean:.0f}): check that the projector lights "
+               "the board, or raise the exposure" if mean < 25 else
+               "make the whole board visible, evenly lit and in focus, and check inner_corners "
+               "in the board file")
+        raise CalibrationError(f"no {size[0]}x{size[1]} chessboard found: {why}")
     return BoardDetection(corners.reshape(-1, 2).astype(np.float64), board.object_points())

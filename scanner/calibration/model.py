@@ -68,6 +68,15 @@ class TurntableAxis(StrictModel):
         return v
 
 
+class StepRecord(StrictModel):
+    """Provenance of one calibration step: when, from which images, with what errors."""
+
+    date: str
+    images: int
+    errors: dict[str, float] = Field(default_factory=dict)
+    notes: str = ""
+
+
 class Calibration(StrictModel):
     """Everything triangulation needs, with provenance so a user can tell where it came from."""
 
@@ -76,9 +85,11 @@ class Calibration(StrictModel):
     projector: LensParams
     proj_from_cam: RigidTransform
     turntable: TurntableAxis | None = None
+    projector_gamma: float | None = Field(None, gt=0, description="measured projector response")
     source: str = "unknown"
     created: str = Field(default_factory=lambda: datetime.now(timezone.utc).isoformat())
     errors: dict[str, float] = Field(default_factory=dict)
+    steps: dict[str, StepRecord] = Field(default_factory=dict)
 
     def save(self, path: Path) -> None:
         import yaml

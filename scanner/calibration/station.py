@@ -1,0 +1,58 @@
+"""Who puts the board in front of the rig: the user (interactive) or a scripted mover.
+
+A station gives the rig configuration each calibration step runs on (a simulator swaps
+its scene for the board) and, pose by pose, gets the board into place."""
+
+from __future__ import annotations
+
+from typing import Callable, Iterator, Protocol
+
+from ..config import RigConfig
+from ..rig import Rig
+
+STEPS = ("response", "camera", "projector", "turntable")
+
+
+class Station(Protocol):
+    def config_for(self, step: str) -> RigConfig:
+        """The rig configuration the step runs on."""
+        ...
+
+    def poses(self, step: str, rig: Rig, hint: Callable[[], str]) -> Iterator[float]:
+        """Yield once the board is in place for each new pose; for the turntable step
+        yield the table angle (radians) to turn to. ``hint`` says which pose to add."""
+        ...
+
+
+class InteractiveStation:
+    """Asks the user to place the board and press Enter; 'd' finishes the step."""
+
+    def __init__(self, config: RigConfig, ask: Callable[[str], str] = input,
+                 table_angles_deg: tuple[float, ...] = (-45, -30, -15, 0, 15, 30, 45)) -> None:
+        self.config = config
+        self.ask = ask
+        self.table_angles_deg = table_angles_deg
+
+    def config_for(self, step: str) -> RigConfig:
+        return self.config
+
+    def poses(self, step: str, rig: Rig, hint: Callable[[], str]) -> Iterator[float]:
+        import math
+
+        if step == "turntable":
+            self.ask("Stand the board on the turntable facing the camera, then press Enter ")
+            for a in self.table_angles_deg:
+                yield math.radians(a)
+            return
+        if step == "response":
+            self.ask("Put a matte white card (or the board's white back) in front of the projector, "
+                     "then press Enter ")
+            yield 0.0
+            return
+        n = 0
+        while True:
+            answer = self.ask(f"Pose {n + 1}: {hint()} Press Enter to capture, d when done ")
+            if answer.strip().lower().startswith("d"):
+                return
+            n += 1
+            yield 0.0

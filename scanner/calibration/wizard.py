@@ -1,0 +1,266 @@
+"""The calibration wizard: response (gamma), camera, projector (with the camera-projector
+extrinsics), turntable axis. Each step says what it found; every pose it captures is
+written to the calibration folder at once, so a failure later keeps what was captured.
+The result is a Calibration file (schema version, provenance) that a rig file refers to.
+"""
+
+from __future__ import annotations
+
+import math
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from ..codecs import make_codec
+from ..config import RigConfig, TimeoutConfig
+from ..controller import capture_frames
+from ..errors import CalibrationError
+from ..rig import build_rig
+from ..types import PatternSequence
+from . import report
+from .boards import BoardDetection, CheckerboardConfig, detect_board
+from .model import Calibration, LensParams, RigidTransform, StepRecord, TurntableAxis
+from .opencv_io import export_opencv
+from .response import DEFAULT_LEVELS, fit_response, grey_patterns
+from .solve import calibrate_lens, calibrate_stereo, projector_samples
+from .station import STEPS, Station
+from .turntable_axis import fit_axis
+
+GOOD_RMS_PX = 0.5
+GOOD_COVERAGE = 0.75
+GOOD_POSES = 6
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+class CalibrationWizard:
+    """Runs calibration steps on a rig; ``previous`` supplies what a step does not redo."""
+
+    def __init__(
+        self,
+        config: RigConfig,
+        board: CheckerboardConfig,
+        station: Station,
+        out_dir: str | Path,
+        previous: Calibration | None = None,
+        say: Callable[[str], None] = print,
+    ) -> None:
+        self.config = config
+        self.board = board
+        self.station = station
+        self.out = Path(out_dir)
+        self.say = say
+        self.previous = previous
+        self.camera: LensParams | None = previous.camera if previous else None
+        self.projector: LensParams | None = previous.projector if previous else None
+        self.proj_from_cam: RigidTransform | None = previous.proj_from_cam if previous else None
+        self.turntable: TurntableAxis | None = previous.turntable if previous else None
+        self.gamma: float | None = previous.projector_gamma if previous else None
+        self.records: dict[str, StepRecord] = dict(previous.steps) if previous else {}
+        self.errors: dict[str, float] = dict(previous.errors) if previous else {}
+        self.timeouts: TimeoutConfig = config.scan.timeouts
+        self._corners: list[np.ndarray] = []
+
+    # ------------------------------------------------------------------ driver
+    def run(self, steps: list[str]) -> Calibration:
+        unknown = [s for s in steps if s not in STEPS]
+        if unknown:
+            raise CalibrationError(f"unknown step {unknown[0]!r}; steps are {', '.join(STEPS)}")
+        (self.out / "poses").mkdir(parents=True, exist_ok=True)
+        order = [s for s in STEPS if s in steps]
+        if "projector" in order and "camera" not in order and self.camera is None:
+            raise CalibrationError("the projector step needs a camera calibration: run the camera "
+                                   "step too (or give --from with an earlier calibration)")
+        if "response" in order:
+            self.step_response()
+        if "camera" in order or "projector" in order:
+            self.step_camera_projector(camera="camera" in order, projector="projector" in order)
+        if "turntable" in order:
+            if self.config.turntable is None:
+                self.say("turntable: the rig has no turntable; step skipped")
+            else:
+                self.step_turntable()
+        return self.result()
+
+    def result(self) -> Calibration:
+        if self.camera is None or self.projector is None or self.proj_from_cam is None:
+            raise CalibrationError("camera and projector are not calibrated yet: run the camera "
+                                   "and projector steps")
+        cal = Calibration(camera=self.camera, projector=self.projector, proj_from_cam=self.proj_from_cam,
+                          turntable=self.turntable, projector_gamma=self.gamma,
+                          source=f"scanner calibrate ({self.config.name})", errors=self.errors,
+                          steps=self.records)
+        cal.save(self.out / "calibration.yaml")
+        export_opencv(cal, self.out / "opencv.yaml")
+        return cal
+
+    # ------------------------------------------------------------------ steps
+    def step_response(self) -> None:
+        cfg = self.station.config_for("response")
+        with build_rig(cfg) as rig:
+            seq = PatternSequence(grey_patterns(rig.projector.size_wh, DEFAULT_LEVELS),
+                                  tuple(f"grey-{g:03d}" for g in DEFAULT_LEVELS))
+            rig.projector.load(seq)
+            for _ in self.station.poses("response", rig, lambda: ""):
+                stack = capture_frames(rig, seq, self.timeouts)
+        for name, frame in zip(stack.pattern_names, stack.frames):
+            cv2.imwrite(str(self.out / "poses" / f"response-{name}.png"), frame)
+        resp = fit_response(stack.frames, DEFAULT_LEVELS)
+        self.gamma = resp.gamma
+        self.errors["response_fit_rms"] = resp.rms
+        self.records["response"] = StepRecord(date=_now(), images=len(stack.frames),
+                                              errors={"fit_rms": resp.rms})
+        self.say(f"response: projector gamma {resp.gamma:.3f} (fit RMS {resp.rms:.4f})")
+
+    def _hint(self) -> str:
+        """Which pose to add next, from the image coverage and the tilts so far."""
+        w, h = self.config_size()
+        if not self._corners:
+            return "hold the board facing the camera, filling most of the image."
+        pts = np.concatenate([c.reshape(-1, 2) for c in self._corners])
+        cells = np.zeros((3, 3), bool)
+        cells[np.clip((pts[:, 1] / h * 3).astype(int), 0, 2), np.clip((pts[:, 0] / w * 3).astype(int), 0, 2)] = True
+        names = [["top left", "top", "top right"], ["left", "centre", "right"],
+                 ["bottom left", "bottom", "bottom right"]]
+        empty = [names[r][c] for r in range(3) for c in range(3) if not cells[r, c]]
+        n = len(self._corners)
+        if empty:
+            return f"move the board toward the {empty[0]} of the image ({n} poses so far)."
+        if n < GOOD_POSES:
+            return ["tilt the board about 30 degrees to the left.", "tilt it about 30 degrees to the right.",
+                    "tilt its top toward the camera.", "tilt its bottom toward the camera.",
+                    "turn it in its plane by about 20 degrees.", "hold it a little closer."][n % 6]
+        return "coverage and poses are enough: press d to finish, or add more poses."
+
+    def config_size(self) -> tuple[int, int]:
+        cam = self.config.camera
+        return tuple(cam.lens.size_wh) if hasattr(cam, "lens") else tuple(cam.size_wh)
+
+    def step_camera_projector(self, camera: bool, projector: bool) -> None:
+        cfg = self.station.config_for("camera")
+        codec = make_codec(cfg.scan.codec.model_dump())
+        detections: list[BoardDetection] = []
+        corrs = []
+        with build_rig(cfg) as rig:
+            psize = tuple(rig.projector.size_wh)
+            if projector:
+                seq = codec.generate(psize)
+            else:
+                seq = PatternSequence(grey_patterns(psize, (255,)), ("white",))
+            rig.projector.load(seq)
+            for n, _ in enumerate(self.station.poses("camera", rig, self._hint)):
+                stack = capture_frames(rig, seq, self.timeouts)
+                cv2.imwrite(str(self.out / "poses" / f"pose-{n:02d}-white.png"), stack.frames[0])
+                try:
+                    det = detect_board(stack.frames[0], self.board)
+                except CalibrationError as exc:
+                    self.say(f"pose {n}: {exc} (image kept as poses/pose-{n:02d}-white.png)")
+                    continue
+                np.save(self.out / "poses" / f"pose-{n:02d}-corners.npy", det.image_points)
+                detections.append(det)
+                self._corners.append(det.image_points)
+                if projector:
+                    corr = codec.decode(stack, psize)
+                    np.savez_compressed(self.out / "poses" / f"pose-{n:02d}-projector.npz",
+                                        u=np.nan_to_num(corr.u, nan=-1).astype(np.int16),
+                                        v=np.nan_to_num(corr.v, nan=-1).astype(np.int16))
+                    corrs.append(corr)
+                msg = f"pose {n}: {len(det.image_points)} corners"
+                if len(detections) >= 3 and camera:
+                    quick = calibrate_lens([d.object_points for d in detections],
+                                           [d.image_points for d in detections], self.config_size(),
+                                           reject_factor=1e9)
+                    msg += f", view error {quick.view_errors_px[-1]:.3f} px, RMS so far {quick.rms_px:.3f} px"
+                self.say(msg + ("" if not self._hint() else f"; next: {self._hint()}"))
+        if camera:
+            self._solve_camera(detections)
+        if projector:
+            self._solve_projector(detections, corrs, psize)
+
+    def _solve_camera(self, detections: list[BoardDetection]) -> None:
+        cam = calibrate_lens([d.object_points for d in detections], [d.image_points for d in detections],
+                             self.config_size())
+        dropped = sorted(set(range(len(detections))) - set(cam.used_views))
+        if dropped:
+            self.say(f"camera: left out pose(s) {dropped}: their error is far above the others'")
+        self.camera = cam.lens
+        self._camera_result = cam
+        self._detections = detections
+        self.errors["camera_rms_px"] = cam.rms_px
+        self.records["camera"] = StepRecord(date=_now(), images=len(detections),
+                                            errors={"rms_px": cam.rms_px,
+                                                    "max_view_px": max(cam.view_errors_px)})
+        cov = report.coverage(self.out / "coverage.png", self.config_size(),
+                              [detections[i].image_points for i in cam.used_views])
+        self.say(f"camera: fx {cam.lens.fx:.1f} fy {cam.lens.fy:.1f} cx {cam.lens.cx:.1f} "
+                 f"cy {cam.lens.cy:.1f} px, dist {np.round(cam.lens.dist, 4).tolist()}, "
+                 f"RMS {cam.rms_px:.3f} px, coverage {100 * cov:.0f} %")
+
+    def _solve_projector(self, detections, corrs, psize) -> None:
+        cam = getattr(self, "_camera_result", None)
+        if cam is None:  # camera from an earlier calibration: find each board pose
+            lens = self.camera.lens()
+            poses = [cv2.solvePnP(d.object_points, d.image_points, lens.K, lens.dist)[1:] for d in detections]
+            views = list(range(len(detections)))
+        else:
+            poses = list(zip(cam.rvecs, cam.tvecs))
+            views = cam.used_views
+        samples = [projector_samples(corrs[v], detections[v], self.camera, poses[k][0], poses[k][1], psize)
+                   for k, v in enumerate(views)]
+        proj = calibrate_lens([s.board_points for s in samples], [s.projector_pixels for s in samples],
+                              psize, fix_k3=True)
+        used = [samples[i] for i in proj.used_views]
+        stereo = calibrate_stereo(used, self.camera, proj.lens)
+        self.camera, self.projector, self.proj_from_cam = stereo.camera, stereo.projector, stereo.proj_from_cam
+        self.errors.update(projector_rms_px=proj.rms_px, stereo_rms_px=stereo.rms_px)
+        self.records["projector"] = StepRecord(date=_now(), images=len(used),
+                                               errors={"rms_px": proj.rms_px, "stereo_rms_px": stereo.rms_px})
+        series = {"projector": proj.view_errors_px}
+        if cam is not None:
+            series = {"camera": cam.view_errors_px, **series}
+        report.residual_bars(self.out / "residuals.png", series)
+        if cam is not None:
+            lens = cam.lens.lens()  # the camera-only fit, with its own board poses
+            projected = [cv2.projectPoints(self._detections[v].object_points, cam.rvecs[k], cam.tvecs[k],
+                                           lens.K, lens.dist)[0] for k, v in enumerate(cam.used_views)]
+            report.residual_vectors(self.out / "residual-vectors.png", self.config_size(),
+                                    [self._detections[v].image_points for v in cam.used_views], projected)
+        t = stereo.proj_from_cam.translation_mm
+        self.say(f"projector: fx {proj.lens.fx:.1f} fy {proj.lens.fy:.1f} cx {proj.lens.cx:.1f} "
+                 f"cy {proj.lens.cy:.1f} px, RMS {proj.rms_px:.3f} px; camera to projector "
+                 f"T ({t[0]:.1f}, {t[1]:.1f}, {t[2]:.1f}) mm, stereo RMS {stereo.rms_px:.3f} px")
+
+    def step_turntable(self) -> None:
+        if self.camera is None:
+            raise CalibrationError("the turntable step needs the camera calibrated first")
+        cfg = self.station.config_for("turntable")
+        angles, corners = [], []
+        with build_rig(cfg) as rig:
+            seq = PatternSequence(grey_patterns(rig.projector.size_wh, (255,)), ("white",))
+            rig.projector.load(seq)
+            for angle in self.station.poses("turntable", rig, lambda: ""):
+                reached = rig.turntable.move_to(angle, self.timeouts.move_s)
+                stack = capture_frames(rig, seq, self.timeouts)
+                name = f"table-{math.degrees(reached):+06.1f}"
+                cv2.imwrite(str(self.out / "poses" / f"{name}.png"), stack.frames[0])
+                try:
+                    det = detect_board(stack.frames[0], self.board)
+                except CalibrationError as exc:
+                    self.say(f"turntable at {math.degrees(reached):.1f} deg: {exc}")
+                    continue
+                angles.append(reached)
+                corners.append(det.image_points)
+            rig.turntable.move_to(0.0, self.timeouts.move_s)
+        fit = fit_axis(angles, self.board.object_points(), corners, self.camera)
+        self.turntable = fit.axis
+        self.errors["turntable_rms_px"] = fit.rms_px
+        self.records["turntable"] = StepRecord(date=_now(), images=len(angles),
+                                               errors={"rms_px": fit.rms_px})
+        d, p = fit.axis.direction, fit.axis.point_mm
+        self.say(f"turntable: axis direction ({d[0]:.4f}, {d[1]:.4f}, {d[2]:.4f}) through "
+                 f"({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f}) mm, RMS {fit.rms_px:.3f} px")
