@@ -64,7 +64,7 @@ def test_turntable_axis_from_board_on_the_table():
 def test_interactive_station_prompts_with_the_hint_until_done():
     from scanner.calibration.station import InteractiveStation
 
-    answers = iter(["", "", "d"])
+    answers = iter(["", "", "d", ""])
     prompts = []
 
     def ask(text):
@@ -74,7 +74,7 @@ def test_interactive_station_prompts_with_the_hint_until_done():
     station = InteractiveStation(load_rig(CONFIGS / "rig.example.yaml"), ask=ask)
     hints = iter(["move left.", "tilt it."])
     poses = list(station.poses("camera", None, lambda: next(hints, "enough.")))
-    assert len(poses) == 2 and len(prompts) == 3
+    assert len(poses) == 2 and len(prompts) == 3  # two captures, then d
     assert "Pose 1: move left." in prompts[0] and "Pose 2: tilt it." in prompts[1]
     turns = list(station.poses("turntable", None, lambda: ""))
     assert np.degrees(turns).round().tolist() == [-45, -30, -15, 0, 15, 30, 45]
