@@ -49,21 +49,4 @@ scan:
     max_gap_mm: 1.5
   angles_deg: [0]
 
-scene:
-  ambient: 0.03                 # fraction of projector white
-  objects:
-    - name: sphere-left
-      kind: sphere
-      radius_mm: 25.0
-      albedo: 0.8
-      pose: {translation_mm: [-90.0, 0.0, 600.0]}
-    - name: sphere-right
-      kind: sphere
-      radius_mm: 25.0
-      albedo: 0.8
-      pose: {translation_mm: [90.0, 0.0, 600.0]}
-    - name: plane
-      kind: plane
-      size_mm: [500.0, 400.0]
-      pose: {translation_mm: [0.0, 0.0, 700.0], rotvec_deg: [0.0, 20.0, 0.0]}
-      texture: {kind: noise, low: 0.4, high: 0.9, scale_mm: 40, seed: 7}
+scene: scenes/vdi2634.yaml        # the VDI/VDE 2634 validation scene

@@ -138,9 +138,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     if args.step and earlier.is_file():
         previous = load_calibration(earlier)
         out.print(f"keeping the other steps from {earlier}")
+    from .validation import load_artefact
+
+    artefact = load_artefact(args.artefact) if args.artefact else None
     station = calibration_station(config, board, args.auto)
     wizard = CalibrationWizard(config, board, station, out_dir, previous,
-                               say=lambda m: out.print(m, soft_wrap=True, markup=False, highlight=False))
+                               say=lambda m: out.print(m, soft_wrap=True, markup=False, highlight=False),
+                               artefact=artefact)
     cal = wizard.run(steps)
     table = Table(title=f"calibration {out_dir}")
     table.add_column("step")
@@ -149,8 +153,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     for name, rec in cal.steps.items():
         table.add_row(name, str(rec.images), ", ".join(f"{k} {v:.3f}" for k, v in rec.errors.items()))
     out.print(table)
-    out.print(f"wrote {out_dir / 'calibration.yaml'} (and opencv.yaml, report PNGs); "
-              f"use it with 'calibration: {out_dir / 'calibration.yaml'}' in the rig file")
+    written = [p.name for p in sorted(out_dir.iterdir()) if p.is_file()]
+    out.print(f"wrote {', '.join(written)} in {out_dir}; use it with "
+              f"'calibration: {out_dir / 'calibration.yaml'}' in the rig file", soft_wrap=True)
     return 0
 
 
@@ -179,7 +184,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--rig", default="configs/sim-rig.yaml", help="rig file (default: the sim rig)")
     b.add_argument("--board", default="configs/boards/sim-checker-9x7-30mm.yaml", help="board file")
     b.add_argument("--out", default="calibration", help="calibration folder (default: calibration)")
-    b.add_argument("--step", action="append", choices=["response", "camera", "projector", "turntable"],
+    b.add_argument("--artefact", default="configs/artefacts/vdi2634.yaml",
+                   help="known object the validate step scans and measures ('' to skip)")
+    b.add_argument("--step", action="append",
+                   choices=["response", "camera", "projector", "turntable", "validate"],
                    help="run only this step (repeatable); the rest is kept from the earlier result")
     b.add_argument("--from", dest="from_file", help="earlier calibration.yaml to start from")
     b.add_argument("--auto", action="store_true", help="no prompts (sim rig: scripted board mover)")

@@ -237,7 +237,7 @@ class RigConfig(StrictModel):
     turntable: TurntableConfig | None = None
     calibration: Calibration | str = "sim-truth"
     scan: ScanPlan = ScanPlan()
-    scene: SceneConfig | None = None
+    scene: SceneConfig | str | None = Field(None, description="inline, or a scene file's path")
 
     @model_validator(mode="after")
     def _check_sim(self) -> "RigConfig":
@@ -330,17 +330,34 @@ def parse_rig(data: dict, source: Path = Path("<rig>")) -> RigConfig:
     if isinstance(rig.calibration, str) and rig.calibration != "sim-truth":
         cal_path = (base / rig.calibration).resolve()
         rig = rig.model_copy(update={"calibration": load_calibration(cal_path)})
-    if rig.scene is not None:
-        objs = []
-        for i, obj in enumerate(rig.scene.objects):
-            if isinstance(obj, MeshObject):
-                p = obj.path if obj.path.is_absolute() else (base / obj.path).resolve()
-                if not p.is_file():
-                    raise ConfigError(f"{source}: scene.objects.{i}.path: file not found ({p})")
-                obj = obj.model_copy(update={"path": p})
-            objs.append(obj)
-        rig = rig.model_copy(update={"scene": rig.scene.model_copy(update={"objects": objs})})
+    if isinstance(rig.scene, str):
+        rig = rig.model_copy(update={"scene": load_scene((base / rig.scene).resolve())})
+    elif rig.scene is not None:
+        rig = rig.model_copy(update={"scene": _resolve_meshes(rig.scene, source)})
     return rig
+
+
+def load_scene(path: Path) -> SceneConfig:
+    """A sim scene file (the ``scene`` section of a rig file, on its own)."""
+    data = read_yaml_mapping(path)
+    try:
+        scene = SceneConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(path, exc, data)) from None
+    return _resolve_meshes(scene, path)
+
+
+def _resolve_meshes(scene: SceneConfig, source: Path) -> SceneConfig:
+    """Mesh paths made absolute against the file that names them; missing files named."""
+    objs = []
+    for i, obj in enumerate(scene.objects):
+        if isinstance(obj, MeshObject):
+            p = obj.path if obj.path.is_absolute() else (source.parent / obj.path).resolve()
+            if not p.is_file():
+                raise ConfigError(f"{source}: scene.objects.{i}.path: file not found ({p})")
+            obj = obj.model_copy(update={"path": p})
+        objs.append(obj)
+    return scene.model_copy(update={"objects": objs})
 
 
 def load_rig(path: str | Path) -> RigConfig:

@@ -3,11 +3,13 @@ the rig (tilted both ways, moved across the image), as a careful user would hold
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from scanner.calibration.boards import CheckerboardConfig
 from scanner.calibration.model import RigidTransform
-from scanner.config import CheckerTexture, PlaneObject, RigConfig, SceneConfig
+from scanner.config import CheckerTexture, PlaneObject, RigConfig, SceneConfig, load_scene
 from scanner.geometry import make_transform, rotation_from_rotvec
 
 # (tilt about x deg, tilt about y deg, in-plane deg, x mm, y mm, distance mm)
@@ -36,6 +38,7 @@ def planned_board_poses(center_mm=(0.0, 0.0, 0.0)) -> list[np.ndarray]:
 
 
 BOARD_BODY = "calibration-board"
+VALIDATION_SCENE = Path(__file__).resolve().parents[1] / "configs" / "scenes" / "vdi2634.yaml"
 
 
 def rig_with_board(rig: RigConfig, board: CheckerboardConfig, margin_mm: float = 20.0) -> RigConfig:
@@ -76,20 +79,28 @@ class SimStation:
     for the axis step. Implements scanner.calibration.station.Station."""
 
     def __init__(self, config: RigConfig, board: CheckerboardConfig,
-                 table_angles_deg=(-45, -30, -15, 0, 15, 30, 45)) -> None:
+                 table_angles_deg=(-45, -30, -15, 0, 15, 30, 45),
+                 validation_scene: Path = VALIDATION_SCENE) -> None:
         if not config.is_sim:
             raise ValueError("the sim station needs a sim rig")
         self.config = config
         self.board = board
         self.table_angles_deg = table_angles_deg
+        self.validation_scene = validation_scene
 
     def config_for(self, step: str) -> RigConfig:
+        if step == "validate":  # the artefact in front of the rig, off the table
+            return self.config.model_copy(update={"scene": load_scene(self.validation_scene),
+                                                  "turntable": None})
         if step == "turntable":
             return rig_with_board_on_table(self.config, self.board)
         return rig_with_board(self.config, self.board)
 
     def poses(self, step: str, rig, hint):
         world = rig.shared["sim_world"]
+        if step == "validate":
+            yield 0.0
+            return
         if step == "turntable":
             for a in self.table_angles_deg:
                 yield float(np.radians(a))

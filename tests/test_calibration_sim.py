@@ -56,7 +56,12 @@ def test_wizard_recovers_the_true_parameters(wizard_run):
     assert axis_deg <= 0.1 and axis_mm <= 0.5
     assert abs(cal.projector_gamma - 2.2) <= 0.05
     assert cal.errors["camera_rms_px"] <= 0.5 and cal.errors["projector_rms_px"] <= 0.5
-    assert set(cal.steps) == {"response", "camera", "projector", "turntable"}
+    assert set(cal.steps) == {"response", "camera", "projector", "turntable", "validate"}
+    # the validate step scanned the VDI/VDE 2634 artefact with this calibration and measured it
+    v = cal.steps["validate"].errors
+    print(f"validate step: {cal.steps['validate'].notes}")
+    assert abs(v["sphere0_radius_error_mm"]) <= 0.15 and abs(v["sphere1_radius_error_mm"]) <= 0.15
+    assert abs(v["spacing_error_mm"]) <= 0.2 and v["plane_rms_mm"] <= 0.6
     for name in ("opencv.yaml", "coverage.png", "residuals.png", "residual-vectors.png"):
         assert (out / name).is_file()
     assert "RMS" in stdout and "next:" in stdout  # it says what it found and what to add
@@ -112,8 +117,9 @@ def test_no_board_found_is_said_and_the_pose_kept_and_too_few_poses_fail_clearly
         wiz.run(["camera"])
     assert any("pose 2: no 9x7 chessboard found" in m for m in said), said
     kept = sorted(p.name for p in (tmp_path / "poses").iterdir())
-    assert kept == ["pose-00-corners.npy", "pose-00-white.png", "pose-01-corners.npy",
-                    "pose-01-white.png", "pose-02-white.png"]
+    assert kept == ["pose-00-corners.npy", "pose-00-preview.png", "pose-00-white.png",
+                    "pose-01-corners.npy", "pose-01-preview.png", "pose-01-white.png",
+                    "pose-02-preview.png", "pose-02-white.png"]
 
 
 def test_a_projector_that_lights_nothing_says_what_to_do(tmp_path):

@@ -27,6 +27,7 @@ def run_cli(*args, cwd=ROOT):
 
 def broken_rig(tmp_path: Path, edit) -> Path:
     data = yaml.safe_load((CONFIGS / "sim-rig.yaml").read_text())
+    data["scene"] = str(CONFIGS / data["scene"])  # the copy lives elsewhere
     edit(data)
     path = tmp_path / "rig.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -71,6 +72,15 @@ def test_missing_rig_file(tmp_path):
     assert res.returncode == 2
     assert res.stderr.strip() == f"scanner: error: {tmp_path / 'nope.yaml'}: file not found"
     assert not (tmp_path / "s").exists()
+
+
+def test_bad_scene_file_is_named(tmp_path):
+    (tmp_path / "scene.yaml").write_text("ambient: 0.03\nobjects:\n  - {kind: sphere, radius_mm: -1}\n")
+    data = yaml.safe_load((CONFIGS / "sim-rig.yaml").read_text())
+    data["scene"] = "scene.yaml"
+    (tmp_path / "rig.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=r"scene\.yaml: objects\.0\.radius_mm: Input should be greater than 0"):
+        load_rig(tmp_path / "rig.yaml")
 
 
 def test_missing_mesh_and_calibration_files_are_named(tmp_path):

@@ -101,3 +101,18 @@ def test_triangulation_is_exact_for_true_correspondences(sim_capture, decoded):
     err = np.linalg.norm(cloud.points - gt.points.reshape(-1, 3)[cloud.pixels], axis=1)
     assert len(cloud) > 0.99 * ok.sum()
     assert np.percentile(err, 99) < 0.1  # float32 rays and bilinear ray tables
+
+
+def test_validation_finds_the_artefact_without_ground_truth(sim_capture, decoded):
+    """The wizard's validate step: RANSAC plane, clustered spheres, no ground truth used."""
+    from scanner.validation import load_artefact, validate_cloud
+
+    from .conftest import CONFIGS
+
+    cloud = Triangulator(sim_capture.calibration, "ray-ray", 1.5)(decoded)
+    rep = validate_cloud(cloud.points, load_artefact(CONFIGS / "artefacts" / "vdi2634.yaml"))
+    print(rep.summary())
+    assert len(rep.radii_mm) == 2
+    assert max(abs(e) for e in rep.radius_errors_mm) <= 0.15
+    assert abs(rep.spacing_error_mm) <= 0.2 and rep.plane_rms_mm <= 0.6
+    assert rep.plane_points > 500_000

@@ -73,3 +73,18 @@ def coverage(path: Path, size_wh, corners: list[np.ndarray], cells: int = 4) -> 
                 cv2.FONT_HERSHEY_SIMPLEX, 0.6, 0, 1)
     cv2.imwrite(str(path), img)
     return frac
+
+
+def pose_preview(path: Path, image: np.ndarray, corners: np.ndarray | None, board_size,
+                 earlier: list[np.ndarray], message: str) -> None:
+    """What the camera saw at one pose: the detected board, the corners of the poses so
+    far (coverage) and what the wizard said, for a user without a preview window."""
+    img = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    for i, c in enumerate(earlier):
+        for x, y in c.reshape(-1, 2):
+            cv2.circle(img, (int(x), int(y)), 4, _bgr(i), 1)
+    if corners is not None:
+        cv2.drawChessboardCorners(img, tuple(board_size), corners.reshape(-1, 1, 2).astype(np.float32), True)
+    cv2.rectangle(img, (0, 0), (img.shape[1], 34), (0, 0, 0), -1)
+    cv2.putText(img, message[:110], (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1)
+    cv2.imwrite(str(path), img)

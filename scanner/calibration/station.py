@@ -10,7 +10,7 @@ from typing import Callable, Iterator, Protocol
 from ..config import RigConfig
 from ..rig import Rig
 
-STEPS = ("response", "camera", "projector", "turntable")
+STEPS = ("response", "camera", "projector", "turntable", "validate")
 
 
 class Station(Protocol):
@@ -43,6 +43,10 @@ class InteractiveStation:
             self.ask("Stand the board on the turntable facing the camera, then press Enter ")
             for a in self.table_angles_deg:
                 yield math.radians(a)
+            return
+        if step == "validate":
+            self.ask("Put the validation artefact (spheres and plane) in view, then press Enter ")
+            yield 0.0
             return
         if step == "response":
             self.ask("Put a matte white card (or the board's white back) in front of the projector, "

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import cv2
 import numpy as np
@@ -28,6 +28,9 @@ from .response import DEFAULT_LEVELS, fit_response, grey_patterns
 from .solve import calibrate_lens, calibrate_stereo, projector_samples
 from .station import STEPS, Station
 from .turntable_axis import fit_axis
+
+if TYPE_CHECKING:
+    from ..validation import ArtefactConfig
 
 GOOD_RMS_PX = 0.5
 GOOD_COVERAGE = 0.75
@@ -49,8 +52,10 @@ class CalibrationWizard:
         out_dir: str | Path,
         previous: Calibration | None = None,
         say: Callable[[str], None] = print,
+        artefact: ArtefactConfig | None = None,
     ) -> None:
         self.config = config
+        self.artefact = artefact
         self.board = board
         self.station = station
         self.out = Path(out_dir)
@@ -85,16 +90,25 @@ class CalibrationWizard:
                 self.say("turntable: the rig has no turntable; step skipped")
             else:
                 self.step_turntable()
+        if "validate" in order:
+            if self.artefact is None:
+                self.say("validate: no artefact file given (--artefact); step skipped")
+            else:
+                self.step_validate()
         return self.result()
 
-    def result(self) -> Calibration:
+    def calibration(self) -> Calibration:
+        """The calibration as it stands."""
         if self.camera is None or self.projector is None or self.proj_from_cam is None:
             raise CalibrationError("camera and projector are not calibrated yet: run the camera "
                                    "and projector steps")
-        cal = Calibration(camera=self.camera, projector=self.projector, proj_from_cam=self.proj_from_cam,
-                          turntable=self.turntable, projector_gamma=self.gamma,
-                          source=f"scanner calibrate ({self.config.name})", errors=self.errors,
-                          steps=self.records)
+        return Calibration(camera=self.camera, projector=self.projector, proj_from_cam=self.proj_from_cam,
+                           turntable=self.turntable, projector_gamma=self.gamma,
+                           source=f"scanner calibrate ({self.config.name})", errors=self.errors,
+                           steps=self.records)
+
+    def result(self) -> Calibration:
+        cal = self.calibration()
         cal.save(self.out / "calibration.yaml")
         export_opencv(cal, self.out / "opencv.yaml")
         return cal
@@ -156,11 +170,16 @@ class CalibrationWizard:
             for n, _ in enumerate(self.station.poses("camera", rig, self._hint)):
                 stack = capture_frames(rig, seq, self.timeouts)
                 cv2.imwrite(str(self.out / "poses" / f"pose-{n:02d}-white.png"), stack.frames[0])
+                preview = self.out / "poses" / f"pose-{n:02d}-preview.png"
                 try:
                     det = detect_board(stack.frames[0], self.board)
                 except CalibrationError as exc:
+                    report.pose_preview(preview, stack.frames[0], None, self.board.inner_corners,
+                                        self._corners, f"pose {n}: no board found")
                     self.say(f"pose {n}: {exc} (image kept as poses/pose-{n:02d}-white.png)")
                     continue
+                report.pose_preview(preview, stack.frames[0], det.image_points, self.board.inner_corners,
+                                    self._corners, f"pose {n}: {len(det.image_points)} corners")
                 np.save(self.out / "poses" / f"pose-{n:02d}-corners.npy", det.image_points)
                 detections.append(det)
                 self._corners.append(det.image_points)
@@ -234,6 +253,24 @@ class CalibrationWizard:
         self.say(f"projector: fx {proj.lens.fx:.1f} fy {proj.lens.fy:.1f} cx {proj.lens.cx:.1f} "
                  f"cy {proj.lens.cy:.1f} px, RMS {proj.rms_px:.3f} px; camera to projector "
                  f"T ({t[0]:.1f}, {t[1]:.1f}, {t[2]:.1f}) mm, stereo RMS {stereo.rms_px:.3f} px")
+
+    def step_validate(self) -> None:
+        """Scan the known artefact with the new calibration and measure it."""
+        from ..controller import ScanController
+        from ..validation import validate_cloud
+
+        cal = self.calibration()
+        cfg = self.station.config_for("validate")
+        plan = cfg.scan.model_copy(update={"angles_deg": [0.0]})
+        with build_rig(cfg) as rig:
+            for _ in self.station.poses("validate", rig, lambda: ""):
+                result = ScanController(rig, plan=plan, calibration=cal.model_copy(update={"turntable": None}),
+                                        out_dir=self.out / "validation", save_frames=False).run()
+        rep = validate_cloud(result.cloud.points, self.artefact)
+        self.errors.update({f"validate_{k}": v for k, v in rep.errors().items()})
+        self.records["validate"] = StepRecord(date=_now(), images=len(plan.angles_deg), errors=rep.errors(),
+                                              notes=rep.summary())
+        self.say(f"validate: {rep.summary()}")
 
     def step_turntable(self) -> None:
         if self.camera is None:
