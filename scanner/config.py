@@ -37,7 +37,9 @@ class SimCameraConfig(StrictModel):
     read_noise_dn: NonNegative = 1.5
     full_well_e: float = Field(10000.0, gt=0)
     white_level_dn: float = Field(230.0, gt=0, description="grey level of an albedo-1 surface "
-                                  "facing the projector at the reference distance, under full white")
+                                  "facing the projector at the reference distance, under full "
+                                  "white, at exposure_us")
+    exposure_us: float = Field(10000.0, gt=0, description="exposure time (adjustable at run time)")
     reference_distance_mm: float = Field(650.0, gt=0)
     supersampling: int = Field(2, ge=1, le=4)
     seed: int = 0

@@ -110,6 +110,9 @@ class ScanController:
         w, h = rig.camera.size_wh
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="scan-worker") as worker:
             try:
+                exposure = self.calibration.camera_exposure_us
+                if exposure is not None and hasattr(rig.camera, "set_exposure"):
+                    rig.camera.set_exposure(exposure)  # as the calibration wizard chose
                 rig.projector.load(self.sequence)
                 for view, angle_deg in enumerate(plan.angles_deg):
                     angle = float(np.radians(angle_deg))

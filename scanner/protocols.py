@@ -28,6 +28,15 @@ class Camera(Protocol):
 
 
 @runtime_checkable
+class ExposureControl(Protocol):
+    """A camera whose exposure time can be set (most machine-vision and UVC cameras)."""
+
+    def set_exposure(self, exposure_us: float) -> float:
+        """Set the exposure time; return the value the device applied."""
+        ...
+
+
+@runtime_checkable
 class Projector(Protocol):
     """A display that shows one pattern of an uploaded sequence at a time."""
 

@@ -84,6 +84,13 @@ class SimCamera(_SimDevice):
         self.size_wh = tuple(config.lens.size_wh)
         self._frames = 0
 
+    def set_exposure(self, exposure_us: float) -> float:
+        """Exposure time; the signal scales with it (noise follows from the signal)."""
+        self._require_open()
+        us = float(min(max(exposure_us, 10.0), 1e6))
+        self.world.exposure_scale = us / self.config.exposure_us
+        return us
+
     def grab(self, not_before: float, timeout_s: float = 5.0) -> Frame:
         self._require_open()
         wait = not_before - time.monotonic()

@@ -68,6 +68,7 @@ class SimWorld:
         self.bodies: list[SceneBody] = [build_body(o) for o in rig.scene.objects]
         self.ambient = rig.scene.ambient
         self.turntable_angle = 0.0
+        self.exposure_scale = 1.0  # current exposure / configured exposure
         self.lock = threading.RLock()
         self._emission: np.ndarray | None = None
         self._cast: _Cast | None = None
@@ -218,6 +219,8 @@ class SimWorld:
         light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         signal = light * cast.gain + cast.ambient
+        if self.exposure_scale != 1.0:
+            signal *= np.float32(self.exposure_scale)
         w, h = self.camera_lens.size_wh
         if signal.shape != (h, w):
             signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)

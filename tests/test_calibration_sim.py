@@ -56,7 +56,8 @@ def test_wizard_recovers_the_true_parameters(wizard_run):
     assert axis_deg <= 0.1 and axis_mm <= 0.5
     assert abs(cal.projector_gamma - 2.2) <= 0.05
     assert cal.errors["camera_rms_px"] <= 0.5 and cal.errors["projector_rms_px"] <= 0.5
-    assert set(cal.steps) == {"response", "camera", "projector", "turntable", "validate"}
+    assert set(cal.steps) == {"exposure", "response", "camera", "projector", "turntable", "validate"}
+    assert cal.camera_exposure_us is not None
     # the validate step scanned the VDI/VDE 2634 artefact with this calibration and measured it
     v = cal.steps["validate"].errors
     print(f"validate step: {cal.steps['validate'].notes}")

@@ -78,3 +78,34 @@ def test_interactive_station_prompts_with_the_hint_until_done():
     assert "Pose 1: move left." in prompts[0] and "Pose 2: tilt it." in prompts[1]
     turns = list(station.poses("turntable", None, lambda: ""))
     assert np.degrees(turns).round().tolist() == [-45, -30, -15, 0, 15, 30, 45]
+
+
+def test_exposure_step_brings_a_saturated_camera_into_range(default_rig, tmp_path):
+    from scanner.calibration import CalibrationWizard
+    from scanner.calibration.exposure import TARGET_DN
+    from sim.board_mover import SimStation, rig_with_board
+    from sim.world import SimWorld
+
+    bright = default_rig.model_copy(update={"camera": default_rig.camera.model_copy(
+        update={"white_level_dn": 700.0})})  # at 10 ms the light squares saturate
+    board = load_board(CONFIGS / "boards" / "sim-checker-9x7-30mm.yaml")
+    truth = SimWorld(default_rig).true_calibration()
+    said = []
+    wiz = CalibrationWizard(bright, board, SimStation(bright, board), tmp_path, previous=truth,
+                            say=said.append)
+    cal = wiz.run(["exposure"])
+    print(said[-1])
+    assert cal.camera_exposure_us < 0.5 * bright.camera.exposure_us
+    # at the chosen exposure the lit board is bright but not saturated
+    cfg = rig_with_board(bright, board)
+    with build_rig(cfg) as rig:
+        from sim.board_mover import BOARD_BODY, planned_board_poses
+
+        rig.shared["sim_world"].set_body_pose(BOARD_BODY, planned_board_poses()[0])
+        assert rig.camera.set_exposure(cal.camera_exposure_us) == pytest.approx(cal.camera_exposure_us)
+        seq = grey_sequence(rig.projector.size_wh, (255, 0))
+        rig.projector.load(seq)
+        white, black = capture_frames(rig, seq, TimeoutConfig()).frames
+    lit = white.astype(int) - black > 10
+    assert abs(np.percentile(white[lit], 99.9) - TARGET_DN) <= 15
+    assert np.mean(white[lit] >= 250) <= 0.001

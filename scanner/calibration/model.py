@@ -86,6 +86,7 @@ class Calibration(StrictModel):
     proj_from_cam: RigidTransform
     turntable: TurntableAxis | None = None
     projector_gamma: float | None = Field(None, gt=0, description="measured projector response")
+    camera_exposure_us: float | None = Field(None, gt=0, description="chosen by the exposure step")
     source: str = "unknown"
     created: str = Field(default_factory=lambda: datetime.now(timezone.utc).isoformat())
     errors: dict[str, float] = Field(default_factory=dict)

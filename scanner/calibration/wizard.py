@@ -66,6 +66,7 @@ class CalibrationWizard:
         self.proj_from_cam: RigidTransform | None = previous.proj_from_cam if previous else None
         self.turntable: TurntableAxis | None = previous.turntable if previous else None
         self.gamma: float | None = previous.projector_gamma if previous else None
+        self.exposure: float | None = previous.camera_exposure_us if previous else None
         self.records: dict[str, StepRecord] = dict(previous.steps) if previous else {}
         self.errors: dict[str, float] = dict(previous.errors) if previous else {}
         self.timeouts: TimeoutConfig = config.scan.timeouts
@@ -81,6 +82,8 @@ class CalibrationWizard:
         if "projector" in order and "camera" not in order and self.camera is None:
             raise CalibrationError("the projector step needs a camera calibration: run the camera "
                                    "step too (or give --from with an earlier calibration)")
+        if "exposure" in order:
+            self.step_exposure()
         if "response" in order:
             self.step_response()
         if "camera" in order or "projector" in order:
@@ -104,6 +107,7 @@ class CalibrationWizard:
                                    "and projector steps")
         return Calibration(camera=self.camera, projector=self.projector, proj_from_cam=self.proj_from_cam,
                            turntable=self.turntable, projector_gamma=self.gamma,
+                           camera_exposure_us=self.exposure,
                            source=f"scanner calibrate ({self.config.name})", errors=self.errors,
                            steps=self.records)
 
@@ -114,9 +118,42 @@ class CalibrationWizard:
         return cal
 
     # ------------------------------------------------------------------ steps
+    def step_exposure(self) -> None:
+        from ..protocols import ExposureControl
+        from .exposure import choose_exposure
+
+        cfg = self.station.config_for("response")
+        with build_rig(cfg) as rig:
+            if not isinstance(rig.camera, ExposureControl):
+                self.say("exposure: this camera has no exposure control; set it in the rig file")
+                return
+            seq = PatternSequence(grey_patterns(rig.projector.size_wh, (255, 0)), ("white", "black"))
+            rig.projector.load(seq)
+            start = getattr(cfg.camera, "exposure_us", None) or 10000.0
+
+            def capture(exposure_us: float):
+                rig.camera.set_exposure(exposure_us)
+                stack = capture_frames(rig, seq, self.timeouts)
+                return stack.frames[0], stack.frames[1]
+
+            for _ in self.station.poses("response", rig, lambda: ""):
+                res = choose_exposure(capture, start)
+        self.exposure = res.exposure_us
+        self.records["exposure"] = StepRecord(date=_now(), images=2 * res.tries,
+                                              errors={"saturated_fraction": res.saturated},
+                                              notes=f"brightest {res.bright_dn:.0f}, contrast {res.contrast_dn:.0f}")
+        self.say(f"exposure: {res.exposure_us:.0f} us (brightest lit pixels {res.bright_dn:.0f}, "
+                 f"{100 * res.saturated:.2f} % saturated, white - black {res.contrast_dn:.0f} grey levels)")
+
+    def _set_exposure(self, rig) -> None:
+        """Later steps capture at the chosen exposure."""
+        if self.exposure is not None and hasattr(rig.camera, "set_exposure"):
+            rig.camera.set_exposure(self.exposure)
+
     def step_response(self) -> None:
         cfg = self.station.config_for("response")
         with build_rig(cfg) as rig:
+            self._set_exposure(rig)
             seq = PatternSequence(grey_patterns(rig.projector.size_wh, DEFAULT_LEVELS),
                                   tuple(f"grey-{g:03d}" for g in DEFAULT_LEVELS))
             rig.projector.load(seq)
@@ -161,6 +198,7 @@ class CalibrationWizard:
         detections: list[BoardDetection] = []
         corrs = []
         with build_rig(cfg) as rig:
+            self._set_exposure(rig)
             psize = tuple(rig.projector.size_wh)
             if projector:
                 seq = codec.generate(psize)
@@ -278,6 +316,7 @@ class CalibrationWizard:
         cfg = self.station.config_for("turntable")
         angles, corners = [], []
         with build_rig(cfg) as rig:
+            self._set_exposure(rig)
             seq = PatternSequence(grey_patterns(rig.projector.size_wh, (255,)), ("white",))
             rig.projector.load(seq)
             for angle in self.station.poses("turntable", rig, lambda: ""):
