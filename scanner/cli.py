@@ -145,6 +145,16 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     wizard = CalibrationWizard(config, board, station, out_dir, previous,
                                say=lambda m: out.print(m, soft_wrap=True, markup=False, highlight=False),
                                artefact=artefact)
+    if args.model == "salvi1998":
+        from .calibration.boards import TwoPlaneObjectConfig
+
+        if not isinstance(board, TwoPlaneObjectConfig):
+            raise ConfigError(f"{args.board}: --model salvi1998 needs a two-plane object board file "
+                              "(kind: two-plane), e.g. configs/boards/sim-two-plane-6x7-25mm.yaml")
+        (out_dir / "poses").mkdir(parents=True, exist_ok=True)
+        wizard.step_salvi1998(board)
+        out.print(f"wrote {out_dir / 'salvi1998.json'}")
+        return 0
     cal = wizard.run(steps)
     table = Table(title=f"calibration {out_dir}")
     table.add_column("step")
@@ -191,6 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run only this step (repeatable); the rest is kept from the earlier result")
     b.add_argument("--from", dest="from_file", help="earlier calibration.yaml to start from")
     b.add_argument("--auto", action="store_true", help="no prompts (sim rig: scripted board mover)")
+    b.add_argument("--model", choices=["opencv", "salvi1998"], default="opencv",
+                   help="salvi1998: the paper's model on the two-plane object, compared with OpenCV's")
     b.set_defaults(func=cmd_calibrate)
 
     k = sub.add_parser("check", help="validate a rig file and open and close each device")

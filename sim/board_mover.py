@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scanner.calibration.boards import CheckerboardConfig
+from scanner.calibration.boards import CheckerboardConfig, TwoPlaneObjectConfig
 from scanner.calibration.model import RigidTransform
 from scanner.config import CheckerTexture, PlaneObject, RigConfig, SceneConfig, load_scene
 from scanner.geometry import make_transform, rotation_from_rotvec
@@ -89,6 +89,8 @@ class SimStation:
         self.validation_scene = validation_scene
 
     def config_for(self, step: str) -> RigConfig:
+        if step == "two-plane":
+            return rig_with_two_plane_object(self.config, self.board)[0]
         if step == "validate":  # the artefact in front of the rig, off the table
             return self.config.model_copy(update={"scene": load_scene(self.validation_scene),
                                                   "turntable": None})
@@ -98,7 +100,7 @@ class SimStation:
 
     def poses(self, step: str, rig, hint):
         world = rig.shared["sim_world"]
-        if step == "validate":
+        if step in ("validate", "two-plane"):
             yield 0.0
             return
         if step == "turntable":
@@ -113,3 +115,23 @@ class SimStation:
         for pose in planned_board_poses():
             world.set_body_pose(BOARD_BODY, pose)
             yield 0.0
+
+
+TWO_PLANES = ("two-plane-face-0", "two-plane-face-1")
+
+
+def rig_with_two_plane_object(rig: RigConfig, obj: TwoPlaneObjectConfig, edge_mm=(0.0, 0.0, 700.0),
+                              pitch_deg: float = 15.0) -> tuple[RigConfig, np.ndarray]:
+    """The rig with the two-plane calibration object in front of it, its edge at
+    ``edge_mm`` pointing away from the camera, tilted back by ``pitch_deg``. Returns the
+    rig and the true world_from_object."""
+    world_from_object = make_transform(rotation_from_rotvec(np.radians([pitch_deg, 0.0, 0.0])), edge_mm)
+    planes = []
+    for face, name in enumerate(TWO_PLANES):
+        pose = world_from_object @ obj.object_from_face(face)
+        planes.append(PlaneObject(kind="plane", name=name, size_mm=obj.face_size_mm(), albedo=0.85,
+                                  pose=RigidTransform.from_matrix(pose),
+                                  texture=CheckerTexture(kind="checker", inner_corners=obj.face.inner_corners,
+                                                         square_mm=obj.face.square_mm)))
+    ambient = rig.scene.ambient if rig.scene is not None else 0.03
+    return rig.model_copy(update={"scene": SceneConfig(ambient=ambient, objects=planes)}), world_from_object

@@ -109,3 +109,34 @@ def test_exposure_step_brings_a_saturated_camera_into_range(default_rig, tmp_pat
     lit = white.astype(int) - black > 10
     assert abs(np.percentile(white[lit], 99.9) - TARGET_DN) <= 15
     assert np.mean(white[lit] >= 250) <= 0.001
+
+
+def test_salvi1998_model_on_the_sim_two_plane_object(default_rig, tmp_path):
+    from scanner.calibration import CalibrationWizard
+    from sim.board_mover import SimStation
+    from sim.world import SimWorld
+
+    obj = load_board(CONFIGS / "boards" / "sim-two-plane-6x7-25mm.yaml")
+    truth = SimWorld(default_rig).true_calibration().camera
+    said = []
+    (tmp_path / "poses").mkdir()
+    wiz = CalibrationWizard(default_rig, obj, SimStation(default_rig, obj), tmp_path, say=said.append)
+    table = wiz.step_salvi1998(obj)
+    print("\n".join(said))
+    s = table["salvi1998"]
+    for key, true in (("fx", truth.fx), ("fy", truth.fy), ("cx", truth.cx), ("cy", truth.cy)):
+        assert abs(s[key] / true - 1) <= 0.01, key
+    # one radial term against a lens with k1, k2 and tangential terms: close, not equal
+    assert abs(s["k1_opencv"] / truth.dist[0] - 1) <= 0.1
+    assert 0 < s["image_rms_px"] <= s["image_max_px"] < 0.5
+    assert 0 < s["object_rms_mm"] <= s["object_max_mm"] < 0.2
+    assert table["points"] == 2 * 6 * 7 and (tmp_path / "salvi1998.json").is_file()
+    assert "opencv on the same points" in said[-1]
+
+
+def test_salvi1998_needs_a_two_plane_board_file(tmp_path):
+    from .test_config_errors import run_cli
+
+    res = run_cli("calibrate", "--model", "salvi1998", "--board", str(CONFIGS / "boards" / "sim-checker-9x7-30mm.yaml"),
+                  "--auto", "--out", str(tmp_path / "c"))
+    assert res.returncode == 2 and "needs a two-plane object board file" in res.stderr

@@ -28,6 +28,38 @@ class CheckerboardConfig(StrictModel):
         return np.concatenate([grid, np.zeros((len(grid), 1))], axis=1).astype(np.float32)
 
 
+class TwoPlaneObjectConfig(StrictModel):
+    """The calibration object of Salvi et al. (1998): two printed chessboards on faces at
+    right angles, meeting at an edge (the object's y axis); faces 0 and 1 lie at -45 and
+    +45 degrees about y, like an open book facing the camera."""
+
+    kind: Literal["two-plane"] = "two-plane"
+    face: CheckerboardConfig
+    margin_mm: float = Field(15.0, ge=0)
+
+    def face_size_mm(self) -> tuple[float, float]:
+        cols, rows = self.face.inner_corners
+        m = 2 * self.margin_mm
+        return (cols + 1) * self.face.square_mm + m, (rows + 1) * self.face.square_mm + m
+
+    def object_from_face(self, face: int) -> np.ndarray:
+        """4x4 pose of a face's centre frame (x along the face, z its normal)."""
+        from ..geometry import make_transform, rotation_from_rotvec
+
+        angle = -45.0 if face == 0 else 45.0
+        rot = rotation_from_rotvec(np.radians([0.0, angle, 0.0]))
+        side = -1.0 if face == 0 else 1.0
+        return make_transform(rot, rot @ np.array([side * self.face_size_mm()[0] / 2, 0.0, 0.0]))
+
+    def face_points(self, face: int) -> np.ndarray:
+        """A face's inner corners in object coordinates (mm), in detection order."""
+        cols, rows = self.face.inner_corners
+        sq = self.face.square_mm
+        local = self.face.object_points().astype(np.float64) - [(cols - 1) / 2 * sq, (rows - 1) / 2 * sq, 0]
+        m = self.object_from_face(face)
+        return local @ m[:3, :3].T + m[:3, 3]
+
+
 @dataclass(frozen=True)
 class BoardDetection:
     """Corners found in one image: pixel positions (N, 2) and their board points (N, 3)."""
@@ -43,13 +75,15 @@ class BoardDetection:
         return mask.astype(bool)
 
 
-def load_board(path: str | Path) -> CheckerboardConfig:
+def load_board(path: str | Path) -> CheckerboardConfig | TwoPlaneObjectConfig:
     """A board file; errors name the file and field, as rig files do."""
     from ..config import format_validation_error, read_yaml_mapping
 
     path = Path(path)
     data = read_yaml_mapping(path)
     try:
+        if data.get("kind") == "two-plane":
+            return TwoPlaneObjectConfig.model_validate(data)
         return CheckerboardConfig.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(format_validation_error(path, exc, data)) from None

@@ -44,6 +44,10 @@ class InteractiveStation:
             for a in self.table_angles_deg:
                 yield math.radians(a)
             return
+        if step == "two-plane":
+            self.ask("Put the two-plane object in view, its edge at the image centre, then press Enter ")
+            yield 0.0
+            return
         if step == "validate":
             self.ask("Put the validation artefact (spheres and plane) in view, then press Enter ")
             yield 0.0

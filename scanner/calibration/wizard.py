@@ -310,6 +310,45 @@ class CalibrationWizard:
                                               notes=rep.summary())
         self.say(f"validate: {rep.summary()}")
 
+    def step_salvi1998(self, obj) -> dict:
+        """The paper's model on the two-plane object, beside OpenCV's on the same data."""
+        from .salvi1998 import calibrate_salvi1998, compare_with_opencv, detect_two_plane, match_orderings
+
+        cfg = self.station.config_for("two-plane")
+        with build_rig(cfg) as rig:
+            self._set_exposure(rig)
+            seq = PatternSequence(grey_patterns(rig.projector.size_wh, (255,)), ("white",))
+            rig.projector.load(seq)
+            for _ in self.station.poses("two-plane", rig, lambda: ""):
+                image = capture_frames(rig, seq, self.timeouts).frames[0]
+        cv2.imwrite(str(self.out / "poses" / "two-plane-white.png"), image)
+        pts, pix = match_orderings(detect_two_plane(image, obj))
+        cam, disc = calibrate_salvi1998(pts, pix, f_mm=8.0)
+        size = self.config_size()
+        K, dist, rms = compare_with_opencv(pts, pix, size, cam)
+        table = {
+            "points": int(len(pts)),
+            "salvi1998": {"fx": cam.fx, "fy": cam.fy, "cx": cam.u0, "cy": cam.v0, "k1_opencv": cam.k1_opencv,
+                          "image_max_px": disc.image_max_px, "image_rms_px": disc.image_rms_px,
+                          "object_max_mm": disc.object_max_mm, "object_rms_mm": disc.object_rms_mm},
+            "opencv": {"fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2]),
+                       "k1": float(dist[0]), "image_rms_px": rms},
+        }
+        import json
+
+        (self.out / "salvi1998.json").write_text(json.dumps(table, indent=2))
+        self.records["salvi1998"] = StepRecord(date=_now(), images=1, errors={
+            "image_max_px": disc.image_max_px, "image_rms_px": disc.image_rms_px,
+            "object_max_mm": disc.object_max_mm, "object_rms_mm": disc.object_rms_mm})
+        s, o = table["salvi1998"], table["opencv"]
+        self.say(f"salvi1998 ({len(pts)} points): fx {s['fx']:.1f} fy {s['fy']:.1f} u0 {s['cx']:.1f} "
+                 f"v0 {s['cy']:.1f} k1 {s['k1_opencv']:+.4f}; discrepancy max {disc.image_max_px:.3f} px, "
+                 f"RMS {disc.image_rms_px:.3f} px; in the object max {disc.object_max_mm:.3f} mm, "
+                 f"RMS {disc.object_rms_mm:.3f} mm")
+        self.say(f"opencv on the same points: fx {o['fx']:.1f} fy {o['fy']:.1f} cx {o['cx']:.1f} "
+                 f"cy {o['cy']:.1f} k1 {o['k1']:+.4f}; RMS {o['image_rms_px']:.3f} px")
+        return table
+
     def step_turntable(self) -> None:
         if self.camera is None:
             raise CalibrationError("the turntable step needs the camera calibrated first")
