@@ -14,7 +14,8 @@ camera:
   blur_sigma_px: 0.7
   read_noise_dn: 1.5
   full_well_e: 10000            # shot noise
-  white_level_dn: 230           # exposure
+  white_level_dn: 230           # grey level of white at the exposure below
+  exposure_us: 16667            # one 60 Hz projector refresh
   reference_distance_mm: 650
   supersampling: 2              # 2x2 sub-samples per pixel (anti-aliasing)
   seed: 1

@@ -197,7 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--artefact", default="configs/artefacts/vdi2634.yaml",
                    help="known object the validate step scans and measures ('' to skip)")
     b.add_argument("--step", action="append",
-                   choices=["exposure", "response", "camera", "projector", "turntable", "validate"],
+                   choices=["exposure", "latency", "response", "camera", "projector", "turntable",
+                            "validate"],
                    help="run only this step (repeatable); the rest is kept from the earlier result")
     b.add_argument("--from", dest="from_file", help="earlier calibration.yaml to start from")
     b.add_argument("--auto", action="store_true", help="no prompts (sim rig: scripted board mover)")

@@ -70,6 +70,9 @@ class SimProjectorConfig(StrictModel):
     gamma: float = Field(2.2, gt=0.1, le=5.0)
     black_level: Fraction = 0.02
     blur_sigma_px: NonNegative = 0.5
+    latency_s: float = Field(0.0, ge=0, le=2.0, description="true display latency: a pattern "
+                             "reaches the screen this long after show(), at the next refresh")
+    frame_period_s: float = Field(1 / 60, gt=0, le=1.0)
 
 
 class WindowProjectorConfig(StrictModel):

@@ -13,16 +13,29 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Protocol
 
+import cv2
 import numpy as np
 
 from . import __version__
 from .calibration import Calibration
 from .codecs import make_codec
 from .config import ScanPlan, TimeoutConfig
+from .errors import DeviceError
 from .pipeline import points_of_view
 from .rig import Rig
 from .session import SessionWriter
 from .types import CaptureStack, PatternSequence, PointCloud
+
+
+STALE_DN = 20  # a frame differs from the previous one where pixels change by this much
+STALE_MIN_PIXELS = 300  # ... in at least this many pixels, when the patterns differ
+PRIME_SETTLE_S = 0.25  # the first frame's reference is grabbed this long after its pattern
+
+
+def frame_changed(image: np.ndarray, previous: np.ndarray) -> bool:
+    """Whether ``image`` shows a new pattern (not the previous one again)."""
+    diff = cv2.absdiff(image, previous)
+    return int(np.count_nonzero(diff > STALE_DN)) >= STALE_MIN_PIXELS
 
 
 def capture_frames(
@@ -30,15 +43,57 @@ def capture_frames(
     sequence: PatternSequence,
     timeouts: TimeoutConfig,
     on_frame: Callable[[int, str, np.ndarray], None] | None = None,
+    latency_s: float = 0.0,
+    retries: int = 2,
+    on_stale: Callable[[int, float], None] | None = None,
 ) -> CaptureStack:
     """Show each pattern (already loaded into the projector) and grab a frame exposed
-    after it is on screen; ``on_frame`` sees each frame as it arrives."""
+    ``latency_s`` after the buffer swap; ``on_frame`` sees each frame as it arrives.
+
+    A frame that still shows the previous pattern (stale: the display latency is longer
+    than the wait) is taken again with a longer wait, which then holds for the rest of
+    the sequence; after ``retries`` tries the capture stops with a DeviceError that says
+    what to do. ``on_stale(index, wait)`` hears of each stale frame. Patterns that change
+    every projector pixel from the previous one are checked (white to black, a pattern to
+    its inverse); the first is checked against a settled frame of the pattern least like
+    it, so a camera lagging from the start is caught too."""
     w, h = rig.camera.size_wh
     frames = np.empty((len(sequence), h, w), np.uint8)
+    images = sequence.images
+
+    def differs(a: np.ndarray, b: np.ndarray) -> bool:
+        """Every projector pixel changes (white/black, a pattern and its inverse): then
+        every lit camera pixel must change too, however small the object."""
+        return bool(np.mean(cv2.absdiff(a, b) > 64) > 0.9)
+
+    # prime: show the pattern least like the first one and let it settle, so that a
+    # camera lagging behind the projector shows up already at the first pattern
+    previous = None
+    prime = int(np.argmax([np.mean(cv2.absdiff(img[::8, ::8], images[0][::8, ::8])) for img in images]))
+    if differs(images[prime], images[0]):
+        settle = max(PRIME_SETTLE_S, 3 * latency_s)
+        previous = rig.camera.grab(rig.projector.show(prime, timeouts.show_s) + settle,
+                                   timeouts.frame_s + settle).image
+        previous_pattern = images[prime]
+    wait = latency_s  # grows when frames turn out stale, and stays for the later patterns
     for i, name in enumerate(sequence.names):
-        t_on = rig.projector.show(i, timeouts.show_s)
-        image = rig.camera.grab(t_on, timeouts.frame_s).image
+        must_change = previous is not None and differs(images[i], previous_pattern)
+        for attempt in range(retries + 1):
+            t_swap = rig.projector.show(i, timeouts.show_s)
+            image = rig.camera.grab(t_swap + wait, timeouts.frame_s + wait).image
+            if not must_change or frame_changed(image, previous):
+                break
+            if on_stale is not None:
+                on_stale(i, wait)
+            if attempt == retries:
+                raise DeviceError(
+                    f"pattern {i} ({name}): the camera still saw the previous pattern after waiting "
+                    f"{wait:.3f} s: either the display latency is longer than the rig's wait (run "
+                    "'scanner calibrate --step latency') or the projector lights nothing the "
+                    "camera sees (check that it is on and aimed at the scene)")
+            wait = max(2.0 * wait, 0.05)
         frames[i] = image
+        previous, previous_pattern = image, images[i]
         if on_frame is not None:
             on_frame(i, name, image)
     return CaptureStack(frames, sequence.names)
@@ -132,7 +187,8 @@ class ScanController:
                         if self.progress:
                             self.progress.pattern_done(view, i)
 
-                    capture_frames(rig, self.sequence, plan.timeouts, on_frame)
+                    capture_frames(rig, self.sequence, plan.timeouts, on_frame,
+                                   latency_s=self.calibration.display_latency_s)
                     t_capture = time.perf_counter() - t1
                     timings = {"move_s": t_move, "capture_s": t_capture}
                     pending.append(worker.submit(self._process_view, writer, view, angle, decoder,

@@ -51,7 +51,9 @@ class Projector(Protocol):
         ...
 
     def show(self, index: int, timeout_s: float) -> float:
-        """Put pattern ``index`` on screen; return the monotonic time it is visible."""
+        """Put pattern ``index`` on screen; return the monotonic time of the buffer swap.
+        The pattern is visible one display latency later: the capture loop waits the
+        rig's measured latency (calibration ``display_latency_s``) after it."""
         ...
 
 

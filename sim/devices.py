@@ -51,6 +51,7 @@ class SimProjector(_SimDevice):
     def __init__(self, config: SimProjectorConfig, rig: RigConfig, shared: dict) -> None:
         super().__init__()
         self.world = shared_world(rig, shared)
+        self.config = config
         self.size_wh = tuple(config.lens.size_wh)
         self._sequence: PatternSequence | None = None
 
@@ -64,8 +65,13 @@ class SimProjector(_SimDevice):
         self._require_open()
         if self._sequence is None:
             raise DeviceError("sim projector: show() before load()")
-        self.world.set_pattern(self._sequence.images[index])
-        return time.monotonic()
+        t_swap = time.monotonic()
+        visible = 0.0
+        if self.config.latency_s > 0:  # on screen at the first refresh after the latency
+            period = self.config.frame_period_s
+            visible = np.ceil((t_swap + self.config.latency_s) / period) * period
+        self.world.set_pattern(self._sequence.images[index], visible_at=visible)
+        return t_swap
 
     def close(self) -> None:
         if self.is_open:
@@ -101,7 +107,7 @@ class SimCamera(_SimDevice):
         t0 = time.monotonic()
         rng = np.random.default_rng([self.config.seed, self._frames])
         self._frames += 1
-        image = self.world.render(rng)
+        image = self.world.render(rng, t0)  # what the projector showed when the exposure began
         return Frame(image, t0, time.monotonic())
 
 

@@ -71,6 +71,8 @@ class SimWorld:
         self.exposure_scale = 1.0  # current exposure / configured exposure
         self.lock = threading.RLock()
         self._emission: np.ndarray | None = None
+        self._previous: np.ndarray | None = None  # shown until _visible_at
+        self._visible_at = 0.0
         self._cast: _Cast | None = None
         self._truth: GroundTruth | None = None
         self._sample_rays: np.ndarray | None = None
@@ -101,10 +103,17 @@ class SimWorld:
                 raise KeyError(f"no scene body named {name!r}")
             self.set_turntable_angle(self.turntable_angle)  # re-applies the table, clears caches
 
-    def set_pattern(self, pattern: np.ndarray | None) -> None:
-        """Show a uint8 pattern (None: projector dark). Stores the blurred linear emission."""
+    def set_pattern(self, pattern: np.ndarray | None, visible_at: float = 0.0) -> None:
+        """Show a uint8 pattern (None: projector dark) from time ``visible_at`` on (monotonic
+        s); until then the camera still sees the previous one. Stores the blurred emission."""
         with self.lock:
+            if visible_at > 0.0:
+                self._previous = self._emission_at(visible_at)
             self._emission = None if pattern is None else self.emission(pattern)
+            self._visible_at = visible_at
+
+    def _emission_at(self, t: float) -> np.ndarray | None:
+        return self._emission if t >= self._visible_at else self._previous
 
     def emission(self, pattern: np.ndarray) -> np.ndarray:
         """Linear light leaving the projector for a uint8 pattern, after its defocus."""
@@ -211,11 +220,12 @@ class SimWorld:
             return self._cast
 
     # ------------------------------------------------------------ rendering
-    def render(self, rng: np.random.Generator) -> np.ndarray:
-        """The camera image of the current state: uint8 (H, W)."""
+    def render(self, rng: np.random.Generator, t: float | None = None) -> np.ndarray:
+        """The camera image of the state at time ``t`` (default: the newest): uint8 (H, W)."""
         with self.lock:
             cast = self._view()
-            emission = self._dark if self._emission is None else self._emission
+            emission = self._emission if t is None else self._emission_at(t)
+            emission = self._dark if emission is None else emission
         light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         signal = light * cast.gain + cast.ambient

@@ -96,7 +96,7 @@ def test_a_failure_mid_scan_keeps_the_views_already_captured(tmp_path):
     cfg = load_rig(CONFIGS / "sim-turntable.yaml")
     plan = cfg.scan.model_copy(update={"angles_deg": [0.0, 90.0]})
     rig = build_rig(cfg)
-    rig.camera = FailingCamera(rig.camera, fail_after=44 + 10)
+    rig.camera = FailingCamera(rig.camera, fail_after=(1 + 44) + (1 + 10))  # a settled reference frame, then the patterns
     out = tmp_path / "broken"
     with pytest.raises(DeviceError, match="disconnected"):
         with rig:

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from scanner import load_calibration, load_rig
-from scanner.calibration import CalibrationWizard, calibrate_lens, load_board
-from scanner.errors import CalibrationError
+from scanner.calibration import CalibrationWizard, calibrate_lens, load_board, projector_samples
+from scanner.errors import CalibrationError, DeviceError
 from scanner.geometry import rotation_angle_deg
 from scanner.triangulation import Triangulator
 from sim.board_mover import SimStation, planned_board_poses
@@ -56,7 +56,8 @@ def test_wizard_recovers_the_true_parameters(wizard_run):
     assert axis_deg <= 0.1 and axis_mm <= 0.5
     assert abs(cal.projector_gamma - 2.2) <= 0.05
     assert cal.errors["camera_rms_px"] <= 0.5 and cal.errors["projector_rms_px"] <= 0.5
-    assert set(cal.steps) == {"exposure", "response", "camera", "projector", "turntable", "validate"}
+    assert set(cal.steps) == {"exposure", "latency", "response", "camera", "projector", "turntable",
+                              "validate"}
     assert cal.camera_exposure_us is not None
     # the validate step scanned the VDI/VDE 2634 artefact with this calibration and measured it
     v = cal.steps["validate"].errors
@@ -131,9 +132,24 @@ def test_a_projector_that_lights_nothing_says_what_to_do(tmp_path):
     cfg = cfg.model_copy(update={"projector": away, "scene": room_light})
     board = load_board(BOARD)
     wiz = CalibrationWizard(cfg, board, FewPoses(cfg, board, keep=3), tmp_path, say=lambda m: None)
-    with pytest.raises(CalibrationError, match="projector lights almost nothing"):
+    with pytest.raises(DeviceError, match="projector lights nothing the camera sees"):
         wiz.run(["camera", "projector"])
-    assert (tmp_path / "poses" / "pose-02-projector.npz").is_file()  # what was captured is kept
+
+
+def test_a_projector_lighting_too_little_of_the_board_says_what_to_do(default_rig):
+    """When the board is seen but hardly any decoded pixel falls on it."""
+    from scanner.calibration import BoardDetection
+    from scanner.types import CorrespondenceMap
+
+    h, w = 1024, 1280
+    corr = CorrespondenceMap(np.zeros((h, w), np.float32), np.zeros((h, w), np.float32),
+                             np.zeros((h, w), bool), np.zeros((h, w), np.float32),
+                             np.zeros((h, w), np.uint8), np.zeros((h, w), np.uint8))
+    det = BoardDetection(np.array([[400.0, 300.0], [900.0, 300.0], [900.0, 700.0], [400.0, 700.0]]),
+                         np.zeros((4, 3), np.float32))
+    truth = SimWorld(default_rig).true_calibration()
+    with pytest.raises(CalibrationError, match="projector lights almost nothing on the board"):
+        projector_samples(corr, det, truth.camera, np.zeros(3), np.array([0, 0, 600.0]), (1280, 800))
 
 
 def test_a_diverging_pose_is_left_out():

@@ -140,3 +140,52 @@ def test_salvi1998_needs_a_two_plane_board_file(tmp_path):
     res = run_cli("calibrate", "--model", "salvi1998", "--board", str(CONFIGS / "boards" / "sim-checker-9x7-30mm.yaml"),
                   "--auto", "--out", str(tmp_path / "c"))
     assert res.returncode == 2 and "needs a two-plane object board file" in res.stderr
+
+
+def test_latency_step_and_stale_frames(default_rig, tmp_path):
+    """A display latency longer than the wait gives stale frames, which are detected; the
+    measured wait gives none."""
+    from scanner.calibration import CalibrationWizard
+    from scanner.codecs import GrayCodeCodec
+    from scanner.errors import DeviceError
+    from sim.world import SimWorld
+
+    true_latency, period = 0.05, default_rig.projector.frame_period_s
+    cfg = default_rig.model_copy(update={"projector": default_rig.projector.model_copy(
+        update={"latency_s": true_latency})})
+    said = []
+
+    class Here:  # the station: the validation scene as it is
+        def config_for(self, step):
+            return cfg
+
+        def poses(self, step, rig, hint):
+            yield 0.0
+
+    truth = SimWorld(default_rig).true_calibration()
+    cal = CalibrationWizard(cfg, None, Here(), tmp_path, previous=truth, say=said.append).run(["latency"])
+    measured = cal.steps["latency"].errors["latency_s"]
+    print(said[-1])
+    # on screen at the first refresh after the latency: within one frame period of it
+    assert true_latency - 0.004 <= measured <= true_latency + period + 0.004
+    assert cal.display_latency_s > measured
+    with build_rig(cfg) as rig:
+        seq = GrayCodeCodec().generate(rig.projector.size_wh)
+        rig.projector.load(seq)
+        with pytest.raises(DeviceError, match="still saw the previous pattern.*--step latency"):
+            capture_frames(rig, seq, TimeoutConfig(), latency_s=0.0, retries=0)
+        stale = []
+        capture_frames(rig, seq, TimeoutConfig(), latency_s=0.0, on_stale=lambda i, w: stale.append(i))
+        assert len(stale) > 0  # retried with longer waits, and completed
+        stale.clear()
+        capture_frames(rig, seq, TimeoutConfig(), latency_s=cal.display_latency_s,
+                       on_stale=lambda i, w: stale.append(i))
+        assert stale == []
+
+
+def test_exposure_warning_for_flicker():
+    from scanner.calibration.latency import exposure_warning
+
+    assert "not a whole number" in exposure_warning(0.012, 1 / 60)
+    assert exposure_warning(1 / 60, 1 / 60) is None and exposure_warning(2 / 60, 1 / 60) is None
+    assert exposure_warning(0.5, 1 / 60) is None  # long exposures average the flicker out

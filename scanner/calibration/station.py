@@ -10,7 +10,7 @@ from typing import Callable, Iterator, Protocol
 from ..config import RigConfig
 from ..rig import Rig
 
-STEPS = ("exposure", "response", "camera", "projector", "turntable", "validate")
+STEPS = ("exposure", "latency", "response", "camera", "projector", "turntable", "validate")
 
 
 class Station(Protocol):

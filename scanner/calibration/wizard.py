@@ -67,6 +67,7 @@ class CalibrationWizard:
         self.turntable: TurntableAxis | None = previous.turntable if previous else None
         self.gamma: float | None = previous.projector_gamma if previous else None
         self.exposure: float | None = previous.camera_exposure_us if previous else None
+        self.latency: float = previous.display_latency_s if previous else 0.0
         self.records: dict[str, StepRecord] = dict(previous.steps) if previous else {}
         self.errors: dict[str, float] = dict(previous.errors) if previous else {}
         self.timeouts: TimeoutConfig = config.scan.timeouts
@@ -84,6 +85,8 @@ class CalibrationWizard:
                                    "step too (or give --from with an earlier calibration)")
         if "exposure" in order:
             self.step_exposure()
+        if "latency" in order:
+            self.step_latency()
         if "response" in order:
             self.step_response()
         if "camera" in order or "projector" in order:
@@ -107,7 +110,7 @@ class CalibrationWizard:
                                    "and projector steps")
         return Calibration(camera=self.camera, projector=self.projector, proj_from_cam=self.proj_from_cam,
                            turntable=self.turntable, projector_gamma=self.gamma,
-                           camera_exposure_us=self.exposure,
+                           camera_exposure_us=self.exposure, display_latency_s=self.latency,
                            source=f"scanner calibrate ({self.config.name})", errors=self.errors,
                            steps=self.records)
 
@@ -133,7 +136,7 @@ class CalibrationWizard:
 
             def capture(exposure_us: float):
                 rig.camera.set_exposure(exposure_us)
-                stack = capture_frames(rig, seq, self.timeouts)
+                stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
                 return stack.frames[0], stack.frames[1]
 
             for _ in self.station.poses("response", rig, lambda: ""):
@@ -144,6 +147,24 @@ class CalibrationWizard:
                                               notes=f"brightest {res.bright_dn:.0f}, contrast {res.contrast_dn:.0f}")
         self.say(f"exposure: {res.exposure_us:.0f} us (brightest lit pixels {res.bright_dn:.0f}, "
                  f"{100 * res.saturated:.2f} % saturated, white - black {res.contrast_dn:.0f} grey levels)")
+
+    def step_latency(self) -> None:
+        from .latency import exposure_warning, measure_latency
+
+        cfg = self.station.config_for("response")
+        with build_rig(cfg) as rig:
+            self._set_exposure(rig)
+            for _ in self.station.poses("response", rig, lambda: ""):
+                res = measure_latency(rig, self.timeouts)
+        self.latency = res.safe_wait_s
+        self.records["latency"] = StepRecord(date=_now(), images=0, errors={"latency_s": res.latency_s},
+                                             notes=f"samples {[round(s, 4) for s in res.samples_s]}")
+        self.say(f"latency: the camera sees a new pattern {1e3 * res.latency_s:.1f} ms after the swap; "
+                 f"scans wait {1e3 * res.safe_wait_s:.1f} ms")
+        exposure = (self.exposure or getattr(cfg.camera, "exposure_us", None) or 0) * 1e-6
+        warning = exposure_warning(exposure, getattr(cfg.projector, "frame_period_s", None))
+        if warning:
+            self.say(f"latency: warning: {warning}")
 
     def _set_exposure(self, rig) -> None:
         """Later steps capture at the chosen exposure."""
@@ -158,7 +179,7 @@ class CalibrationWizard:
                                   tuple(f"grey-{g:03d}" for g in DEFAULT_LEVELS))
             rig.projector.load(seq)
             for _ in self.station.poses("response", rig, lambda: ""):
-                stack = capture_frames(rig, seq, self.timeouts)
+                stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
         for name, frame in zip(stack.pattern_names, stack.frames):
             cv2.imwrite(str(self.out / "poses" / f"response-{name}.png"), frame)
         resp = fit_response(stack.frames, DEFAULT_LEVELS)
@@ -206,7 +227,7 @@ class CalibrationWizard:
                 seq = PatternSequence(grey_patterns(psize, (255,)), ("white",))
             rig.projector.load(seq)
             for n, _ in enumerate(self.station.poses("camera", rig, self._hint)):
-                stack = capture_frames(rig, seq, self.timeouts)
+                stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
                 cv2.imwrite(str(self.out / "poses" / f"pose-{n:02d}-white.png"), stack.frames[0])
                 preview = self.out / "poses" / f"pose-{n:02d}-preview.png"
                 try:
@@ -320,7 +341,7 @@ class CalibrationWizard:
             seq = PatternSequence(grey_patterns(rig.projector.size_wh, (255,)), ("white",))
             rig.projector.load(seq)
             for _ in self.station.poses("two-plane", rig, lambda: ""):
-                image = capture_frames(rig, seq, self.timeouts).frames[0]
+                image = capture_frames(rig, seq, self.timeouts, latency_s=self.latency).frames[0]
         cv2.imwrite(str(self.out / "poses" / "two-plane-white.png"), image)
         pts, pix = match_orderings(detect_two_plane(image, obj))
         cam, disc = calibrate_salvi1998(pts, pix, f_mm=8.0)
@@ -360,7 +381,7 @@ class CalibrationWizard:
             rig.projector.load(seq)
             for angle in self.station.poses("turntable", rig, lambda: ""):
                 reached = rig.turntable.move_to(angle, self.timeouts.move_s)
-                stack = capture_frames(rig, seq, self.timeouts)
+                stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
                 name = f"table-{math.degrees(reached):+06.1f}"
                 cv2.imwrite(str(self.out / "poses" / f"{name}.png"), stack.frames[0])
                 try:
