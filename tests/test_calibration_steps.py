@@ -131,7 +131,12 @@ def test_salvi1998_model_on_the_sim_two_plane_object(default_rig, tmp_path):
     assert 0 < s["image_rms_px"] <= s["image_max_px"] < 0.5
     assert 0 < s["object_rms_mm"] <= s["object_max_mm"] < 0.2
     assert table["points"] == 2 * 6 * 7 and (tmp_path / "salvi1998.json").is_file()
-    assert "opencv on the same points" in said[-1]
+    assert "opencv camera on the same points" in said[-1]
+    # the projector, as an inverse camera on the same object
+    p, true_p = table["salvi1998_projector"], SimWorld(default_rig).true_calibration().projector
+    for key, true in (("fx", true_p.fx), ("fy", true_p.fy), ("cx", true_p.cx), ("cy", true_p.cy)):
+        assert abs(p[key] / true - 1) <= 0.01, key
+    assert 0 < p["image_rms_px"] <= p["image_max_px"] < 1.0
 
 
 def test_salvi1998_needs_a_two_plane_board_file(tmp_path):

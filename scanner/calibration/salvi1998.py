@@ -134,13 +134,14 @@ def discrepancy(cam: Salvi1998Camera, obj: np.ndarray, img: np.ndarray) -> Discr
                        float(obj_err.max()), float(np.sqrt(np.mean(obj_err**2))))
 
 
-def match_orderings(planes: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
-    """All points of a multi-plane object with each plane's detected corner order (which a
+def match_orderings(planes: list[tuple[np.ndarray, np.ndarray]]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The planes' (object, image) points with each plane's detected corner order (which a
     chessboard detector may give reversed) chosen so the linear model fits best."""
     best = None
+    obj = np.concatenate([o for o, _ in planes])
     for flips in range(1 << len(planes)):
-        obj = np.concatenate([o for o, _ in planes])
-        img = np.concatenate([i[::-1] if flips >> k & 1 else i for k, (_, i) in enumerate(planes)])
+        chosen = [(o, i[::-1] if flips >> k & 1 else i) for k, (o, i) in enumerate(planes)]
+        img = np.concatenate([i for _, i in chosen])
         try:
             k, r, t = toscani_linear(obj, img)
         except (CalibrationError, cv2.error):
@@ -148,10 +149,10 @@ def match_orderings(planes: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.nda
         proj, _ = cv2.projectPoints(obj, cv2.Rodrigues(r)[0], t, k, None)
         err = float(np.mean(np.sum((proj.reshape(-1, 2) - img) ** 2, axis=1)))
         if best is None or err < best[0]:
-            best = (err, obj, img)
+            best = (err, chosen)
     if best is None:
         raise CalibrationError("the two-plane object's corners fit no camera")
-    return best[1], best[2]
+    return best[1]
 
 
 def detect_two_plane(image: np.ndarray, obj) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -1,7 +1,9 @@
-"""The calibration wizard: response (gamma), camera, projector (with the camera-projector
-extrinsics), turntable axis. Each step says what it found; every pose it captures is
-written to the calibration folder at once, so a failure later keeps what was captured.
-The result is a Calibration file (schema version, provenance) that a rig file refers to.
+"""The calibration wizard: exposure, display latency, projector response (gamma), camera,
+projector (with the camera-projector extrinsics), turntable axis, and a validation scan
+of a known artefact; and, as a second model, Salvi et al. (1998) on a two-plane object.
+Each step says what it found; every pose it captures is written to the calibration
+folder at once, so a failure later keeps what was captured. The result is a Calibration
+file (schema version, provenance) that a rig file refers to.
 """
 
 from __future__ import annotations
@@ -32,9 +34,7 @@ from .turntable_axis import fit_axis
 if TYPE_CHECKING:
     from ..validation import ArtefactConfig
 
-GOOD_RMS_PX = 0.5
-GOOD_COVERAGE = 0.75
-GOOD_POSES = 6
+GOOD_POSES = 6  # with every ninth of the image covered: enough to finish
 
 
 def _now() -> str:
@@ -60,7 +60,6 @@ class CalibrationWizard:
         self.station = station
         self.out = Path(out_dir)
         self.say = say
-        self.previous = previous
         self.camera: LensParams | None = previous.camera if previous else None
         self.projector: LensParams | None = previous.projector if previous else None
         self.proj_from_cam: RigidTransform | None = previous.proj_from_cam if previous else None
@@ -332,41 +331,74 @@ class CalibrationWizard:
         self.say(f"validate: {rep.summary()}")
 
     def step_salvi1998(self, obj) -> dict:
-        """The paper's model on the two-plane object, beside OpenCV's on the same data."""
+        """The paper's model on the two-plane object for camera and projector, beside
+        OpenCV's on the same data. The projector is an inverse camera: the Gray code is
+        decoded on the object, whose faces' poses the camera gives."""
+        from ..geometry import make_transform
         from .salvi1998 import calibrate_salvi1998, compare_with_opencv, detect_two_plane, match_orderings
 
         cfg = self.station.config_for("two-plane")
+        codec = make_codec(cfg.scan.codec.model_dump())
         with build_rig(cfg) as rig:
             self._set_exposure(rig)
-            seq = PatternSequence(grey_patterns(rig.projector.size_wh, (255,)), ("white",))
+            psize = tuple(rig.projector.size_wh)
+            seq = codec.generate(psize)  # white first, then the code
             rig.projector.load(seq)
             for _ in self.station.poses("two-plane", rig, lambda: ""):
-                image = capture_frames(rig, seq, self.timeouts, latency_s=self.latency).frames[0]
+                stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
+        image = stack.frames[0]
         cv2.imwrite(str(self.out / "poses" / "two-plane-white.png"), image)
-        pts, pix = match_orderings(detect_two_plane(image, obj))
+        faces = match_orderings(detect_two_plane(image, obj))
+        pts = np.concatenate([o for o, _ in faces])
+        pix = np.concatenate([i for _, i in faces])
         cam, disc = calibrate_salvi1998(pts, pix, f_mm=8.0)
         size = self.config_size()
         K, dist, rms = compare_with_opencv(pts, pix, size, cam)
+        # the projector: decoded pixels on each face, back-projected with the OpenCV camera
+        lens = LensParams(size_wh=size, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2],
+                          dist=[float(x) for x in dist[:5]])
+        _, rvec, tvec = cv2.solvePnP(pts, pix, K, dist)
+        cam_from_object = make_transform(cv2.Rodrigues(rvec)[0], tvec.ravel())
+        corr = codec.decode(stack, psize)
+        proj_pts, proj_pix = [], []
+        for face, (fp, fi) in enumerate(faces):
+            object_from_face = obj.object_from_face(face)
+            m = cam_from_object @ object_from_face
+            samples = projector_samples(corr, BoardDetection(fi, fp), lens, cv2.Rodrigues(m[:3, :3])[0],
+                                        m[:3, 3], psize)
+            proj_pts.append(samples.board_points.astype(np.float64) @ object_from_face[:3, :3].T
+                            + object_from_face[:3, 3])
+            proj_pix.append(samples.projector_pixels.astype(np.float64))
+        pcam, pdisc = calibrate_salvi1998(np.concatenate(proj_pts), np.concatenate(proj_pix), f_mm=8.0)
+
+        def model(c, d):
+            return {"fx": c.fx, "fy": c.fy, "cx": c.u0, "cy": c.v0, "k1_opencv": c.k1_opencv,
+                    "image_max_px": d.image_max_px, "image_rms_px": d.image_rms_px,
+                    "object_max_mm": d.object_max_mm, "object_rms_mm": d.object_rms_mm}
+
         table = {
             "points": int(len(pts)),
-            "salvi1998": {"fx": cam.fx, "fy": cam.fy, "cx": cam.u0, "cy": cam.v0, "k1_opencv": cam.k1_opencv,
-                          "image_max_px": disc.image_max_px, "image_rms_px": disc.image_rms_px,
-                          "object_max_mm": disc.object_max_mm, "object_rms_mm": disc.object_rms_mm},
+            "projector_points": int(sum(len(p) for p in proj_pts)),
+            "salvi1998": model(cam, disc),
+            "salvi1998_projector": model(pcam, pdisc),
             "opencv": {"fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2]),
                        "k1": float(dist[0]), "image_rms_px": rms},
         }
         import json
 
         (self.out / "salvi1998.json").write_text(json.dumps(table, indent=2))
-        self.records["salvi1998"] = StepRecord(date=_now(), images=1, errors={
-            "image_max_px": disc.image_max_px, "image_rms_px": disc.image_rms_px,
-            "object_max_mm": disc.object_max_mm, "object_rms_mm": disc.object_rms_mm})
-        s, o = table["salvi1998"], table["opencv"]
-        self.say(f"salvi1998 ({len(pts)} points): fx {s['fx']:.1f} fy {s['fy']:.1f} u0 {s['cx']:.1f} "
-                 f"v0 {s['cy']:.1f} k1 {s['k1_opencv']:+.4f}; discrepancy max {disc.image_max_px:.3f} px, "
-                 f"RMS {disc.image_rms_px:.3f} px; in the object max {disc.object_max_mm:.3f} mm, "
-                 f"RMS {disc.object_rms_mm:.3f} mm")
-        self.say(f"opencv on the same points: fx {o['fx']:.1f} fy {o['fy']:.1f} cx {o['cx']:.1f} "
+        self.records["salvi1998"] = StepRecord(date=_now(), images=len(stack.frames), errors={
+            "camera_image_max_px": disc.image_max_px, "camera_image_rms_px": disc.image_rms_px,
+            "camera_object_max_mm": disc.object_max_mm, "camera_object_rms_mm": disc.object_rms_mm,
+            "projector_image_max_px": pdisc.image_max_px, "projector_image_rms_px": pdisc.image_rms_px})
+        for who, (c, d, n) in (("camera", (cam, disc, len(pts))),
+                               ("projector", (pcam, pdisc, table["projector_points"]))):
+            self.say(f"salvi1998 {who} ({n} points): fx {c.fx:.1f} fy {c.fy:.1f} u0 {c.u0:.1f} "
+                     f"v0 {c.v0:.1f} k1 {c.k1_opencv:+.4f}; discrepancy max {d.image_max_px:.3f} px, "
+                     f"RMS {d.image_rms_px:.3f} px; in the object max {d.object_max_mm:.3f} mm, "
+                     f"RMS {d.object_rms_mm:.3f} mm")
+        o = table["opencv"]
+        self.say(f"opencv camera on the same points: fx {o['fx']:.1f} fy {o['fy']:.1f} cx {o['cx']:.1f} "
                  f"cy {o['cy']:.1f} k1 {o['k1']:+.4f}; RMS {o['image_rms_px']:.3f} px")
         return table
 
