@@ -170,7 +170,7 @@ def test_latency_step_and_stale_frames(default_rig, tmp_path):
     truth = SimWorld(default_rig).true_calibration()
     cal = CalibrationWizard(cfg, None, Here(), tmp_path, previous=truth, say=said.append).run(["latency"])
     measured = cal.steps["latency"].errors["latency_s"]
-    print(said[-1])
+    print("\n".join(said))
     # on screen at the first refresh after the latency: within one frame period of it
     assert true_latency - 0.004 <= measured <= true_latency + period + 0.004
     assert cal.display_latency_s > measured
