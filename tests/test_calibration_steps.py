@@ -62,9 +62,9 @@ def test_turntable_axis_from_board_on_the_table():
 
 
 def test_interactive_station_prompts_with_the_hint_until_done():
-    from scanner.calibration.station import InteractiveStation
+    from scanner.calibration.station import InteractiveStation, PoseAdvice
 
-    answers = iter(["", "", "d", ""])
+    answers = iter(["", "", "d", "", "", ""])
     prompts = []
 
     def ask(text):
@@ -72,11 +72,16 @@ def test_interactive_station_prompts_with_the_hint_until_done():
         return next(answers)
 
     station = InteractiveStation(load_rig(CONFIGS / "rig.example.yaml"), ask=ask)
-    hints = iter(["move left.", "tilt it."])
-    poses = list(station.poses("camera", None, lambda: next(hints, "enough.")))
+    hints = iter([PoseAdvice("move left."), PoseAdvice("tilt it.")])
+    poses = list(station.poses("camera", None, lambda: next(hints, PoseAdvice("more."))))
     assert len(poses) == 2 and len(prompts) == 3  # two captures, then d
     assert "Pose 1: move left." in prompts[0] and "Pose 2: tilt it." in prompts[1]
-    turns = list(station.poses("turntable", None, lambda: ""))
+    # the wizard says when coverage and error are good enough, and the station stops
+    prompts.clear()
+    advice = iter([PoseAdvice("tilt it."), PoseAdvice("good enough.", enough=True)])
+    assert len(list(station.poses("camera", None, lambda: next(advice)))) == 1
+    assert prompts[-1].startswith("good enough.")
+    turns = list(station.poses("turntable", None, lambda: PoseAdvice("")))
     assert np.degrees(turns).round().tolist() == [-45, -30, -15, 0, 15, 30, 45]
 
 

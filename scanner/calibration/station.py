@@ -5,10 +5,19 @@ its scene for the board) and, pose by pose, gets the board into place."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable, Iterator, Protocol
 
 from ..config import RigConfig
 from ..rig import Rig
+
+@dataclass(frozen=True)
+class PoseAdvice:
+    """What the wizard says before the next pose, and whether it has enough already."""
+
+    text: str
+    enough: bool = False
+
 
 STEPS = ("exposure", "latency", "response", "camera", "projector", "turntable", "validate")
 
@@ -18,14 +27,16 @@ class Station(Protocol):
         """The rig configuration the step runs on."""
         ...
 
-    def poses(self, step: str, rig: Rig, hint: Callable[[], str]) -> Iterator[float]:
+    def poses(self, step: str, rig: Rig, hint: Callable[[], PoseAdvice]) -> Iterator[float]:
         """Yield once the board is in place for each new pose; for the turntable step
-        yield the table angle (radians) to turn to. ``hint`` says which pose to add."""
+        yield the table angle (radians) to turn to. ``hint`` says which pose to add, and
+        when coverage and error are good enough (an interactive station then stops)."""
         ...
 
 
 class InteractiveStation:
-    """Asks the user to place the board and press Enter; 'd' finishes the step."""
+    """Asks the user to place the board and press Enter; 'd' finishes the step, and so
+    does the wizard once coverage and error are good enough."""
 
     def __init__(self, config: RigConfig, ask: Callable[[str], str] = input,
                  table_angles_deg: tuple[float, ...] = (-45, -30, -15, 0, 15, 30, 45)) -> None:
@@ -36,7 +47,7 @@ class InteractiveStation:
     def config_for(self, step: str) -> RigConfig:
         return self.config
 
-    def poses(self, step: str, rig: Rig, hint: Callable[[], str]) -> Iterator[float]:
+    def poses(self, step: str, rig: Rig, hint: Callable[[], PoseAdvice]) -> Iterator[float]:
         import math
 
         if step == "turntable":
@@ -59,7 +70,11 @@ class InteractiveStation:
             return
         n = 0
         while True:
-            answer = self.ask(f"Pose {n + 1}: {hint()} Press Enter to capture, d when done ")
+            advice = hint()
+            if advice.enough:
+                self.ask(f"{advice.text} Press Enter to calibrate ")
+                return
+            answer = self.ask(f"Pose {n + 1}: {advice.text} Press Enter to capture, d when done ")
             if answer.strip().lower().startswith("d"):
                 return
             n += 1

@@ -28,13 +28,18 @@ from .model import Calibration, LensParams, RigidTransform, StepRecord, Turntabl
 from .opencv_io import export_opencv
 from .response import DEFAULT_LEVELS, fit_response, grey_patterns
 from .solve import calibrate_lens, calibrate_stereo, projector_samples
-from .station import STEPS, Station
+from .station import STEPS, PoseAdvice, Station
 from .turntable_axis import fit_axis
 
 if TYPE_CHECKING:
     from ..validation import ArtefactConfig
 
-GOOD_POSES = 6  # with every ninth of the image covered: enough to finish
+GOOD_POSES = 6  # with every ninth of the image covered and the error below GOOD_RMS_PX
+GOOD_RMS_PX = 0.5
+
+
+def _no_advice() -> PoseAdvice:
+    return PoseAdvice("")
 
 
 def _now() -> str:
@@ -71,6 +76,7 @@ class CalibrationWizard:
         self.errors: dict[str, float] = dict(previous.errors) if previous else {}
         self.timeouts: TimeoutConfig = config.scan.timeouts
         self._corners: list[np.ndarray] = []
+        self._rms_so_far: float | None = None
 
     # ------------------------------------------------------------------ driver
     def run(self, steps: list[str]) -> Calibration:
@@ -138,7 +144,7 @@ class CalibrationWizard:
                 stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
                 return stack.frames[0], stack.frames[1]
 
-            for _ in self.station.poses("response", rig, lambda: ""):
+            for _ in self.station.poses("response", rig, _no_advice):
                 res = choose_exposure(capture, start)
         self.exposure = res.exposure_us
         self.records["exposure"] = StepRecord(date=_now(), images=2 * res.tries,
@@ -153,7 +159,7 @@ class CalibrationWizard:
         cfg = self.station.config_for("response")
         with build_rig(cfg) as rig:
             self._set_exposure(rig)
-            for _ in self.station.poses("response", rig, lambda: ""):
+            for _ in self.station.poses("response", rig, _no_advice):
                 res = measure_latency(rig, self.timeouts)
         self.latency = res.safe_wait_s
         self.records["latency"] = StepRecord(date=_now(), images=0, errors={"latency_s": res.latency_s},
@@ -177,7 +183,7 @@ class CalibrationWizard:
             seq = PatternSequence(grey_patterns(rig.projector.size_wh, DEFAULT_LEVELS),
                                   tuple(f"grey-{g:03d}" for g in DEFAULT_LEVELS))
             rig.projector.load(seq)
-            for _ in self.station.poses("response", rig, lambda: ""):
+            for _ in self.station.poses("response", rig, _no_advice):
                 stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
         for name, frame in zip(stack.pattern_names, stack.frames):
             cv2.imwrite(str(self.out / "poses" / f"response-{name}.png"), frame)
@@ -188,11 +194,12 @@ class CalibrationWizard:
                                               errors={"fit_rms": resp.rms})
         self.say(f"response: projector gamma {resp.gamma:.3f} (fit RMS {resp.rms:.4f})")
 
-    def _hint(self) -> str:
-        """Which pose to add next, from the image coverage and the tilts so far."""
+    def _hint(self) -> PoseAdvice:
+        """Which pose to add next, from the image coverage and the tilts so far, and
+        whether coverage, poses and error are good enough to stop."""
         w, h = self.config_size()
         if not self._corners:
-            return "hold the board facing the camera, filling most of the image."
+            return PoseAdvice("hold the board facing the camera, filling most of the image.")
         pts = np.concatenate([c.reshape(-1, 2) for c in self._corners])
         cells = np.zeros((3, 3), bool)
         cells[np.clip((pts[:, 1] / h * 3).astype(int), 0, 2), np.clip((pts[:, 0] / w * 3).astype(int), 0, 2)] = True
@@ -201,12 +208,16 @@ class CalibrationWizard:
         empty = [names[r][c] for r in range(3) for c in range(3) if not cells[r, c]]
         n = len(self._corners)
         if empty:
-            return f"move the board toward the {empty[0]} of the image ({n} poses so far)."
+            return PoseAdvice(f"move the board toward the {empty[0]} of the image ({n} poses so far).")
         if n < GOOD_POSES:
-            return ["tilt the board about 30 degrees to the left.", "tilt it about 30 degrees to the right.",
-                    "tilt its top toward the camera.", "tilt its bottom toward the camera.",
-                    "turn it in its plane by about 20 degrees.", "hold it a little closer."][n % 6]
-        return "coverage and poses are enough: press d to finish, or add more poses."
+            return PoseAdvice(["tilt the board about 30 degrees to the left.",
+                               "tilt it about 30 degrees to the right.", "tilt its top toward the camera.",
+                               "tilt its bottom toward the camera.", "turn it in its plane by about 20 degrees.",
+                               "hold it a little closer."][n % 6])
+        if self._rms_so_far is not None and self._rms_so_far > GOOD_RMS_PX:
+            return PoseAdvice(f"the error is still {self._rms_so_far:.2f} px: add poses, or check the "
+                              "board is flat and in focus.")
+        return PoseAdvice("coverage, poses and error are good enough.", enough=True)
 
     def config_size(self) -> tuple[int, int]:
         cam = self.config.camera
@@ -253,7 +264,9 @@ class CalibrationWizard:
                                            [d.image_points for d in detections], self.config_size(),
                                            reject_factor=1e9)
                     msg += f", view error {quick.view_errors_px[-1]:.3f} px, RMS so far {quick.rms_px:.3f} px"
-                self.say(msg + ("" if not self._hint() else f"; next: {self._hint()}"))
+                    self._rms_so_far = quick.rms_px
+                advice = self._hint()
+                self.say(f"{msg}; {'' if advice.enough else 'next: '}{advice.text}")
         if camera:
             self._solve_camera(detections)
         if projector:
@@ -321,7 +334,7 @@ class CalibrationWizard:
         cfg = self.station.config_for("validate")
         plan = cfg.scan.model_copy(update={"angles_deg": [0.0]})
         with build_rig(cfg) as rig:
-            for _ in self.station.poses("validate", rig, lambda: ""):
+            for _ in self.station.poses("validate", rig, _no_advice):
                 result = ScanController(rig, plan=plan, calibration=cal.model_copy(update={"turntable": None}),
                                         out_dir=self.out / "validation", save_frames=False).run()
         rep = validate_cloud(result.cloud.points, self.artefact)
@@ -344,7 +357,7 @@ class CalibrationWizard:
             psize = tuple(rig.projector.size_wh)
             seq = codec.generate(psize)  # white first, then the code
             rig.projector.load(seq)
-            for _ in self.station.poses("two-plane", rig, lambda: ""):
+            for _ in self.station.poses("two-plane", rig, _no_advice):
                 stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
         image = stack.frames[0]
         cv2.imwrite(str(self.out / "poses" / "two-plane-white.png"), image)
@@ -411,7 +424,7 @@ class CalibrationWizard:
             self._set_exposure(rig)
             seq = PatternSequence(grey_patterns(rig.projector.size_wh, (255,)), ("white",))
             rig.projector.load(seq)
-            for angle in self.station.poses("turntable", rig, lambda: ""):
+            for angle in self.station.poses("turntable", rig, _no_advice):
                 reached = rig.turntable.move_to(angle, self.timeouts.move_s)
                 stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
                 name = f"table-{math.degrees(reached):+06.1f}"
