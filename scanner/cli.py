@@ -169,6 +169,15 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_devices(args: argparse.Namespace) -> int:
+    import importlib
+
+    discovery = importlib.import_module("drivers.discovery")  # drivers stay out of 'import scanner'
+    for line in discovery.report():
+        out.print(line, markup=False, highlight=False, soft_wrap=True)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="scanner", description="Structured-light 3D scanner.")
     p.add_argument("--version", action="version", version=f"scanner {__version__}")
@@ -205,6 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--model", choices=["opencv", "salvi1998"], default="opencv",
                    help="salvi1998: the paper's model on the two-plane object, compared with OpenCV's")
     b.set_defaults(func=cmd_calibrate)
+
+    d = sub.add_parser("devices", help="list cameras, serial ports and monitors, with rig-file lines")
+    d.set_defaults(func=cmd_devices)
 
     k = sub.add_parser("check", help="validate a rig file and open and close each device")
     k.add_argument("--rig", required=True)

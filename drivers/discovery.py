@@ -1,0 +1,101 @@
+"""What is attached: cameras (V4L2 nodes with their USB identity, from sysfs), serial
+ports (with USB ids), monitors; and the rig-file lines that select each one. Works, and
+says so, on a machine with none of them."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class Found:
+    kind: str  # camera, serial, monitor
+    path: str
+    name: str
+    usb_id: str = ""  # vendor:product[:serial]
+
+    def snippet(self) -> str:
+        if self.kind == "camera":
+            device = f'"{self.usb_id}"' if self.usb_id else self.path
+            return f"camera: {{kind: opencv, device: {device}}}"
+        if self.kind == "serial":
+            return f"turntable: {{kind: serial, port: {self.path}}}"
+        return f"projector: {{kind: moderngl, monitor: {self.path}}}"
+
+
+def _usb_identity(device_dir: Path) -> str:
+    """vendor:product[:serial] of the USB device a sysfs node hangs off, walking upward."""
+    d = device_dir.resolve()
+    for _ in range(8):
+        vid, pid = d / "idVendor", d / "idProduct"
+        if vid.is_file() and pid.is_file():
+            ident = f"{vid.read_text().strip()}:{pid.read_text().strip()}"
+            serial = d / "serial"
+            return ident + (f":{serial.read_text().strip()}" if serial.is_file() else "")
+        d = d.parent
+    return ""
+
+
+def cameras(sysfs: Path = Path("/sys/class/video4linux")) -> list[Found]:
+    """Capture nodes (index 0 of each V4L2 device) with their USB identity."""
+    if not sysfs.is_dir():
+        return []
+    out = []
+    for node in sorted(sysfs.iterdir()):
+        index = node / "index"
+        if index.is_file() and index.read_text().strip() != "0":
+            continue  # metadata nodes of the same camera
+        name = (node / "name").read_text().strip() if (node / "name").is_file() else node.name
+        usb = _usb_identity(node / "device") if (node / "device").exists() else ""
+        out.append(Found("camera", f"/dev/{node.name}", name, usb))
+    return out
+
+
+def serial_ports() -> list[Found]:
+    from serial.tools import list_ports
+
+    out = []
+    for p in list_ports.comports():
+        usb = f"{p.vid:04x}:{p.pid:04x}" + (f":{p.serial_number}" if p.serial_number else "") if p.vid else ""
+        out.append(Found("serial", p.device, p.description or p.name or "", usb))
+    return out
+
+
+def monitors() -> tuple[list[Found], str]:
+    """Monitors and, when there are none to list, why."""
+    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        return [], "no display (DISPLAY is not set)"
+    try:
+        import glfw
+    except ImportError:
+        return [], "glfw is not installed (it comes with the window projector)"
+    if not glfw.init():
+        return [], "the window system did not start"
+    try:
+        found = []
+        for i, m in enumerate(glfw.get_monitors() or []):
+            mode = glfw.get_video_mode(m)
+            name = glfw.get_monitor_name(m)
+            name = name.decode() if isinstance(name, bytes) else str(name)
+            found.append(Found("monitor", str(i), f"{name} {mode.size.width}x{mode.size.height}"))
+        return found, "" if found else "the display reports no monitors"
+    finally:
+        glfw.terminate()
+
+
+def report() -> list[str]:
+    """Lines for ``scanner devices``."""
+    lines = []
+    for title, items, why in (("cameras", cameras(), "no V4L2 camera (/sys/class/video4linux is empty or absent)"),
+                              ("serial ports", serial_ports(), "no serial port"),
+                              ("monitors", *monitors())):
+        lines.append(f"{title}:")
+        if not items:
+            lines.append(f"  none found: {why}")
+        for f in items:
+            ident = f" [{f.usb_id}]" if f.usb_id else ""
+            lines.append(f"  {f.path}  {f.name}{ident}")
+            lines.append(f"    rig file: {f.snippet()}")
+    return lines
