@@ -55,6 +55,8 @@ class OpenCVCameraConfig(StrictModel):
     exposure_us: float | None = Field(None, gt=0)
     gain: float | None = Field(None, ge=0)
     fps: float | None = Field(None, gt=0)
+    flush_frames: int = Field(2, ge=0, le=10, description="frames dropped after not_before: "
+                              "the driver's queue may still hold older ones")
 
 
 CameraConfig = Annotated[Union[SimCameraConfig, OpenCVCameraConfig], Field(discriminator="kind")]
