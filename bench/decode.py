@@ -23,7 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from scanner.codecs import GrayCodeCodec  # noqa: E402
-from scanner.config import load_rig, parse_rig  # noqa: E402
+from scanner.config import parse_rig  # noqa: E402
 from scanner.triangulation import Triangulator  # noqa: E402
 from scanner.types import CaptureStack  # noqa: E402
 from sim.world import SimWorld  # noqa: E402

@@ -19,7 +19,6 @@ from .calibration.model import (
     RigidTransform,
     StrictModel,
     TurntableAxis,
-    Vec3,
 )
 from .errors import ConfigError
 
