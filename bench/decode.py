@@ -18,10 +18,12 @@ import tracemalloc
 from pathlib import Path
 
 import cv2
+import numba
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from scanner import kernels  # noqa: E402
 from scanner.codecs import GrayCodeCodec  # noqa: E402
 from scanner.config import parse_rig  # noqa: E402
 from scanner.triangulation import Triangulator  # noqa: E402
@@ -29,7 +31,7 @@ from scanner.types import CaptureStack  # noqa: E402
 from sim.world import SimWorld  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-REPEATS = 7
+REPEATS = 15  # best of: the shared machine is noisy
 
 
 def rig_at(width: int, height: int):
@@ -103,6 +105,7 @@ def main() -> None:
         "machine": platform.machine(), "processor": platform.processor() or "unknown",
         "cpus": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
         "opencv": cv2.__version__, "opencv_threads": cv2.getNumThreads(),
+        "numba": numba.__version__, "kernel_threads": kernels.thread_count(),
     }
     print("machine: " + ", ".join(f"{k} {v}" for k, v in machine.items()))
     results = []
