@@ -17,8 +17,9 @@ projector:
   kind: moderngl                # fullscreen OpenGL window on the projector's monitor
   monitor: 1                    # index or name, as 'scanner devices' lists them
   size_wh: [1280, 800]          # the projector's native resolution
-  fullscreen: true
-  latency_s: 0.12               # display-to-capture delay (the calibration wizard measures it)
+  fullscreen: true              # false: an ordinary window, for a single-monitor desk
+  vsync: true
+  gamma_compensation: true      # patterns pre-compensated for the measured projector gamma
 
 turntable:                      # optional: remove this section for a fixed object
   kind: serial

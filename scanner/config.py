@@ -80,10 +80,12 @@ class WindowProjectorConfig(StrictModel):
     """A projector driven as a fullscreen (or windowed) moderngl display."""
 
     kind: Literal["moderngl"]
-    monitor: str | int = 1
-    size_wh: PositiveSize = (1280, 800)
-    fullscreen: bool = True
-    latency_s: NonNegative = 0.1
+    monitor: str | int = Field(1, description="index or name, as 'scanner devices' lists them")
+    size_wh: PositiveSize = Field((1280, 800), description="the projector's native resolution")
+    fullscreen: bool = Field(True, description="false: an ordinary window (single-monitor desk)")
+    vsync: bool = True
+    gamma_compensation: bool = Field(True, description="pre-compensate patterns for the "
+                                     "calibration's measured projector gamma, in the shader")
 
 
 class OffscreenProjectorConfig(StrictModel):
@@ -91,6 +93,9 @@ class OffscreenProjectorConfig(StrictModel):
 
     kind: Literal["offscreen"]
     size_wh: PositiveSize = (1280, 800)
+    gamma_compensation: bool = True
+    backend: Literal["egl", "default"] = Field("egl", description="egl: headless; default: "
+                                               "the platform's standalone context")
 
 
 ProjectorConfig = Annotated[

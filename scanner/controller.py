@@ -20,7 +20,7 @@ from . import __version__
 from .calibration import Calibration
 from .codecs import make_codec
 from .config import ScanPlan, TimeoutConfig
-from .errors import DeviceError
+from .errors import DeviceError, ScanAborted
 from .pipeline import points_of_view
 from .rig import Rig
 from .session import SessionWriter
@@ -197,7 +197,7 @@ class ScanController:
                 for fut in pending:
                     fut.result()
                 status = "complete"
-            except KeyboardInterrupt:
+            except (KeyboardInterrupt, ScanAborted):
                 status = "aborted by user"
                 raise
             except Exception as exc:

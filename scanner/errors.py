@@ -31,6 +31,12 @@ class DeviceTimeoutError(DeviceError, TimeoutError):
     """A blocking device call did not finish within its timeout."""
 
 
+class ScanAborted(ScannerError):
+    """The user stopped the scan (Esc in the projector window)."""
+
+    exit_code = 130
+
+
 class CalibrationError(ScannerError):
     """Calibration data is missing, inconsistent or does not converge."""
 

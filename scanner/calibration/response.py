@@ -26,8 +26,14 @@ class ProjectorResponse:
 
     def precompensate(self, pattern: np.ndarray) -> np.ndarray:
         """The uint8 values to send so that the emitted light is linear in ``pattern``."""
-        lut = np.clip(np.rint(255.0 * (np.arange(256) / 255.0) ** (1.0 / self.gamma)), 0, 255)
-        return lut.astype(np.uint8)[pattern]
+        return precompensation_lut(self.gamma)[pattern]
+
+
+def precompensation_lut(gamma: float) -> np.ndarray:
+    """The uint8 value to send for each pattern level 0..255 so that a projector with this
+    gamma emits light linear in the level (the window projector applies it in its shader)."""
+    lut = np.clip(np.rint(255.0 * (np.arange(256) / 255.0) ** (1.0 / gamma)), 0, 255)
+    return lut.astype(np.uint8)
 
 
 def grey_patterns(size_wh: tuple[int, int], levels=DEFAULT_LEVELS) -> np.ndarray:
