@@ -58,6 +58,16 @@ class Projector(Protocol):
 
 
 @runtime_checkable
+class ResponseCompensation(Protocol):
+    """A projector that pre-compensates patterns for its response (the window and
+    off-screen projectors, in their shader)."""
+
+    def set_gamma(self, gamma: float | None) -> None:
+        """Compensate for ``gamma`` from now on; None sends pattern levels as they are."""
+        ...
+
+
+@runtime_checkable
 class Turntable(Protocol):
     """A rotary stage holding the object; angles in radians."""
 

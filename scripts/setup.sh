@@ -4,9 +4,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# System libraries: libusb for open3d and pyusb, GL/EGL for moderngl, Xvfb for window tests.
+# System libraries: libusb for open3d and pyusb; OpenGL, EGL and Mesa's drivers for the
+# moderngl projectors; the X libraries glfw loads; OpenMP for the compiled kernels; Xvfb
+# for the window tests.
 need=()
-for pkg in libusb-1.0-0 libgl1 libegl1 libgomp1 xvfb; do
+for pkg in libusb-1.0-0 libgl1 libegl1 libgl1-mesa-dri libegl-mesa0 libglx-mesa0 \
+           libx11-6 libxrandr2 libxinerama1 libxcursor1 libxi6 libgomp1 xvfb; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "ok installed" || need+=("$pkg")
 done
 if [ ${#need[@]} -gt 0 ]; then

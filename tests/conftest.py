@@ -62,3 +62,44 @@ def sim_capture(default_rig) -> SimCapture:
         cal = rig.calibration()
     return SimCapture(cfg, stack, codec,
                       tuple(cfg.projector.lens.size_wh), truth, world, cal)
+
+
+def _need(what: str) -> None:
+    """A tool the window tests need: missing fails in CI (setup installs it), skips elsewhere."""
+    msg = f"{what} not available (scripts/setup.sh installs it)"
+    if os.environ.get("CI", "").lower() == "true":
+        pytest.fail(msg)
+    pytest.skip(msg)
+
+
+@pytest.fixture(scope="session")
+def xvfb():
+    """A virtual X display (Xvfb, 1280x800, 24 bit) for the window projector; DISPLAY is
+    set to it for the rest of the session. Yields the display name."""
+    import shutil
+    import subprocess
+
+    exe = shutil.which("Xvfb")
+    if exe is None:
+        _need("Xvfb")
+    read_fd, write_fd = os.pipe()
+    proc = subprocess.Popen([exe, "-displayfd", str(write_fd), "-screen", "0", "1280x800x24",
+                             "-nolisten", "tcp", "-noreset"], pass_fds=(write_fd,),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    os.close(write_fd)
+    with os.fdopen(read_fd) as f:  # Xvfb writes its display number once it accepts clients
+        number = f.readline().strip()
+    if not number:
+        proc.kill()
+        pytest.fail(f"Xvfb did not start: {proc.stderr.read().decode(errors='replace')[-500:]}")
+    old = os.environ.get("DISPLAY")
+    os.environ["DISPLAY"] = f":{number}"
+    try:
+        yield f":{number}"
+    finally:
+        if old is None:
+            os.environ.pop("DISPLAY", None)
+        else:
+            os.environ["DISPLAY"] = old
+        proc.terminate()
+        proc.wait(timeout=10)

@@ -20,6 +20,7 @@ from ..codecs import make_codec
 from ..config import RigConfig, TimeoutConfig
 from ..controller import capture_frames
 from ..errors import CalibrationError
+from ..protocols import ResponseCompensation
 from ..rig import build_rig
 from ..types import PatternSequence
 from . import report
@@ -180,6 +181,8 @@ class CalibrationWizard:
         cfg = self.station.config_for("response")
         with build_rig(cfg) as rig:
             self._set_exposure(rig)
+            if isinstance(rig.projector, ResponseCompensation):
+                rig.projector.set_gamma(None)  # measure the raw response, not a compensated one
             seq = PatternSequence(grey_patterns(rig.projector.size_wh, DEFAULT_LEVELS),
                                   tuple(f"grey-{g:03d}" for g in DEFAULT_LEVELS))
             rig.projector.load(seq)

@@ -1,0 +1,125 @@
+"""Pattern renderer shared by the window and off-screen projectors (moderngl).
+
+Every pattern of a sequence is uploaded once as an 8-bit texture; drawing one is a single
+full-screen triangle whose fragment shader fetches the pattern's texel for each screen
+pixel (no filtering, one projector pixel per screen pixel) and maps it through the
+projector's response look-up table, so gamma pre-compensation happens on the GPU.
+"""
+
+from __future__ import annotations
+
+import moderngl
+import numpy as np
+
+from scanner.calibration import Calibration
+from scanner.calibration.response import precompensation_lut
+from scanner.errors import ConfigError
+from scanner.types import PatternSequence
+
+_VERTEX = """
+#version 330
+void main() {
+    // one triangle covering the viewport: (-1,-1), (3,-1), (-1,3)
+    vec2 p = vec2(float((gl_VertexID & 1) << 2) - 1.0, float((gl_VertexID & 2) << 1) - 1.0);
+    gl_Position = vec4(p, 0.0, 1.0);
+}
+"""
+
+_FRAGMENT = """
+#version 330
+uniform sampler2D pattern;
+uniform sampler2D response;  // 256 x 1: value to send for each pattern level
+uniform int height;
+out vec4 color;
+void main() {
+    ivec2 p = ivec2(gl_FragCoord.xy);
+    // pattern row 0 is the top of the screen; window coordinates start at the bottom
+    float level = texelFetch(pattern, ivec2(p.x, height - 1 - p.y), 0).r;
+    float sent = texelFetch(response, ivec2(int(level * 255.0 + 0.5), 0), 0).r;
+    color = vec4(sent, sent, sent, 1.0);
+}
+"""
+
+
+def identity_lut() -> np.ndarray:
+    return np.arange(256, dtype=np.uint8)
+
+
+def response_lut(gamma: float | None) -> np.ndarray:
+    """What to send per pattern level: pre-compensated for ``gamma``, identity for None."""
+    return identity_lut() if gamma is None else precompensation_lut(gamma)
+
+
+def compensation_gamma(section, rig) -> float | None:
+    """The gamma to pre-compensate for: the rig calibration's measured projector gamma
+    where the projector section asks for compensation (and the response step ran)."""
+    if rig is None or not getattr(section, "gamma_compensation", False):
+        return None
+    cal = rig.calibration
+    return cal.projector_gamma if isinstance(cal, Calibration) else None
+
+
+class PatternRenderer:
+    """Draws patterns of the loaded sequence into the context's bound framebuffer."""
+
+    def __init__(self, ctx: moderngl.Context, size_wh: tuple[int, int]) -> None:
+        self.ctx = ctx
+        self.size_wh = (int(size_wh[0]), int(size_wh[1]))
+        self._program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
+        self._program["pattern"].value = 0
+        self._program["response"].value = 1
+        self._program["height"].value = self.size_wh[1]
+        self._vao = ctx.vertex_array(self._program, [])
+        self._lut = ctx.texture((256, 1), 1, identity_lut().tobytes(), alignment=1)
+        self._lut.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self._textures: list[moderngl.Texture] = []
+        self.lut = identity_lut()
+
+    def set_lut(self, lut: np.ndarray) -> None:
+        """The 256 values to send for pattern levels 0..255 (gamma pre-compensation)."""
+        lut = np.ascontiguousarray(lut, np.uint8)
+        if lut.shape != (256,):
+            raise ValueError("a response look-up table has 256 uint8 entries")
+        self._lut.write(lut.tobytes())
+        self.lut = lut.copy()
+
+    def load(self, sequence: PatternSequence) -> None:
+        """Upload every pattern once (replacing an earlier sequence)."""
+        if sequence.size_wh != self.size_wh:
+            raise ConfigError(f"projector.size_wh: the patterns are {sequence.size_wh[0]}x"
+                              f"{sequence.size_wh[1]} but the projector is {self.size_wh[0]}x"
+                              f"{self.size_wh[1]}")
+        self.release_patterns()
+        w, h = self.size_wh
+        for image in sequence.images:
+            tex = self.ctx.texture((w, h), 1, np.ascontiguousarray(image).tobytes(), alignment=1)
+            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self._textures.append(tex)
+
+    def __len__(self) -> int:
+        return len(self._textures)
+
+    def draw(self, index: int) -> None:
+        if not 0 <= index < len(self._textures):
+            raise IndexError(f"pattern {index} is not loaded ({len(self._textures)} are)")
+        self.ctx.viewport = (0, 0, *self.size_wh)
+        self._textures[index].use(0)
+        self._lut.use(1)
+        self._vao.render(moderngl.TRIANGLES, vertices=3)
+
+    def read(self, framebuffer: moderngl.Framebuffer) -> np.ndarray:
+        """What ``framebuffer`` holds, as an (H, W) uint8 image, top row first."""
+        w, h = self.size_wh
+        data = framebuffer.read(viewport=(0, 0, w, h), components=1, alignment=1)
+        return np.frombuffer(data, np.uint8).reshape(h, w)[::-1].copy()
+
+    def release_patterns(self) -> None:
+        for tex in self._textures:
+            tex.release()
+        self._textures.clear()
+
+    def release(self) -> None:
+        self.release_patterns()
+        self._lut.release()
+        self._vao.release()
+        self._program.release()

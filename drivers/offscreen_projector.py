@@ -1,0 +1,97 @@
+"""``kind: offscreen``: the window projector's renderer drawing into an off-screen
+framebuffer of a standalone (EGL) OpenGL context. It needs no display and records what
+it showed, so it stands in for a projector that is not attached, and tests check the
+real shader path pixel for pixel through it."""
+
+from __future__ import annotations
+
+import time
+
+import moderngl
+import numpy as np
+
+from scanner.config import OffscreenProjectorConfig, RigConfig
+from scanner.errors import DeviceError, DeviceTimeoutError
+from scanner.types import PatternSequence
+
+from .gl_renderer import PatternRenderer, compensation_gamma, response_lut
+
+
+class OffscreenProjector:
+    """Renders each shown pattern off screen; ``shown`` lists (pattern index, time) and
+    ``last_image`` is the frame buffer read back after the latest ``show``."""
+
+    def __init__(self, config: OffscreenProjectorConfig, rig: RigConfig | None = None,
+                 shared: dict | None = None) -> None:
+        self.config = config
+        self.size_wh = (int(config.size_wh[0]), int(config.size_wh[1]))
+        self.gamma = compensation_gamma(config, rig)
+        self.shown: list[tuple[int, float]] = []
+        self.last_image: np.ndarray | None = None
+        self._ctx: moderngl.Context | None = None
+        self._fbo: moderngl.Framebuffer | None = None
+        self._renderer: PatternRenderer | None = None
+
+    def describe(self) -> str:
+        return f"off-screen projector {self.size_wh[0]}x{self.size_wh[1]} ({self.config.backend})"
+
+    def open(self) -> None:
+        kwargs = {"backend": "egl"} if self.config.backend == "egl" else {}
+        try:
+            ctx = moderngl.create_standalone_context(require=330, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - glcontext raises plain Exceptions
+            raise DeviceError(f"projector: no off-screen OpenGL 3.3 context ({exc}); on Linux "
+                              "install Mesa's EGL and drivers (libegl1 libegl-mesa0 "
+                              "libgl1-mesa-dri), or set backend: default") from None
+        try:
+            with ctx:  # current only while in use: a thread may hold one GL context at a
+                # time across EGL and GLX, and a window projector may come next
+                self._fbo = ctx.framebuffer(color_attachments=[ctx.renderbuffer(self.size_wh, 4)])
+                self._renderer = PatternRenderer(ctx, self.size_wh)
+                self._renderer.set_lut(response_lut(self.gamma))
+        except Exception:
+            ctx.release()
+            raise
+        self._ctx = ctx
+
+    def close(self) -> None:
+        if self._ctx is None:
+            return
+        try:
+            with self._ctx:
+                self._renderer.release()
+                self._fbo.release()
+        finally:
+            self._ctx.release()
+            self._ctx = self._fbo = self._renderer = None
+
+    def set_gamma(self, gamma: float | None) -> None:
+        """Pre-compensate for ``gamma`` from now on (None: send pattern levels as they are)."""
+        self.gamma = gamma
+        if self._renderer is not None:
+            with self._ctx:
+                self._renderer.set_lut(response_lut(gamma))
+
+    def load(self, sequence: PatternSequence) -> None:
+        renderer = self._require_open()
+        with self._ctx:
+            renderer.load(sequence)
+
+    def show(self, index: int, timeout_s: float) -> float:
+        renderer = self._require_open()
+        t0 = time.monotonic()
+        with self._ctx:
+            self._fbo.use()
+            renderer.draw(index)
+            self.last_image = renderer.read(self._fbo)  # waits for the draw to finish
+        t = time.monotonic()
+        if t - t0 > timeout_s:
+            raise DeviceTimeoutError(f"projector: drawing pattern {index} took {t - t0:.3f} s "
+                              f"(timeout {timeout_s} s)")
+        self.shown.append((index, t))
+        return t
+
+    def _require_open(self) -> PatternRenderer:
+        if self._renderer is None:
+            raise DeviceError("projector: not open")
+        return self._renderer
