@@ -19,9 +19,15 @@ from . import turntable_protocol as proto
 MAX_NOISE_LINES = 5
 
 
+URL_HANDLER_PACKAGES = ("sim",)  # simturntable://NAME: the firmware emulator in-process
+
+
 def _connect(url: str, baudrate: int, timeout: float):
     import serial
 
+    for package in URL_HANDLER_PACKAGES:
+        if package not in serial.protocol_handler_packages:
+            serial.protocol_handler_packages.append(package)
     return serial.serial_for_url(url, baudrate=baudrate, timeout=timeout)
 
 
@@ -34,7 +40,8 @@ class SerialTurntable:
         self.firmware = ""
 
     def describe(self) -> str:
-        return f"serial turntable on {self.config.port}"
+        firmware = f" ({self.firmware})" if self.firmware else ""
+        return f"serial turntable on {self.config.port}{firmware}"
 
     def open(self) -> None:
         try:

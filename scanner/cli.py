@@ -111,8 +111,9 @@ def cmd_check(args: argparse.Namespace) -> int:
             failed += 1
             continue
         try:
+            label = getattr(dev, "describe", lambda: label)()  # open devices say more
             dev.close()
-            out.print(f"  {role:<10} {label}: opened and closed")
+            out.print(f"  {role:<10} {label}: opened and closed", soft_wrap=True)
         except ScannerError as exc:
             out.print(f"  {role:<10} {label}: FAILED to close: {exc}")
             failed += 1

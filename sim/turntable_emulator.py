@@ -1,6 +1,7 @@
 """Turntable firmware emulator: the line protocol of docs/turntable-protocol.md behind a
-pseudo-terminal, so the production SerialTurntable driver is what the tests exercise.
-Fault knobs make it misbehave on chosen commands (counted from 0)."""
+pseudo-terminal (``start``) or the pyserial URL ``simturntable://NAME`` (see
+sim/protocol_simturntable.py), so the production SerialTurntable driver is what the
+tests exercise. Fault knobs make it misbehave on chosen commands (counted from 0)."""
 
 from __future__ import annotations
 
@@ -34,6 +35,8 @@ class TurntableEmulator:
         self.absolute = True
         self.count = 0
         self.log: list[tuple[str, str | None]] = []  # (command, reply) in order
+        self.disconnected = False
+        self._busy_s = 0.0  # how long the command being answered keeps the firmware busy
         self._master: int | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -72,7 +75,7 @@ class TurntableEmulator:
         return f"error: unknown command {cmd}"
 
     def _turn_to(self, target: float) -> None:
-        time.sleep(abs(target - self.angle) / self.speed)
+        self._busy_s += abs(target - self.angle) / self.speed  # the reply comes after the move
         self.angle = target
         if self.on_move is not None:
             self.on_move(self.angle)
@@ -124,22 +127,34 @@ class TurntableEmulator:
                 raw, buf = buf.split(b"\n", 1)
                 self._answer(raw.decode("ascii", "replace"))
 
-    def _answer(self, line: str) -> None:
+    def respond(self, line: str) -> tuple[bytes | None, float]:
+        """The bytes the firmware sends back for one command line (None: no reply) and
+        how long after the command they come. Sets ``disconnected`` when the line dies."""
         n = self.count
         self.count += 1
         f = self.faults
-        if f.disconnect_at is not None and n >= f.disconnect_at:
+        if self.disconnected or (f.disconnect_at is not None and n >= f.disconnect_at):
             self.log.append((line.strip(), None))
-            self._hang_up()
-            return
+            self.disconnected = True
+            return None, 0.0
+        self._busy_s = 0.0
         reply = "error: motor stalled" if n in f.error else self.handle(line)
         if n in f.lose_reply:
             self.log.append((line.strip(), None))
-            return
-        if n in f.stall:
-            time.sleep(f.stall[n])
+            return None, 0.0
+        delay = self._busy_s + f.stall.get(n, 0.0)
         out = (b"\x00\xfe#!~garbage\n" if n in f.garbage_before else b"") + reply.encode() + b"\n"
         self.log.append((line.strip(), reply))
+        return out, delay
+
+    def _answer(self, line: str) -> None:
+        out, delay = self.respond(line)
+        if self.disconnected:
+            self._hang_up()
+            return
+        if out is None:
+            return
+        time.sleep(delay)
         fd = self._master
         if fd is not None:
             try:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import yaml
 import pytest
 
 from drivers import turntable_protocol as proto
@@ -15,9 +16,11 @@ from scanner.config import SerialTurntableConfig
 from scanner.errors import DeviceError, DeviceTimeoutError
 from scanner.geometry import invert_transform
 from scanner.pipeline import table_from_camera
+from sim import protocol_simturntable
 from sim.turntable_emulator import Faults, TurntableEmulator
 
 from .conftest import CONFIGS
+from .test_config_errors import broken_rig, run_cli
 
 
 def test_protocol_encodes_and_parses():
@@ -66,21 +69,37 @@ def test_exact_ordered_exchange():
     assert port.closed
 
 
-@pytest.fixture
-def emulated():
-    """Start an emulator with given faults; yields a function making (emulator, driver)."""
+def _emulators(transport: str):
+    """Start emulators with given faults, behind a pty or the simturntable:// pyserial URL;
+    yields a function making (emulator, driver), and stops them after the test."""
     started = []
 
     def make(faults=None, reply_timeout_s=0.5, on_move=None):
         emu = TurntableEmulator(faults=faults, on_move=on_move)
-        path = emu.start()
-        started.append(emu)
-        cfg = SerialTurntableConfig(kind="serial", port=path, reply_timeout_s=reply_timeout_s)
+        if transport == "pty":
+            port = emu.start()
+            started.append(emu.stop)
+        else:
+            name = f"test-{len(started)}-{id(emu)}"
+            port = protocol_simturntable.register(name, emu)
+            started.append(lambda: protocol_simturntable.forget(name))
+        cfg = SerialTurntableConfig(kind="serial", port=port, reply_timeout_s=reply_timeout_s)
         return emu, SerialTurntable(cfg)
 
     yield make
-    for emu in started:
-        emu.stop()
+    for stop in started:
+        stop()
+
+
+@pytest.fixture(params=["pty", "url"])
+def emulated(request):
+    """Each protocol and fault test runs over a pseudo-terminal and over the pyserial URL."""
+    yield from _emulators(request.param)
+
+
+@pytest.fixture
+def emulated_pty():
+    yield from _emulators("pty")
 
 
 def test_driver_over_a_pty(emulated):
@@ -145,11 +164,11 @@ def test_missing_port_is_named():
 
 
 @pytest.mark.slow
-def test_eight_view_scan_through_the_serial_driver(emulated, tmp_path):
+def test_eight_view_scan_through_the_serial_driver(emulated_pty, tmp_path):
     cfg = load_rig(CONFIGS / "sim-turntable.yaml")
     rig = build_rig(cfg)
     world = rig.shared["sim_world"]
-    emu, tt = emulated(reply_timeout_s=2.0, on_move=lambda deg: world.set_turntable_angle(math.radians(deg)))
+    emu, tt = emulated_pty(reply_timeout_s=2.0, on_move=lambda deg: world.set_turntable_angle(math.radians(deg)))
     rig.turntable = tt  # the production driver, talking to the firmware emulator
     with rig:
         ctl = ScanController(rig, out_dir=tmp_path / "scan", save_frames=False)
@@ -161,3 +180,23 @@ def test_eight_view_scan_through_the_serial_driver(emulated, tmp_path):
     rms = float(np.sqrt(np.mean(world.distance_to_surface(cam0.points) ** 2)))
     print(f"8 views over the serial line: {len(result.cloud)} points, RMS {rms:.3f} mm")
     assert rms < 0.5 and not emu.motor
+
+
+def test_rig_file_with_the_emulator_url_checks(tmp_path):
+    """A rig file can name the emulator as its serial port: `scanner check` opens it."""
+    example = yaml.safe_load((CONFIGS / "rig.example.yaml").read_text())
+
+    def serial_table(data):
+        data["turntable"] = {"kind": "serial", "port": "simturntable://desk?speed=360",
+                             "reply_timeout_s": 1.0}
+        data["calibration"] = example["calibration"]  # sim-truth knows no serial table's axis
+
+    res = run_cli("check", "--rig", str(broken_rig(tmp_path, serial_table)))
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "turntable" in res.stdout and "scanner-turntable-emulator" in res.stdout
+    def misspelt(data):
+        serial_table(data)
+        data["turntable"]["port"] = "simturntable://desk?sped=1"
+
+    res = run_cli("check", "--rig", str(broken_rig(tmp_path, misspelt)))
+    assert res.returncode == 3 and "unknown option 'sped'" in res.stdout
