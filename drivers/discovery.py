@@ -1,12 +1,14 @@
 """What is attached: cameras (V4L2 nodes with their USB identity, from sysfs), serial
-ports (with USB ids), monitors; and the rig-file lines that select each one. Works, and
-says so, on a machine with none of them."""
+ports (with USB ids), monitors, installed third-party drivers; and the rig-file lines
+that select each one. Works, and says so, on a machine with none of them."""
 
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass
 from pathlib import Path
+
+from scanner.plugins import ROLES, plugin_drivers
 
 
 @dataclass(frozen=True)
@@ -98,4 +100,11 @@ def report() -> list[str]:
             ident = f" [{f.usb_id}]" if f.usb_id else ""
             lines.append(f"  {f.path}  {f.name}{ident}")
             lines.append(f"    rig file: {f.snippet()}")
+    lines.append("third-party drivers:")
+    plugins = [(role, kind, ep.value) for role in ROLES for kind, ep in sorted(plugin_drivers(role).items())]
+    if not plugins:
+        lines.append("  none installed (docs/drivers.md shows how to add one)")
+    for role, kind, target in plugins:
+        lines.append(f"  {role} {kind}  ({target})")
+        lines.append(f"    rig file: {role}: {{kind: {kind}, ...}}")
     return lines

@@ -7,10 +7,19 @@ kind into a class. Errors name the file, the field path and what was expected.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Any, ClassVar, Literal, Union
 
 import yaml
-from pydantic import Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    PrivateAttr,
+    Tag,
+    ValidationError,
+    model_validator,
+)
 
 from .calibration.model import (
     Calibration,
@@ -21,9 +30,66 @@ from .calibration.model import (
     TurntableAxis,
 )
 from .errors import ConfigError
+from .plugins import builtin_kinds, plugin_drivers, unknown_kind_message
 
 Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
 NonNegative = Annotated[float, Field(ge=0.0)]
+PLUGIN_TAG = "third-party driver"  # the union branch of kinds that plugins provide
+
+
+class PluginDeviceConfig(BaseModel):
+    """A device section whose ``kind`` a third-party driver provides (scanner.plugins).
+    Its other fields belong to the driver: when the driver class has a pydantic
+    ``config_model``, they are validated by it here, so mistakes surface as rig-file
+    errors; ``settings`` is then that model, otherwise this section itself."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+    role: ClassVar[str] = ""
+    kind: str
+    _settings: Any = PrivateAttr(None)
+
+    @model_validator(mode="after")
+    def _known_kind(self) -> "PluginDeviceConfig":
+        if self.kind not in plugin_drivers(self.role):
+            raise ValueError(unknown_kind_message(self.role, self.kind))
+        from .plugins import driver_class
+
+        model = getattr(driver_class(self.role, self.kind), "config_model", None)
+        if model is not None:
+            try:
+                self._settings = model.model_validate(self.model_dump())
+            except ValidationError as exc:
+                e = exc.errors(include_url=False)[0]
+                where = ".".join(str(p) for p in e["loc"])
+                raise ValueError(f"{self.kind} driver: {where}: {e['msg']}") from None
+        return self
+
+    @property
+    def settings(self) -> Any:
+        return self if self._settings is None else self._settings
+
+
+def _by_kind(role: str):
+    """Discriminator of a device section: its kind if built in, else the plugin branch."""
+    builtin = set(builtin_kinds(role))
+
+    def tag(value: Any) -> str:
+        kind = value.get("kind") if isinstance(value, dict) else getattr(value, "kind", None)
+        return kind if kind in builtin else PLUGIN_TAG
+
+    return Discriminator(tag)
+
+
+class PluginCameraConfig(PluginDeviceConfig):
+    role: ClassVar[str] = "camera"
+
+
+class PluginProjectorConfig(PluginDeviceConfig):
+    role: ClassVar[str] = "projector"
+
+
+class PluginTurntableConfig(PluginDeviceConfig):
+    role: ClassVar[str] = "turntable"
 
 
 # ------------------------------------------------------------------ cameras
@@ -58,7 +124,11 @@ class OpenCVCameraConfig(StrictModel):
                               "the driver's queue may still hold older ones")
 
 
-CameraConfig = Annotated[Union[SimCameraConfig, OpenCVCameraConfig], Field(discriminator="kind")]
+CameraConfig = Annotated[
+    Union[Annotated[SimCameraConfig, Tag("sim")], Annotated[OpenCVCameraConfig, Tag("opencv")],
+          Annotated[PluginCameraConfig, Tag(PLUGIN_TAG)]],
+    _by_kind("camera"),
+]
 
 
 # ------------------------------------------------------------------ projectors
@@ -99,8 +169,10 @@ class OffscreenProjectorConfig(StrictModel):
 
 
 ProjectorConfig = Annotated[
-    Union[SimProjectorConfig, WindowProjectorConfig, OffscreenProjectorConfig],
-    Field(discriminator="kind"),
+    Union[Annotated[SimProjectorConfig, Tag("sim")], Annotated[WindowProjectorConfig, Tag("moderngl")],
+          Annotated[OffscreenProjectorConfig, Tag("offscreen")],
+          Annotated[PluginProjectorConfig, Tag(PLUGIN_TAG)]],
+    _by_kind("projector"),
 ]
 
 
@@ -123,7 +195,9 @@ class SerialTurntableConfig(StrictModel):
 
 
 TurntableConfig = Annotated[
-    Union[SimTurntableConfig, SerialTurntableConfig], Field(discriminator="kind")
+    Union[Annotated[SimTurntableConfig, Tag("sim")], Annotated[SerialTurntableConfig, Tag("serial")],
+          Annotated[PluginTurntableConfig, Tag(PLUGIN_TAG)]],
+    _by_kind("turntable"),
 ]
 
 
@@ -276,7 +350,7 @@ def _field_path(loc: tuple, data: object) -> str:
     discriminated union (and union branch names) to the location; leave those out."""
     parts, node = [], data
     for item in loc:
-        if isinstance(node, dict) and item not in node and node.get("kind") == item:
+        if isinstance(node, dict) and item not in node and item in (node.get("kind"), PLUGIN_TAG):
             continue  # a union tag, not a field
         if isinstance(node, dict) and item not in node and isinstance(item, str) and item[:1].isupper():
             continue  # a union branch (a model name)

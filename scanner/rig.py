@@ -8,30 +8,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .calibration import Calibration
-from .config import RigConfig
+from .config import PluginDeviceConfig, RigConfig
 from .errors import ConfigError, DeviceError
+from .plugins import driver_class
 from .protocols import Camera, Projector, Turntable
-
-DEVICE_KINDS: dict[tuple[str, str], str] = {
-    ("camera", "sim"): "sim.devices:SimCamera",
-    ("camera", "opencv"): "drivers.opencv_camera:OpenCVCamera",
-    ("projector", "sim"): "sim.devices:SimProjector",
-    ("projector", "moderngl"): "drivers.window_projector:ModernGLProjector",
-    ("projector", "offscreen"): "drivers.offscreen_projector:OffscreenProjector",
-    ("turntable", "sim"): "sim.devices:SimTurntable",
-    ("turntable", "serial"): "drivers.serial_turntable:SerialTurntable",
-}
-
-
-def _device_class(role: str, kind: str) -> type:
-    target = DEVICE_KINDS.get((role, kind))
-    if target is None:
-        raise ConfigError(f"{role}.kind: no driver for kind {kind!r}")
-    module, _, name = target.partition(":")
-    try:
-        return getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError) as exc:
-        raise DeviceError(f"{role} kind {kind!r}: driver {target} is not available ({exc})") from None
 
 
 @dataclass
@@ -103,8 +83,10 @@ def device_sections(config: RigConfig) -> list[tuple[str, Any]]:
 
 
 def build_device(role: str, section: Any, config: RigConfig, shared: dict[str, Any]) -> Any:
-    """One device (not yet open); devices built with the same ``shared`` share a sim world."""
-    return _device_class(role, section.kind)(section, config, shared)
+    """One device (not yet open); devices built with the same ``shared`` share a sim world.
+    A third-party driver gets its own validated settings (``PluginDeviceConfig.settings``)."""
+    settings = section.settings if isinstance(section, PluginDeviceConfig) else section
+    return driver_class(role, section.kind)(settings, config, shared)
 
 
 def build_rig(config: RigConfig) -> Rig:

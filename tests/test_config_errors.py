@@ -54,7 +54,7 @@ def _bad_kind(d):
     (_misspelt, "camera.blur_sigma", "unknown field"),
     (_wrong_type, "camera.lens.fx", "valid number"),
     (_out_of_range, "projector.gamma", "greater than 0.1"),
-    (_bad_kind, "camera", "does not match any of the expected tags"),
+    (_bad_kind, "camera", "no camera driver for kind 'webcam' (built in: sim, opencv)"),
 ])
 def test_bad_rig_file_gives_one_line_and_exit_2(tmp_path, edit, field, words):
     path = broken_rig(tmp_path, edit)

@@ -36,6 +36,6 @@ def test_devices_command_says_what_it_found(tmp_path):
     assert cameras(tmp_path / "absent") == []
     res = run_cli("devices")
     assert res.returncode == 0, res.stderr
-    for title in ("cameras:", "serial ports:", "monitors:"):
+    for title in ("cameras:", "serial ports:", "monitors:", "third-party drivers:"):
         assert title in res.stdout
     assert "none found" in res.stdout  # this machine has no camera or no display

@@ -1,0 +1,63 @@
+"""Device drivers by ``kind``: the built-in ones, and third-party ones that packages
+register as entry points (groups ``scanner.cameras``, ``scanner.projectors``,
+``scanner.turntables``; docs/drivers.md). A rig file picks either kind the same way.
+
+Classes are imported only when a rig file names their kind, so ``import scanner`` never
+pulls in a window system, OpenGL, a camera SDK or a simulator."""
+
+from __future__ import annotations
+
+import importlib
+from importlib.metadata import EntryPoint, entry_points
+
+from .errors import ConfigError, DeviceError
+
+ROLES = ("camera", "projector", "turntable")
+GROUPS = {role: f"scanner.{role}s" for role in ROLES}
+
+BUILTIN_DRIVERS: dict[tuple[str, str], str] = {
+    ("camera", "sim"): "sim.devices:SimCamera",
+    ("camera", "opencv"): "drivers.opencv_camera:OpenCVCamera",
+    ("projector", "sim"): "sim.devices:SimProjector",
+    ("projector", "moderngl"): "drivers.window_projector:ModernGLProjector",
+    ("projector", "offscreen"): "drivers.offscreen_projector:OffscreenProjector",
+    ("turntable", "sim"): "sim.devices:SimTurntable",
+    ("turntable", "serial"): "drivers.serial_turntable:SerialTurntable",
+}
+
+
+def builtin_kinds(role: str) -> list[str]:
+    return [kind for r, kind in BUILTIN_DRIVERS if r == role]
+
+
+def plugin_drivers(role: str) -> dict[str, EntryPoint]:
+    """Installed third-party drivers for ``role``, by kind (built-in kinds win)."""
+    found = {ep.name: ep for ep in entry_points(group=GROUPS[role])}
+    for kind in builtin_kinds(role):
+        found.pop(kind, None)
+    return found
+
+
+def unknown_kind_message(role: str, kind: object) -> str:
+    plugins = sorted(plugin_drivers(role))
+    extra = f"; from installed plugins: {', '.join(plugins)}" if plugins else ""
+    return (f"no {role} driver for kind {kind!r} (built in: {', '.join(builtin_kinds(role))}"
+            f"{extra})")
+
+
+def driver_class(role: str, kind: str) -> type:
+    """The class that implements ``kind`` for ``role``."""
+    target = BUILTIN_DRIVERS.get((role, kind))
+    if target is not None:
+        module, _, name = target.partition(":")
+        try:
+            return getattr(importlib.import_module(module), name)
+        except (ImportError, AttributeError) as exc:
+            raise DeviceError(f"{role} kind {kind!r}: driver {target} is not available ({exc})") from None
+    ep = plugin_drivers(role).get(kind)
+    if ep is None:
+        raise ConfigError(f"{role}.kind: {unknown_kind_message(role, kind)}")
+    try:
+        return ep.load()
+    except Exception as exc:  # noqa: BLE001 - whatever a third-party import raises
+        raise DeviceError(f"{role} kind {kind!r}: plugin driver {ep.value} failed to load ({exc})") from None
