@@ -67,14 +67,14 @@ def serial_ports() -> list[Found]:
 
 def monitors() -> tuple[list[Found], str]:
     """Monitors and, when there are none to list, why."""
-    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-        return [], "no display (DISPLAY is not set)"
+    from scanner.errors import DeviceError
+
+    from . import glfw_session
+
     try:
-        import glfw
-    except ImportError:
-        return [], "glfw is not installed (it comes with the window projector)"
-    if not glfw.init():
-        return [], "the window system did not start"
+        glfw = glfw_session.acquire("monitors")
+    except DeviceError as exc:
+        return [], str(exc).removeprefix("monitors: ")
     try:
         found = []
         for i, m in enumerate(glfw.get_monitors() or []):
@@ -84,7 +84,7 @@ def monitors() -> tuple[list[Found], str]:
             found.append(Found("monitor", str(i), f"{name} {mode.size.width}x{mode.size.height}"))
         return found, "" if found else "the display reports no monitors"
     finally:
-        glfw.terminate()
+        glfw_session.release()
 
 
 def report() -> list[str]:

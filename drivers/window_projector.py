@@ -14,7 +14,6 @@ the views already captured stay in the session folder.
 
 from __future__ import annotations
 
-import os
 import time
 from typing import Any
 
@@ -24,15 +23,8 @@ from scanner.config import RigConfig, WindowProjectorConfig
 from scanner.errors import ConfigError, DeviceError, DeviceTimeoutError, ScanAborted
 from scanner.types import PatternSequence
 
+from . import glfw_session
 from .gl_renderer import PatternRenderer, compensation_gamma, response_lut
-
-
-def _glfw() -> Any:
-    try:
-        import glfw
-    except ImportError as exc:
-        raise DeviceError(f"projector: glfw is not available ({exc})") from None
-    return glfw
 
 
 def monitor_name(glfw: Any, monitor: Any) -> str:
@@ -79,12 +71,10 @@ class ModernGLProjector:
 
     # -- life cycle
     def open(self) -> None:
-        glfw = _glfw()
-        if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-            raise DeviceError("projector: no display (DISPLAY is not set); use kind: offscreen "
-                              "when no projector is attached")
-        if not glfw.init():
-            raise DeviceError("projector: the window system did not start")
+        try:
+            glfw = glfw_session.acquire("projector")
+        except DeviceError as exc:
+            raise DeviceError(f"{exc}; use kind: offscreen when no projector is attached") from None
         self._glfw = glfw
         try:
             self._window = self._create_window(glfw)
@@ -149,7 +139,7 @@ class ModernGLProjector:
             if self._window is not None:
                 glfw.destroy_window(self._window)
         finally:
-            glfw.terminate()
+            glfw_session.release()
             self._glfw = self._window = self._ctx = self._renderer = None
 
     # -- patterns
@@ -157,10 +147,13 @@ class ModernGLProjector:
         """Pre-compensate for ``gamma`` from now on (None: send pattern levels as they are)."""
         self.gamma = gamma
         if self._renderer is not None:
+            self._current()
             self._renderer.set_lut(response_lut(gamma))
 
     def load(self, sequence: PatternSequence) -> None:
-        self._require_open().load(sequence)
+        renderer = self._require_open()
+        self._current()
+        renderer.load(sequence)
 
     def show(self, index: int, timeout_s: float) -> float:
         """Draw pattern ``index``, swap (vsync) and return the time the swap finished.
@@ -170,6 +163,7 @@ class ModernGLProjector:
         renderer = self._require_open()
         self._check_abort()
         t0 = time.monotonic()
+        self._current()
         self._ctx.screen.use()
         renderer.draw(index)
         self._glfw.swap_buffers(self._window)
@@ -197,6 +191,10 @@ class ModernGLProjector:
         self._ctx.screen.use()
         self._ctx.clear(0.0, 0.0, 0.0, 1.0)
         self._glfw.swap_buffers(self._window)
+
+    def _current(self) -> None:
+        """This window's GL context on this thread (a preview window may have had it)."""
+        self._glfw.make_context_current(self._window)
 
     def _require_open(self) -> PatternRenderer:
         if self._renderer is None:

@@ -104,14 +104,14 @@ def cmd_check(args: argparse.Namespace) -> int:
         label = f"kind {section.kind}"
         try:
             dev = build_device(role, section, config, shared)
-            label = getattr(dev, "describe", lambda: label)()
+            label = dev.describe() if hasattr(dev, "describe") else label
             dev.open()
         except ScannerError as exc:
             out.print(f"  {role:<10} {label}: FAILED to open: {exc}", soft_wrap=True)
             failed += 1
             continue
         try:
-            label = getattr(dev, "describe", lambda: label)()  # open devices say more
+            label = dev.describe() if hasattr(dev, "describe") else label  # open ones say more
             dev.close()
             out.print(f"  {role:<10} {label}: opened and closed", soft_wrap=True)
         except ScannerError as exc:
@@ -143,9 +143,57 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
     artefact = load_artefact(args.artefact) if args.artefact else None
     station = calibration_station(config, board, args.auto)
-    wizard = CalibrationWizard(config, board, station, out_dir, previous,
-                               say=lambda m: out.print(m, soft_wrap=True, markup=False, highlight=False),
-                               artefact=artefact)
+
+    def say(message: str) -> None:
+        out.print(message, soft_wrap=True, markup=False, highlight=False)
+
+    preview = PosePreview(say) if _want_preview_window(args) else None
+    wizard = CalibrationWizard(config, board, station, out_dir, previous, say=say,
+                               artefact=artefact, preview=preview)
+    try:
+        return _run_wizard(args, wizard, out_dir, board, steps)
+    finally:
+        if preview is not None:
+            preview.close()
+
+
+def _want_preview_window(args: argparse.Namespace) -> bool:
+    """--preview-window, --no-preview-window, or by default: interactive with a display."""
+    if args.preview_window is not None:
+        return args.preview_window
+    from drivers.glfw_session import has_display
+
+    return not args.auto and has_display()
+
+
+class PosePreview:
+    """Shows the wizard's pose previews in a window; if none can open, says so once and
+    leaves the previews to the files in poses/."""
+
+    def __init__(self, say) -> None:
+        self.say = say
+        self.window = None
+        self.failed = False
+
+    def __call__(self, image) -> None:
+        if self.failed:
+            return
+        from drivers.preview_window import PreviewWindow
+
+        try:
+            if self.window is None:
+                self.window = PreviewWindow()
+            self.window.show(image)
+        except ScannerError as exc:
+            self.failed = True
+            self.say(f"no preview window ({exc}); the previews are in poses/*-preview.png")
+
+    def close(self) -> None:
+        if self.window is not None:
+            self.window.close()
+
+
+def _run_wizard(args: argparse.Namespace, wizard, out_dir: Path, board, steps: list[str]) -> int:
     if args.model == "salvi1998":
         from .calibration.boards import TwoPlaneObjectConfig
 
@@ -212,6 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run only this step (repeatable); the rest is kept from the earlier result")
     b.add_argument("--from", dest="from_file", help="earlier calibration.yaml to start from")
     b.add_argument("--auto", action="store_true", help="no prompts (sim rig: scripted board mover)")
+    b.add_argument("--preview-window", action=argparse.BooleanOptionalAction, default=None,
+                   help="show each pose's preview in a window (default: when interactive and a "
+                        "display exists); the previews are always written to poses/")
     b.add_argument("--model", choices=["opencv", "salvi1998"], default="opencv",
                    help="salvi1998: the paper's model on the two-plane object, compared with OpenCV's")
     b.set_defaults(func=cmd_calibrate)

@@ -4,6 +4,7 @@ true) parameters; and the wizard's failure paths."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -167,3 +168,35 @@ def test_a_diverging_pose_is_left_out():
     cal = calibrate_lens(obj, img, (1280, 1024))
     assert 4 not in cal.used_views and len(cal.used_views) == 9
     assert abs(cal.lens.fx / 1800.0 - 1) < 0.002
+
+
+def test_pose_previews_are_shown_in_a_window(xvfb, tmp_path):
+    """With a display, each pose's preview (board, coverage, message) shows in a window of
+    the projector's window stack, as well as being written to poses/."""
+    from drivers.preview_window import PreviewWindow
+
+    from .test_projectors import screen
+
+    cfg = load_rig(CONFIGS / "sim-rig.yaml")
+    board = load_board(BOARD)
+    win = PreviewWindow()
+    shots = []
+
+    def preview(image):
+        win.show(image)
+        shots.append(screen(xvfb, size=win.size_wh))
+
+    wiz = CalibrationWizard(cfg, board, FewPoses(cfg, board, keep=2, lost_pose=True), tmp_path,
+                            say=lambda m: None, preview=preview)
+    try:
+        with pytest.raises(CalibrationError, match="at least 3 are needed"):
+            wiz.run(["camera"])
+    finally:
+        win.close()
+    assert len(shots) == 3 and win.size_wh == (1000, 800)  # 1280x1024 fitted to the 1280x800 screen
+    written = [cv2.imread(str(tmp_path / "poses" / f"pose-{n:02d}-preview.png")) for n in range(3)]
+    expected = [cv2.resize(w, win.size_wh, interpolation=cv2.INTER_AREA)[..., ::-1] for w in written]
+    for n, shot in enumerate(shots):
+        own = np.abs(shot.astype(int) - expected[n]).mean()
+        other = np.abs(shot.astype(int) - expected[n - 1]).mean()
+        assert own < 4.0 and other > 2 * own, (n, own, other)

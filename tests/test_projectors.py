@@ -264,3 +264,26 @@ def test_escape_in_the_window_stops_the_scan_and_keeps_the_views(xvfb, tmp_path)
     assert [v["index"] for v in m["views"]] == [0]
     assert len(read_ply(out / "view-000" / "cloud.ply")) == m["views"][0]["points"] > 10_000
     assert tee.win._window is None and not tee.sim.is_open  # both closed in finally
+
+
+def test_preview_window_beside_the_projector_window(xvfb):
+    """Both windows share one glfw session: closing the preview leaves the projector
+    working (a second glfw.terminate would destroy its window)."""
+    from drivers.preview_window import PreviewWindow
+
+    seq = gray_sequence()
+    proj = window()
+    proj.open()
+    try:
+        proj.load(seq)
+        preview = PreviewWindow()
+        image = np.zeros((200, 300, 3), np.uint8)
+        image[:, :, 2] = 255  # red, in BGR
+        preview.show(image)
+        shot = screen(xvfb, size=(300, 200))
+        assert (shot == (255, 0, 0)).all()
+        preview.close()
+        proj.show(4, timeout_s=2.0)
+        assert_grey_equal(screen(xvfb), seq.images[4])
+    finally:
+        proj.close()

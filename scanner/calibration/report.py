@@ -76,9 +76,10 @@ def coverage(path: Path, size_wh, corners: list[np.ndarray], cells: int = 4) -> 
 
 
 def pose_preview(path: Path, image: np.ndarray, corners: np.ndarray | None, board_size,
-                 earlier: list[np.ndarray], message: str) -> None:
+                 earlier: list[np.ndarray], message: str) -> np.ndarray:
     """What the camera saw at one pose: the detected board, the corners of the poses so
-    far (coverage) and what the wizard said, for a user without a preview window."""
+    far (coverage) and what the wizard said; written to ``path`` and returned (BGR) for
+    the preview window."""
     img = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
     for i, c in enumerate(earlier):
         for x, y in c.reshape(-1, 2):
@@ -88,3 +89,4 @@ def pose_preview(path: Path, image: np.ndarray, corners: np.ndarray | None, boar
     cv2.rectangle(img, (0, 0), (img.shape[1], 34), (0, 0, 0), -1)
     cv2.putText(img, message[:110], (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1)
     cv2.imwrite(str(path), img)
+    return img

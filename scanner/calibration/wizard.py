@@ -59,8 +59,10 @@ class CalibrationWizard:
         previous: Calibration | None = None,
         say: Callable[[str], None] = print,
         artefact: ArtefactConfig | None = None,
+        preview: Callable[[np.ndarray], None] | None = None,
     ) -> None:
         self.config = config
+        self.preview = preview  # shows each pose's preview image (a window), besides the file
         self.artefact = artefact
         self.board = board
         self.station = station
@@ -222,6 +224,10 @@ class CalibrationWizard:
                               "board is flat and in focus.")
         return PoseAdvice("coverage, poses and error are good enough.", enough=True)
 
+    def _show(self, image: np.ndarray) -> None:
+        if self.preview is not None:
+            self.preview(image)
+
     def config_size(self) -> tuple[int, int]:
         cam = self.config.camera
         return tuple(cam.lens.size_wh) if hasattr(cam, "lens") else tuple(cam.size_wh)
@@ -246,12 +252,13 @@ class CalibrationWizard:
                 try:
                     det = detect_board(stack.frames[0], self.board)
                 except CalibrationError as exc:
-                    report.pose_preview(preview, stack.frames[0], None, self.board.inner_corners,
-                                        self._corners, f"pose {n}: no board found")
+                    self._show(report.pose_preview(preview, stack.frames[0], None, self.board.inner_corners,
+                                                   self._corners, f"pose {n}: no board found"))
                     self.say(f"pose {n}: {exc} (image kept as poses/pose-{n:02d}-white.png)")
                     continue
-                report.pose_preview(preview, stack.frames[0], det.image_points, self.board.inner_corners,
-                                    self._corners, f"pose {n}: {len(det.image_points)} corners")
+                self._show(report.pose_preview(preview, stack.frames[0], det.image_points,
+                                               self.board.inner_corners, self._corners,
+                                               f"pose {n}: {len(det.image_points)} corners"))
                 np.save(self.out / "poses" / f"pose-{n:02d}-corners.npy", det.image_points)
                 detections.append(det)
                 self._corners.append(det.image_points)

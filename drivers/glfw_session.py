@@ -1,0 +1,44 @@
+"""One glfw library session per process, shared by the projector and preview windows:
+glfw.init() on the first acquire, glfw.terminate() when the last window is closed (a
+terminate would destroy every other window too)."""
+
+from __future__ import annotations
+
+import os
+import threading
+from typing import Any
+
+from scanner.errors import DeviceError
+
+_lock = threading.Lock()
+_users = 0
+
+
+def has_display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def acquire(what: str) -> Any:
+    """The initialised glfw module; DeviceError naming ``what`` when there is no display."""
+    global _users
+    try:
+        import glfw
+    except ImportError as exc:
+        raise DeviceError(f"{what}: glfw is not available ({exc})") from None
+    if not has_display():
+        raise DeviceError(f"{what}: no display (DISPLAY is not set)")
+    with _lock:
+        if _users == 0 and not glfw.init():
+            raise DeviceError(f"{what}: the window system did not start")
+        _users += 1
+    return glfw
+
+
+def release() -> None:
+    global _users
+    import glfw
+
+    with _lock:
+        _users = max(0, _users - 1)
+        if _users == 0:
+            glfw.terminate()
