@@ -1,12 +1,14 @@
 """What is attached: cameras (V4L2 nodes with their USB identity, from sysfs), serial
-ports (with USB ids), monitors, installed third-party drivers; and the rig-file lines
-that select each one. Works, and says so, on a machine with none of them."""
+ports (with USB ids), cameras on the USB bus (pyusb: UVC and USB3 Vision), monitors,
+installed third-party drivers; and the rig-file lines that select each one. Works, and says so, on a machine with none of them."""
 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from scanner.plugins import ROLES, plugin_drivers
 
@@ -24,6 +26,10 @@ class Found:
             return f"camera: {{kind: opencv, device: {device}}}"
         if self.kind == "serial":
             return f"turntable: {{kind: serial, port: {self.path}}}"
+        if self.kind == "usb":
+            if "USB3 Vision" in self.name:
+                return "camera: {kind: <the GenICam plugin's kind>, ...}"
+            return f'camera: {{kind: opencv, device: "{self.usb_id}"}}'
         return f"projector: {{kind: moderngl, monitor: {self.path}}}"
 
 
@@ -53,6 +59,39 @@ def cameras(sysfs: Path = Path("/sys/class/video4linux")) -> list[Found]:
         usb = _usb_identity(node / "device") if (node / "device").exists() else ""
         out.append(Found("camera", f"/dev/{node.name}", name, usb))
     return out
+
+
+USB_VIDEO = 0x0E  # interface class of USB Video Class (UVC) cameras: V4L2 on Linux
+USB3_VISION = (0xEF, 0x05)  # interface class, subclass: a GenICam driver, not V4L2
+
+
+def usb_cameras(find: Callable[..., Any] | None = None) -> tuple[list[Found], str]:
+    """Cameras on the USB bus (via pyusb), each with its class: UVC devices, and USB3
+    Vision devices, which have no V4L2 node and need a third-party GenICam driver."""
+    try:
+        if find is None:
+            import usb.core
+
+            find = usb.core.find
+        devices = list(find(find_all=True))
+    except Exception as exc:  # noqa: BLE001 - pyusb without a libusb backend, no permission
+        return [], f"the USB bus cannot be read ({exc})"
+    out = []
+    for dev in devices:
+        classes = {(intf.bInterfaceClass, intf.bInterfaceSubClass) for cfg in dev for intf in cfg}
+        if USB3_VISION in classes:
+            kind = "USB3 Vision camera (needs a GenICam driver plugin, see docs/drivers.md)"
+        elif any(c == USB_VIDEO for c, _ in classes):
+            kind = "USB video class camera"
+        else:
+            continue
+        try:
+            serial = dev.serial_number or ""
+        except Exception:  # noqa: BLE001 - reading strings needs permission on the device
+            serial = ""
+        ident = f"{dev.idVendor:04x}:{dev.idProduct:04x}" + (f":{serial}" if serial else "")
+        out.append(Found("usb", f"bus {dev.bus} address {dev.address}", kind, ident))
+    return out, "" if out else "no USB camera on the bus"
 
 
 def serial_ports() -> list[Found]:
@@ -91,6 +130,7 @@ def report() -> list[str]:
     """Lines for ``scanner devices``."""
     lines = []
     for title, items, why in (("cameras", cameras(), "no V4L2 camera (/sys/class/video4linux is empty or absent)"),
+                              ("USB cameras (pyusb)", *usb_cameras()),
                               ("serial ports", serial_ports(), "no serial port"),
                               ("monitors", *monitors())):
         lines.append(f"{title}:")
