@@ -218,6 +218,44 @@ def _run_wizard(args: argparse.Namespace, wizard, out_dir: Path, board, steps: l
     return 0
 
 
+def cmd_board(args: argparse.Namespace) -> int:
+    from .calibration.boards import load_board
+
+    board = load_board(args.board)
+    if not hasattr(board, "image"):
+        raise ConfigError(f"{args.board}: a {board.kind} object is built, not printed as one sheet")
+    if not 50 <= args.dpi <= 2400:
+        raise ConfigError(f"--dpi: expected 50 to 2400 (got {args.dpi})")
+    image = board.image(args.dpi / 25.4, args.margin_mm)
+    target = Path(args.out)
+    if target.suffix.lower() != ".png":
+        raise ConfigError(f"--out: expected a .png file (got {target.name})")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    # the resolution goes into the PNG, so a print dialog's "actual size" is exact
+    import cv2
+
+    ok, data = cv2.imencode(".png", image)
+    if not ok:
+        raise ConfigError(f"--out: could not encode {target}")
+    target.write_bytes(_png_with_dpi(data.tobytes(), args.dpi))
+    h, w = image.shape
+    out.print(f"wrote {target}: {w} x {h} px = {w / args.dpi * 25.4:.1f} x {h / args.dpi * 25.4:.1f} mm "
+              f"at {args.dpi:g} dpi; print at 100 % scale and measure a square")
+    return 0
+
+
+def _png_with_dpi(png: bytes, dpi: float) -> bytes:
+    """The PNG with a pHYs chunk (pixels per metre) after its header chunk."""
+    import struct
+    import zlib
+
+    ppm = int(round(dpi / 0.0254))
+    body = b"pHYs" + struct.pack(">IIB", ppm, ppm, 1)
+    chunk = struct.pack(">I", 9) + body + struct.pack(">I", zlib.crc32(body) & 0xFFFFFFFF)
+    end_of_ihdr = 8 + 4 + 4 + 13 + 4  # signature, then length, type, data and CRC of IHDR
+    return png[:end_of_ihdr] + chunk + png[end_of_ihdr:]
+
+
 def cmd_devices(args: argparse.Namespace) -> int:
     import importlib
 
@@ -266,6 +304,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--model", choices=["opencv", "salvi1998"], default="opencv",
                    help="salvi1998: the paper's model on the two-plane object, compared with OpenCV's")
     b.set_defaults(func=cmd_calibrate)
+
+    pb = sub.add_parser("board", help="write a calibration board file as an image to print at scale")
+    pb.add_argument("board", help="board file (configs/boards/*.yaml)")
+    pb.add_argument("--out", required=True, help="image file to write (PNG)")
+    pb.add_argument("--dpi", type=float, default=300.0, help="printer resolution (default 300)")
+    pb.add_argument("--margin-mm", type=float, default=10.0, help="white margin around the squares")
+    pb.set_defaults(func=cmd_board)
 
     d = sub.add_parser("devices", help="list cameras, serial ports and monitors, with rig-file lines")
     d.set_defaults(func=cmd_devices)

@@ -21,6 +21,7 @@ from pydantic import (
     model_validator,
 )
 
+from .calibration.boards import CharucoBoardConfig
 from .calibration.model import (
     Calibration,
     LensParams,
@@ -225,7 +226,18 @@ class CheckerTexture(StrictModel):
     edge_mm: float = Field(0.2, gt=0)
 
 
-Texture = Annotated[Union[NoiseTexture, CheckerTexture], Field(discriminator="kind")]
+class CharucoTexture(StrictModel):
+    """A printed ChArUco board centred on a plane (the board file's own description),
+    tabulated at ``texel_mm``; the rest of the plane light."""
+
+    kind: Literal["charuco"]
+    board: CharucoBoardConfig
+    dark: Fraction = 0.08
+    light: Fraction = 0.85
+    texel_mm: float = Field(0.1, gt=0, le=1.0)
+
+
+Texture = Annotated[Union[NoiseTexture, CheckerTexture, CharucoTexture], Field(discriminator="kind")]
 
 
 class _SceneObject(StrictModel):

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from scanner.calibration.boards import CheckerboardConfig, TwoPlaneObjectConfig
+from scanner.calibration.boards import Board, CharucoBoardConfig, TwoPlaneObjectConfig
 from scanner.calibration.model import RigidTransform
-from scanner.config import CheckerTexture, PlaneObject, RigConfig, SceneConfig, load_scene
+from scanner.config import CharucoTexture, CheckerTexture, PlaneObject, RigConfig, SceneConfig, load_scene
 from scanner.geometry import make_transform, rotation_from_rotvec
 
 # (tilt about x deg, tilt about y deg, in-plane deg, x mm, y mm, distance mm)
@@ -41,18 +41,23 @@ BOARD_BODY = "calibration-board"
 VALIDATION_SCENE = Path(__file__).resolve().parents[1] / "configs" / "scenes" / "vdi2634.yaml"
 
 
-def rig_with_board(rig: RigConfig, board: CheckerboardConfig, margin_mm: float = 20.0) -> RigConfig:
+def printed(board: Board) -> CheckerTexture | CharucoTexture:
+    """The board's print as a scene texture."""
+    if isinstance(board, CharucoBoardConfig):
+        return CharucoTexture(kind="charuco", board=board)
+    return CheckerTexture(kind="checker", inner_corners=board.inner_corners, square_mm=board.square_mm)
+
+
+def rig_with_board(rig: RigConfig, board: Board, margin_mm: float = 20.0) -> RigConfig:
     """The same rig with its scene replaced by the printed board on a plate."""
     cols, rows = board.inner_corners
     size = ((cols + 1) * board.square_mm + 2 * margin_mm, (rows + 1) * board.square_mm + 2 * margin_mm)
-    plate = PlaneObject(kind="plane", name=BOARD_BODY, size_mm=size, albedo=0.85,
-                        texture=CheckerTexture(kind="checker", inner_corners=board.inner_corners,
-                                               square_mm=board.square_mm))
+    plate = PlaneObject(kind="plane", name=BOARD_BODY, size_mm=size, albedo=0.85, texture=printed(board))
     ambient = rig.scene.ambient if rig.scene is not None else 0.03
     return rig.model_copy(update={"scene": SceneConfig(ambient=ambient, objects=[plate])})
 
 
-def rig_with_board_on_table(rig: RigConfig, board: CheckerboardConfig, margin_mm: float = 20.0) -> RigConfig:
+def rig_with_board_on_table(rig: RigConfig, board: Board, margin_mm: float = 20.0) -> RigConfig:
     """The rig with its scene replaced by the board on a stand on the turntable: its
     centre on the table's axis, level with the camera's optical axis, its face toward the
     camera at angle 0."""
@@ -78,7 +83,7 @@ class SimStation:
     projector steps (the first of them for the response step), standing on the turntable
     for the axis step. Implements scanner.calibration.station.Station."""
 
-    def __init__(self, config: RigConfig, board: CheckerboardConfig,
+    def __init__(self, config: RigConfig, board: Board | TwoPlaneObjectConfig,
                  table_angles_deg=(-45, -30, -15, 0, 15, 30, 45),
                  validation_scene: Path = VALIDATION_SCENE) -> None:
         if not config.is_sim:

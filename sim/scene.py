@@ -13,6 +13,7 @@ import numpy as np
 
 from scanner.config import (
     BoxObject,
+    CharucoTexture,
     CheckerTexture,
     MeshObject,
     NoiseTexture,
@@ -188,7 +189,7 @@ class SceneBody:
     world_from_local: np.ndarray
     albedo: float
     on_turntable: bool
-    texture: NoiseTexture | CheckerTexture | None = None
+    texture: NoiseTexture | CheckerTexture | CharucoTexture | None = None
     pose: np.ndarray = field(default=None)  # current pose (changes with the turntable)
     _texture_image: np.ndarray | None = field(default=None, repr=False)
     _texture_origin: tuple[float, float] = (0.0, 0.0)
@@ -218,7 +219,25 @@ class SceneBody:
         local = (points - t) @ rot
         if isinstance(self.texture, CheckerTexture):
             return checker_albedo(self.texture, local[:, :2])
+        if isinstance(self.texture, CharucoTexture):
+            return self._charuco_lookup(local[:, :2])
         return self._texture_lookup(local[:, :2])
+
+    def _charuco_lookup(self, xy: np.ndarray) -> np.ndarray:
+        """The board as printed (OpenCV draws it), tabulated at its texel size and sampled
+        bilinearly; centred on the plane, image rows along +y."""
+        tex = self.texture
+        if self._texture_image is None:
+            printed = tex.board.image(1.0 / tex.texel_mm).astype(np.float32) / 255.0
+            self._texture_image = tex.dark + (tex.light - tex.dark) * printed
+            cols, rows = tex.board.squares
+            self._texture_origin = (-cols * tex.board.square_mm / 2, -rows * tex.board.square_mm / 2)
+        ox, oy = self._texture_origin
+        # texel i covers [i, i + 1) texels from the origin: its centre is at i + 0.5
+        values = sample_bilinear(self._texture_image, (xy[:, 0] - ox) / tex.texel_mm - 0.5,
+                                 (xy[:, 1] - oy) / tex.texel_mm - 0.5)
+        inside = (np.abs(xy[:, 0]) <= -ox) & (np.abs(xy[:, 1]) <= -oy)
+        return np.where(inside, values, tex.light).astype(np.float64)
 
     def _texture_lookup(self, xy: np.ndarray) -> np.ndarray:
         """The noise texture, tabulated once at TEXEL_MM over the plane and sampled

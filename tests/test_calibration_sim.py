@@ -13,7 +13,7 @@ from scanner.calibration import CalibrationWizard, calibrate_lens, load_board, p
 from scanner.errors import CalibrationError, DeviceError
 from scanner.geometry import rotation_angle_deg
 from scanner.triangulation import Triangulator
-from sim.board_mover import SimStation, planned_board_poses
+from sim.board_mover import BOARD_BODY, SimStation, planned_board_poses
 from sim.world import SimWorld
 
 from .conftest import CONFIGS
@@ -200,3 +200,45 @@ def test_pose_previews_are_shown_in_a_window(xvfb, tmp_path):
         own = np.abs(shot.astype(int) - expected[n]).mean()
         other = np.abs(shot.astype(int) - expected[n - 1]).mean()
         assert own < 4.0 and other > 2 * own, (n, own, other)
+
+
+CHARUCO = CONFIGS / "boards" / "sim-charuco-10x8-30mm.yaml"
+
+
+class PlanAndPartialView(SimStation):
+    """The scripted poses, then one with a third of the board out of the image."""
+
+    def poses(self, step, rig, hint):
+        if step != "camera":
+            yield from super().poses(step, rig, hint)
+            return
+        world = rig.shared["sim_world"]
+        plan = planned_board_poses()
+        for pose in plan:
+            world.set_body_pose(BOARD_BODY, pose)
+            yield 0.0
+        part = plan[0].copy()
+        part[0, 3] += 250.0  # to the right: the image cuts through the board
+        world.set_body_pose(BOARD_BODY, part)
+        yield 0.0
+
+
+def test_charuco_board_calibrates_camera_and_turntable_with_a_partial_view(tmp_path):
+    cfg = load_rig(CONFIGS / "sim-turntable.yaml")
+    board = load_board(CHARUCO)
+    said = []
+    wiz = CalibrationWizard(cfg, board, PlanAndPartialView(cfg, board), tmp_path, say=said.append)
+    (tmp_path / "poses").mkdir()
+    wiz.step_camera_projector(camera=True, projector=False)  # the steps without the projector's
+    wiz.step_turntable()
+    truth = SimWorld(cfg).true_calibration()
+    errs = [_rel(getattr(wiz.camera, k), getattr(truth.camera, k)) for k in ("fx", "fy", "cx", "cy")]
+    partial = next(m for m in said if m.startswith("pose 10:"))
+    corners = int(partial.split()[2])
+    d_true = np.asarray(truth.turntable.direction) / np.linalg.norm(truth.turntable.direction)
+    axis_deg = np.degrees(np.arccos(np.clip(np.asarray(wiz.turntable.direction) @ d_true, -1, 1)))
+    print(f"ChArUco: fx fy cx cy relative errors {' '.join(f'{e:.5f}' for e in errs)}; partial pose "
+          f"{corners} of 63 corners; axis {axis_deg:.4f} deg; RMS {wiz.errors['camera_rms_px']:.3f} px")
+    assert max(errs) <= 0.002 and wiz.errors["camera_rms_px"] <= 0.5
+    assert 8 <= corners < 63 and wiz.records["camera"].images == 11  # the partial view is used
+    assert axis_deg <= 0.1

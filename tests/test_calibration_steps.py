@@ -52,7 +52,7 @@ def test_turntable_axis_from_board_on_the_table():
             stack = capture_frames(rig, white, TimeoutConfig())
             corners.append(detect_board(stack.frames[0], board).image_points)
             assert reached == pytest.approx(a)
-    fit = fit_axis(list(angles), board.object_points(), corners, truth.camera)
+    fit = fit_axis(list(angles), [board.object_points()] * len(corners), corners, truth.camera)
     true_dir = np.asarray(truth.turntable.direction) / np.linalg.norm(truth.turntable.direction)
     angle = np.degrees(np.arccos(np.clip(np.asarray(fit.axis.direction) @ true_dir, -1, 1)))
     off = np.asarray(fit.axis.point_mm) - np.asarray(truth.turntable.point_mm)
@@ -199,3 +199,43 @@ def test_exposure_warning_for_flicker():
     assert "not a whole number" in exposure_warning(0.012, 1 / 60)
     assert exposure_warning(1 / 60, 1 / 60) is None and exposure_warning(2 / 60, 1 / 60) is None
     assert exposure_warning(0.5, 1 / 60) is None  # long exposures average the flicker out
+
+
+@pytest.mark.parametrize("name, corners", [("charuco-12x9-20mm.yaml", 88), ("checker-9x7-75mm.yaml", 63)])
+def test_scanner_board_writes_a_print_at_scale(tmp_path, name, corners):
+    import struct
+
+    import cv2
+
+    from .test_config_errors import run_cli
+
+    out = tmp_path / "board.png"
+    res = run_cli("board", str(CONFIGS / "boards" / name), "--out", str(out), "--dpi", "150")
+    assert res.returncode == 0, res.stderr
+    data = out.read_bytes()
+    i = data.index(b"pHYs")  # the resolution a print dialog uses for "actual size"
+    ppm_x, ppm_y, unit = struct.unpack(">IIB", data[i + 4:i + 13])
+    assert ppm_x == ppm_y == round(150 / 0.0254) and unit == 1
+    board = load_board(CONFIGS / "boards" / name)
+    image = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+    det = detect_board(image, board)
+    assert len(det.image_points) == corners
+    # one square is square_mm at 150 dpi: corner spacing in the image, in mm
+    i0, i1 = np.argsort(det.object_points[:, 0] + 1000 * det.object_points[:, 1])[:2]
+    mm = np.linalg.norm(det.image_points[i1] - det.image_points[i0]) / 150 * 25.4
+    assert mm == pytest.approx(board.square_mm, rel=0.01)
+
+
+def test_board_file_errors_are_one_line(tmp_path):
+    from scanner.errors import ConfigError
+
+    bad = tmp_path / "board.yaml"
+    bad.write_text("kind: charuco\nsquares: [10, 8]\nsquare_mm: 20\nmarker_mm: 25\n")
+    with pytest.raises(ConfigError, match="marker_mm must be smaller than square_mm"):
+        load_board(bad)
+    bad.write_text("kind: charuco\nsquares: [30, 20]\nsquare_mm: 20\nmarker_mm: 15\ndictionary: DICT_4X4_50\n")
+    with pytest.raises(ConfigError, match="needs 300 markers; DICT_4X4_50 has 50"):
+        load_board(bad)
+    bad.write_text("kind: circles\n")
+    with pytest.raises(ConfigError, match="kind: expected one of checkerboard, charuco, two-plane"):
+        load_board(bad)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal, Union
 
 import cv2
 import numpy as np
-from pydantic import Field, ValidationError
+from pydantic import Field, ValidationError, model_validator
 
 from ..errors import CalibrationError, ConfigError
 from .model import StrictModel
@@ -26,6 +26,81 @@ class CheckerboardConfig(StrictModel):
         cols, rows = self.inner_corners
         grid = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * self.square_mm
         return np.concatenate([grid, np.zeros((len(grid), 1))], axis=1).astype(np.float32)
+
+    def image(self, px_per_mm: float, margin_mm: float = 0.0) -> np.ndarray:
+        """The board as printed: uint8, 255 light, (columns + 1) x (rows + 1) squares,
+        the top-left one dark; the squares' top-left corner at (margin, margin) mm."""
+        cols, rows = self.inner_corners[0] + 1, self.inner_corners[1] + 1
+        m = int(round(margin_mm * px_per_mm))
+        edges_x = np.round(np.arange(cols + 1) * self.square_mm * px_per_mm).astype(int) + m
+        edges_y = np.round(np.arange(rows + 1) * self.square_mm * px_per_mm).astype(int) + m
+        img = np.full((edges_y[-1] + m, edges_x[-1] + m), 255, np.uint8)
+        for r in range(rows):
+            for c in range(cols):  # a few dozen squares, not pixels
+                if (r + c) % 2 == 0:
+                    img[edges_y[r]:edges_y[r + 1], edges_x[c]:edges_x[c + 1]] = 0
+        return img
+
+
+ARUCO_DICTIONARIES = Literal[
+    "DICT_4X4_50", "DICT_4X4_100", "DICT_4X4_250", "DICT_4X4_1000",
+    "DICT_5X5_50", "DICT_5X5_100", "DICT_5X5_250", "DICT_5X5_1000",
+    "DICT_6X6_50", "DICT_6X6_100", "DICT_6X6_250", "DICT_6X6_1000",
+    "DICT_7X7_50", "DICT_7X7_100", "DICT_7X7_250", "DICT_7X7_1000",
+    "DICT_ARUCO_ORIGINAL"]
+
+
+class CharucoBoardConfig(StrictModel):
+    """A ChArUco board: a chessboard with an ArUco marker in each light square, so every
+    corner is identified and a board partly out of view, or partly shadowed, still gives
+    its visible corners. Corners are the inner chessboard corners, numbered as OpenCV
+    numbers them (row by row from the top left)."""
+
+    kind: Literal["charuco"]
+    squares: tuple[Annotated[int, Field(ge=3)], Annotated[int, Field(ge=3)]] = Field(
+        description="(columns, rows) of squares")
+    square_mm: float = Field(gt=0)
+    marker_mm: float = Field(gt=0, description="side of the ArUco markers")
+    dictionary: ARUCO_DICTIONARIES = "DICT_5X5_100"
+    legacy_pattern: bool = Field(False, description="boards printed by OpenCV before 4.6 "
+                                 "with an even number of rows start with a light square")
+    min_corners: int = Field(8, ge=4, description="fewer corners found: the pose is not used")
+
+    @model_validator(mode="after")
+    def _fits(self) -> "CharucoBoardConfig":
+        if self.marker_mm >= self.square_mm:
+            raise ValueError("marker_mm must be smaller than square_mm")
+        cols, rows = self.squares
+        need = (cols * rows + 1) // 2
+        have = int(self.dictionary.rsplit("_", 1)[-1]) if self.dictionary[-1].isdigit() else 1024
+        if need > have:
+            raise ValueError(f"a {cols}x{rows} board needs {need} markers; {self.dictionary} has {have}")
+        return self
+
+    @property
+    def inner_corners(self) -> tuple[int, int]:
+        return self.squares[0] - 1, self.squares[1] - 1
+
+    def cv_board(self):
+        """The OpenCV board (cv2.aruco.CharucoBoard) this file describes."""
+        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
+        board = cv2.aruco.CharucoBoard(tuple(self.squares), float(self.square_mm),
+                                       float(self.marker_mm), dictionary)
+        board.setLegacyPattern(self.legacy_pattern)
+        return board
+
+    def object_points(self) -> np.ndarray:
+        """Every inner corner in board coordinates (mm, z = 0), by corner id."""
+        return np.asarray(self.cv_board().getChessboardCorners(), np.float32).reshape(-1, 3)
+
+    def image(self, px_per_mm: float, margin_mm: float = 0.0) -> np.ndarray:
+        """The board as printed: uint8, 255 light; the squares' top-left corner at
+        (margin, margin) mm."""
+        cols, rows = self.squares
+        m = int(round(margin_mm * px_per_mm))
+        size = (int(round(cols * self.square_mm * px_per_mm)) + 2 * m,
+                int(round(rows * self.square_mm * px_per_mm)) + 2 * m)
+        return self.cv_board().generateImage(size, marginSize=m, borderBits=1)
 
 
 class TwoPlaneObjectConfig(StrictModel):
@@ -75,22 +150,31 @@ class BoardDetection:
         return mask.astype(bool)
 
 
-def load_board(path: str | Path) -> CheckerboardConfig | TwoPlaneObjectConfig:
+Board = Union[CheckerboardConfig, CharucoBoardConfig]
+BOARD_KINDS = {"checkerboard": CheckerboardConfig, "charuco": CharucoBoardConfig,
+               "two-plane": TwoPlaneObjectConfig}
+
+
+def load_board(path: str | Path) -> CheckerboardConfig | CharucoBoardConfig | TwoPlaneObjectConfig:
     """A board file; errors name the file and field, as rig files do."""
     from ..config import format_validation_error, read_yaml_mapping
 
     path = Path(path)
     data = read_yaml_mapping(path)
+    kind = data.get("kind", "checkerboard")
+    if kind not in BOARD_KINDS:
+        raise ConfigError(f"{path}: kind: expected one of {', '.join(BOARD_KINDS)} (got {kind!r})")
     try:
-        if data.get("kind") == "two-plane":
-            return TwoPlaneObjectConfig.model_validate(data)
-        return CheckerboardConfig.model_validate(data)
+        return BOARD_KINDS[kind].model_validate(data)
     except ValidationError as exc:
         raise ConfigError(format_validation_error(path, exc, data)) from None
 
 
-def detect_board(image: np.ndarray, board: CheckerboardConfig) -> BoardDetection:
-    """Find every inner corner with sub-pixel accuracy, or raise CalibrationError."""
+def detect_board(image: np.ndarray, board: Board) -> BoardDetection:
+    """The board's corners with sub-pixel accuracy (a chessboard: every inner corner; a
+    ChArUco board: those identified), or CalibrationError saying what to change."""
+    if isinstance(board, CharucoBoardConfig):
+        return _detect_charuco(image, board)
     size = tuple(board.inner_corners)
     found, corners = cv2.findChessboardCornersSB(
         image, size, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
@@ -107,3 +191,20 @@ def detect_board(image: np.ndarray, board: CheckerboardConfig) -> BoardDetection
                "in the board file")
         raise CalibrationError(f"no {size[0]}x{size[1]} chessboard found: {why}")
     return BoardDetection(corners.reshape(-1, 2).astype(np.float64), board.object_points())
+
+
+def _detect_charuco(image: np.ndarray, board: CharucoBoardConfig) -> BoardDetection:
+    detector = cv2.aruco.CharucoDetector(board.cv_board())
+    corners, ids, _, marker_ids = detector.detectBoard(image)
+    n = 0 if ids is None else len(ids)
+    if n < board.min_corners:
+        markers = 0 if marker_ids is None else len(marker_ids)
+        mean = float(image.mean())
+        why = (f"the image is very dark (mean grey {mean:.0f}): check that the projector lights "
+               "the board, or raise the exposure" if mean < 25 else
+               "bring more of the board into view, evenly lit and in focus, and check squares, "
+               "dictionary and legacy_pattern in the board file")
+        raise CalibrationError(f"only {n} ChArUco corners ({markers} markers) found, at least "
+                               f"{board.min_corners} are needed: {why}")
+    ids = ids.ravel()
+    return BoardDetection(corners.reshape(-1, 2).astype(np.float64), board.object_points()[ids])

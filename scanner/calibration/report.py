@@ -84,8 +84,11 @@ def pose_preview(path: Path, image: np.ndarray, corners: np.ndarray | None, boar
     for i, c in enumerate(earlier):
         for x, y in c.reshape(-1, 2):
             cv2.circle(img, (int(x), int(y)), 4, _bgr(i), 1)
-    if corners is not None:
+    if corners is not None and len(corners) == board_size[0] * board_size[1]:
         cv2.drawChessboardCorners(img, tuple(board_size), corners.reshape(-1, 1, 2).astype(np.float32), True)
+    elif corners is not None:  # the corners of a ChArUco board that were identified
+        for x, y in corners.reshape(-1, 2):
+            cv2.drawMarker(img, (int(round(x)), int(round(y))), (0, 200, 0), cv2.MARKER_CROSS, 12, 2)
     cv2.rectangle(img, (0, 0), (img.shape[1], 34), (0, 0, 0), -1)
     cv2.putText(img, message[:110], (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1)
     cv2.imwrite(str(path), img)

@@ -35,23 +35,25 @@ def _circle_centre(points2d: np.ndarray) -> np.ndarray:
 
 def fit_axis(
     angles_rad: list[float],
-    board_points: np.ndarray,
+    board_points: list[np.ndarray],
     image_points: list[np.ndarray],
     camera: LensParams,
 ) -> AxisFit:
     """Axis (camera frame) from the board's corners ``image_points[i]`` detected at the
-    table angles ``angles_rad[i]``; ``board_points`` are the corners in board coordinates."""
+    table angles ``angles_rad[i]``, ``board_points[i]`` being those corners in board
+    coordinates (a ChArUco board may show different corners at each angle)."""
     if len(angles_rad) < 3:
         raise CalibrationError("the turntable axis needs the board at three or more angles")
     lens = camera.lens()
-    obj = np.asarray(board_points, np.float64)
+    objs = [np.asarray(b, np.float64).reshape(-1, 3) for b in board_points]
     poses = []
-    for img in image_points:
+    for obj, img in zip(objs, image_points):
         ok, rvec, tvec = cv2.solvePnP(obj, np.asarray(img, np.float64), lens.K, lens.dist)
         if not ok:
             raise CalibrationError("could not find the board's pose at one of the angles")
         poses.append((cv2.Rodrigues(rvec)[0], tvec.ravel()))
-    corners = np.stack([obj @ r.T + t for r, t in poses], axis=1)  # (corner, angle, 3)
+    track = np.unique(np.concatenate(objs), axis=0)  # every board point seen: each view's pose moves it
+    corners = np.stack([track @ r.T + t for r, t in poses], axis=1)  # (point, angle, 3)
     # plane fit per corner: normal = axis direction; circle fit in the plane: the centre
     normals, centres = [], []
     for track in corners:
@@ -88,15 +90,14 @@ def fit_axis(
     def resid(x):
         d, p = x[:3] / np.linalg.norm(x[:3]), x[3:6]
         rb, tb = cv2.Rodrigues(x[6:9])[0], x[9:12]
-        board0 = obj @ rb.T + tb
         out = []
-        for ang, img in zip(angles_rad, imgs):
+        for ang, obj, img in zip(angles_rad, objs, imgs):
             rot = rotation_about_axis(d, ang - angles_rad[0])
-            pts = (board0 - p) @ rot.T + p
+            pts = (obj @ rb.T + tb - p) @ rot.T + p
             proj, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), lens.K, lens.dist)
             out.append((proj.reshape(-1, 2) - img).ravel())
         # keep the point next to the board along the axis (it is free to slide along it)
-        out.append([(p - board0.mean(axis=0)) @ d])
+        out.append([(p - (track @ rb.T + tb).mean(axis=0)) @ d])
         return np.concatenate([np.ravel(o) for o in out])
 
     sol = least_squares(resid, x0, method="lm")

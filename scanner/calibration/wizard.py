@@ -24,7 +24,7 @@ from ..protocols import ResponseCompensation
 from ..rig import build_rig
 from ..types import PatternSequence
 from . import report
-from .boards import BoardDetection, CheckerboardConfig, detect_board
+from .boards import Board, BoardDetection, detect_board
 from .model import Calibration, LensParams, RigidTransform, StepRecord, TurntableAxis
 from .opencv_io import export_opencv
 from .response import DEFAULT_LEVELS, fit_response, grey_patterns
@@ -53,7 +53,7 @@ class CalibrationWizard:
     def __init__(
         self,
         config: RigConfig,
-        board: CheckerboardConfig,
+        board: Board,
         station: Station,
         out_dir: str | Path,
         previous: Calibration | None = None,
@@ -429,7 +429,7 @@ class CalibrationWizard:
         if self.camera is None:
             raise CalibrationError("the turntable step needs the camera calibrated first")
         cfg = self.station.config_for("turntable")
-        angles, corners = [], []
+        angles, corners, board_points = [], [], []
         with build_rig(cfg) as rig:
             self._set_exposure(rig)
             seq = PatternSequence(grey_patterns(rig.projector.size_wh, (255,)), ("white",))
@@ -446,8 +446,9 @@ class CalibrationWizard:
                     continue
                 angles.append(reached)
                 corners.append(det.image_points)
+                board_points.append(det.object_points)
             rig.turntable.move_to(0.0, self.timeouts.move_s)
-        fit = fit_axis(angles, self.board.object_points(), corners, self.camera)
+        fit = fit_axis(angles, board_points, corners, self.camera)
         self.turntable = fit.axis
         self.errors["turntable_rms_px"] = fit.rms_px
         self.records["turntable"] = StepRecord(date=_now(), images=len(angles),
