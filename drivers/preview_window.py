@@ -54,6 +54,7 @@ class PreviewWindow:
         glfw = glfw_session.acquire("preview window")
         self._glfw = glfw
         try:
+            glfw.default_window_hints()  # not the projector window's hints
             for hint, value in ((glfw.CONTEXT_VERSION_MAJOR, 3), (glfw.CONTEXT_VERSION_MINOR, 3),
                                 (glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE),
                                 (glfw.OPENGL_FORWARD_COMPAT, True), (glfw.RESIZABLE, True),

@@ -97,6 +97,7 @@ class ModernGLProjector:
     def _create_window(self, glfw: Any) -> Any:
         c = self.config
         w, h = self.size_wh
+        glfw.default_window_hints()  # hints outlive a window: start from glfw's defaults
         for hint, value in ((glfw.CONTEXT_VERSION_MAJOR, 3), (glfw.CONTEXT_VERSION_MINOR, 3),
                             (glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE),
                             (glfw.OPENGL_FORWARD_COMPAT, True), (glfw.RESIZABLE, False),
@@ -117,7 +118,6 @@ class ModernGLProjector:
                 glfw.window_hint(hint, value)  # the current mode: no mode switch
             window = glfw.create_window(w, h, title, monitor, None)
         else:
-            glfw.window_hint(glfw.DECORATED, True)
             window = glfw.create_window(w, h, title, None, None)
             if window:
                 x, y = glfw.get_monitor_pos(monitor)
@@ -132,6 +132,8 @@ class ModernGLProjector:
         if glfw is None:
             return
         try:
+            if self._window is not None:
+                glfw.make_context_current(self._window)  # the GL objects to free are its own
             if self._renderer is not None:
                 self._renderer.release()
             if self._ctx is not None:

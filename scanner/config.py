@@ -31,7 +31,7 @@ from .calibration.model import (
     TurntableAxis,
 )
 from .errors import ConfigError
-from .plugins import builtin_kinds, plugin_drivers, unknown_kind_message
+from .plugins import builtin_kinds, driver_class, plugin_drivers, unknown_kind_message
 
 Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
 NonNegative = Annotated[float, Field(ge=0.0)]
@@ -53,8 +53,6 @@ class PluginDeviceConfig(BaseModel):
     def _known_kind(self) -> "PluginDeviceConfig":
         if self.kind not in plugin_drivers(self.role):
             raise ValueError(unknown_kind_message(self.role, self.kind))
-        from .plugins import driver_class
-
         model = getattr(driver_class(self.role, self.kind), "config_model", None)
         if model is not None:
             try:
