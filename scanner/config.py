@@ -104,6 +104,8 @@ class SimCameraConfig(StrictModel):
                                   "facing the projector at the reference distance, under full "
                                   "white, at exposure_us")
     exposure_us: float = Field(10000.0, gt=0, description="exposure time (adjustable at run time)")
+    max_exposure_us: float = Field(100000.0, gt=0, description="the longest exposure the sensor takes")
+    max_gain: float = Field(16.0, ge=1.0, description="analogue gain range: 1 to this (noise grows with it)")
     reference_distance_mm: float = Field(650.0, gt=0)
     supersampling: int = Field(2, ge=1, le=4)
     seed: int = 0

@@ -22,6 +22,7 @@ from .codecs import make_codec
 from .config import ScanPlan, TimeoutConfig
 from .errors import DeviceError, ScanAborted
 from .pipeline import points_of_view
+from .protocols import ExposureControl, GainControl
 from .rig import Rig
 from .session import SessionWriter
 from .types import CaptureStack, PatternSequence, PointCloud
@@ -36,6 +37,14 @@ def frame_changed(image: np.ndarray, previous: np.ndarray) -> bool:
     """Whether ``image`` shows a new pattern (not the previous one again)."""
     diff = cv2.absdiff(image, previous)
     return int(np.count_nonzero(diff > STALE_DN)) >= STALE_MIN_PIXELS
+
+
+def apply_exposure(camera, exposure_us: float | None, gain: float | None) -> None:
+    """Set the exposure and gain the calibration chose, where the camera has the controls."""
+    if exposure_us is not None and isinstance(camera, ExposureControl):
+        camera.set_exposure(exposure_us)
+    if gain is not None and isinstance(camera, GainControl):
+        camera.set_gain(gain)
 
 
 def capture_frames(
@@ -165,9 +174,8 @@ class ScanController:
         w, h = rig.camera.size_wh
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="scan-worker") as worker:
             try:
-                exposure = self.calibration.camera_exposure_us
-                if exposure is not None and hasattr(rig.camera, "set_exposure"):
-                    rig.camera.set_exposure(exposure)  # as the calibration wizard chose
+                apply_exposure(rig.camera, self.calibration.camera_exposure_us,
+                               self.calibration.camera_gain)  # as the calibration wizard chose
                 rig.projector.load(self.sequence)
                 for view, angle_deg in enumerate(plan.angles_deg):
                     angle = float(np.radians(angle_deg))

@@ -37,6 +37,17 @@ class ExposureControl(Protocol):
 
 
 @runtime_checkable
+class GainControl(Protocol):
+    """A camera whose analogue gain can be set, as a linear factor of its lowest gain."""
+
+    max_gain: float
+
+    def set_gain(self, gain: float) -> float:
+        """Set the gain (1 = the lowest, least noise); return the value applied."""
+        ...
+
+
+@runtime_checkable
 class Projector(Protocol):
     """A display that shows one pattern of an uploaded sequence at a time."""
 

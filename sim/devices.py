@@ -93,9 +93,24 @@ class SimCamera(_SimDevice):
     def set_exposure(self, exposure_us: float) -> float:
         """Exposure time; the signal scales with it (noise follows from the signal)."""
         self._require_open()
-        us = float(min(max(exposure_us, 10.0), 1e6))
+        us = float(min(max(exposure_us, 10.0), self.config.max_exposure_us))
         self.world.exposure_scale = us / self.config.exposure_us
         return us
+
+    @property
+    def max_exposure_us(self) -> float:
+        return self.config.max_exposure_us
+
+    @property
+    def max_gain(self) -> float:
+        return self.config.max_gain
+
+    def set_gain(self, gain: float) -> float:
+        """Analogue gain: signal and sensor noise amplified alike (SNR does not improve)."""
+        self._require_open()
+        g = float(min(max(gain, 1.0), self.config.max_gain))
+        self.world.analog_gain = g
+        return g
 
     def grab(self, not_before: float, timeout_s: float = 5.0) -> Frame:
         self._require_open()

@@ -69,6 +69,7 @@ class SimWorld:
         self.ambient = rig.scene.ambient
         self.turntable_angle = 0.0
         self.exposure_scale = 1.0  # current exposure / configured exposure
+        self.analog_gain = 1.0  # amplifies signal and sensor noise alike
         self.lock = threading.RLock()
         self._emission: np.ndarray | None = None
         self._previous: np.ndarray | None = None  # shown until _visible_at
@@ -240,6 +241,8 @@ class SimWorld:
         np.maximum(signal, 0, out=signal)
         sigma = np.sqrt(cfg.read_noise_dn**2 + signal * (255.0 / cfg.full_well_e))
         noisy = signal + sigma * rng.standard_normal(signal.shape, dtype=np.float32)
+        if self.analog_gain != 1.0:
+            noisy *= np.float32(self.analog_gain)
         return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
 
     # ------------------------------------------------------------ truth

@@ -239,3 +239,57 @@ def test_board_file_errors_are_one_line(tmp_path):
     bad.write_text("kind: circles\n")
     with pytest.raises(ConfigError, match="kind: expected one of checkerboard, charuco, two-plane"):
         load_board(bad)
+
+
+def test_exposure_step_raises_gain_only_beyond_the_longest_exposure(default_rig, tmp_path):
+    """A dim scene that needs more light than the longest exposure gives: the exposure
+    stays at its maximum and the gain makes up the rest; scans then use both."""
+    from scanner.calibration import CalibrationWizard
+    from scanner.calibration.exposure import TARGET_DN
+    from sim.board_mover import BOARD_BODY, SimStation, planned_board_poses, rig_with_board
+    from sim.world import SimWorld
+
+    dim = default_rig.model_copy(update={"camera": default_rig.camera.model_copy(
+        update={"white_level_dn": 40.0, "max_exposure_us": 20000.0})})  # too dim at 20 ms
+    board = load_board(CONFIGS / "boards" / "sim-checker-9x7-30mm.yaml")
+    truth = SimWorld(default_rig).true_calibration()
+    said = []
+    wiz = CalibrationWizard(dim, board, SimStation(dim, board), tmp_path, previous=truth, say=said.append)
+    cal = wiz.run(["exposure"])
+    print(said[-1])
+    assert cal.camera_exposure_us == pytest.approx(20000.0)
+    assert 2.0 < cal.camera_gain < 8.0 and "gain" in said[-1]
+    with build_rig(rig_with_board(dim, board)) as rig:
+        rig.shared["sim_world"].set_body_pose(BOARD_BODY, planned_board_poses()[0])
+        from scanner.controller import apply_exposure
+
+        apply_exposure(rig.camera, cal.camera_exposure_us, cal.camera_gain)
+        seq = grey_sequence(rig.projector.size_wh, (255, 0))
+        rig.projector.load(seq)
+        white, black = capture_frames(rig, seq, TimeoutConfig()).frames
+    lit = white.astype(int) - black > 10
+    assert abs(np.percentile(white[lit], 99.9) - TARGET_DN) <= 15
+
+
+def test_choose_exposure_brings_gain_down_before_exposure():
+    from scanner.calibration.exposure import choose_exposure
+
+    scene = np.zeros((100, 100), np.float32)
+    scene[20:80, 20:80] = 1.0  # a lit square
+    state = {"gain": 1.0}
+
+    def set_gain(g):
+        state["gain"] = g
+        return g
+
+    def capture(exposure_us, light=50.0):  # grey level per ms at gain 1
+        white = np.clip(scene * light * exposure_us / 1000 * state["gain"] + 5, 0, 255)
+        return white.astype(np.uint8), np.full_like(white, 5, dtype=np.uint8)
+
+    # starts too bright at a high gain: gain comes down first, exposure only then
+    state["gain"] = 8.0
+    res = choose_exposure(capture, 4000.0, max_exposure_us=5000.0, set_gain=set_gain, max_gain=16.0)
+    assert res.gain == 1.0 and 4000 < res.exposure_us <= 5000 and abs(res.bright_dn - 230) <= 12
+    # no gain control: darker than the target at the longest exposure is accepted with its contrast
+    res = choose_exposure(lambda e: capture(e, light=10.0), 4000.0, max_exposure_us=5000.0)
+    assert res.exposure_us == 5000.0 and res.gain == 1.0 and res.bright_dn == pytest.approx(55, abs=2)

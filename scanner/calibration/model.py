@@ -87,6 +87,8 @@ class Calibration(StrictModel):
     turntable: TurntableAxis | None = None
     projector_gamma: float | None = Field(None, gt=0, description="measured projector response")
     camera_exposure_us: float | None = Field(None, gt=0, description="chosen by the exposure step")
+    camera_gain: float | None = Field(None, ge=1.0, description="chosen by the exposure step "
+                                      "(1: the lowest; raised only at the longest exposure)")
     display_latency_s: float = Field(0.0, ge=0, description="safe wait from show() to exposure")
     source: str = "unknown"
     created: str = Field(default_factory=lambda: datetime.now(timezone.utc).isoformat())

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..codecs import make_codec
 from ..config import RigConfig, TimeoutConfig
-from ..controller import capture_frames
+from ..controller import apply_exposure, capture_frames
 from ..errors import CalibrationError
 from ..protocols import ResponseCompensation
 from ..rig import build_rig
@@ -74,6 +74,7 @@ class CalibrationWizard:
         self.turntable: TurntableAxis | None = previous.turntable if previous else None
         self.gamma: float | None = previous.projector_gamma if previous else None
         self.exposure: float | None = previous.camera_exposure_us if previous else None
+        self.gain: float | None = previous.camera_gain if previous else None
         self.latency: float = previous.display_latency_s if previous else 0.0
         self.records: dict[str, StepRecord] = dict(previous.steps) if previous else {}
         self.errors: dict[str, float] = dict(previous.errors) if previous else {}
@@ -118,7 +119,8 @@ class CalibrationWizard:
                                    "and projector steps")
         return Calibration(camera=self.camera, projector=self.projector, proj_from_cam=self.proj_from_cam,
                            turntable=self.turntable, projector_gamma=self.gamma,
-                           camera_exposure_us=self.exposure, display_latency_s=self.latency,
+                           camera_exposure_us=self.exposure, camera_gain=self.gain,
+                           display_latency_s=self.latency,
                            source=f"scanner calibrate ({self.config.name})", errors=self.errors,
                            steps=self.records)
 
@@ -130,7 +132,7 @@ class CalibrationWizard:
 
     # ------------------------------------------------------------------ steps
     def step_exposure(self) -> None:
-        from ..protocols import ExposureControl
+        from ..protocols import ExposureControl, GainControl
         from .exposure import choose_exposure
 
         cfg = self.station.config_for("response")
@@ -147,14 +149,23 @@ class CalibrationWizard:
                 stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
                 return stack.frames[0], stack.frames[1]
 
+            gains = isinstance(rig.camera, GainControl)
+            if not gains:
+                self.say("exposure: this camera has no gain control the wizard can use; its gain "
+                         "stays as the rig file sets it")
             for _ in self.station.poses("response", rig, _no_advice):
-                res = choose_exposure(capture, start)
+                res = choose_exposure(capture, start,
+                                      max_exposure_us=getattr(rig.camera, "max_exposure_us", None),
+                                      set_gain=rig.camera.set_gain if gains else None,
+                                      max_gain=rig.camera.max_gain if gains else 1.0)
         self.exposure = res.exposure_us
-        self.records["exposure"] = StepRecord(date=_now(), images=2 * res.tries,
-                                              errors={"saturated_fraction": res.saturated},
-                                              notes=f"brightest {res.bright_dn:.0f}, contrast {res.contrast_dn:.0f}")
-        self.say(f"exposure: {res.exposure_us:.0f} us (brightest lit pixels {res.bright_dn:.0f}, "
-                 f"{100 * res.saturated:.2f} % saturated, white - black {res.contrast_dn:.0f} grey levels)")
+        self.gain = res.gain if gains else None
+        self.records["exposure"] = StepRecord(
+            date=_now(), images=2 * res.tries, errors={"saturated_fraction": res.saturated},
+            notes=f"gain {res.gain:.2f}, brightest {res.bright_dn:.0f}, contrast {res.contrast_dn:.0f}")
+        self.say(f"exposure: {res.exposure_us:.0f} us, gain {res.gain:.2f} (brightest lit pixels "
+                 f"{res.bright_dn:.0f}, {100 * res.saturated:.2f} % saturated, white - black "
+                 f"{res.contrast_dn:.0f} grey levels)")
 
     def step_latency(self) -> None:
         from .latency import exposure_warning, measure_latency
@@ -175,9 +186,8 @@ class CalibrationWizard:
             self.say(f"latency: warning: {warning}")
 
     def _set_exposure(self, rig) -> None:
-        """Later steps capture at the chosen exposure."""
-        if self.exposure is not None and hasattr(rig.camera, "set_exposure"):
-            rig.camera.set_exposure(self.exposure)
+        """Later steps capture at the chosen exposure and gain."""
+        apply_exposure(rig.camera, self.exposure, self.gain)
 
     def step_response(self) -> None:
         cfg = self.station.config_for("response")
