@@ -27,10 +27,11 @@ Method = Literal["ray-ray", "ray-plane"]
 class Triangulator:
     """Precomputed rays of one calibration; call it on correspondence maps.
 
-    Tables are structure-of-arrays float32: per camera pixel its unit ray d1; per
-    projector pixel its unit ray d2 and d2 . C (C: the projector centre in the camera
-    frame), so a point costs two table reads and about thirty multiply-adds, done per
-    pixel by the compiled kernel of ``scanner.kernels``."""
+    Tables are float32: per camera pixel its unit ray d1 (structure of arrays, read in
+    order); per projector pixel its unit ray d2 and d2 . C (C: the projector centre in
+    the camera frame; one row of four, so a lookup reads one cache line). A point costs
+    two table reads and about thirty multiply-adds, done per pixel by the compiled
+    kernel of ``scanner.kernels``."""
 
     calibration: Calibration
     method: Method = "ray-ray"

@@ -286,9 +286,11 @@ def test_choose_exposure_brings_gain_down_before_exposure():
         white = np.clip(scene * light * exposure_us / 1000 * state["gain"] + 5, 0, 255)
         return white.astype(np.uint8), np.full_like(white, 5, dtype=np.uint8)
 
-    # starts too bright at a high gain: gain comes down first, exposure only then
-    state["gain"] = 8.0
-    res = choose_exposure(capture, 4000.0, max_exposure_us=5000.0, set_gain=set_gain, max_gain=16.0)
+    # a rerun that starts too bright at a high gain: gain comes down first, exposure only then
+    seen = []
+    res = choose_exposure(lambda e: (seen.append((e, state["gain"])), capture(e))[1], 4000.0,
+                          max_exposure_us=5000.0, set_gain=set_gain, max_gain=16.0, start_gain=8.0)
+    assert seen[:3] == [(4000.0, 8.0), (4000.0, 4.0), (4000.0, 2.0)]
     assert res.gain == 1.0 and 4000 < res.exposure_us <= 5000 and abs(res.bright_dn - 230) <= 12
     # no gain control: darker than the target at the longest exposure is accepted with its contrast
     res = choose_exposure(lambda e: capture(e, light=10.0), 4000.0, max_exposure_us=5000.0)

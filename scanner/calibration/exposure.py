@@ -33,6 +33,7 @@ def choose_exposure(
     max_exposure_us: float | None = None,
     set_gain: Callable[[float], float] | None = None,
     max_gain: float = 1.0,
+    start_gain: float = 1.0,
 ) -> ExposureResult:
     """``capture(exposure_us)`` returns (white, black) frames at that exposure; the
     exposure is scaled until the brightest lit pixels read about TARGET_DN.
@@ -41,7 +42,7 @@ def choose_exposure(
     than ``max_exposure_us``: then the exposure stays at that and ``set_gain`` (gain as a
     linear factor, up to ``max_gain``) makes up the rest; too bright, gain comes down
     before the exposure does."""
-    exposure, gain = start_us, 1.0
+    exposure, gain = start_us, start_gain if set_gain is not None else 1.0
     if set_gain is not None:
         gain = set_gain(gain)
 

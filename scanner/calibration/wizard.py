@@ -157,7 +157,8 @@ class CalibrationWizard:
                 res = choose_exposure(capture, start,
                                       max_exposure_us=getattr(rig.camera, "max_exposure_us", None),
                                       set_gain=rig.camera.set_gain if gains else None,
-                                      max_gain=rig.camera.max_gain if gains else 1.0)
+                                      max_gain=rig.camera.max_gain if gains else 1.0,
+                                      start_gain=self.gain or 1.0)  # a rerun starts where it was
         self.exposure = res.exposure_us
         self.gain = res.gain if gains else None
         self.records["exposure"] = StepRecord(
