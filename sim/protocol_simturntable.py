@@ -114,8 +114,9 @@ class Serial(serial.SerialBase):
             raw, self._tx = self._tx.split(b"\n", 1)
             out, delay = self._emu.respond(raw.decode("ascii", "replace"))
             self._check()
-            if out is not None:
-                self._pending.append((time.monotonic() + delay, out))
+            if out is not None:  # firmware answers in order: a late reply holds up the next
+                last = self._pending[-1][0] if self._pending else 0.0
+                self._pending.append((max(time.monotonic() + delay, last), out))
         return len(data)
 
     def reset_input_buffer(self) -> None:
