@@ -287,3 +287,26 @@ def test_preview_window_beside_the_projector_window(xvfb):
         assert_grey_equal(screen(xvfb), seq.images[4])
     finally:
         proj.close()
+
+
+def test_calibrate_preview_window_choice_and_fallback(monkeypatch):
+    """By default only an interactive run with a display opens the preview window; one
+    that cannot open says so once and leaves the previews to the files."""
+    import argparse
+
+    from scanner.cli import PosePreview, _want_preview_window
+
+    monkeypatch.setenv("DISPLAY", ":99")
+    assert _want_preview_window(argparse.Namespace(preview_window=None, auto=False))
+    assert not _want_preview_window(argparse.Namespace(preview_window=None, auto=True))
+    assert _want_preview_window(argparse.Namespace(preview_window=True, auto=True))
+    monkeypatch.delenv("DISPLAY")
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert not _want_preview_window(argparse.Namespace(preview_window=None, auto=False))
+    said = []
+    preview = PosePreview(said.append)
+    for _ in range(3):
+        preview(np.zeros((10, 10, 3), np.uint8))
+    preview.close()
+    assert said == ["no preview window (preview window: no display (DISPLAY is not set)); "
+                    "the previews are in poses/*-preview.png"]
