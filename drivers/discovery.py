@@ -4,7 +4,6 @@ installed third-party drivers; and the rig-file lines that select each one. Work
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path

@@ -13,7 +13,7 @@ import numpy as np
 
 from scanner.calibration import Calibration
 from scanner.calibration.response import precompensation_lut
-from scanner.errors import ConfigError
+from scanner.errors import DeviceError
 from scanner.types import PatternSequence
 
 _VERTEX = """
@@ -86,7 +86,7 @@ class PatternRenderer:
     def load(self, sequence: PatternSequence) -> None:
         """Upload every pattern once (replacing an earlier sequence)."""
         if sequence.size_wh != self.size_wh:
-            raise ConfigError(f"projector.size_wh: the patterns are {sequence.size_wh[0]}x"
+            raise DeviceError(f"projector: the patterns are {sequence.size_wh[0]}x"
                               f"{sequence.size_wh[1]} but the projector is {self.size_wh[0]}x"
                               f"{self.size_wh[1]}")
         self.release_patterns()
@@ -101,7 +101,7 @@ class PatternRenderer:
 
     def draw(self, index: int) -> None:
         if not 0 <= index < len(self._textures):
-            raise IndexError(f"pattern {index} is not loaded ({len(self._textures)} are)")
+            raise DeviceError(f"projector: pattern {index} is not loaded ({len(self._textures)} are)")
         self.ctx.viewport = (0, 0, *self.size_wh)
         self._textures[index].use(0)
         self._lut.use(1)

@@ -4,18 +4,14 @@ terminate would destroy every other window too)."""
 
 from __future__ import annotations
 
-import os
 import threading
 from typing import Any
 
+from scanner.display import has_display
 from scanner.errors import DeviceError
 
 _lock = threading.Lock()
 _users = 0
-
-
-def has_display() -> bool:
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 def acquire(what: str) -> Any:

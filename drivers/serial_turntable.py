@@ -13,19 +13,17 @@ from typing import Any, Callable
 
 from scanner.config import RigConfig, SerialTurntableConfig
 from scanner.errors import DeviceError, DeviceTimeoutError
+from scanner.plugins import SERIAL_URL_HANDLERS
 
 from . import turntable_protocol as proto
 
 MAX_NOISE_LINES = 5
 
 
-URL_HANDLER_PACKAGES = ("sim",)  # simturntable://NAME: the firmware emulator in-process
-
-
 def _connect(url: str, baudrate: int, timeout: float):
     import serial
 
-    for package in URL_HANDLER_PACKAGES:
+    for package in SERIAL_URL_HANDLERS:  # simturntable://NAME: the firmware emulator
         if package not in serial.protocol_handler_packages:
             serial.protocol_handler_packages.append(package)
     return serial.serial_for_url(url, baudrate=baudrate, timeout=timeout)

@@ -161,7 +161,7 @@ def _want_preview_window(args: argparse.Namespace) -> bool:
     """--preview-window, --no-preview-window, or by default: interactive with a display."""
     if args.preview_window is not None:
         return args.preview_window
-    from drivers.glfw_session import has_display
+    from .display import has_display
 
     return not args.auto and has_display()
 
@@ -178,11 +178,11 @@ class PosePreview:
     def __call__(self, image) -> None:
         if self.failed:
             return
-        from drivers.preview_window import PreviewWindow
+        from .plugins import driver_class
 
         try:
             if self.window is None:
-                self.window = PreviewWindow()
+                self.window = driver_class("preview", "window")()
             self.window.show(image)
         except ScannerError as exc:
             self.failed = True

@@ -23,7 +23,9 @@ BUILTIN_DRIVERS: dict[tuple[str, str], str] = {
     ("projector", "offscreen"): "drivers.offscreen_projector:OffscreenProjector",
     ("turntable", "sim"): "sim.devices:SimTurntable",
     ("turntable", "serial"): "drivers.serial_turntable:SerialTurntable",
+    ("preview", "window"): "drivers.preview_window:PreviewWindow",  # the wizard's pose previews
 }
+SERIAL_URL_HANDLERS = ("sim",)  # packages with pyserial URL handlers: simturntable://NAME
 
 
 def builtin_kinds(role: str) -> list[str]:

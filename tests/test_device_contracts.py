@@ -9,6 +9,7 @@ import pytest
 
 from scanner import DeviceError, build_rig, load_rig
 from scanner.codecs import GrayCodeCodec
+from scanner.config import OffscreenProjectorConfig, SerialTurntableConfig, WindowProjectorConfig
 from scanner.errors import DeviceTimeoutError
 from scanner.protocols import Camera, Projector, Turntable
 
@@ -22,8 +23,8 @@ def sim_rig():
 
 
 CAMERAS = ["sim"]
-PROJECTORS = ["sim"]
-TURNTABLES = ["sim"]
+PROJECTORS = ["sim", "offscreen", "moderngl"]
+TURNTABLES = ["sim", "serial"]
 
 
 @pytest.fixture(params=CAMERAS)
@@ -33,12 +34,27 @@ def camera(request, sim_rig):
 
 @pytest.fixture(params=PROJECTORS)
 def projector(request, sim_rig):
-    return {"sim": sim_rig.projector}[request.param]
+    size = tuple(sim_rig.projector.size_wh)
+    if request.param == "offscreen":
+        from drivers.offscreen_projector import OffscreenProjector
+
+        return OffscreenProjector(OffscreenProjectorConfig(kind="offscreen", size_wh=size))
+    if request.param == "moderngl":
+        request.getfixturevalue("xvfb")  # a 1280x800 screen
+        from drivers.window_projector import ModernGLProjector
+
+        return ModernGLProjector(WindowProjectorConfig(kind="moderngl", monitor=0, size_wh=size))
+    return sim_rig.projector
 
 
 @pytest.fixture(params=TURNTABLES)
 def turntable(request, sim_rig):
-    return {"sim": sim_rig.turntable}[request.param]
+    if request.param == "serial":  # the production driver, the firmware emulator behind a URL
+        from drivers.serial_turntable import SerialTurntable
+
+        return SerialTurntable(SerialTurntableConfig(kind="serial", port="simturntable://contract",
+                                                     reply_timeout_s=2.0))
+    return sim_rig.turntable
 
 
 def test_camera_contract(camera, projector):

@@ -206,9 +206,9 @@ def test_offscreen_refuses_patterns_of_another_size():
     proj = offscreen()
     proj.open()
     try:
-        with pytest.raises(ConfigError, match="patterns are 640x480 but the projector is 1280x800"):
+        with pytest.raises(DeviceError, match="patterns are 640x480 but the projector is 1280x800"):
             proj.load(PatternSequence(np.zeros((1, 480, 640), np.uint8), ("black",)))
-        with pytest.raises(IndexError, match="pattern 0 is not loaded"):
+        with pytest.raises(DeviceError, match="pattern 0 is not loaded"):
             proj.show(0, timeout_s=1.0)
     finally:
         proj.close()
