@@ -9,7 +9,12 @@ import pytest
 
 from scanner import DeviceError, build_rig, load_rig
 from scanner.codecs import GrayCodeCodec
-from scanner.config import OffscreenProjectorConfig, SerialTurntableConfig, WindowProjectorConfig
+from scanner.config import (
+    OffscreenProjectorConfig,
+    OpenCVCameraConfig,
+    SerialTurntableConfig,
+    WindowProjectorConfig,
+)
 from scanner.errors import DeviceTimeoutError
 from scanner.protocols import Camera, Projector, Turntable
 
@@ -22,14 +27,26 @@ def sim_rig():
     yield rig
 
 
-CAMERAS = ["sim"]
+CAMERAS = ["sim", "opencv"]
 PROJECTORS = ["sim", "offscreen", "moderngl"]
 TURNTABLES = ["sim", "serial"]
 
 
 @pytest.fixture(params=CAMERAS)
-def camera(request, sim_rig):
-    return {"sim": sim_rig.camera}[request.param]
+def camera(request, sim_rig, tmp_path_factory):
+    if request.param == "opencv":  # the production driver on OpenCV's file backend
+        import cv2
+
+        from drivers.opencv_camera import OpenCVCamera
+
+        path = tmp_path_factory.mktemp("video") / "recorded.avi"
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30, (160, 120))
+        for k in range(60):
+            writer.write(np.full((120, 160, 3), 4 * k, np.uint8))
+        writer.release()
+        return OpenCVCamera(OpenCVCameraConfig(kind="opencv", device=str(path), size_wh=(160, 120),
+                                               flush_frames=0))
+    return sim_rig.camera
 
 
 @pytest.fixture(params=PROJECTORS)
@@ -57,6 +74,7 @@ def turntable(request, sim_rig):
     return sim_rig.turntable
 
 
+@pytest.mark.filterwarnings("ignore:camera .* refused")  # a video file has no camera controls
 def test_camera_contract(camera, projector):
     assert isinstance(camera, Camera)
     with pytest.raises(DeviceError):
