@@ -8,6 +8,8 @@ projector's response look-up table, so gamma pre-compensation happens on the GPU
 
 from __future__ import annotations
 
+from contextlib import AbstractContextManager
+
 import moderngl
 import numpy as np
 
@@ -59,6 +61,35 @@ def compensation_gamma(section, rig) -> float | None:
     return cal.projector_gamma if isinstance(cal, Calibration) else None
 
 
+class RendererProjector:
+    """What the window and off-screen projectors share: gamma, loading, the open check.
+    Subclasses set ``_renderer`` when open and make their GL context current in
+    ``_active()``."""
+
+    gamma: float | None
+    _renderer: "PatternRenderer | None"
+
+    def _active(self) -> AbstractContextManager:
+        raise NotImplementedError
+
+    def set_gamma(self, gamma: float | None) -> None:
+        """Pre-compensate for ``gamma`` from now on (None: send pattern levels as they are)."""
+        self.gamma = gamma
+        if self._renderer is not None:
+            with self._active():
+                self._renderer.set_lut(response_lut(gamma))
+
+    def load(self, sequence: PatternSequence) -> None:
+        renderer = self._require_open()
+        with self._active():
+            renderer.load(sequence)
+
+    def _require_open(self) -> "PatternRenderer":
+        if self._renderer is None:
+            raise DeviceError("projector: not open")
+        return self._renderer
+
+
 class PatternRenderer:
     """Draws patterns of the loaded sequence into the context's bound framebuffer."""
 
@@ -73,7 +104,6 @@ class PatternRenderer:
         self._lut = ctx.texture((256, 1), 1, identity_lut().tobytes(), alignment=1)
         self._lut.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self._textures: list[moderngl.Texture] = []
-        self.lut = identity_lut()
 
     def set_lut(self, lut: np.ndarray) -> None:
         """The 256 values to send for pattern levels 0..255 (gamma pre-compensation)."""
@@ -81,7 +111,6 @@ class PatternRenderer:
         if lut.shape != (256,):
             raise ValueError("a response look-up table has 256 uint8 entries")
         self._lut.write(lut.tobytes())
-        self.lut = lut.copy()
 
     def load(self, sequence: PatternSequence) -> None:
         """Upload every pattern once (replacing an earlier sequence)."""
@@ -95,9 +124,6 @@ class PatternRenderer:
             tex = self.ctx.texture((w, h), 1, np.ascontiguousarray(image).tobytes(), alignment=1)
             tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
             self._textures.append(tex)
-
-    def __len__(self) -> int:
-        return len(self._textures)
 
     def draw(self, index: int) -> None:
         if not 0 <= index < len(self._textures):

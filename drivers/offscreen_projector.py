@@ -12,12 +12,11 @@ import numpy as np
 
 from scanner.config import OffscreenProjectorConfig, RigConfig
 from scanner.errors import DeviceError, DeviceTimeoutError
-from scanner.types import PatternSequence
 
-from .gl_renderer import PatternRenderer, compensation_gamma, response_lut
+from .gl_renderer import PatternRenderer, RendererProjector, compensation_gamma, response_lut
 
 
-class OffscreenProjector:
+class OffscreenProjector(RendererProjector):
     """Renders each shown pattern off screen; ``shown`` lists (pattern index, time) and
     ``last_image`` is the frame buffer read back after the latest ``show``."""
 
@@ -65,22 +64,13 @@ class OffscreenProjector:
             self._ctx.release()
             self._ctx = self._fbo = self._renderer = None
 
-    def set_gamma(self, gamma: float | None) -> None:
-        """Pre-compensate for ``gamma`` from now on (None: send pattern levels as they are)."""
-        self.gamma = gamma
-        if self._renderer is not None:
-            with self._ctx:
-                self._renderer.set_lut(response_lut(gamma))
-
-    def load(self, sequence: PatternSequence) -> None:
-        renderer = self._require_open()
-        with self._ctx:
-            renderer.load(sequence)
+    def _active(self) -> moderngl.Context:
+        return self._ctx  # as a context manager: current while in use, released after
 
     def show(self, index: int, timeout_s: float) -> float:
         renderer = self._require_open()
         t0 = time.monotonic()
-        with self._ctx:
+        with self._active():
             self._fbo.use()
             renderer.draw(index)
             self.last_image = renderer.read(self._fbo)  # waits for the draw to finish
@@ -91,7 +81,3 @@ class OffscreenProjector:
         self.shown.append((index, t))
         return t
 
-    def _require_open(self) -> PatternRenderer:
-        if self._renderer is None:
-            raise DeviceError("projector: not open")
-        return self._renderer

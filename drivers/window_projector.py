@@ -15,16 +15,17 @@ the views already captured stay in the session folder.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import moderngl
 
 from scanner.config import RigConfig, WindowProjectorConfig
 from scanner.errors import ConfigError, DeviceError, DeviceTimeoutError, ScanAborted
-from scanner.types import PatternSequence
 
 from . import glfw_session
-from .gl_renderer import PatternRenderer, compensation_gamma, response_lut
+from .gl_renderer import PatternRenderer, RendererProjector, compensation_gamma, response_lut
 
 
 def monitor_name(glfw: Any, monitor: Any) -> str:
@@ -51,7 +52,7 @@ def pick_monitor(glfw: Any, wanted: str | int) -> Any:
     raise ConfigError(f"projector.monitor: {why} {wanted!r} (monitors: {listing})")
 
 
-class ModernGLProjector:
+class ModernGLProjector(RendererProjector):
     """Fullscreen or windowed pattern display; see the module docstring."""
 
     def __init__(self, config: WindowProjectorConfig, rig: RigConfig | None = None,
@@ -145,18 +146,6 @@ class ModernGLProjector:
             self._glfw = self._window = self._ctx = self._renderer = None
 
     # -- patterns
-    def set_gamma(self, gamma: float | None) -> None:
-        """Pre-compensate for ``gamma`` from now on (None: send pattern levels as they are)."""
-        self.gamma = gamma
-        if self._renderer is not None:
-            self._current()
-            self._renderer.set_lut(response_lut(gamma))
-
-    def load(self, sequence: PatternSequence) -> None:
-        renderer = self._require_open()
-        self._current()
-        renderer.load(sequence)
-
     def show(self, index: int, timeout_s: float) -> float:
         """Draw pattern ``index``, swap (vsync) and return the time the swap finished.
 
@@ -165,7 +154,7 @@ class ModernGLProjector:
         renderer = self._require_open()
         self._check_abort()
         t0 = time.monotonic()
-        self._current()
+        self._glfw.make_context_current(self._window)
         self._ctx.screen.use()
         renderer.draw(index)
         self._glfw.swap_buffers(self._window)
@@ -194,11 +183,8 @@ class ModernGLProjector:
         self._ctx.clear(0.0, 0.0, 0.0, 1.0)
         self._glfw.swap_buffers(self._window)
 
-    def _current(self) -> None:
+    @contextmanager
+    def _active(self) -> Iterator[None]:
         """This window's GL context on this thread (a preview window may have had it)."""
         self._glfw.make_context_current(self._window)
-
-    def _require_open(self) -> PatternRenderer:
-        if self._renderer is None:
-            raise DeviceError("projector: not open")
-        return self._renderer
+        yield

@@ -47,13 +47,13 @@ class Triangulator:
         cam, proj = cal.camera.lens(), cal.projector.lens()
         cam_from_proj = invert_transform(cal.proj_from_cam.matrix())
         c = cam_from_proj[:3, 3]
-        self._center = c
+        self._center = c.astype(np.float32)
         self._cam = np.ascontiguousarray(cam.rays(cam.pixel_grid()).T, np.float32)
         pw, ph = proj.size_wh
         rays = proj.rays(proj.pixel_grid()) @ cam_from_proj[:3, :3].T  # in the camera frame
-        self._proj_rays = rays.astype(np.float32).reshape(ph, pw, 3)
         self._proj = np.ascontiguousarray(  # one cache line per lookup
             np.concatenate([rays, (rays @ c)[:, None]], axis=1), np.float32)
+        self._proj_rays = self._proj[:, :3].reshape(ph, pw, 3)  # a view, for sub-pixel codes
         # plane of each projector column through the projector centre: the direction
         # least aligned with its rays' span (exact without distortion, best fit with it)
         cols = rays.reshape(ph, pw, 3).transpose(1, 0, 2)
@@ -78,7 +78,7 @@ class Triangulator:
         method = kernels.RAY_RAY if self.method == "ray-ray" else kernels.RAY_PLANE
         points, colors, pixels, gaps = kernels.triangulate_pixels(
             corr.shape[1], method, self._cam, self._proj, self._proj_rays, self._planes,
-            self._center.astype(np.float32), u, v, np.ascontiguousarray(corr.valid).ravel(),
+            self._center, u, v, np.ascontiguousarray(corr.valid).ravel(),
             np.ascontiguousarray(corr.texture).ravel(), self.max_gap_mm, corr.subpixel)
         return PointCloud(points, colors, None, pixels, gaps)
 

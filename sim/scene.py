@@ -193,6 +193,7 @@ class SceneBody:
     pose: np.ndarray = field(default=None)  # current pose (changes with the turntable)
     _texture_image: np.ndarray | None = field(default=None, repr=False)
     _texture_origin: tuple[float, float] = (0.0, 0.0)
+    _texel_mm: float = TEXEL_MM
 
     def __post_init__(self) -> None:
         self.pose = self.world_from_local.copy()
@@ -219,41 +220,40 @@ class SceneBody:
         local = (points - t) @ rot
         if isinstance(self.texture, CheckerTexture):
             return checker_albedo(self.texture, local[:, :2])
-        if isinstance(self.texture, CharucoTexture):
-            return self._charuco_lookup(local[:, :2])
-        return self._texture_lookup(local[:, :2])
+        values = self._table_lookup(local[:, :2])
+        if isinstance(self.texture, CharucoTexture):  # the plate beyond the print is light
+            cols, rows = self.texture.board.squares
+            sq = self.texture.board.square_mm
+            inside = (np.abs(local[:, 0]) <= cols * sq / 2) & (np.abs(local[:, 1]) <= rows * sq / 2)
+            values = np.where(inside, values, self.texture.light)
+        return values
 
-    def _charuco_lookup(self, xy: np.ndarray) -> np.ndarray:
-        """The board as printed (OpenCV draws it), tabulated at its texel size and sampled
-        bilinearly; centred on the plane, image rows along +y."""
-        tex = self.texture
+    def _table_lookup(self, xy: np.ndarray) -> np.ndarray:
+        """The texture tabulated once, sampled bilinearly at local plane points."""
         if self._texture_image is None:
-            printed = tex.board.image(1.0 / tex.texel_mm).astype(np.float32) / 255.0
-            self._texture_image = tex.dark + (tex.light - tex.dark) * printed
-            cols, rows = tex.board.squares
-            self._texture_origin = (-cols * tex.board.square_mm / 2, -rows * tex.board.square_mm / 2)
-        ox, oy = self._texture_origin
-        # texel i covers [i, i + 1) texels from the origin: its centre is at i + 0.5
-        values = sample_bilinear(self._texture_image, (xy[:, 0] - ox) / tex.texel_mm - 0.5,
-                                 (xy[:, 1] - oy) / tex.texel_mm - 0.5)
-        inside = (np.abs(xy[:, 0]) <= -ox) & (np.abs(xy[:, 1]) <= -oy)
-        return np.where(inside, values, tex.light).astype(np.float64)
-
-    def _texture_lookup(self, xy: np.ndarray) -> np.ndarray:
-        """The noise texture, tabulated once at TEXEL_MM over the plane and sampled
-        bilinearly (the texture varies over tens of mm, so the table is exact to 0.2 %)."""
-        if self._texture_image is None:
-            w, h = self.shape.size if isinstance(self.shape, Plane) else (1000.0, 1000.0)
-            nx, ny = int(np.ceil(w / TEXEL_MM)) + 3, int(np.ceil(h / TEXEL_MM)) + 3
-            gx, gy = np.meshgrid(np.arange(nx) * TEXEL_MM - w / 2 - TEXEL_MM,
-                                 np.arange(ny) * TEXEL_MM - h / 2 - TEXEL_MM)
-            values = noise_albedo(self.texture, np.stack([gx.ravel(), gy.ravel()], axis=1))
-            self._texture_image = values.reshape(ny, nx).astype(np.float32)
-            self._texture_origin = (-w / 2 - TEXEL_MM, -h / 2 - TEXEL_MM)
-        ox, oy = self._texture_origin
-        values = sample_bilinear(self._texture_image, (xy[:, 0] - ox) / TEXEL_MM,
-                                 (xy[:, 1] - oy) / TEXEL_MM)
+            self._texture_image, self._texture_origin, self._texel_mm = self._tabulate()
+        (ox, oy), t = self._texture_origin, self._texel_mm
+        values = sample_bilinear(self._texture_image, (xy[:, 0] - ox) / t, (xy[:, 1] - oy) / t)
         return values.astype(np.float64)
+
+    def _tabulate(self) -> tuple[np.ndarray, tuple[float, float], float]:
+        """(table, plane position of its first sample, sample spacing in mm). ChArUco: the
+        board as printed (OpenCV draws it) at its texel size, centred on the plane, image
+        rows along +y. Noise: at TEXEL_MM over the plane (the texture varies over tens of
+        mm, so the table is exact to 0.2 %)."""
+        tex = self.texture
+        if isinstance(tex, CharucoTexture):
+            printed = tex.board.image(1.0 / tex.texel_mm).astype(np.float32) / 255.0
+            cols, rows = tex.board.squares
+            half = tex.texel_mm / 2  # texel i covers [i, i + 1) texels: its sample is its centre
+            origin = (-cols * tex.board.square_mm / 2 + half, -rows * tex.board.square_mm / 2 + half)
+            return tex.dark + (tex.light - tex.dark) * printed, origin, tex.texel_mm
+        w, h = self.shape.size if isinstance(self.shape, Plane) else (1000.0, 1000.0)
+        nx, ny = int(np.ceil(w / TEXEL_MM)) + 3, int(np.ceil(h / TEXEL_MM)) + 3
+        gx, gy = np.meshgrid(np.arange(nx) * TEXEL_MM - w / 2 - TEXEL_MM,
+                             np.arange(ny) * TEXEL_MM - h / 2 - TEXEL_MM)
+        values = noise_albedo(tex, np.stack([gx.ravel(), gy.ravel()], axis=1))
+        return values.reshape(ny, nx).astype(np.float32), (-w / 2 - TEXEL_MM, -h / 2 - TEXEL_MM), TEXEL_MM
 
 
 def build_body(obj: SceneObject) -> SceneBody:

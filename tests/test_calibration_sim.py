@@ -199,6 +199,7 @@ def test_pose_previews_are_shown_in_a_window(xvfb, tmp_path):
     for n, shot in enumerate(shots):
         own = np.abs(shot.astype(int) - expected[n]).mean()
         other = np.abs(shot.astype(int) - expected[n - 1]).mean()
+        print(f"preview {n}: mean abs difference to its own PNG {own:.2f}, to the previous one {other:.2f}")
         assert own < 4.0 and other > 2 * own, (n, own, other)
 
 

@@ -130,8 +130,10 @@ def test_window_applies_gamma_precompensation_in_the_shader(xvfb):
         proj.close()
     np.testing.assert_array_equal(shown, precompensation_lut(2.2)[seq.images[0]])
     light = (shown.astype(np.float64) / 255) ** 2.2  # what a gamma-2.2 projector emits
-    assert np.abs(light - seq.images[0] / 255.0).max() < 0.011  # linear in the level
-    assert np.abs(light - seq.images[0] / 255.0).mean() < 0.002
+    err = np.abs(light - seq.images[0] / 255.0)
+    print(f"gamma 2.2 pre-compensated: emitted light off linear by max {err.max():.4f}, mean {err.mean():.4f}")
+    assert err.max() < 0.011  # linear in the level
+    assert err.mean() < 0.002
 
 
 def test_monitor_by_name_and_clear_errors(xvfb):
