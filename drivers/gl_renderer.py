@@ -13,7 +13,7 @@ from contextlib import AbstractContextManager
 import moderngl
 import numpy as np
 
-from scanner.calibration import Calibration
+from scanner.calibration.model import Calibration
 from scanner.calibration.response import precompensation_lut
 from scanner.errors import DeviceError
 from scanner.types import PatternSequence

@@ -10,7 +10,8 @@ import time
 import moderngl
 import numpy as np
 
-from scanner.config import OffscreenProjectorConfig, RigConfig
+from scanner.config import RigConfig
+from scanner.device_config import OffscreenProjectorConfig
 from scanner.errors import DeviceError, DeviceTimeoutError
 
 from .gl_renderer import PatternRenderer, RendererProjector, compensation_gamma, response_lut

@@ -17,7 +17,8 @@ from typing import Any, Callable
 import cv2
 import numpy as np
 
-from scanner.config import OpenCVCameraConfig, RigConfig
+from scanner.config import RigConfig
+from scanner.device_config import OpenCVCameraConfig
 from scanner.errors import DeviceError, DeviceTimeoutError
 from scanner.types import Frame
 

@@ -11,7 +11,8 @@ import math
 import time
 from typing import Any, Callable
 
-from scanner.config import RigConfig, SerialTurntableConfig
+from scanner.config import RigConfig
+from scanner.device_config import SerialTurntableConfig
 from scanner.errors import DeviceError, DeviceTimeoutError
 from scanner.plugins import SERIAL_URL_HANDLERS
 

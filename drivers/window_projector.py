@@ -21,7 +21,8 @@ from typing import Any
 
 import moderngl
 
-from scanner.config import RigConfig, WindowProjectorConfig
+from scanner.config import RigConfig
+from scanner.device_config import ModernGLProjectorConfig
 from scanner.errors import ConfigError, DeviceError, DeviceTimeoutError, ScanAborted
 
 from . import glfw_session
@@ -55,7 +56,7 @@ def pick_monitor(glfw: Any, wanted: str | int) -> Any:
 class ModernGLProjector(RendererProjector):
     """Fullscreen or windowed pattern display; see the module docstring."""
 
-    def __init__(self, config: WindowProjectorConfig, rig: RigConfig | None = None,
+    def __init__(self, config: ModernGLProjectorConfig, rig: RigConfig | None = None,
                  shared: dict | None = None) -> None:
         self.config = config
         self.size_wh = (int(config.size_wh[0]), int(config.size_wh[1]))

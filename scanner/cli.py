@@ -15,7 +15,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from . import __version__
+from .version import __version__
 from .errors import ConfigError, ScannerError
 
 console = Console(stderr=True)
@@ -125,10 +125,9 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from .calibration.boards import load_board
-    from .calibration.station import STEPS
+    from .calibration.station import STEPS, station_for
     from .calibration.wizard import CalibrationWizard
     from .config import load_calibration, load_rig
-    from .rig import calibration_station
 
     config = load_rig(args.rig)
     board = load_board(args.board)
@@ -142,7 +141,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from .validation import load_artefact
 
     artefact = load_artefact(args.artefact) if args.artefact else None
-    station = calibration_station(config, board, args.auto)
+    station = station_for(config, board, args.auto)
 
     def say(message: str) -> None:
         out.print(message, soft_wrap=True, markup=False, highlight=False)

@@ -16,12 +16,12 @@ from typing import Callable, Protocol
 import cv2
 import numpy as np
 
-from . import __version__
-from .calibration import Calibration
-from .codecs import make_codec
+from .version import __version__
+from .calibration.model import Calibration
+from .codecs.base import make_codec
 from .config import ScanPlan, TimeoutConfig
 from .errors import DeviceError, ScanAborted
-from .pipeline import points_of_view
+from .pipeline import ScanPipeline, ViewResult
 from .protocols import ExposureControl, GainControl
 from .rig import Rig
 from .session import SessionWriter
@@ -125,6 +125,7 @@ class ScanResult:
     cloud: PointCloud
     status: str
     timings: dict[str, float] = field(default_factory=dict)
+    view_clouds: dict[int, PointCloud] = field(default_factory=dict)  # camera frame, with pixels
 
 
 class ScanController:
@@ -145,7 +146,8 @@ class ScanController:
         self.out_dir = Path(out_dir) if out_dir is not None else None
         self.save_frames = self.plan.save_frames if save_frames is None else save_frames
         self.progress = progress
-        self.codec = make_codec(self.plan.codec.model_dump())
+        self.codec = make_codec(self.plan.codec)
+        self.pipeline = ScanPipeline.for_scan(self.calibration, self.plan.triangulation)
         self.projector_size = tuple(self.rig.projector.size_wh)
         self.sequence = self.codec.generate(self.projector_size)
 
@@ -167,8 +169,7 @@ class ScanController:
         plan, rig = self.plan, self.rig
         writer = SessionWriter(self.out_dir, self.manifest()) if self.out_dir else None
         t_start = time.perf_counter()
-        records: list[dict] = []
-        clouds: dict[int, PointCloud] = {}
+        views: dict[int, ViewResult] = {}
         pending: list[Future] = []
         status = "failed"
         w, h = rig.camera.size_wh
@@ -200,7 +201,7 @@ class ScanController:
                     t_capture = time.perf_counter() - t1
                     timings = {"move_s": t_move, "capture_s": t_capture}
                     pending.append(worker.submit(self._process_view, writer, view, angle, decoder,
-                                                 timings, records, clouds))
+                                                 timings, views))
                     self._raise_finished(pending)
                 for fut in pending:
                     fut.result()
@@ -218,13 +219,13 @@ class ScanController:
                             fut.result()
                         except Exception:  # noqa: BLE001 - the first error is already raised
                             pass
-                order = sorted(clouds)
-                cloud = PointCloud.concatenate([clouds[k] for k in order])
-                total = time.perf_counter() - t_start
-                summary = self._summary(records, total)
+                cloud = self.pipeline.merge(list(views.values()))
+                records = [views[k].record() for k in sorted(views)]
+                summary = self._summary(records, time.perf_counter() - t_start)
                 if writer:
                     writer.finish(status, cloud if len(cloud) else None, summary)
-        return ScanResult(self.out_dir, sorted(records, key=lambda r: r["index"]), cloud, status, summary)
+        return ScanResult(self.out_dir, records, cloud, status, summary,
+                          {k: views[k].cloud for k in sorted(views)})
 
     @staticmethod
     def _raise_finished(pending: list[Future]) -> None:
@@ -234,30 +235,21 @@ class ScanController:
                 raise fut.exception()
             pending.remove(fut)
 
-    def _process_view(self, writer, view, angle, decoder, timings, records, clouds) -> None:
+    def _process_view(self, writer, view, angle, decoder, timings, views) -> None:
         t0 = time.perf_counter()
         corr = decoder.result()
-        t_decode = time.perf_counter() - t0
-        vc = points_of_view(corr, self.calibration, self.plan.triangulation, angle)
-        record = {
-            "index": view,
-            "angle_deg": float(np.degrees(angle)),
-            "points": len(vc.camera_frame),
-            "coverage": corr.coverage,
-            "timings": {**timings, "decode_s": t_decode, "triangulate_s": vc.triangulate_s},
-        }
+        result = self.pipeline.view(view, angle, corr, {**timings, "decode_s": time.perf_counter() - t0})
         t1 = time.perf_counter()
         if writer:
-            writer.write_view(view, vc.camera_frame, record)
-        record["timings"]["write_s"] = time.perf_counter() - t1
-        records.append(record)
-        clouds[view] = vc.common_frame
+            writer.write_view(view, result.cloud, result.record())
+        result.timings["write_s"] = time.perf_counter() - t1
+        views[view] = result
         if self.progress:
-            self.progress.view_done(record)
+            self.progress.view_done(result.record())
 
     @staticmethod
     def _summary(records: list[dict], total_s: float) -> dict:
-        stages = ["move_s", "capture_s", "decode_s", "triangulate_s", "write_s"]
+        stages = ["move_s", "capture_s", "decode_s", "triangulate_s", "normals_s", "write_s"]
         sums = {s: float(sum(r["timings"].get(s, 0.0) for r in records)) for s in stages}
         return {"views": len(records), "points": int(sum(r["points"] for r in records)),
                 "total_s": total_s, **sums}

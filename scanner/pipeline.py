@@ -1,14 +1,21 @@
-"""Per-view processing shared by live capture and offline ``scanner process``:
-correspondences -> points (+ normals) -> the scan's common frame."""
+"""The stages of a scan after decoding, one chain for live capture (``scanner capture``)
+and offline processing (``scanner process``):
+
+    per view:        triangulate -> normals -> frame (camera frame at this view -> scan frame)
+    after all views: scan stages (registration will refine each view's frame) -> merge
+
+A stage is a small callable with a ``name``; registration, meshing and export plug in as
+further stages without either workflow changing. Each stage's time is recorded."""
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
+from typing import Protocol
 
 import numpy as np
 
-from .calibration import Calibration
+from .calibration.model import Calibration
 from .config import TriangulationConfig
 from .geometry import invert_transform, make_transform, rotation_about_axis
 from .triangulation import organized_normals, triangulate
@@ -36,23 +43,119 @@ def table_from_camera(calibration: Calibration, angle_rad: float) -> np.ndarray:
     return invert_transform(cam_from_table0) @ cam0_from_cam
 
 
-@dataclass
-class ViewCloud:
-    camera_frame: PointCloud  # as triangulated, camera frame at this view
-    common_frame: PointCloud  # in the scan's common frame
-    triangulate_s: float
+@dataclass(frozen=True)
+class ViewResult:
+    """One view after the view stages: its cloud in the camera frame of that view, and
+    the transform into the scan's common frame (the turntable frame, when there is one)."""
+
+    index: int
+    angle_rad: float
+    cloud: PointCloud
+    coverage: float
+    scan_from_view: np.ndarray = field(default_factory=lambda: np.eye(4))
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def in_scan_frame(self) -> PointCloud:
+        if np.array_equal(self.scan_from_view, np.eye(4)):
+            return self.cloud
+        return self.cloud.transformed(self.scan_from_view)
+
+    def record(self) -> dict:
+        """What session.json keeps of the view."""
+        return {"index": self.index, "angle_deg": float(np.degrees(self.angle_rad)),
+                "points": len(self.cloud), "coverage": self.coverage, "timings": dict(self.timings)}
 
 
-def points_of_view(
-    corr: CorrespondenceMap,
-    calibration: Calibration,
-    tri: TriangulationConfig,
-    angle_rad: float,
-) -> ViewCloud:
-    t0 = time.perf_counter()
-    cloud = triangulate(corr, calibration, tri.method, tri.max_gap_mm)
-    if tri.normals and len(cloud):
-        cloud.normals = organized_normals(cloud, corr.shape)
-    t_tri = time.perf_counter() - t0
-    common = cloud.transformed(table_from_camera(calibration, angle_rad)) if calibration.turntable else cloud
-    return ViewCloud(cloud, common, t_tri)
+class ViewStage(Protocol):
+    """A step applied to each view in turn."""
+
+    name: str
+
+    def __call__(self, view: ViewResult, corr: CorrespondenceMap) -> ViewResult: ...
+
+
+class ScanStage(Protocol):
+    """A step applied to all views together once they are in (e.g. registration)."""
+
+    name: str
+
+    def __call__(self, views: list[ViewResult]) -> list[ViewResult]: ...
+
+
+@dataclass(frozen=True)
+class Triangulate:
+    """Camera pixels and their projector coordinates -> points in the camera frame (mm)."""
+
+    calibration: Calibration
+    config: TriangulationConfig
+    name: str = "triangulate"
+
+    def __call__(self, view: ViewResult, corr: CorrespondenceMap) -> ViewResult:
+        cloud = triangulate(corr, self.calibration, self.config.method, self.config.max_gap_mm)
+        return replace(view, cloud=cloud)
+
+
+@dataclass(frozen=True)
+class Normals:
+    """Unit normals from the pixel grid's neighbours, oriented toward the camera."""
+
+    name: str = "normals"
+
+    def __call__(self, view: ViewResult, corr: CorrespondenceMap) -> ViewResult:
+        cloud = view.cloud
+        if len(cloud):
+            cloud = replace(cloud, normals=organized_normals(cloud, corr.shape))
+        return replace(view, cloud=cloud)
+
+
+@dataclass(frozen=True)
+class TurntableFrame:
+    """The view's transform into the turntable frame, from the calibrated axis and the
+    angle the table reached (identity without a turntable)."""
+
+    calibration: Calibration
+    name: str = "frame"
+
+    def __call__(self, view: ViewResult, corr: CorrespondenceMap) -> ViewResult:
+        if self.calibration.turntable is None:
+            return view
+        return replace(view, scan_from_view=table_from_camera(self.calibration, view.angle_rad))
+
+
+STAGE_TIMING_KEYS = {"triangulate": "triangulate_s", "normals": "normals_s", "frame": "frame_s"}
+
+
+class ScanPipeline:
+    """The stage chain of one scan; ``capture`` and ``process`` both run exactly this."""
+
+    def __init__(self, view_stages: list[ViewStage], scan_stages: list[ScanStage] | None = None) -> None:
+        self.view_stages = list(view_stages)
+        self.scan_stages = list(scan_stages or [])
+
+    @classmethod
+    def for_scan(cls, calibration: Calibration, triangulation: TriangulationConfig) -> "ScanPipeline":
+        """The chain a scan plan asks for."""
+        stages: list[ViewStage] = [Triangulate(calibration, triangulation)]
+        if triangulation.normals:
+            stages.append(Normals())
+        stages.append(TurntableFrame(calibration))
+        return cls(stages)
+
+    def view(self, index: int, angle_rad: float, corr: CorrespondenceMap,
+             timings: dict[str, float] | None = None) -> ViewResult:
+        """Run every view stage on one decoded view."""
+        result = ViewResult(index, float(angle_rad), PointCloud(np.zeros((0, 3), np.float32)),
+                            corr.coverage, timings=dict(timings or {}))
+        for stage in self.view_stages:
+            t0 = time.perf_counter()
+            result = stage(result, corr)
+            key = STAGE_TIMING_KEYS.get(stage.name, f"{stage.name}_s")
+            result.timings[key] = result.timings.get(key, 0.0) + time.perf_counter() - t0
+        return result
+
+    def merge(self, views: list[ViewResult]) -> PointCloud:
+        """Run the scan stages, then put every view's cloud into the scan frame, in view order."""
+        views = sorted(views, key=lambda v: v.index)
+        for stage in self.scan_stages:
+            views = stage(views)
+        return PointCloud.concatenate([v.in_scan_frame() for v in views])

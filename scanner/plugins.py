@@ -1,6 +1,8 @@
-"""Device drivers by ``kind``: the built-in ones, and third-party ones that packages
-register as entry points (groups ``scanner.cameras``, ``scanner.projectors``,
-``scanner.turntables``; docs/drivers.md). A rig file picks either kind the same way.
+"""Registries by ``kind``. Device drivers: the built-in ones, and third-party ones that
+packages register as entry points (groups ``scanner.cameras``, ``scanner.projectors``,
+``scanner.turntables``; docs/drivers.md). Codecs: entry point group ``scanner.codecs``,
+the built-in ones included (this package registers them in its pyproject.toml). A rig
+file picks any of them by ``kind`` the same way.
 
 Classes are imported only when a rig file names their kind, so ``import scanner`` never
 pulls in a window system, OpenGL, a camera SDK or a simulator."""
@@ -13,6 +15,7 @@ from importlib.metadata import EntryPoint, entry_points
 from .errors import ConfigError, DeviceError
 
 ROLES = ("camera", "projector", "turntable")
+PLUGIN_TAG = "third-party driver"  # the rig-file union branch of kinds that plugins provide
 GROUPS = {role: f"scanner.{role}s" for role in ROLES}
 
 BUILTIN_DRIVERS: dict[tuple[str, str], str] = {
@@ -63,3 +66,30 @@ def driver_class(role: str, kind: str) -> type:
         return ep.load()
     except Exception as exc:  # noqa: BLE001 - whatever a third-party import raises
         raise DeviceError(f"{role} kind {kind!r}: plugin driver {ep.value} failed to load ({exc})") from None
+
+
+CODEC_GROUP = "scanner.codecs"
+
+
+def codec_entry_points() -> dict[str, EntryPoint]:
+    """Installed codecs by kind (the built-in ones are registered the same way)."""
+    return {ep.name: ep for ep in entry_points(group=CODEC_GROUP)}
+
+
+def codec_kinds() -> list[str]:
+    return sorted(codec_entry_points())
+
+
+def codec_class(kind: str) -> type:
+    """The codec class registered as ``kind``; it carries its parameters' model as ``Config``."""
+    ep = codec_entry_points().get(kind)
+    if ep is None:
+        known = ", ".join(codec_kinds()) or "none: is the package installed? (scripts/setup.sh)"
+        raise ConfigError(f"codec.kind: no codec kind {kind!r} (installed: {known})")
+    try:
+        cls = ep.load()
+    except Exception as exc:  # noqa: BLE001 - whatever a third-party import raises
+        raise ConfigError(f"codec kind {kind!r}: {ep.value} failed to load ({exc})") from None
+    if not hasattr(cls, "Config"):
+        raise ConfigError(f"codec kind {kind!r}: {ep.value} has no Config model")
+    return cls

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .calibration import Calibration
-from .codecs import make_codec
+from .calibration.model import Calibration
+from .codecs.base import make_codec
 from .config import TriangulationConfig
 from .errors import SessionError
-from .pipeline import points_of_view
+from .pipeline import ScanPipeline
 from .ply import write_ply
 from .session import SavedSession, view_dir, write_json_atomic
 from .types import PointCloud
@@ -52,21 +52,19 @@ def process_session(
         raise SessionError(f"{root}: the decode settings change the pattern sequence; "
                            "only decoding options can differ from the capture")
     stacks = {v: session.load_frames(v, (h, w)) for v in session.view_indices}
-    records, clouds = [], []
+    pipeline = ScanPipeline.for_scan(calibration, tri)
+    views = []
     for rec in m["views"]:
         view = rec["index"]
         t0 = time.perf_counter()
         corr = codec.decode(stacks[view], proj)
-        t_decode = time.perf_counter() - t0
-        vc = points_of_view(corr, calibration, tri, float(np.radians(rec["angle_deg"])))
-        records.append({**rec, "points": len(vc.camera_frame), "coverage": corr.coverage,
-                        "timings": {**rec.get("timings", {}), "decode_s": t_decode,
-                                    "triangulate_s": vc.triangulate_s}})
-        clouds.append((view, vc))
-    for view, vc in clouds:
-        write_ply(view_dir(session.root, view) / "cloud.ply", vc.camera_frame)
-    cloud = PointCloud.concatenate([vc.common_frame for _, vc in clouds])
+        timings = {**rec.get("timings", {}), "decode_s": time.perf_counter() - t0}
+        views.append(pipeline.view(view, float(np.radians(rec["angle_deg"])), corr, timings))
+    for result in views:
+        write_ply(view_dir(session.root, result.index) / "cloud.ply", result.cloud)
+    cloud = pipeline.merge(views)
     write_ply(session.root / "scan.ply", cloud)
+    records = [{**rec, **result.record()} for rec, result in zip(m["views"], views)]
     m = {**m, "views": records, "codec": codec.params(), "processed": {
         "at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "triangulation": tri.model_dump()}}
     write_json_atomic(session.root / "session.json", m)

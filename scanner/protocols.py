@@ -5,9 +5,7 @@ from __future__ import annotations
 
 from typing import Protocol, runtime_checkable
 
-import numpy as np
-
-from .types import CaptureStack, CorrespondenceMap, Frame, PatternSequence
+from .types import Frame, PatternSequence
 
 
 @runtime_checkable
@@ -89,36 +87,3 @@ class Turntable(Protocol):
     def move_to(self, angle_rad: float, timeout_s: float) -> float:
         """Rotate to ``angle_rad`` and return the angle actually reached."""
         ...
-
-
-class Decoder(Protocol):
-    """Turns the frames of one view into a correspondence map, frame by frame."""
-
-    def feed(self, index: int, image: np.ndarray) -> None:
-        """Consume the frame captured under pattern ``index`` (any order)."""
-        ...
-
-    def result(self) -> CorrespondenceMap:
-        """The map, once every frame was fed."""
-        ...
-
-
-@runtime_checkable
-class Codec(Protocol):
-    """A pattern family: generates its patterns and decodes what the camera saw."""
-
-    name: str
-
-    def params(self) -> dict:
-        """Parameters that reproduce this codec (stored in session.json)."""
-        ...
-
-    def generate(self, projector_size_wh: tuple[int, int]) -> PatternSequence: ...
-
-    def decoder(
-        self, projector_size_wh: tuple[int, int], camera_shape: tuple[int, int]
-    ) -> Decoder: ...
-
-    def decode(
-        self, stack: CaptureStack, projector_size_wh: tuple[int, int]
-    ) -> CorrespondenceMap: ...

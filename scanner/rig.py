@@ -3,12 +3,12 @@ so ``import scanner`` never pulls in a window system, OpenGL or a simulator."""
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass, field
 from typing import Any
 
-from .calibration import Calibration
-from .config import PluginDeviceConfig, RigConfig
+from .calibration.model import Calibration
+from .config import RigConfig
+from .device_config import PluginDeviceConfig
 from .errors import ConfigError, DeviceError
 from .plugins import driver_class
 from .protocols import Camera, Projector, Turntable
@@ -94,16 +94,3 @@ def build_rig(config: RigConfig) -> Rig:
     shared: dict[str, Any] = {}
     devs = {role: build_device(role, sec, config, shared) for role, sec in device_sections(config)}
     return Rig(config, devs["camera"], devs["projector"], devs.get("turntable"), shared)
-
-
-def calibration_station(config: RigConfig, board: Any, auto: bool) -> Any:
-    """Who places the board: the sim's scripted mover (``auto`` on a sim rig) or the user."""
-    from .calibration.station import InteractiveStation
-
-    if not auto:
-        return InteractiveStation(config)
-    if not config.is_sim:
-        raise ConfigError("--auto needs a sim rig (a scripted board mover); on real hardware "
-                          "run the wizard without --auto and place the board when asked")
-    module = importlib.import_module("sim.board_mover")
-    return module.SimStation(config, board)

@@ -15,7 +15,7 @@ from typing import Literal
 import numpy as np
 
 from . import kernels
-from .calibration import Calibration
+from .calibration.model import Calibration
 from .errors import ConfigError
 from .geometry import invert_transform
 from .types import CorrespondenceMap, PointCloud

@@ -11,12 +11,13 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import Field, ValidationError
+from pydantic import Field
 from scipy import ndimage
 
 from .calibration.model import StrictModel
-from .errors import CalibrationError, ConfigError
+from .errors import CalibrationError
 from .fitting import fit_plane, fit_sphere
+from .yamlio import load_model
 
 
 class ArtefactConfig(StrictModel):
@@ -28,14 +29,8 @@ class ArtefactConfig(StrictModel):
 
 
 def load_artefact(path: str | Path) -> ArtefactConfig:
-    from .config import format_validation_error, read_yaml_mapping
-
-    path = Path(path)
-    data = read_yaml_mapping(path)
-    try:
-        return ArtefactConfig.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(format_validation_error(path, exc, data)) from None
+    """An artefact file (configs/artefacts/*.yaml); errors name the file and field."""
+    return load_model(ArtefactConfig, path, "artefact fields")
 
 
 @dataclass(frozen=True)

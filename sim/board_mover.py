@@ -9,7 +9,8 @@ import numpy as np
 
 from scanner.calibration.boards import Board, CharucoBoardConfig, TwoPlaneObjectConfig
 from scanner.calibration.model import RigidTransform
-from scanner.config import CharucoTexture, CheckerTexture, PlaneObject, RigConfig, SceneConfig, load_scene
+from scanner.config import RigConfig
+from scanner.scene_config import CharucoTexture, CheckerTexture, PlaneObject, SceneConfig, load_scene
 from scanner.geometry import make_transform, rotation_from_rotvec
 
 # (tilt about x deg, tilt about y deg, in-plane deg, x mm, y mm, distance mm)

@@ -10,7 +10,8 @@ import time
 
 import numpy as np
 
-from scanner.config import RigConfig, SimCameraConfig, SimProjectorConfig, SimTurntableConfig
+from scanner.config import RigConfig
+from scanner.device_config import SimCameraConfig, SimProjectorConfig, SimTurntableConfig
 from scanner.errors import DeviceError, DeviceTimeoutError
 from scanner.types import Frame, PatternSequence
 

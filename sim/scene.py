@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from scanner.config import (
+from scanner.scene_config import (
     BoxObject,
     CharucoTexture,
     CheckerTexture,

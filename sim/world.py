@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from scanner.calibration import Calibration, LensParams, RigidTransform
-from scanner.config import RigConfig, SimCameraConfig, SimProjectorConfig, SimTurntableConfig
+from scanner.calibration.model import Calibration, LensParams, RigidTransform
+from scanner.config import RigConfig
+from scanner.device_config import SimCameraConfig, SimProjectorConfig, SimTurntableConfig
 from scanner.geometry import invert_transform, turntable_transform
 
 from .scene import SceneBody, build_body

@@ -52,7 +52,7 @@ def default_rig():
 def sim_capture(default_rig) -> SimCapture:
     """Capture the default rig's 44 frames through the sim devices (as a scan does)."""
     cfg = default_rig
-    codec = GrayCodeCodec(**{k: v for k, v in cfg.scan.codec.model_dump().items() if k != "kind"})
+    codec = GrayCodeCodec(cfg.scan.codec)
     with build_rig(cfg) as rig:
         seq = codec.generate(rig.projector.size_wh)
         rig.projector.load(seq)

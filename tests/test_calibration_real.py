@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from scanner.calibration.boards import detect_board, load_board
+from scanner.calibration.boards import load_board
+from scanner.calibration.detection import detect_board
 from scanner.calibration.solve import calibrate_lens, calibrate_stereo, projector_samples
 from scanner.codecs import GrayCodeCodec
 

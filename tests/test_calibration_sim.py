@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from scanner import load_calibration, load_rig
-from scanner.calibration import CalibrationWizard, calibrate_lens, load_board, projector_samples
+from scanner.calibration.wizard import CalibrationWizard
+from scanner.calibration import calibrate_lens, load_board, projector_samples
 from scanner.errors import CalibrationError, DeviceError
 from scanner.geometry import rotation_angle_deg
 from scanner.triangulation import Triangulator

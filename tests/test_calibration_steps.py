@@ -86,7 +86,7 @@ def test_interactive_station_prompts_with_the_hint_until_done():
 
 
 def test_exposure_step_brings_a_saturated_camera_into_range(default_rig, tmp_path):
-    from scanner.calibration import CalibrationWizard
+    from scanner.calibration.wizard import CalibrationWizard
     from scanner.calibration.exposure import TARGET_DN
     from sim.board_mover import SimStation, rig_with_board
     from sim.world import SimWorld
@@ -117,7 +117,7 @@ def test_exposure_step_brings_a_saturated_camera_into_range(default_rig, tmp_pat
 
 
 def test_salvi1998_model_on_the_sim_two_plane_object(default_rig, tmp_path):
-    from scanner.calibration import CalibrationWizard
+    from scanner.calibration.wizard import CalibrationWizard
     from sim.board_mover import SimStation
     from sim.world import SimWorld
 
@@ -155,7 +155,7 @@ def test_salvi1998_needs_a_two_plane_board_file(tmp_path):
 def test_latency_step_and_stale_frames(default_rig, tmp_path):
     """A display latency longer than the wait gives stale frames, which are detected; the
     measured wait gives none."""
-    from scanner.calibration import CalibrationWizard
+    from scanner.calibration.wizard import CalibrationWizard
     from scanner.codecs import GrayCodeCodec
     from scanner.errors import DeviceError
     from sim.world import SimWorld
@@ -244,7 +244,7 @@ def test_board_file_errors_are_one_line(tmp_path):
 def test_exposure_step_raises_gain_only_beyond_the_longest_exposure(default_rig, tmp_path):
     """A dim scene that needs more light than the longest exposure gives: the exposure
     stays at its maximum and the gain makes up the rest; scans then use both."""
-    from scanner.calibration import CalibrationWizard
+    from scanner.calibration.wizard import CalibrationWizard
     from scanner.calibration.exposure import TARGET_DN
     from sim.board_mover import BOARD_BODY, SimStation, planned_board_poses, rig_with_board
     from sim.world import SimWorld

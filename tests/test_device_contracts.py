@@ -13,7 +13,7 @@ from scanner.config import (
     OffscreenProjectorConfig,
     OpenCVCameraConfig,
     SerialTurntableConfig,
-    WindowProjectorConfig,
+    ModernGLProjectorConfig,
 )
 from scanner.errors import DeviceTimeoutError
 from scanner.protocols import Camera, Projector, Turntable
@@ -60,7 +60,7 @@ def projector(request, sim_rig):
         request.getfixturevalue("xvfb")  # a 1280x800 screen
         from drivers.window_projector import ModernGLProjector
 
-        return ModernGLProjector(WindowProjectorConfig(kind="moderngl", monitor=0, size_wh=size))
+        return ModernGLProjector(ModernGLProjectorConfig(kind="moderngl", monitor=0, size_wh=size))
     return sim_rig.projector
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -94,9 +95,15 @@ def test_incremental_decode_in_any_order_equals_batch():
     np.testing.assert_array_equal(inc.v[inc.valid], batch.v[batch.valid])
 
 
-def test_codec_defaults_match_the_rig_file_defaults():
-    """Scans build the codec from the rig file; the Python API's defaults must agree."""
-    from scanner.codecs import make_codec
-    from scanner.config import GrayCodeConfig
+def test_codec_parameters_have_one_source():
+    """The rig file's codec section, the Python API and session.json share one model."""
+    from scanner.codecs import GrayCodeConfig, make_codec
+    from scanner.config import ScanPlan
 
+    assert GrayCodeCodec.Config is GrayCodeConfig
     assert make_codec(GrayCodeConfig().model_dump()) == GrayCodeCodec()
+    assert ScanPlan().codec == GrayCodeCodec().config  # the plan's default is the codec's
+    codec = GrayCodeCodec(rule="opencv", bit_threshold=7)
+    assert make_codec(codec.params()) == codec and codec.params()["kind"] == "graycode"
+    with pytest.raises(ValueError, match="bit_threshold"):
+        GrayCodeCodec(bit_threshold=-1)

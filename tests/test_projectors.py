@@ -15,7 +15,7 @@ from scanner import build_rig, load_rig
 from scanner.calibration import Calibration
 from scanner.calibration.response import precompensation_lut
 from scanner.codecs import GrayCodeCodec
-from scanner.config import OffscreenProjectorConfig, WindowProjectorConfig
+from scanner.config import OffscreenProjectorConfig, ModernGLProjectorConfig
 from scanner.controller import ScanController
 from scanner.errors import ConfigError, DeviceError, ScanAborted
 from scanner.ply import read_ply
@@ -71,7 +71,7 @@ def press_escape(display_name: str) -> None:
 def window(**kw):
     from drivers.window_projector import ModernGLProjector
 
-    return ModernGLProjector(WindowProjectorConfig(kind="moderngl", **{"monitor": 0, "size_wh": SIZE, **kw}))
+    return ModernGLProjector(ModernGLProjectorConfig(kind="moderngl", **{"monitor": 0, "size_wh": SIZE, **kw}))
 
 
 def offscreen(**kw):

@@ -1,7 +1,9 @@
-"""Calibration: the data model, board detection, lens / projector / stereo solvers, and
-OpenCV FileStorage import and export. (The step-by-step wizard builds on these.)"""
+"""Calibration: the data model, board files and detection, lens / projector / stereo
+solvers, and OpenCV FileStorage import and export. The step-by-step wizard that builds
+on these is scanner.calibration.wizard (a workflow, imported only where it is run)."""
 
-from .boards import BoardDetection, CheckerboardConfig, detect_board, load_board
+from .boards import CheckerboardConfig, load_board
+from .detection import BoardDetection, detect_board
 from .model import Calibration, LensParams, RigidTransform, StrictModel, TurntableAxis
 from .opencv_io import export_opencv, import_opencv
 from .solve import (
@@ -13,10 +15,8 @@ from .solve import (
     projector_samples,
 )
 
-from .wizard import CalibrationWizard  # noqa: E402
-
 __all__ = [
-    "BoardDetection", "Calibration", "CalibrationWizard", "CheckerboardConfig", "LensCalibration", "LensParams",
+    "BoardDetection", "Calibration", "CheckerboardConfig", "LensCalibration", "LensParams",
     "ProjectorSamples", "RigidTransform", "StereoCalibration", "StrictModel", "TurntableAxis",
     "calibrate_lens", "calibrate_stereo", "detect_board", "export_opencv", "import_opencv",
     "load_board", "projector_samples",

@@ -1,16 +1,18 @@
-"""Calibration boards (configs/boards/*.yaml) and their detection in camera images."""
+"""Calibration board files (configs/boards/*.yaml): the boards' geometry and printed images.
+(Finding them in camera images is scanner.calibration.detection.)"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import cv2
 import numpy as np
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 
-from ..errors import CalibrationError, ConfigError
+from ..errors import ConfigError
+from ..geometry import make_transform, rotation_from_rotvec
+from ..yamlio import read_yaml_mapping, validate_model
 from .model import StrictModel
 
 
@@ -119,8 +121,6 @@ class TwoPlaneObjectConfig(StrictModel):
 
     def object_from_face(self, face: int) -> np.ndarray:
         """4x4 pose of a face's centre frame (x along the face, z its normal)."""
-        from ..geometry import make_transform, rotation_from_rotvec
-
         angle = -45.0 if face == 0 else 45.0
         rot = rotation_from_rotvec(np.radians([0.0, angle, 0.0]))
         side = -1.0 if face == 0 else 1.0
@@ -135,21 +135,6 @@ class TwoPlaneObjectConfig(StrictModel):
         return local @ m[:3, :3].T + m[:3, 3]
 
 
-@dataclass(frozen=True)
-class BoardDetection:
-    """Corners found in one image: pixel positions (N, 2) and their board points (N, 3)."""
-
-    image_points: np.ndarray
-    object_points: np.ndarray
-
-    def region(self, shape: tuple[int, int]) -> np.ndarray:
-        """Camera pixels inside the corners' convex hull: surely on the board plane."""
-        mask = np.zeros(shape, np.uint8)
-        hull = cv2.convexHull(self.image_points.astype(np.float32)).astype(np.int32)
-        cv2.fillConvexPoly(mask, hull, 1)
-        return mask.astype(bool)
-
-
 Board = Union[CheckerboardConfig, CharucoBoardConfig]
 BOARD_KINDS = {"checkerboard": CheckerboardConfig, "charuco": CharucoBoardConfig,
                "two-plane": TwoPlaneObjectConfig}
@@ -157,54 +142,9 @@ BOARD_KINDS = {"checkerboard": CheckerboardConfig, "charuco": CharucoBoardConfig
 
 def load_board(path: str | Path) -> CheckerboardConfig | CharucoBoardConfig | TwoPlaneObjectConfig:
     """A board file; errors name the file and field, as rig files do."""
-    from ..config import format_validation_error, read_yaml_mapping
-
     path = Path(path)
-    data = read_yaml_mapping(path)
+    data = read_yaml_mapping(path, "board fields")
     kind = data.get("kind", "checkerboard")
     if kind not in BOARD_KINDS:
         raise ConfigError(f"{path}: kind: expected one of {', '.join(BOARD_KINDS)} (got {kind!r})")
-    try:
-        return BOARD_KINDS[kind].model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(format_validation_error(path, exc, data)) from None
-
-
-def detect_board(image: np.ndarray, board: Board) -> BoardDetection:
-    """The board's corners with sub-pixel accuracy (a chessboard: every inner corner; a
-    ChArUco board: those identified), or CalibrationError saying what to change."""
-    if isinstance(board, CharucoBoardConfig):
-        return _detect_charuco(image, board)
-    size = tuple(board.inner_corners)
-    found, corners = cv2.findChessboardCornersSB(
-        image, size, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
-    if not found:
-        found, corners = cv2.findChessboardCorners(image, size)
-        if found:
-            criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
-            corners = cv2.cornerSubPix(image, corners, (11, 11), (-1, -1), criteria)
-    if not found:
-        mean = float(image.mean())
-        why = (f"the image is very dark (mean grey {mean:.0f}): check that the projector lights "
-               "the board, or raise the exposure" if mean < 25 else
-               "make the whole board visible, evenly lit and in focus, and check inner_corners "
-               "in the board file")
-        raise CalibrationError(f"no {size[0]}x{size[1]} chessboard found: {why}")
-    return BoardDetection(corners.reshape(-1, 2).astype(np.float64), board.object_points())
-
-
-def _detect_charuco(image: np.ndarray, board: CharucoBoardConfig) -> BoardDetection:
-    detector = cv2.aruco.CharucoDetector(board.cv_board())
-    corners, ids, _, marker_ids = detector.detectBoard(image)
-    n = 0 if ids is None else len(ids)
-    if n < board.min_corners:
-        markers = 0 if marker_ids is None else len(marker_ids)
-        mean = float(image.mean())
-        why = (f"the image is very dark (mean grey {mean:.0f}): check that the projector lights "
-               "the board, or raise the exposure" if mean < 25 else
-               "bring more of the board into view, evenly lit and in focus, and check squares, "
-               "dictionary and legacy_pattern in the board file")
-        raise CalibrationError(f"only {n} ChArUco corners ({markers} markers) found, at least "
-                               f"{board.min_corners} are needed: {why}")
-    ids = ids.ravel()
-    return BoardDetection(corners.reshape(-1, 2).astype(np.float64), board.object_points()[ids])
+    return validate_model(BOARD_KINDS[kind], data, path)

@@ -35,6 +35,17 @@ class LensParams(StrictModel):
     def lens(self) -> Lens:
         return Lens.from_params(self.size_wh, self.fx, self.fy, self.cx, self.cy, self.dist)
 
+    @classmethod
+    def from_matrix(cls, size_wh: tuple[int, int], K: np.ndarray, dist: np.ndarray) -> "LensParams":
+        """From OpenCV's camera matrix and distortion vector (the first five terms; fewer
+        are padded with zeros)."""
+        K = np.asarray(K, np.float64)
+        d = np.zeros(5)
+        flat = np.asarray(dist, np.float64).ravel()[:5]
+        d[: flat.size] = flat
+        return cls(size_wh=tuple(int(x) for x in size_wh), fx=float(K[0, 0]), fy=float(K[1, 1]),
+                   cx=float(K[0, 2]), cy=float(K[1, 2]), dist=[float(x) for x in d])
+
 
 class RigidTransform(StrictModel):
     """A rotation (axis-angle vector in degrees) followed by a translation in mm."""

@@ -69,12 +69,7 @@ def import_opencv(
                 raise ConfigError(f"{path}: no {name}; give the image size")
             return tuple(given)
 
-        def lens(size_wh, K, dist) -> LensParams:
-            d = np.zeros(5)
-            d[: min(5, dist.size)] = dist.ravel()[:5]
-            return LensParams(size_wh=size_wh, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2],
-                              dist=[float(x) for x in d])
-
+        lens = LensParams.from_matrix
         cam = lens(size("camera_size_wh", camera_size_wh), get("camera_matrix"), get("camera_dist"))
         proj = lens(size("projector_size_wh", projector_size_wh), get("projector_matrix"),
                     get("projector_dist"))

@@ -52,19 +52,30 @@ def residual_vectors(path: Path, size_wh, observed: list[np.ndarray], projected:
     cv2.imwrite(str(path), img)
 
 
-def coverage(path: Path, size_wh, corners: list[np.ndarray], cells: int = 4) -> float:
+COVERAGE_CELLS = 3  # the image is judged in thirds: what the wizard asks for, the report shows
+
+
+def covered_cells(corners: list[np.ndarray], size_wh, cells: int = COVERAGE_CELLS) -> np.ndarray:
+    """(cells, cells) bool: which parts of the image hold a detected corner of some pose."""
+    w, h = size_wh
+    hit = np.zeros((cells, cells), bool)
+    for c in corners:
+        pts = c.reshape(-1, 2)
+        cx = np.clip((pts[:, 0] / w * cells).astype(int), 0, cells - 1)
+        cy = np.clip((pts[:, 1] / h * cells).astype(int), 0, cells - 1)
+        hit[cy, cx] = True
+    return hit
+
+
+def coverage(path: Path, size_wh, corners: list[np.ndarray], cells: int = COVERAGE_CELLS) -> float:
     """Detected corners of every pose over the image; returns the covered cell fraction."""
     w, h = size_wh
     s = 800.0 / max(w, h)
     img = np.full((int(h * s), int(w * s), 3), 255, np.uint8)
-    hit = np.zeros((cells, cells), bool)
     for i, c in enumerate(corners):
-        pts = c.reshape(-1, 2)
-        for x, y in pts:
+        for x, y in c.reshape(-1, 2):
             cv2.circle(img, (int(x * s), int(y * s)), 3, _bgr(i), -1)
-        cx = np.clip((pts[:, 0] / w * cells).astype(int), 0, cells - 1)
-        cy = np.clip((pts[:, 1] / h * cells).astype(int), 0, cells - 1)
-        hit[cy, cx] = True
+    hit = covered_cells(corners, size_wh, cells)
     for k in range(1, cells):
         cv2.line(img, (int(k * w * s / cells), 0), (int(k * w * s / cells), img.shape[0]), (200, 200, 200), 1)
         cv2.line(img, (0, int(k * h * s / cells)), (img.shape[1], int(k * h * s / cells)), (200, 200, 200), 1)

@@ -158,7 +158,7 @@ def match_orderings(planes: list[tuple[np.ndarray, np.ndarray]]) -> list[tuple[n
 def detect_two_plane(image: np.ndarray, obj) -> list[tuple[np.ndarray, np.ndarray]]:
     """Each face's (object points, image points): face 0 left of the image centre, face 1
     right of it (place the object's edge near the centre). The other half is blanked."""
-    from .boards import detect_board
+    from .detection import detect_board
 
     split = image.shape[1] // 2
     fill = np.percentile(image, 99)

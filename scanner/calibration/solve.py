@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import CalibrationError
 from ..types import CorrespondenceMap
-from .boards import BoardDetection
+from .detection import BoardDetection
 from .model import LensParams, RigidTransform
 
 # the projector's principal point starts at the image centre and, with lens shift, has far
@@ -35,11 +35,6 @@ class LensCalibration:
     rvecs: list[np.ndarray]
     tvecs: list[np.ndarray]
     used_views: list[int] = field(default_factory=list)
-
-
-def _lens_params(size_wh, K: np.ndarray, dist: np.ndarray) -> LensParams:
-    return LensParams(size_wh=tuple(size_wh), fx=float(K[0, 0]), fy=float(K[1, 1]),
-                      cx=float(K[0, 2]), cy=float(K[1, 2]), dist=[float(x) for x in dist.ravel()[:5]])
 
 
 def _view_errors(obj, img, rvecs, tvecs, K, dist) -> list[float]:
@@ -79,7 +74,7 @@ def calibrate_lens(
         views = [v for v in views if v not in bad]
     if not np.all(np.isfinite(K)) or K[0, 0] <= 0:
         raise CalibrationError("calibration diverged: add poses that tilt the board more")
-    return LensCalibration(_lens_params(size_wh, K, dist), float(rms), errors,
+    return LensCalibration(LensParams.from_matrix(size_wh, K, dist), float(rms), errors,
                            list(rvecs), list(tvecs), views)
 
 
@@ -164,6 +159,6 @@ def calibrate_stereo(
         tuple(camera.size_wh), flags=flags, criteria=CRITERIA)
     m = np.eye(4)
     m[:3, :3], m[:3, 3] = rot, t.ravel()
-    return StereoCalibration(_lens_params(camera.size_wh, kc, dc),
-                             _lens_params(projector.size_wh, kp, dp),
+    return StereoCalibration(LensParams.from_matrix(camera.size_wh, kc, dc),
+                             LensParams.from_matrix(projector.size_wh, kp, dp),
                              RigidTransform.from_matrix(m), float(rms))

@@ -5,11 +5,14 @@ its scene for the board) and, pose by pose, gets the board into place."""
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
-from typing import Callable, Iterator, Protocol
+from typing import Any, Callable, Iterator, Protocol
 
 from ..config import RigConfig
+from ..errors import ConfigError
 from ..rig import Rig
+
 
 @dataclass(frozen=True)
 class PoseAdvice:
@@ -79,3 +82,14 @@ class InteractiveStation:
                 return
             n += 1
             yield 0.0
+
+
+def station_for(config: RigConfig, board: Any, auto: bool) -> Station:
+    """Who places the board: the sim's scripted mover (``auto`` on a sim rig) or the user."""
+    if not auto:
+        return InteractiveStation(config)
+    if not config.is_sim:
+        raise ConfigError("--auto needs a sim rig (a scripted board mover); on real hardware "
+                          "run the wizard without --auto and place the board when asked")
+    module = importlib.import_module("sim.board_mover")  # scanner reaches sim only by name
+    return module.SimStation(config, board)

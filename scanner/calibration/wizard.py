@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Callable
 import cv2
 import numpy as np
 
-from ..codecs import make_codec
+from ..codecs.base import make_codec
 from ..config import RigConfig, TimeoutConfig
 from ..controller import apply_exposure, capture_frames
 from ..errors import CalibrationError
@@ -24,7 +24,8 @@ from ..protocols import ResponseCompensation
 from ..rig import build_rig
 from ..types import PatternSequence
 from . import report
-from .boards import Board, BoardDetection, detect_board
+from .boards import Board
+from .detection import BoardDetection, detect_board
 from .model import Calibration, LensParams, RigidTransform, StepRecord, TurntableAxis
 from .opencv_io import export_opencv
 from .response import DEFAULT_LEVELS, fit_response, grey_patterns
@@ -216,9 +217,7 @@ class CalibrationWizard:
         w, h = self.config_size()
         if not self._corners:
             return PoseAdvice("hold the board facing the camera, filling most of the image.")
-        pts = np.concatenate([c.reshape(-1, 2) for c in self._corners])
-        cells = np.zeros((3, 3), bool)
-        cells[np.clip((pts[:, 1] / h * 3).astype(int), 0, 2), np.clip((pts[:, 0] / w * 3).astype(int), 0, 2)] = True
+        cells = report.covered_cells(self._corners, (w, h))  # thirds of the image
         names = [["top left", "top", "top right"], ["left", "centre", "right"],
                  ["bottom left", "bottom", "bottom right"]]
         empty = [names[r][c] for r in range(3) for c in range(3) if not cells[r, c]]
@@ -245,7 +244,7 @@ class CalibrationWizard:
 
     def step_camera_projector(self, camera: bool, projector: bool) -> None:
         cfg = self.station.config_for("camera")
-        codec = make_codec(cfg.scan.codec.model_dump())
+        codec = make_codec(cfg.scan.codec)
         detections: list[BoardDetection] = []
         corrs = []
         with build_rig(cfg) as rig:
@@ -372,7 +371,7 @@ class CalibrationWizard:
         from .salvi1998 import calibrate_salvi1998, compare_with_opencv, detect_two_plane, match_orderings
 
         cfg = self.station.config_for("two-plane")
-        codec = make_codec(cfg.scan.codec.model_dump())
+        codec = make_codec(cfg.scan.codec)
         with build_rig(cfg) as rig:
             self._set_exposure(rig)
             psize = tuple(rig.projector.size_wh)
@@ -389,8 +388,7 @@ class CalibrationWizard:
         size = self.config_size()
         K, dist, rms = compare_with_opencv(pts, pix, size, cam)
         # the projector: decoded pixels on each face, back-projected with the OpenCV camera
-        lens = LensParams(size_wh=size, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2],
-                          dist=[float(x) for x in dist[:5]])
+        lens = LensParams.from_matrix(size, K, dist)
         _, rvec, tvec = cv2.solvePnP(pts, pix, K, dist)
         cam_from_object = make_transform(cv2.Rodrigues(rvec)[0], tvec.ravel())
         corr = codec.decode(stack, psize)

@@ -15,14 +15,16 @@ the contrast is poor.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Literal
 
 import cv2
 import numpy as np
+from pydantic import Field
 
 from .. import kernels
+from ..codec_config import CodecConfig
 from ..types import CaptureStack, CorrespondenceMap, PatternSequence
+from .base import Codec
 
 Rule = Literal["robust", "opencv"]
 
@@ -43,8 +45,28 @@ def gray_to_binary(gray: np.ndarray) -> np.ndarray:
 _KERNEL_3X3 = np.ones((3, 3), np.uint8)
 
 
-@dataclass(frozen=True)
-class GrayCodeCodec:
+class GrayCodeConfig(CodecConfig):
+    """Gray code parameters (the scan plan's ``codec`` section with ``kind: graycode``)."""
+
+    kind: Literal["graycode"] = "graycode"
+    shadow_threshold: float = Field(15.0, ge=0, le=255, description="minimum white - black "
+                                    "(grey levels) of a lit pixel")
+    shadow_threshold_rel: float = Field(0.5, ge=0, le=1, description="robust rule: also this "
+                                        "fraction of the brightest 3x3 neighbour's white - black")
+    bit_threshold: float = Field(5.0, ge=0, le=255, description="|pattern - inverse| below "
+                                 "which a bit is unreliable, grey levels")
+    bit_threshold_rel: float = Field(0.08, ge=0, le=1, description="robust rule: raised to this "
+                                     "fraction of white - black")
+    rule: Rule = "robust"
+    rows: bool = Field(True, description="code projector rows too (ray-ray needs them)")
+
+    def check_triangulation(self, method: str) -> None:
+        if method == "ray-ray" and not self.rows:
+            raise ValueError("scan.triangulation.method ray-ray needs scan.codec.rows: true "
+                             "(or use ray-plane)")
+
+
+class GrayCodeCodec(Codec):
     """Gray code columns and rows with inverse frames (44 patterns at 1280x800).
 
     ``shadow_threshold``: minimum white - black (grey levels) of a lit pixel;
@@ -55,30 +77,14 @@ class GrayCodeCodec:
     ``bit_threshold_rel`` (robust rule only) raises it to that fraction of white - black.
     """
 
-    shadow_threshold: float = 15.0
-    shadow_threshold_rel: float = 0.5
-    bit_threshold: float = 5.0
-    bit_threshold_rel: float = 0.08
-    rule: Rule = "robust"
-    rows: bool = True
-    name: str = "graycode"
-
-    def params(self) -> dict:
-        return {
-            "kind": self.name,
-            "shadow_threshold": self.shadow_threshold,
-            "shadow_threshold_rel": self.shadow_threshold_rel,
-            "bit_threshold": self.bit_threshold,
-            "bit_threshold_rel": self.bit_threshold_rel,
-            "rule": self.rule,
-            "rows": self.rows,
-        }
+    Config = GrayCodeConfig
+    config: GrayCodeConfig
 
     # ---------------------------------------------------------------- patterns
     def pattern_names(self, projector_size_wh: tuple[int, int]) -> tuple[str, ...]:
         w, h = projector_size_wh
         names = ["white", "black"]
-        axes = [("col", gray_bits(w))] + ([("row", gray_bits(h))] if self.rows else [])
+        axes = [("col", gray_bits(w))] + ([("row", gray_bits(h))] if self.config.rows else [])
         for axis, nbits in axes:
             for k in range(nbits):  # most significant bit first, as OpenCV
                 names += [f"{axis}-bit{k:02d}", f"{axis}-bit{k:02d}-inv"]
@@ -92,7 +98,7 @@ class GrayCodeCodec:
         images[1] = 0
         i = 2
         for length, axis in ((w, 1), (h, 0)):
-            if axis == 0 and not self.rows:
+            if axis == 0 and not self.config.rows:
                 break
             nbits = gray_bits(length)
             idx = np.arange(length)
@@ -115,9 +121,7 @@ class GrayCodeCodec:
         self, stack: CaptureStack, projector_size_wh: tuple[int, int]
     ) -> CorrespondenceMap:
         """Decode a whole stack in one pass over its frames (row by row, all bit pairs)."""
-        names = self.pattern_names(projector_size_wh)
-        if tuple(stack.pattern_names) != names:
-            raise ValueError("capture stack does not hold this codec's patterns in order")
+        self.check_stack(stack, projector_size_wh)
         dec = GrayCodeDecoder(self, projector_size_wh, stack.shape)
         return dec.decode_stack(stack.frames)
 
@@ -138,11 +142,12 @@ class GrayCodeDecoder:
         camera_shape: tuple[int, int],
     ) -> None:
         self.codec = codec
+        self.config = codec.config
         self.names = codec.pattern_names(projector_size_wh)
         self.size_wh = projector_size_wh
         self.shape = camera_shape
         self.nbits = (gray_bits(projector_size_wh[0]), gray_bits(projector_size_wh[1]))
-        self._naxes = 2 if codec.rows else 1
+        self._naxes = 2 if codec.config.rows else 1
         pairs = [self._pair_info(i) for i in range(2, len(self.names), 2)]
         self._pair_frame = np.arange(2, len(self.names), 2, dtype=np.int64)
         self._pair_axis = np.array([a for a, _ in pairs], np.int64)
@@ -171,7 +176,7 @@ class GrayCodeDecoder:
         out = self._empty_output()
         kernels.gray_decode(np.ascontiguousarray(frames), self._pair_frame, self._pair_axis,
                             self._pair_bit, self._thr, self._lit, self._contrast, self._sizes,
-                            self.codec.rule == "robust", *self._kernel_outputs(out))
+                            self.config.rule == "robust", *self._kernel_outputs(out))
         self._done.update(range(len(self.names)))
         return out
 
@@ -191,7 +196,7 @@ class GrayCodeDecoder:
         code, unrel, minc = self._accumulators()
         out = self._empty_output()
         kernels.gray_finish(code, unrel, minc, self._lit, self._contrast, self._sizes,
-                            self.codec.rule == "robust", *self._kernel_outputs(out))
+                            self.config.rule == "robust", *self._kernel_outputs(out))
         return out
 
     def _drain(self) -> None:
@@ -220,7 +225,7 @@ class GrayCodeDecoder:
     # -- shared
     def _set_reference(self, white: np.ndarray, black: np.ndarray) -> None:
         """Shadow mask, contrast and per-pixel bit threshold from white and black."""
-        c = self.codec
+        c = self.config
         self._white = np.ascontiguousarray(white)
         self._black = np.ascontiguousarray(black)
         if c.rule == "opencv":

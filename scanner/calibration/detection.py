@@ -1,0 +1,66 @@
+"""Finding a calibration board's corners in a camera image (chessboard or ChArUco)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..errors import CalibrationError
+from .boards import Board, CharucoBoardConfig
+
+
+@dataclass(frozen=True)
+class BoardDetection:
+    """Corners found in one image: pixel positions (N, 2) and their board points (N, 3)."""
+
+    image_points: np.ndarray
+    object_points: np.ndarray
+
+    def region(self, shape: tuple[int, int]) -> np.ndarray:
+        """Camera pixels inside the corners' convex hull: surely on the board plane."""
+        mask = np.zeros(shape, np.uint8)
+        hull = cv2.convexHull(self.image_points.astype(np.float32)).astype(np.int32)
+        cv2.fillConvexPoly(mask, hull, 1)
+        return mask.astype(bool)
+
+
+def detect_board(image: np.ndarray, board: Board) -> BoardDetection:
+    """The board's corners with sub-pixel accuracy (a chessboard: every inner corner; a
+    ChArUco board: those identified), or CalibrationError saying what to change."""
+    if isinstance(board, CharucoBoardConfig):
+        return _detect_charuco(image, board)
+    size = tuple(board.inner_corners)
+    found, corners = cv2.findChessboardCornersSB(
+        image, size, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
+    if not found:
+        found, corners = cv2.findChessboardCorners(image, size)
+        if found:
+            criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
+            corners = cv2.cornerSubPix(image, corners, (11, 11), (-1, -1), criteria)
+    if not found:
+        mean = float(image.mean())
+        why = (f"the image is very dark (mean grey {mean:.0f}): check that the projector lights "
+               "the board, or raise the exposure" if mean < 25 else
+               "make the whole board visible, evenly lit and in focus, and check inner_corners "
+               "in the board file")
+        raise CalibrationError(f"no {size[0]}x{size[1]} chessboard found: {why}")
+    return BoardDetection(corners.reshape(-1, 2).astype(np.float64), board.object_points())
+
+
+def _detect_charuco(image: np.ndarray, board: CharucoBoardConfig) -> BoardDetection:
+    detector = cv2.aruco.CharucoDetector(board.cv_board())
+    corners, ids, _, marker_ids = detector.detectBoard(image)
+    n = 0 if ids is None else len(ids)
+    if n < board.min_corners:
+        markers = 0 if marker_ids is None else len(marker_ids)
+        mean = float(image.mean())
+        why = (f"the image is very dark (mean grey {mean:.0f}): check that the projector lights "
+               "the board, or raise the exposure" if mean < 25 else
+               "bring more of the board into view, evenly lit and in focus, and check squares, "
+               "dictionary and legacy_pattern in the board file")
+        raise CalibrationError(f"only {n} ChArUco corners ({markers} markers) found, at least "
+                               f"{board.min_corners} are needed: {why}")
+    ids = ids.ravel()
+    return BoardDetection(corners.reshape(-1, 2).astype(np.float64), board.object_points()[ids])

@@ -1,0 +1,95 @@
+"""What every codec is: a pattern family that generates its patterns for a projector and
+decodes what the camera saw into projector coordinates (SLStudio's one interface).
+
+A codec class carries its parameters' pydantic model as ``Config`` (the one source of
+their names, types and defaults) and registers under the model's ``kind`` in the entry
+point group ``scanner.codecs``; the scan plan's ``codec.kind`` picks it."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+
+from ..codec_config import CodecConfig, codec_config
+from ..plugins import codec_class
+from ..types import CaptureStack, CorrespondenceMap, PatternSequence
+
+
+class Decoder(Protocol):
+    """Turns the frames of one view into a correspondence map, frame by frame."""
+
+    def feed(self, index: int, image: np.ndarray) -> None:
+        """Consume the frame captured under pattern ``index`` (any order)."""
+        ...
+
+    def result(self) -> CorrespondenceMap:
+        """The map, once every frame was fed."""
+        ...
+
+
+class Codec(ABC):
+    """Base of every codec. ``Codec(config)`` or ``Codec(**params)``; equal codecs have
+    equal parameters."""
+
+    Config: ClassVar[type[CodecConfig]]
+
+    def __init__(self, config: CodecConfig | None = None, **params: Any) -> None:
+        data = config.model_dump() if config is not None else {}
+        kind = self.Config.model_fields["kind"].default
+        self.config = self.Config.model_validate({**data, **params, "kind": kind})
+
+    @property
+    def name(self) -> str:
+        return self.config.kind
+
+    def params(self) -> dict:
+        """Parameters that reproduce this codec (stored in session.json), ``kind`` included."""
+        return self.config.model_dump(mode="json")
+
+    def __eq__(self, other: object) -> bool:
+        return type(other) is type(self) and other.config == self.config
+
+    def __hash__(self) -> int:
+        return hash((type(self), self.config))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.config!r})"
+
+    @abstractmethod
+    def pattern_names(self, projector_size_wh: tuple[int, int]) -> tuple[str, ...]:
+        """The names of the patterns ``generate`` makes, in order (session.json keeps them)."""
+
+    @abstractmethod
+    def generate(self, projector_size_wh: tuple[int, int]) -> PatternSequence:
+        """Every pattern for a projector of this size, as one array."""
+
+    @abstractmethod
+    def decoder(self, projector_size_wh: tuple[int, int], camera_shape: tuple[int, int]) -> Decoder:
+        """A frame-by-frame decoder for one view."""
+
+    def decode(self, stack: CaptureStack, projector_size_wh: tuple[int, int]) -> CorrespondenceMap:
+        """Decode a whole stack (codecs may override with a faster batch pass)."""
+        self.check_stack(stack, projector_size_wh)
+        dec = self.decoder(projector_size_wh, stack.shape)
+        for i in range(len(stack.pattern_names)):
+            dec.feed(i, stack.frames[i])
+        return dec.result()
+
+    def check_stack(self, stack: CaptureStack, projector_size_wh: tuple[int, int]) -> None:
+        if tuple(stack.pattern_names) != self.pattern_names(projector_size_wh):
+            raise ValueError(f"capture stack does not hold the {self.name} codec's patterns in order")
+
+    def reference_index(self, which: str, projector_size_wh: tuple[int, int]) -> int | None:
+        """Index of the fully lit (``"white"``) or unlit (``"black"``) pattern, where the
+        codec projects one (calibration steps use it instead of assuming frame 0)."""
+        names = self.pattern_names(projector_size_wh)
+        return names.index(which) if which in names else None
+
+
+def make_codec(params: dict | CodecConfig) -> Codec:
+    """A codec from its stored parameters (``kind`` names the family; default graycode).
+    Raises ValueError (pydantic's ValidationError is one) for parameters it does not take."""
+    config = codec_config(params)
+    return codec_class(config.kind)(config)

@@ -1,0 +1,182 @@
+"""Rig-file sections of the devices: one schema per built-in driver kind, and the
+section of a third-party driver (validated by the driver's own ``config_model``).
+
+Each section picks its implementation with ``kind:``; the rig factory turns a kind into
+a class (scanner.plugins) only when a rig is built, so validating a rig file never
+imports a driver's window system, SDK or simulator."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, ClassVar, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, PrivateAttr, Tag, ValidationError, model_validator
+
+from .calibration.model import LensParams, PositiveSize, RigidTransform, StrictModel, TurntableAxis
+from .plugins import PLUGIN_TAG, builtin_kinds, driver_class, plugin_drivers, unknown_kind_message
+
+Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
+NonNegative = Annotated[float, Field(ge=0.0)]
+
+
+class PluginDeviceConfig(BaseModel):
+    """A device section whose ``kind`` a third-party driver provides (scanner.plugins).
+    Its other fields belong to the driver: when the driver class has a pydantic
+    ``config_model``, they are validated by it here, so mistakes surface as rig-file
+    errors; ``settings`` is then that model, otherwise this section itself."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+    role: ClassVar[str] = ""
+    kind: str
+    _settings: Any = PrivateAttr(None)
+
+    @model_validator(mode="after")
+    def _known_kind(self) -> "PluginDeviceConfig":
+        if self.kind not in plugin_drivers(self.role):
+            raise ValueError(unknown_kind_message(self.role, self.kind))
+        model = getattr(driver_class(self.role, self.kind), "config_model", None)
+        if model is not None:
+            try:
+                self._settings = model.model_validate(self.model_dump())
+            except ValidationError as exc:
+                e = exc.errors(include_url=False)[0]
+                where = ".".join(str(p) for p in e["loc"])
+                raise ValueError(f"{self.kind} driver: {where}: {e['msg']}") from None
+        return self
+
+    @property
+    def settings(self) -> Any:
+        return self if self._settings is None else self._settings
+
+
+def _by_kind(role: str):
+    """Discriminator of a device section: its kind if built in, else the plugin branch."""
+    builtin = set(builtin_kinds(role))
+
+    def tag(value: Any) -> str:
+        kind = value.get("kind") if isinstance(value, dict) else getattr(value, "kind", None)
+        return kind if kind in builtin else PLUGIN_TAG
+
+    return Discriminator(tag)
+
+
+class PluginCameraConfig(PluginDeviceConfig):
+    role: ClassVar[str] = "camera"
+
+
+class PluginProjectorConfig(PluginDeviceConfig):
+    role: ClassVar[str] = "projector"
+
+
+class PluginTurntableConfig(PluginDeviceConfig):
+    role: ClassVar[str] = "turntable"
+
+
+# ------------------------------------------------------------------ cameras
+class SimCameraConfig(StrictModel):
+    """The simulated camera: true lens, optics and sensor of the sim world."""
+
+    kind: Literal["sim"]
+    lens: LensParams
+    blur_sigma_px: NonNegative = 0.7
+    read_noise_dn: NonNegative = 1.5
+    full_well_e: float = Field(10000.0, gt=0)
+    white_level_dn: float = Field(230.0, gt=0, description="grey level of an albedo-1 surface "
+                                  "facing the projector at the reference distance, under full "
+                                  "white, at exposure_us")
+    exposure_us: float = Field(10000.0, gt=0, description="exposure time (adjustable at run time)")
+    max_exposure_us: float = Field(100000.0, gt=0, description="the longest exposure the sensor takes")
+    max_gain: float = Field(16.0, ge=1.0, description="analogue gain range: 1 to this (noise grows with it)")
+    reference_distance_mm: float = Field(650.0, gt=0)
+    supersampling: int = Field(2, ge=1, le=4)
+    seed: int = 0
+
+
+class OpenCVCameraConfig(StrictModel):
+    """A UVC / V4L2 camera through OpenCV."""
+
+    kind: Literal["opencv"]
+    device: str | int = Field(0, description="index, /dev/video path or USB vendor:product[:serial]")
+    size_wh: PositiveSize = (1280, 1024)
+    pixel_format: Literal["MJPG", "YUYV", "GREY"] = "YUYV"
+    exposure_us: float | None = Field(None, gt=0)
+    gain: float | None = Field(None, ge=0)
+    fps: float | None = Field(None, gt=0)
+    flush_frames: int = Field(2, ge=0, le=10, description="frames dropped after not_before: "
+                              "the driver's queue may still hold older ones")
+
+
+CameraConfig = Annotated[
+    Union[Annotated[SimCameraConfig, Tag("sim")], Annotated[OpenCVCameraConfig, Tag("opencv")],
+          Annotated[PluginCameraConfig, Tag(PLUGIN_TAG)]],
+    _by_kind("camera"),
+]
+
+
+# ------------------------------------------------------------------ projectors
+class SimProjectorConfig(StrictModel):
+    """The simulated projector: true lens, pose in camera coordinates, response and blur."""
+
+    kind: Literal["sim"]
+    lens: LensParams
+    world_from_projector: RigidTransform
+    gamma: float = Field(2.2, gt=0.1, le=5.0)
+    black_level: Fraction = 0.02
+    blur_sigma_px: NonNegative = 0.5
+    latency_s: float = Field(0.0, ge=0, le=2.0, description="true display latency: a pattern "
+                             "reaches the screen this long after show(), at the next refresh")
+    frame_period_s: float = Field(1 / 60, gt=0, le=1.0)
+
+
+class ModernGLProjectorConfig(StrictModel):
+    """A projector driven as a fullscreen (or windowed) moderngl display."""
+
+    kind: Literal["moderngl"]
+    monitor: str | int = Field(1, description="index or name, as 'scanner devices' lists them")
+    size_wh: PositiveSize = Field((1280, 800), description="the projector's native resolution")
+    fullscreen: bool = Field(True, description="false: an ordinary window (single-monitor desk)")
+    vsync: bool = True
+    gamma_compensation: bool = Field(True, description="pre-compensate patterns for the "
+                                     "calibration's measured projector gamma, in the shader")
+
+
+class OffscreenProjectorConfig(StrictModel):
+    """The same renderer into an off-screen framebuffer (no projector attached)."""
+
+    kind: Literal["offscreen"]
+    size_wh: PositiveSize = (1280, 800)
+    gamma_compensation: bool = True
+    backend: Literal["egl", "default"] = Field("egl", description="egl: headless; default: "
+                                               "the platform's standalone context")
+
+
+ProjectorConfig = Annotated[
+    Union[Annotated[SimProjectorConfig, Tag("sim")], Annotated[ModernGLProjectorConfig, Tag("moderngl")],
+          Annotated[OffscreenProjectorConfig, Tag("offscreen")],
+          Annotated[PluginProjectorConfig, Tag(PLUGIN_TAG)]],
+    _by_kind("projector"),
+]
+
+
+# ------------------------------------------------------------------ turntables
+class SimTurntableConfig(StrictModel):
+    """A simulated turntable: objects with ``on_turntable`` turn about its true axis."""
+
+    kind: Literal["sim"]
+    axis: TurntableAxis
+    speed_deg_s: float = Field(90.0, gt=0)
+
+
+class SerialTurntableConfig(StrictModel):
+    """A turntable speaking the scanner's G-code line protocol over a serial port."""
+
+    kind: Literal["serial"]
+    port: str
+    baudrate: int = Field(115200, gt=0)
+    reply_timeout_s: float = Field(2.0, gt=0)
+
+
+TurntableConfig = Annotated[
+    Union[Annotated[SimTurntableConfig, Tag("sim")], Annotated[SerialTurntableConfig, Tag("serial")],
+          Annotated[PluginTurntableConfig, Tag(PLUGIN_TAG)]],
+    _by_kind("turntable"),
+]
