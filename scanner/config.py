@@ -12,7 +12,7 @@ from typing import Any, Literal
 
 from pydantic import Field, SerializeAsAny, field_validator, model_validator
 
-from .calibration.model import Calibration, StrictModel
+from .calibration.model import DEFAULT_CAMERA, Calibration, StrictModel
 from .codec_config import CodecConfig, codec_config, default_codec_config
 from .device_config import (  # noqa: F401 - the rig file's sections, importable from here
     CameraConfig,
@@ -39,6 +39,7 @@ from .scene_config import (  # noqa: F401
     load_scene,
     resolve_meshes,
 )
+from .errors import ConfigError
 from .yamlio import load_model, read_yaml_mapping, validate_model
 
 
@@ -77,19 +78,33 @@ class ScanPlan(StrictModel):
 # ------------------------------------------------------------------ the rig
 class RigConfig(StrictModel):
     """A whole rig file. ``calibration`` is inline, a path to a calibration file, or
-    ``sim-truth`` (the sim's true parameters; only for a fully simulated rig)."""
+    ``sim-truth`` (the sim's true parameters; only for a fully simulated rig).
+
+    Cameras are named: ``cameras: {left: ..., right: ...}``, or for the usual single
+    camera ``camera: ...`` (the camera named ``camera``); the first is the reference."""
 
     name: str = "rig"
-    camera: CameraConfig
+    cameras: dict[str, CameraConfig] = Field(min_length=1)
     projector: ProjectorConfig
     turntable: TurntableConfig | None = None
     calibration: Calibration | str = "sim-truth"
     scan: ScanPlan = Field(default_factory=ScanPlan)
     scene: SceneConfig | str | None = Field(None, description="inline, or a scene file's path")
 
+    @model_validator(mode="before")
+    @classmethod
+    def _one_camera_shorthand(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "camera" in data:
+            if "cameras" in data:
+                raise ValueError("give 'camera' (one camera) or 'cameras' (named cameras), not both")
+            data = {("cameras" if k == "camera" else k): ({DEFAULT_CAMERA: v} if k == "camera" else v)
+                    for k, v in data.items()}
+        return data
+
     @model_validator(mode="after")
     def _check_sim(self) -> "RigConfig":
-        sims = [s.kind == "sim" for s in (self.camera, self.projector, self.turntable) if s]
+        devices = [*self.cameras.values(), self.projector, self.turntable]
+        sims = [s.kind == "sim" for s in devices if s]
         if any(sims) and self.scene is None:
             raise ValueError("a rig with sim devices needs a 'scene' section")
         if self.calibration == "sim-truth" and not all(sims):
@@ -97,11 +112,37 @@ class RigConfig(StrictModel):
                              "give a calibration file or an inline calibration")
         if len(self.scan.angles_deg) > 1 and self.turntable is None:
             raise ValueError("scan.angles_deg lists several views but the rig has no turntable")
+        if isinstance(self.calibration, Calibration):
+            check_camera_names(self, self.calibration)
         return self
 
     @property
+    def camera(self) -> Any:
+        """The reference camera's section (the only one on a single-camera rig)."""
+        return next(iter(self.cameras.values()))
+
+    @property
+    def camera_name(self) -> str:
+        return next(iter(self.cameras))
+
+    def with_camera(self, section: Any, name: str | None = None) -> "RigConfig":
+        """The same rig with camera ``name`` (default: the reference) replaced."""
+        name = name or self.camera_name
+        return self.model_copy(update={"cameras": {**self.cameras, name: section}})
+
+    @property
     def is_sim(self) -> bool:
-        return self.camera.kind == "sim" and self.projector.kind == "sim"
+        return all(c.kind == "sim" for c in self.cameras.values()) and self.projector.kind == "sim"
+
+
+def check_camera_names(rig: RigConfig, calibration: Calibration) -> None:
+    """The calibration must hold the rig's cameras (a single camera matches by position)."""
+    if len(rig.cameras) == 1 and len(calibration.cameras) == 1:
+        return
+    missing = [n for n in rig.cameras if n not in calibration.cameras]
+    if missing:
+        raise ValueError(f"calibration has no camera {missing[0]!r} (it has "
+                         f"{', '.join(calibration.cameras)}); calibrate the rig's cameras")
 
 
 def load_calibration(path: Path) -> Calibration:
@@ -111,11 +152,17 @@ def load_calibration(path: Path) -> Calibration:
 
 def parse_rig(data: dict, source: Path = Path("<rig>")) -> RigConfig:
     """A validated rig from an already loaded mapping; paths resolve against ``source``."""
-    rig = validate_model(RigConfig, data, source)
+    shorthand = {("cameras", DEFAULT_CAMERA): ("camera",)} if "camera" in data else {}
+    rig = validate_model(RigConfig, data, source, shorthand)  # errors say 'camera.' as written
     base = source.parent
     if isinstance(rig.calibration, str) and rig.calibration != "sim-truth":
         cal_path = (base / rig.calibration).resolve()
-        rig = rig.model_copy(update={"calibration": load_calibration(cal_path)})
+        calibration = load_calibration(cal_path)
+        try:
+            check_camera_names(rig, calibration)
+        except ValueError as exc:
+            raise ConfigError(f"{cal_path}: {exc}") from None
+        rig = rig.model_copy(update={"calibration": calibration})
     if isinstance(rig.scene, str):
         rig = rig.model_copy(update={"scene": load_scene((base / rig.scene).resolve())})
     elif rig.scene is not None:

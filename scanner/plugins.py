@@ -69,11 +69,16 @@ def driver_class(role: str, kind: str) -> type:
 
 
 CODEC_GROUP = "scanner.codecs"
+# what this package's pyproject.toml registers, for a source tree run without installing
+BUILTIN_CODECS = {"graycode": "scanner.codecs.graycode:GrayCodeCodec"}
 
 
 def codec_entry_points() -> dict[str, EntryPoint]:
     """Installed codecs by kind (the built-in ones are registered the same way)."""
-    return {ep.name: ep for ep in entry_points(group=CODEC_GROUP)}
+    found = {ep.name: ep for ep in entry_points(group=CODEC_GROUP)}
+    for kind, value in BUILTIN_CODECS.items():
+        found.setdefault(kind, EntryPoint(kind, value, CODEC_GROUP))
+    return found
 
 
 def codec_kinds() -> list[str]:

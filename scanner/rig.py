@@ -76,6 +76,10 @@ class Rig:
 
 def device_sections(config: RigConfig) -> list[tuple[str, Any]]:
     """(role, config section) of every device the rig file names."""
+    if len(config.cameras) > 1:
+        raise ConfigError(f"cameras: the rig names {len(config.cameras)} cameras "
+                          f"({', '.join(config.cameras)}); scans use one camera with the projector "
+                          "today (two-camera stereo is not built yet): keep one")
     out = [("camera", config.camera), ("projector", config.projector)]
     if config.turntable is not None:
         out.append(("turntable", config.turntable))

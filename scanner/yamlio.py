@@ -37,12 +37,19 @@ def _field_path(loc: tuple, data: object) -> str:
     return ".".join(parts) or "(top level)"
 
 
-def format_validation_error(path: Path, err: ValidationError, data: object = None) -> str:
-    """One line for a pydantic error: ``FILE: field.path: what was expected (got X)``."""
+def format_validation_error(path: Path, err: ValidationError, data: object = None,
+                            aliases: dict[tuple, tuple] | None = None) -> str:
+    """One line for a pydantic error: ``FILE: field.path: what was expected (got X)``.
+    ``aliases`` maps a location prefix of the model to what the file wrote instead."""
     errors = err.errors(include_url=False)
     # in unions pydantic reports every branch: the deepest location is the real mistake
     e = max(errors, key=lambda item: len(item["loc"]))
-    loc = _field_path(tuple(e["loc"]), data)
+    raw = tuple(e["loc"])
+    for prefix, written in (aliases or {}).items():
+        if raw[: len(prefix)] == prefix:
+            raw = written + raw[len(prefix):]
+            break
+    loc = _field_path(raw, data)
     msg = e["msg"]
     if e["type"] == "extra_forbidden":
         msg = "unknown field (misspelt?)"
@@ -71,12 +78,13 @@ def read_yaml_mapping(path: Path, what: str = "sections") -> dict:
     return data
 
 
-def validate_model(model: type[M], data: dict, source: Path) -> M:
+def validate_model(model: type[M], data: dict, source: Path,
+                   aliases: dict[tuple, tuple] | None = None) -> M:
     """``model`` validated from ``data`` read from ``source``; ConfigError with one line."""
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(format_validation_error(source, exc, data)) from None
+        raise ConfigError(format_validation_error(source, exc, data, aliases)) from None
 
 
 def load_model(model: type[M], path: str | Path, what: str = "sections") -> M:

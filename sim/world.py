@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from scanner.calibration.model import Calibration, LensParams, RigidTransform
+from scanner.calibration.model import Calibration, CameraCalibration, LensParams, RigidTransform
 from scanner.config import RigConfig
 from scanner.device_config import SimCameraConfig, SimProjectorConfig, SimTurntableConfig
 from scanner.geometry import invert_transform, turntable_transform
@@ -282,5 +282,5 @@ class SimWorld:
         cam: LensParams = self.cam_cfg.lens
         proj_from_cam = RigidTransform.from_matrix(self.projector_from_world)
         axis = self.tt_cfg.axis if self.tt_cfg is not None else None
-        return Calibration(camera=cam, projector=self.proj_cfg.lens, proj_from_cam=proj_from_cam,
-                           turntable=axis, source="sim-truth")
+        return Calibration(cameras={self.rig.camera_name: CameraCalibration(lens=cam, proj_from_cam=proj_from_cam)},
+                           projector=self.proj_cfg.lens, turntable=axis, source="sim-truth")

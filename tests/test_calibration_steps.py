@@ -91,8 +91,8 @@ def test_exposure_step_brings_a_saturated_camera_into_range(default_rig, tmp_pat
     from sim.board_mover import SimStation, rig_with_board
     from sim.world import SimWorld
 
-    bright = default_rig.model_copy(update={"camera": default_rig.camera.model_copy(
-        update={"white_level_dn": 700.0})})  # at 10 ms the light squares saturate
+    bright = default_rig.with_camera(default_rig.camera.model_copy(
+        update={"white_level_dn": 700.0}))  # at 10 ms the light squares saturate
     board = load_board(CONFIGS / "boards" / "sim-checker-9x7-30mm.yaml")
     truth = SimWorld(default_rig).true_calibration()
     said = []
@@ -249,8 +249,8 @@ def test_exposure_step_raises_gain_only_beyond_the_longest_exposure(default_rig,
     from sim.board_mover import BOARD_BODY, SimStation, planned_board_poses, rig_with_board
     from sim.world import SimWorld
 
-    dim = default_rig.model_copy(update={"camera": default_rig.camera.model_copy(
-        update={"white_level_dn": 40.0, "max_exposure_us": 20000.0})})  # too dim at 20 ms
+    dim = default_rig.with_camera(default_rig.camera.model_copy(
+        update={"white_level_dn": 40.0, "max_exposure_us": 20000.0}))  # too dim at 20 ms
     board = load_board(CONFIGS / "boards" / "sim-checker-9x7-30mm.yaml")
     truth = SimWorld(default_rig).true_calibration()
     said = []

@@ -178,3 +178,13 @@ def test_plugin_codec_scans_the_sim_rig_end_to_end(toy_codec, tmp_path):
     again = process_session(tmp_path / "session")
     assert len(again.cloud) == len(result.cloud)
     np.testing.assert_array_equal(again.cloud.points, result.cloud.points)
+
+
+def test_pyproject_registers_the_builtin_codecs():
+    """The package's own metadata registers the built-ins; the fallback table agrees."""
+    import tomllib
+
+    from scanner.plugins import BUILTIN_CODECS
+
+    meta = tomllib.loads((CONFIGS.parent / "pyproject.toml").read_text())
+    assert meta["project"]["entry-points"]["scanner.codecs"] == BUILTIN_CODECS

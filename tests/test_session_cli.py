@@ -30,7 +30,7 @@ def test_capture_writes_a_complete_session(session):
     m = json.loads((out / "session.json").read_text())
     assert m["status"] == "complete"
     assert m["software"]["name"] == "scanner" and m["software"]["version"]
-    assert m["rig"]["camera"]["kind"] == "sim" and m["calibration"]["source"] == "sim-truth"
+    assert m["rig"]["cameras"]["camera"]["kind"] == "sim" and m["calibration"]["source"] == "sim-truth"
     assert m["codec"]["kind"] == "graycode" and len(m["pattern_names"]) == 44
     (view,) = m["views"]
     assert set(view["timings"]) >= {"capture_s", "decode_s", "triangulate_s", "write_s"}

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ..geometry import make_transform, rotation_from_rotvec
 from ..optics import Lens
@@ -88,23 +88,87 @@ class StepRecord(StrictModel):
     notes: str = ""
 
 
-class Calibration(StrictModel):
-    """Everything triangulation needs, with provenance so a user can tell where it came from."""
+class CameraCalibration(StrictModel):
+    """One camera of the rig: its lens, where the projector is from it, and the exposure
+    and gain the wizard chose for it."""
 
-    schema_version: Literal[1] = 1
-    camera: LensParams
-    projector: LensParams
+    lens: LensParams
     proj_from_cam: RigidTransform
-    turntable: TurntableAxis | None = None
+    exposure_us: float | None = Field(None, gt=0, description="chosen by the exposure step")
+    gain: float | None = Field(None, ge=1.0, description="chosen by the exposure step "
+                               "(1: the lowest; raised only at the longest exposure)")
+
+
+SCHEMA_VERSION = 2
+V1_CAMERA_FIELDS = {"camera": "lens", "proj_from_cam": "proj_from_cam",
+                    "camera_exposure_us": "exposure_us", "camera_gain": "gain"}
+DEFAULT_CAMERA = "camera"  # the name a rig's only camera has (``camera:`` in a rig file)
+
+
+class Calibration(StrictModel):
+    """Everything triangulation needs, with provenance so a user can tell where it came from.
+
+    ``cameras`` holds every camera by name (one today; two for stereo); the first is the
+    reference: the turntable axis and the merged scan are in its frame. Schema 1 files
+    (one ``camera`` with ``proj_from_cam``, ``camera_exposure_us``, ``camera_gain`` at the
+    top) are migrated on load, and the same names still read the reference camera."""
+
+    schema_version: Literal[2] = SCHEMA_VERSION
+    cameras: dict[str, CameraCalibration] = Field(min_length=1)
+    projector: LensParams
+    turntable: TurntableAxis | None = Field(None, description="in the reference camera's frame")
     projector_gamma: float | None = Field(None, gt=0, description="measured projector response")
-    camera_exposure_us: float | None = Field(None, gt=0, description="chosen by the exposure step")
-    camera_gain: float | None = Field(None, ge=1.0, description="chosen by the exposure step "
-                                      "(1: the lowest; raised only at the longest exposure)")
     display_latency_s: float = Field(0.0, ge=0, description="safe wait from show() to exposure")
     source: str = "unknown"
     created: str = Field(default_factory=lambda: datetime.now(timezone.utc).isoformat())
     errors: dict[str, float] = Field(default_factory=dict)
     steps: dict[str, StepRecord] = Field(default_factory=dict)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _migrate(cls, data: Any) -> Any:
+        """Schema 1 (one camera, its fields at the top level) -> schema 2."""
+        if not isinstance(data, dict) or "cameras" in data or "camera" not in data:
+            return data
+        if data.get("schema_version", 1) != 1:
+            return data  # a schema 2 file with a stray 'camera': let validation name it
+        data = dict(data)
+        cam = {new: data.pop(old) for old, new in V1_CAMERA_FIELDS.items() if old in data}
+        data["schema_version"] = SCHEMA_VERSION
+        data["cameras"] = {DEFAULT_CAMERA: cam}
+        return data
+
+    @property
+    def reference(self) -> CameraCalibration:
+        return next(iter(self.cameras.values()))
+
+    @property
+    def reference_name(self) -> str:
+        return next(iter(self.cameras))
+
+    # the reference camera under schema 1's names, for single-camera code
+    @property
+    def camera(self) -> LensParams:
+        return self.reference.lens
+
+    @property
+    def proj_from_cam(self) -> RigidTransform:
+        return self.reference.proj_from_cam
+
+    @property
+    def camera_exposure_us(self) -> float | None:
+        return self.reference.exposure_us
+
+    @property
+    def camera_gain(self) -> float | None:
+        return self.reference.gain
+
+    def for_camera(self, name: str) -> "Calibration":
+        """The same calibration with ``name`` as its only camera (single-camera code
+        paths, such as projector-camera triangulation, run on each camera this way)."""
+        if name not in self.cameras:
+            raise KeyError(f"no camera {name!r} in the calibration (has {', '.join(self.cameras)})")
+        return self.model_copy(update={"cameras": {name: self.cameras[name]}})
 
     def save(self, path: Path) -> None:
         import yaml

@@ -26,7 +26,7 @@ from ..types import PatternSequence
 from . import report
 from .boards import Board
 from .detection import BoardDetection, detect_board
-from .model import Calibration, LensParams, RigidTransform, StepRecord, TurntableAxis
+from .model import Calibration, CameraCalibration, LensParams, RigidTransform, StepRecord, TurntableAxis
 from .opencv_io import export_opencv
 from .response import DEFAULT_LEVELS, fit_response, grey_patterns
 from .solve import calibrate_lens, calibrate_stereo, projector_samples
@@ -118,9 +118,10 @@ class CalibrationWizard:
         if self.camera is None or self.projector is None or self.proj_from_cam is None:
             raise CalibrationError("camera and projector are not calibrated yet: run the camera "
                                    "and projector steps")
-        return Calibration(camera=self.camera, projector=self.projector, proj_from_cam=self.proj_from_cam,
+        camera = CameraCalibration(lens=self.camera, proj_from_cam=self.proj_from_cam,
+                                   exposure_us=self.exposure, gain=self.gain)
+        return Calibration(cameras={self.config.camera_name: camera}, projector=self.projector,
                            turntable=self.turntable, projector_gamma=self.gamma,
-                           camera_exposure_us=self.exposure, camera_gain=self.gain,
                            display_latency_s=self.latency,
                            source=f"scanner calibrate ({self.config.name})", errors=self.errors,
                            steps=self.records)
