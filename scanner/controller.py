@@ -21,6 +21,7 @@ from .calibration.model import Calibration
 from .codecs.base import make_codec
 from .config import ScanPlan, TimeoutConfig
 from .errors import DeviceError, ScanAborted
+from .frames import FrameFormat, to_grey8
 from .pipeline import ScanPipeline, ViewResult
 from .protocols import ExposureControl, GainControl
 from .rig import Rig
@@ -34,9 +35,15 @@ PRIME_SETTLE_S = 0.25  # the first frame's reference is grabbed this long after 
 
 
 def frame_changed(image: np.ndarray, previous: np.ndarray) -> bool:
-    """Whether ``image`` shows a new pattern (not the previous one again)."""
-    diff = cv2.absdiff(image, previous)
+    """Whether ``image`` shows a new pattern (not the previous one again), judged on the
+    8-bit luminance whatever the camera's depth and channels."""
+    diff = cv2.absdiff(to_grey8(image), to_grey8(previous))
     return int(np.count_nonzero(diff > STALE_DN)) >= STALE_MIN_PIXELS
+
+
+def camera_format(camera) -> FrameFormat:
+    """What a camera delivers: its ``frame_format`` if it says, else grey 8-bit."""
+    return getattr(camera, "frame_format", None) or FrameFormat()
 
 
 def apply_exposure(camera, exposure_us: float | None, gain: float | None) -> None:
@@ -67,7 +74,8 @@ def capture_frames(
     its inverse); the first is checked against a settled frame of the pattern least like
     it, so a camera lagging from the start is caught too."""
     w, h = rig.camera.size_wh
-    frames = np.empty((len(sequence), h, w), np.uint8)
+    fmt = camera_format(rig.camera)
+    frames = np.empty((len(sequence), *fmt.shape(h, w)), fmt.dtype)
     images = sequence.images
 
     def differs(a: np.ndarray, b: np.ndarray) -> bool:
@@ -101,6 +109,9 @@ def capture_frames(
                     "'scanner calibrate --step latency') or the projector lights nothing the "
                     "camera sees (check that it is on and aimed at the scene)")
             wait = max(2.0 * wait, 0.05)
+        if image.shape != frames.shape[1:] or image.dtype != frames.dtype:
+            raise DeviceError(f"pattern {i} ({name}): the camera delivered a {image.shape} {image.dtype} "
+                              f"image; it said it delivers {frames.shape[1:]} {frames.dtype}")
         frames[i] = image
         previous, previous_pattern = image, images[i]
         if on_frame is not None:
@@ -162,6 +173,7 @@ class ScanController:
             "pattern_names": list(self.sequence.names),
             "projector_size_wh": list(self.projector_size),
             "camera_size_wh": [w, h],
+            "frame_format": camera_format(self.rig.camera).as_dict(),
             "save_frames": self.save_frames,
         }
 

@@ -237,7 +237,7 @@ def _compact(w, offsets, keep, dist, gap, cam, texture, points, colors, pixels, 
                 s = dist[i]
                 for k in range(3):
                     points[j, k] = cam[k, i] * s
-                    colors[j, k] = texture[i]
+                    colors[j, k] = texture[i, k]
                 pixels[j] = i
                 gaps[j] = gap[i]
                 j += 1
@@ -257,7 +257,8 @@ def triangulate_pixels(width: int, method: int, cam: np.ndarray, proj: np.ndarra
     ``cam`` (3, H*W): unit camera ray per pixel; ``proj`` (Hp*Wp, 4): unit projector ray
     d2 and d2 . C per integer pixel; ``proj_rays`` (Hp, Wp, 3) for sub-pixel codes;
     ``planes`` (4, Wp): plane of each projector column; ``center`` C, the projector
-    centre; ``u, v, valid, texture`` flat, per camera pixel."""
+    centre; ``u, v, valid`` flat, per camera pixel; ``texture`` (H*W, 3) uint8 colour per
+    camera pixel (for grey images a broadcast view: no copy)."""
     gap2 = np.float32(max_gap_mm**2)
     size = valid.shape[0]
     with _LOCK:

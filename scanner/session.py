@@ -11,10 +11,10 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from .errors import SessionError
+from .frames import FrameFormat, read_image, write_image
 from .ply import write_ply
 from .types import CaptureStack, PointCloud
 
@@ -55,7 +55,7 @@ class SessionWriter:
         path = frame_path(self.root, view, index, name)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.stem + ".part.png")
-        if not cv2.imwrite(str(tmp), image, [cv2.IMWRITE_PNG_COMPRESSION, 1]):
+        if not write_image(str(tmp), image):  # at the camera's depth, colour as colour
             raise SessionError(f"{path}: could not write frame")
         os.replace(tmp, path)
 
@@ -102,20 +102,36 @@ class SavedSession:
     def view_indices(self) -> list[int]:
         return [v["index"] for v in self.manifest["views"]]
 
+    @property
+    def frame_format(self) -> FrameFormat:
+        """What the camera delivered (sessions from before frame formats: grey 8-bit)."""
+        f = self.manifest.get("frame_format") or {}
+        try:
+            fmt = FrameFormat(int(f.get("channels", 1)), str(f.get("dtype", "uint8")))
+        except (TypeError, ValueError):
+            fmt = None
+        if fmt is None or fmt.channels not in (1, 3) or fmt.dtype not in ("uint8", "uint16"):
+            raise SessionError(f"{self.root / MANIFEST}: frame_format: expected channels 1 or 3 "
+                               f"and dtype uint8 or uint16 (got {f!r})")
+        return fmt
+
     def load_frames(self, view: int, shape: tuple[int, int]) -> CaptureStack:
         """All frames of a view; names the view and frame if one is missing or damaged."""
         names = tuple(self.manifest["pattern_names"])
-        frames = np.empty((len(names), *shape), np.uint8)
+        fmt = self.frame_format
+        frames = np.empty((len(names), *fmt.shape(*shape)), fmt.dtype)
+        bits = "16-bit" if fmt.dtype == "uint16" else "8-bit"
+        kind = "grey" if fmt.channels == 1 else "colour"
         for i, name in enumerate(names):
             path = frame_path(self.root, view, i, name)
             where = f"{self.root}: view {view:03d}, frame {i:03d} ({name})"
             if not path.is_file():
                 raise SessionError(f"{where}: missing ({path.name})")
-            img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+            img = read_image(str(path))
             if img is None:
                 raise SessionError(f"{where}: unreadable or truncated PNG")
-            if img.shape != shape or img.dtype != np.uint8:
-                raise SessionError(f"{where}: expected {shape[1]}x{shape[0]} 8-bit grey, got "
+            if img.shape != frames.shape[1:] or img.dtype != frames.dtype:
+                raise SessionError(f"{where}: expected {shape[1]}x{shape[0]} {bits} {kind}, got "
                                    f"{img.shape} {img.dtype}")
             frames[i] = img
         return CaptureStack(frames, names)

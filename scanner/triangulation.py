@@ -17,6 +17,7 @@ import numpy as np
 from . import kernels
 from .calibration.model import Calibration
 from .errors import ConfigError
+from .frames import color_rows
 from .geometry import invert_transform
 from .types import CorrespondenceMap, PointCloud
 
@@ -79,7 +80,7 @@ class Triangulator:
         points, colors, pixels, gaps = kernels.triangulate_pixels(
             corr.shape[1], method, self._cam, self._proj, self._proj_rays, self._planes,
             self._center, u, v, np.ascontiguousarray(corr.valid).ravel(),
-            np.ascontiguousarray(corr.texture).ravel(), self.max_gap_mm, corr.subpixel)
+            color_rows(corr.texture), self.max_gap_mm, corr.subpixel)
         return PointCloud(points, colors, None, pixels, gaps)
 
 

@@ -6,12 +6,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .frames import FRAME_DTYPES, FrameFormat, stack_to_grey8
+
 
 @dataclass(frozen=True)
 class Frame:
     """One camera image with the times its exposure started and ended (monotonic s)."""
 
-    image: np.ndarray  # (H, W) uint8 grey
+    image: np.ndarray  # (H, W) grey or (H, W, 3) RGB, uint8 or uint16 (scanner.frames)
     t_start: float
     t_end: float
 
@@ -39,20 +41,32 @@ class PatternSequence:
 
 @dataclass(frozen=True)
 class CaptureStack:
-    """The frames of one view, one per pattern, in pattern order: (N, H, W) uint8."""
+    """The frames of one view, one per pattern, in pattern order: (N, H, W) grey or
+    (N, H, W, 3) RGB, uint8 or uint16, as the camera delivered them."""
 
     frames: np.ndarray
     pattern_names: tuple[str, ...]
 
     def __post_init__(self) -> None:
-        if self.frames.ndim != 3 or self.frames.dtype != np.uint8:
-            raise ValueError("capture frames must be an (N, H, W) uint8 array")
+        if self.frames.ndim not in (3, 4) or (self.frames.ndim == 4 and self.frames.shape[3] != 3) \
+                or self.frames.dtype not in FRAME_DTYPES:
+            raise ValueError("capture frames must be an (N, H, W) or (N, H, W, 3) uint8 or uint16 "
+                             f"array, got {self.frames.shape} {self.frames.dtype}")
         if len(self.pattern_names) != self.frames.shape[0]:
             raise ValueError("one pattern name per frame is required")
 
     @property
     def shape(self) -> tuple[int, int]:
         return int(self.frames.shape[1]), int(self.frames.shape[2])
+
+    @property
+    def format(self) -> FrameFormat:
+        return FrameFormat.of(self.frames[0])
+
+    def grey8(self) -> "CaptureStack":
+        """The same stack as 8-bit luminance (itself when it is already grey 8-bit)."""
+        grey = stack_to_grey8(self.frames)
+        return self if grey is self.frames else CaptureStack(grey, self.pattern_names)
 
 
 @dataclass(frozen=True)
@@ -62,7 +76,8 @@ class CorrespondenceMap:
     u and v are float32 projector pixel coordinates (pixel centres at integers) and NaN
     where ``valid`` is False; ``v`` is None for codecs that code columns only.
     ``confidence`` is in [0, 1]; ``texture`` is the fully lit image and ``ambient`` the
-    unlit one (both uint8), so texture - ambient is the projector's contribution.
+    unlit one, at the camera's depth and channels (colour stays colour), so texture -
+    ambient is the projector's contribution.
     """
 
     u: np.ndarray

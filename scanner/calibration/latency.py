@@ -10,6 +10,7 @@ import numpy as np
 
 from ..config import TimeoutConfig
 from ..errors import CalibrationError
+from ..frames import to_grey8
 from ..types import PatternSequence
 from .response import grey_patterns
 
@@ -31,7 +32,7 @@ def measure_latency(rig, timeouts: TimeoutConfig, trials: int = 2, max_s: float 
 
     def frame(index: int, delay: float) -> np.ndarray:
         t = proj.show(index, timeouts.show_s)
-        return cam.grab(t + delay, timeouts.frame_s + delay).image.astype(np.float32)
+        return to_grey8(cam.grab(t + delay, timeouts.frame_s + delay).image).astype(np.float32)
 
     black, white = frame(0, max_s), frame(1, max_s)
     lit = (white - black) > 30

@@ -22,7 +22,7 @@ from ..controller import apply_exposure, capture_frames
 from ..errors import CalibrationError
 from ..protocols import ResponseCompensation
 from ..rig import build_rig
-from ..types import PatternSequence
+from ..types import CaptureStack, PatternSequence
 from . import report
 from .boards import Board
 from .detection import BoardDetection, detect_board
@@ -148,7 +148,7 @@ class CalibrationWizard:
 
             def capture(exposure_us: float):
                 rig.camera.set_exposure(exposure_us)
-                stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
+                stack = self._capture(rig, seq)
                 return stack.frames[0], stack.frames[1]
 
             gains = isinstance(rig.camera, GainControl)
@@ -188,6 +188,11 @@ class CalibrationWizard:
         if warning:
             self.say(f"latency: warning: {warning}")
 
+    def _capture(self, rig, seq: PatternSequence) -> CaptureStack:
+        """The frames of ``seq`` as 8-bit luminance: calibration works on grey images
+        whatever the camera's depth and channels."""
+        return capture_frames(rig, seq, self.timeouts, latency_s=self.latency).grey8()
+
     def _set_exposure(self, rig) -> None:
         """Later steps capture at the chosen exposure and gain."""
         apply_exposure(rig.camera, self.exposure, self.gain)
@@ -202,7 +207,7 @@ class CalibrationWizard:
                                   tuple(f"grey-{g:03d}" for g in DEFAULT_LEVELS))
             rig.projector.load(seq)
             for _ in self.station.poses("response", rig, _no_advice):
-                stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
+                stack = self._capture(rig, seq)
         for name, frame in zip(stack.pattern_names, stack.frames):
             cv2.imwrite(str(self.out / "poses" / f"response-{name}.png"), frame)
         resp = fit_response(stack.frames, DEFAULT_LEVELS)
@@ -251,23 +256,22 @@ class CalibrationWizard:
         with build_rig(cfg) as rig:
             self._set_exposure(rig)
             psize = tuple(rig.projector.size_wh)
-            if projector:
-                seq = codec.generate(psize)
-            else:
-                seq = PatternSequence(grey_patterns(psize, (255,)), ("white",))
+            seq, white_index, code = self._sequence_with_white(codec if projector else None, psize)
             rig.projector.load(seq)
             for n, _ in enumerate(self.station.poses("camera", rig, self._hint)):
-                stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
-                cv2.imwrite(str(self.out / "poses" / f"pose-{n:02d}-white.png"), stack.frames[0])
+                full = self._capture(rig, seq)
+                white = full.frames[white_index]
+                stack = CaptureStack(full.frames[code], full.pattern_names[code])  # the codec's own
+                cv2.imwrite(str(self.out / "poses" / f"pose-{n:02d}-white.png"), white)
                 preview = self.out / "poses" / f"pose-{n:02d}-preview.png"
                 try:
-                    det = detect_board(stack.frames[0], self.board)
+                    det = detect_board(white, self.board)
                 except CalibrationError as exc:
-                    self._show(report.pose_preview(preview, stack.frames[0], None, self.board.inner_corners,
+                    self._show(report.pose_preview(preview, white, None, self.board.inner_corners,
                                                    self._corners, f"pose {n}: no board found"))
                     self.say(f"pose {n}: {exc} (image kept as poses/pose-{n:02d}-white.png)")
                     continue
-                self._show(report.pose_preview(preview, stack.frames[0], det.image_points,
+                self._show(report.pose_preview(preview, white, det.image_points,
                                                self.board.inner_corners, self._corners,
                                                f"pose {n}: {len(det.image_points)} corners"))
                 np.save(self.out / "poses" / f"pose-{n:02d}-corners.npy", det.image_points)
@@ -292,6 +296,22 @@ class CalibrationWizard:
             self._solve_camera(detections)
         if projector:
             self._solve_projector(detections, corrs, psize)
+
+    @staticmethod
+    def _sequence_with_white(codec, psize) -> tuple[PatternSequence, int, slice]:
+        """What a board pose shows: the codec's patterns (if the projector is calibrated)
+        and a full white frame for finding the board. Returns the sequence, the white
+        frame's index and the slice of the codec's own patterns. A codec with a white
+        pattern of its own lends it; otherwise a white frame goes first."""
+        white = PatternSequence(grey_patterns(psize, (255,)), ("white",))
+        if codec is None:
+            return white, 0, slice(1, 1)
+        seq = codec.generate(psize)
+        index = codec.reference_index("white", psize)
+        if index is not None:
+            return seq, index, slice(0, len(seq))
+        both = PatternSequence(np.concatenate([white.images, seq.images]), white.names + seq.names)
+        return both, 0, slice(1, len(both))
 
     def _solve_camera(self, detections: list[BoardDetection]) -> None:
         cam = calibrate_lens([d.object_points for d in detections], [d.image_points for d in detections],
@@ -376,11 +396,12 @@ class CalibrationWizard:
         with build_rig(cfg) as rig:
             self._set_exposure(rig)
             psize = tuple(rig.projector.size_wh)
-            seq = codec.generate(psize)  # white first, then the code
+            seq, white_index, code = self._sequence_with_white(codec, psize)
             rig.projector.load(seq)
             for _ in self.station.poses("two-plane", rig, _no_advice):
-                stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
-        image = stack.frames[0]
+                full = self._capture(rig, seq)
+        image = full.frames[white_index]
+        stack = CaptureStack(full.frames[code], full.pattern_names[code])
         cv2.imwrite(str(self.out / "poses" / "two-plane-white.png"), image)
         faces = match_orderings(detect_two_plane(image, obj))
         pts = np.concatenate([o for o, _ in faces])
@@ -446,7 +467,7 @@ class CalibrationWizard:
             rig.projector.load(seq)
             for angle in self.station.poses("turntable", rig, _no_advice):
                 reached = rig.turntable.move_to(angle, self.timeouts.move_s)
-                stack = capture_frames(rig, seq, self.timeouts, latency_s=self.latency)
+                stack = self._capture(rig, seq)
                 name = f"table-{math.degrees(reached):+06.1f}"
                 cv2.imwrite(str(self.out / "poses" / f"{name}.png"), stack.frames[0])
                 try:

@@ -15,6 +15,7 @@ the contrast is poor.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Literal
 
 import cv2
@@ -23,6 +24,7 @@ from pydantic import Field
 
 from .. import kernels
 from ..codec_config import CodecConfig
+from ..frames import check_image, to_grey8
 from ..types import CaptureStack, CorrespondenceMap, PatternSequence
 from .base import Codec
 
@@ -123,7 +125,10 @@ class GrayCodeCodec(Codec):
         """Decode a whole stack in one pass over its frames (row by row, all bit pairs)."""
         self.check_stack(stack, projector_size_wh)
         dec = GrayCodeDecoder(self, projector_size_wh, stack.shape)
-        return dec.decode_stack(stack.frames)
+        out = dec.decode_stack(stack.grey8().frames)  # decoded on the luminance
+        if stack.frames.dtype != np.uint8 or stack.frames.ndim == 4:
+            out = replace(out, texture=stack.frames[0], ambient=stack.frames[1])  # colour kept
+        return out
 
 
 class GrayCodeDecoder:
@@ -157,6 +162,7 @@ class GrayCodeDecoder:
         self._black: np.ndarray | None = None
         self._thr = self._lit = self._contrast = None
         self._pending: dict[int, np.ndarray] = {}
+        self._as_captured: dict[int, np.ndarray] = {}
         self._done: set[int] = set()
         self._planes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
@@ -182,11 +188,17 @@ class GrayCodeDecoder:
 
     # -- frame by frame
     def feed(self, index: int, image: np.ndarray) -> None:
-        if image.shape != self.shape or image.dtype != np.uint8:
-            raise ValueError(f"frame {index}: expected {self.shape} uint8, got {image.shape} {image.dtype}")
+        """Take the frame of pattern ``index``: grey or RGB, 8 or 16 bit (decoded on its
+        luminance; the white and black frames are kept as they came, for the texture)."""
+        check_image(image, f"frame {index}")
+        if image.shape[:2] != self.shape:
+            raise ValueError(f"frame {index}: expected {self.shape[1]}x{self.shape[0]}, got "
+                             f"{image.shape[1]}x{image.shape[0]}")
         if index in self._done or index in self._pending:
             raise ValueError(f"frame {index} was fed twice")
-        self._pending[index] = image
+        if index in (0, 1):
+            self._as_captured[index] = image
+        self._pending[index] = to_grey8(image)
         self._drain()
 
     def result(self) -> CorrespondenceMap:
@@ -197,6 +209,9 @@ class GrayCodeDecoder:
         out = self._empty_output()
         kernels.gray_finish(code, unrel, minc, self._lit, self._contrast, self._sizes,
                             self.config.rule == "robust", *self._kernel_outputs(out))
+        white, black = self._as_captured.get(0), self._as_captured.get(1)
+        if white is not None and (white.dtype != np.uint8 or white.ndim == 3):
+            out = replace(out, texture=white, ambient=black)  # colour and depth kept
         return out
 
     def _drain(self) -> None:
