@@ -3,7 +3,8 @@
 The Python API mirrors the command line::
 
     from scanner import load_rig, build_rig, ScanController
-    config = load_rig("configs/sim-rig.yaml")
+    from scanner.resources import find_config
+    config = load_rig(find_config("sim-rig"))   # a shipped rig by name, or a rig file's path
     with build_rig(config) as rig:
         result = ScanController(rig, out_dir="scans/demo").run()
 """

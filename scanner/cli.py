@@ -58,12 +58,22 @@ def _summary_table(title: str, views: list[dict], total_s: float | None = None) 
     return table
 
 
+def _shipped_help(what: str, kind: str = "rig", default: bool = True) -> str:
+    """Help for an option that takes a file or the name of a shipped config."""
+    from .resources import default_name, shipped_names
+
+    text = (f"{what}, or the name of a shipped {kind} when no such file exists here: "
+            f"{', '.join(shipped_names(kind))}")
+    return text + (f" (default: {default_name(kind)})" if default else "")
+
+
 def cmd_capture(args: argparse.Namespace) -> int:
     from .config import load_rig
     from .controller import ScanController
+    from .resources import find_config
     from .rig import build_rig
 
-    config = load_rig(args.rig)
+    config = load_rig(find_config(args.rig))
     out_dir = Path(args.out) if args.out else Path("scans") / time.strftime("%Y%m%d-%H%M%S")
     if (out_dir / "session.json").exists():
         raise ConfigError(f"{out_dir}: already holds a session (choose another --out)")
@@ -94,10 +104,12 @@ def cmd_process(args: argparse.Namespace) -> int:
 
 def cmd_check(args: argparse.Namespace) -> int:
     from .config import load_rig
+    from .resources import find_config
     from .rig import build_device, device_sections
 
-    config = load_rig(args.rig)
-    out.print(f"{args.rig}: valid rig file '{config.name}'")
+    rig_path = find_config(args.rig)
+    config = load_rig(rig_path)
+    out.print(f"{rig_path}: valid rig file '{config.name}'")
     shared: dict = {}
     failed = 0
     for role, section in device_sections(config):
@@ -128,10 +140,12 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from .calibration.station import STEPS
     from .calibration.wizard import CalibrationWizard
     from .config import load_calibration, load_rig
+    from .resources import find_config
     from .rig import calibration_station
 
-    config = load_rig(args.rig)
-    board = load_board(args.board)
+    config = load_rig(find_config(args.rig))
+    board_path = find_config(args.board, "board")
+    board = load_board(board_path)
     out_dir = Path(args.out)
     steps = args.step or list(STEPS)
     previous = None
@@ -141,7 +155,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         out.print(f"keeping the other steps from {earlier}")
     from .validation import load_artefact
 
-    artefact = load_artefact(args.artefact) if args.artefact else None
+    # no --artefact: the shipped default; --artefact '': the validate step measures nothing
+    artefact = load_artefact(find_config(args.artefact, "artefact")) if args.artefact != "" else None
     station = calibration_station(config, board, args.auto)
 
     def say(message: str) -> None:
@@ -151,7 +166,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     wizard = CalibrationWizard(config, board, station, out_dir, previous, say=say,
                                artefact=artefact, preview=preview)
     try:
-        return _run_wizard(args, wizard, out_dir, board, steps)
+        return _run_wizard(args, wizard, out_dir, board_path, board, steps)
     finally:
         if preview is not None:
             preview.close()
@@ -193,13 +208,14 @@ class PosePreview:
             self.window.close()
 
 
-def _run_wizard(args: argparse.Namespace, wizard, out_dir: Path, board, steps: list[str]) -> int:
+def _run_wizard(args: argparse.Namespace, wizard, out_dir: Path, board_path: Path, board,
+                steps: list[str]) -> int:
     if args.model == "salvi1998":
         from .calibration.boards import TwoPlaneObjectConfig
 
         if not isinstance(board, TwoPlaneObjectConfig):
-            raise ConfigError(f"{args.board}: --model salvi1998 needs a two-plane object board file "
-                              "(kind: two-plane), e.g. configs/boards/sim-two-plane-6x7-25mm.yaml")
+            raise ConfigError(f"{board_path}: --model salvi1998 needs a two-plane object board file "
+                              "(kind: two-plane), e.g. --board sim-two-plane-6x7-25mm")
         (out_dir / "poses").mkdir(parents=True, exist_ok=True)
         wizard.step_salvi1998(board)
         out.print(f"wrote {out_dir / 'salvi1998.json'}")
@@ -220,8 +236,9 @@ def _run_wizard(args: argparse.Namespace, wizard, out_dir: Path, board, steps: l
 
 def cmd_board(args: argparse.Namespace) -> int:
     from .calibration.boards import load_board
+    from .resources import find_config
 
-    board = load_board(args.board)
+    board = load_board(find_config(args.board, "board"))
     if not hasattr(board, "image"):
         raise ConfigError(f"{args.board}: a {board.kind} object is built, not printed as one sheet")
     if not 50 <= args.dpi <= 2400:
@@ -271,7 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     c = sub.add_parser("capture", help="scan with a rig and write a session folder")
-    c.add_argument("--rig", default="configs/sim-rig.yaml", help="rig file (default: the sim rig)")
+    c.add_argument("--rig", help=_shipped_help("rig file"))
     c.add_argument("--out", help="session folder to create (default: scans/DATE-TIME)")
     c.add_argument("--no-frames", action="store_true", help="do not save the raw frames")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -287,11 +304,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_process)
 
     b = sub.add_parser("calibrate", help="calibrate the rig step by step (wizard)")
-    b.add_argument("--rig", default="configs/sim-rig.yaml", help="rig file (default: the sim rig)")
-    b.add_argument("--board", default="configs/boards/sim-checker-9x7-30mm.yaml", help="board file")
+    b.add_argument("--rig", help=_shipped_help("rig file"))
+    b.add_argument("--board", help=_shipped_help("board file", "board"))
     b.add_argument("--out", default="calibration", help="calibration folder (default: calibration)")
-    b.add_argument("--artefact", default="configs/artefacts/vdi2634.yaml",
-                   help="known object the validate step scans and measures ('' to skip)")
+    b.add_argument("--artefact", help=_shipped_help(
+        "file of the known object the validate step scans and measures", "artefact") + "; '' to skip")
     b.add_argument("--step", action="append",
                    choices=["exposure", "latency", "response", "camera", "projector", "turntable",
                             "validate"],
@@ -306,7 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_calibrate)
 
     pb = sub.add_parser("board", help="write a calibration board file as an image to print at scale")
-    pb.add_argument("board", help="board file (configs/boards/*.yaml)")
+    pb.add_argument("board", help=_shipped_help("board file", "board", default=False))
     pb.add_argument("--out", required=True, help="image file to write (PNG)")
     pb.add_argument("--dpi", type=float, default=300.0, help="printer resolution (default 300)")
     pb.add_argument("--margin-mm", type=float, default=10.0, help="white margin around the squares")
@@ -316,7 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=cmd_devices)
 
     k = sub.add_parser("check", help="validate a rig file and open and close each device")
-    k.add_argument("--rig", required=True)
+    k.add_argument("--rig", required=True, help=_shipped_help("rig file", default=False))
     k.set_defaults(func=cmd_check)
     return p
 

@@ -11,6 +11,7 @@ from scanner.calibration.boards import Board, CharucoBoardConfig, TwoPlaneObject
 from scanner.calibration.model import RigidTransform
 from scanner.config import CharucoTexture, CheckerTexture, PlaneObject, RigConfig, SceneConfig, load_scene
 from scanner.geometry import make_transform, rotation_from_rotvec
+from scanner.resources import find_config
 
 # (tilt about x deg, tilt about y deg, in-plane deg, x mm, y mm, distance mm)
 PLAN = [
@@ -38,7 +39,6 @@ def planned_board_poses(center_mm=(0.0, 0.0, 0.0)) -> list[np.ndarray]:
 
 
 BOARD_BODY = "calibration-board"
-VALIDATION_SCENE = Path(__file__).resolve().parents[1] / "configs" / "scenes" / "vdi2634.yaml"
 
 
 def printed(board: Board) -> CheckerTexture | CharucoTexture:
@@ -85,13 +85,14 @@ class SimStation:
 
     def __init__(self, config: RigConfig, board: Board | TwoPlaneObjectConfig,
                  table_angles_deg=(-45, -30, -15, 0, 15, 30, 45),
-                 validation_scene: Path = VALIDATION_SCENE) -> None:
+                 validation_scene: Path | None = None) -> None:
         if not config.is_sim:
             raise ValueError("the sim station needs a sim rig")
         self.config = config
         self.board = board
         self.table_angles_deg = table_angles_deg
-        self.validation_scene = validation_scene
+        # the shipped VDI/VDE 2634 scene, found with the package (not the working directory)
+        self.validation_scene = find_config(None, "scene") if validation_scene is None else validation_scene
 
     def config_for(self, step: str) -> RigConfig:
         if step == "two-plane":
