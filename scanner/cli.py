@@ -93,6 +93,7 @@ def cmd_process(args: argparse.Namespace) -> int:
     codec = {k: v for k, v in {"shadow_threshold": args.shadow_threshold,
                                "bit_threshold": args.bit_threshold, "rule": args.rule}.items()
              if v is not None}
+    codec.update(_codec_settings(args.set or []))
     tri = {k: v for k, v in {"method": args.method, "max_gap_mm": args.max_gap_mm}.items()
            if v is not None}
     t0 = time.perf_counter()
@@ -100,6 +101,22 @@ def cmd_process(args: argparse.Namespace) -> int:
     out.print(_summary_table(f"processed {args.session}", result.views, time.perf_counter() - t0))
     out.print(f"wrote {Path(args.session) / 'scan.ply'}")
     return 0
+
+
+def _codec_settings(items: list[str]) -> dict:
+    """``--set NAME=VALUE`` pairs (values read as YAML scalars: 12, 0.5, true, robust)."""
+    import yaml
+
+    settings = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise ConfigError(f"--set {item}: expected NAME=VALUE, a parameter of the session's codec")
+        try:
+            settings[name.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise ConfigError(f"--set {item}: the value is not a number, word or true/false") from None
+    return settings
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -298,6 +315,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--shadow-threshold", type=float, help="min white - black, grey levels")
     r.add_argument("--bit-threshold", type=float, help="min |pattern - inverse|, grey levels")
     r.add_argument("--rule", choices=["robust", "opencv"], help="bit reliability rule")
+    r.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="any decode parameter of the session's codec (repeatable), e.g. "
+                        "--set bit_threshold_rel=0.1; the three above are shorthands for Gray code")
     r.add_argument("--method", choices=["ray-ray", "ray-plane"], help="triangulation")
     r.add_argument("--max-gap-mm", type=float, help="drop points whose rays pass farther apart")
     r.set_defaults(func=cmd_process)

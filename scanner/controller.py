@@ -26,6 +26,7 @@ from .pipeline import ScanPipeline, ViewResult
 from .protocols import ExposureControl, GainControl
 from .rig import Rig
 from .session import SessionWriter
+from .sync import capture_plan, capture_sequence
 from .types import CaptureStack, PatternSequence, PointCloud
 
 
@@ -63,42 +64,41 @@ def capture_frames(
     retries: int = 2,
     on_stale: Callable[[int, float], None] | None = None,
 ) -> CaptureStack:
-    """Show each pattern (already loaded into the projector) and grab a frame exposed
-    ``latency_s`` after the buffer swap; ``on_frame`` sees each frame as it arrives.
+    """Show each pattern and grab a frame exposed ``latency_s`` after the buffer swap;
+    ``on_frame`` sees each frame as it arrives. The projector must hold
+    ``capture_sequence(sequence)`` (the sequence itself unless the codec needs sync
+    flashes; see scanner.sync).
 
-    A frame that still shows the previous pattern (stale: the display latency is longer
-    than the wait) is taken again with a longer wait, which then holds for the rest of
-    the sequence; after ``retries`` tries the capture stops with a DeviceError that says
-    what to do. ``on_stale(index, wait)`` hears of each stale frame. Patterns that change
-    every projector pixel from the previous one are checked (white to black, a pattern to
-    its inverse); the first is checked against a settled frame of the pattern least like
-    it, so a camera lagging from the start is caught too."""
+    A frame that still shows what was on screen before (stale: the display latency is
+    longer than the wait) is taken again with a longer wait, which then holds for the
+    rest of the sequence; after ``retries`` tries the capture stops with a DeviceError
+    that says what to do. ``on_stale(index, wait)`` hears of each stale frame. The first
+    pattern is checked against a settled frame of the pattern least like it (or of its
+    sync flash), so a camera lagging from the start is caught; sync flashes are settled
+    too, so each one checks its pattern soundly."""
+    plan = capture_plan(sequence)
     w, h = rig.camera.size_wh
     fmt = camera_format(rig.camera)
     frames = np.empty((len(sequence), *fmt.shape(h, w)), fmt.dtype)
-    images = sequence.images
-
-    def differs(a: np.ndarray, b: np.ndarray) -> bool:
-        """Every projector pixel changes (white/black, a pattern and its inverse): then
-        every lit camera pixel must change too, however small the object."""
-        return bool(np.mean(cv2.absdiff(a, b) > 64) > 0.9)
-
-    # prime: show the pattern least like the first one and let it settle, so that a
-    # camera lagging behind the projector shows up already at the first pattern
-    previous = None
-    prime = int(np.argmax([np.mean(cv2.absdiff(img[::8, ::8], images[0][::8, ::8])) for img in images]))
-    if differs(images[prime], images[0]):
-        settle = max(PRIME_SETTLE_S, 3 * latency_s)
-        previous = rig.camera.grab(rig.projector.show(prime, timeouts.show_s) + settle,
-                                   timeouts.frame_s + settle).image
-        previous_pattern = images[prime]
     wait = latency_s  # grows when frames turn out stale, and stays for the later patterns
+
+    def grab(index: int, settled: bool = False) -> np.ndarray:
+        """The frame of pattern ``index``: after the wait, or ``settled`` long after it
+        (a reference frame that surely shows its pattern)."""
+        delay = max(PRIME_SETTLE_S, 3 * wait) if settled else wait
+        t_swap = rig.projector.show(index, timeouts.show_s)
+        return rig.camera.grab(t_swap + delay, timeouts.frame_s + delay).image
+
+    previous = None if plan.prime is None else grab(plan.prime, settled=True)
     for i, name in enumerate(sequence.names):
-        must_change = previous is not None and differs(images[i], previous_pattern)
         for attempt in range(retries + 1):
-            t_swap = rig.projector.show(i, timeouts.show_s)
-            image = rig.camera.grab(t_swap + wait, timeouts.frame_s + wait).image
-            if not must_change or frame_changed(image, previous):
+            against = plan.check[i]
+            if isinstance(against, int):  # a settled sync flash first, then the pattern
+                reference = grab(against, settled=True)
+            else:
+                reference = previous if against == "previous" else None
+            image = grab(i)
+            if reference is None or frame_changed(image, reference):
                 break
             if on_stale is not None:
                 on_stale(i, wait)
@@ -113,7 +113,7 @@ def capture_frames(
             raise DeviceError(f"pattern {i} ({name}): the camera delivered a {image.shape} {image.dtype} "
                               f"image; it said it delivers {frames.shape[1:]} {frames.dtype}")
         frames[i] = image
-        previous, previous_pattern = image, images[i]
+        previous = image
         if on_frame is not None:
             on_frame(i, name, image)
     return CaptureStack(frames, sequence.names)
@@ -189,7 +189,7 @@ class ScanController:
             try:
                 apply_exposure(rig.camera, self.calibration.camera_exposure_us,
                                self.calibration.camera_gain)  # as the calibration wizard chose
-                rig.projector.load(self.sequence)
+                rig.projector.load(capture_sequence(self.sequence))
                 for view, angle_deg in enumerate(plan.angles_deg):
                     angle = float(np.radians(angle_deg))
                     t0 = time.perf_counter()
@@ -252,9 +252,11 @@ class ScanController:
         corr = decoder.result()
         result = self.pipeline.view(view, angle, corr, {**timings, "decode_s": time.perf_counter() - t0})
         t1 = time.perf_counter()
+        record = result.record()
         if writer:
-            writer.write_view(view, result.cloud, result.record())
-        result.timings["write_s"] = time.perf_counter() - t1
+            writer.write_view(view, result.cloud, record)
+        # the manifest holds this record: the write time reaches disk with the next save
+        record["timings"]["write_s"] = result.timings["write_s"] = time.perf_counter() - t1
         views[view] = result
         if self.progress:
             self.progress.view_done(result.record())

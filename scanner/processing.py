@@ -8,13 +8,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pydantic import ValidationError
 
 from .calibration.model import Calibration
 from .codecs.base import make_codec
 from .config import TriangulationConfig
-from .errors import SessionError
+from .errors import ConfigError, SessionError
 from .pipeline import ScanPipeline
 from .ply import write_ply
+from .yamlio import format_validation_error
 from .session import SavedSession, view_dir, write_json_atomic
 from .types import PointCloud
 
@@ -38,14 +40,22 @@ def process_session(
     m = session.manifest
     if not m.get("save_frames", True):
         raise SessionError(f"{root}: this session was captured with --no-frames; nothing to process")
-    codec_params = {**m["codec"], **(codec_overrides or {})}
+    where = Path(root) / "session.json"
     try:
-        codec = make_codec(codec_params)
+        make_codec(m["codec"])  # what the session stored must be valid on its own
         tri = TriangulationConfig.model_validate(
             {**m["rig"]["scan"]["triangulation"], **(triangulation_overrides or {})})
         calibration = Calibration.model_validate(m["calibration"])
     except (ValueError, TypeError) as exc:
-        raise SessionError(f"{Path(root) / 'session.json'}: {exc}") from None
+        raise SessionError(f"{where}: {exc}") from None
+    overrides = dict(codec_overrides or {})
+    try:  # a mistake in the settings asked for is the user's, not the session's
+        codec = make_codec({**m["codec"], **overrides})
+        codec.config.check_triangulation(tri.method)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(Path("decode setting"), exc, overrides)) from None
+    except ValueError as exc:
+        raise ConfigError(f"decode setting: {exc}") from None
     w, h = m["camera_size_wh"]
     proj = tuple(m["projector_size_wh"])
     if list(codec.pattern_names(proj)) != m["pattern_names"]:

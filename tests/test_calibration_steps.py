@@ -11,6 +11,7 @@ from scanner.calibration.response import fit_response, grey_patterns
 from scanner.calibration.turntable_axis import fit_axis
 from scanner.config import TimeoutConfig
 from scanner.controller import capture_frames
+from scanner.sync import SYNC_EVERY, capture_plan, capture_sequence
 from scanner.types import PatternSequence
 from sim.board_mover import rig_with_board_on_table
 
@@ -191,6 +192,29 @@ def test_latency_step_and_stale_frames(default_rig, tmp_path):
         capture_frames(rig, seq, TimeoutConfig(), latency_s=cal.display_latency_s,
                        on_stale=lambda i, w: stale.append(i))
         assert stale == []
+        assert capture_plan(seq).loaded is seq  # Gray code needs no sync flash
+
+        # a codec without pattern/inverse pairs (eight phase shifts of a sinusoid): sync
+        # flashes check its frames, so stale ones are caught and taken again
+        w, h = rig.projector.size_wh
+        x = np.arange(w)
+        waves = PatternSequence(np.stack([np.broadcast_to(
+            (127.5 + 127.5 * np.cos(2 * np.pi * x / 64 - k * np.pi / 4)).astype(np.uint8), (h, w))
+            for k in range(8)]), tuple(f"phase-{k}" for k in range(8)))
+        plan = capture_plan(waves)
+        runs = "".join("." if c is None else "x" for c in plan.check)
+        assert plan.sync_count >= 2 and "." * SYNC_EVERY not in runs, runs
+        rig.projector.load(capture_sequence(waves))
+        with pytest.raises(DeviceError, match="still saw the previous pattern"):
+            capture_frames(rig, waves, TimeoutConfig(), latency_s=0.0, retries=0)
+        stale.clear()
+        hurried = capture_frames(rig, waves, TimeoutConfig(), latency_s=0.0,
+                                 on_stale=lambda i, w: stale.append(i))
+        assert stale and stale[0] == 0  # the first pattern is checked against its flash
+        settled = capture_frames(rig, waves, TimeoutConfig(), latency_s=0.3)
+        lit = settled.frames.max(axis=0) > 60
+        for a, b in zip(hurried.frames, settled.frames):  # every frame shows its own pattern
+            assert np.corrcoef(a[lit].astype(float), b[lit].astype(float))[0, 1] > 0.95
 
 
 def test_exposure_warning_for_flicker():

@@ -110,3 +110,23 @@ def test_existing_session_is_never_overwritten(session):
     out, _ = session
     res = run_cli("capture", "--rig", str(CONFIGS / "sim-rig.yaml"), "--out", str(out))
     assert res.returncode == 2 and "already holds a session" in res.stderr
+
+
+def test_process_takes_any_codec_parameter_and_names_a_bad_one(session, tmp_path):
+    out, _ = session
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    before = (copy / "scan.ply").read_bytes()
+    for args, expect in ((["--set", "bit_threshold=-1"], "decode setting: bit_threshold: Input should be "
+                                                        "greater than or equal to 0 (got -1)"),
+                         (["--set", "bit_treshold=5"], "decode setting: bit_treshold: unknown field"),
+                         (["--set", "rule"], "--set rule: expected NAME=VALUE")):
+        res = run_cli("process", str(copy), *args)
+        assert res.returncode == 2, res.stderr
+        (line,) = res.stderr.strip().splitlines()
+        assert expect in line and "Traceback" not in res.stderr
+    assert (copy / "scan.ply").read_bytes() == before  # nothing was touched
+    res = run_cli("process", str(copy), "--set", "bit_threshold_rel=0.2", "--set", "rule=robust")
+    assert res.returncode == 0, res.stderr
+    m = json.loads((copy / "session.json").read_text())
+    assert m["codec"]["bit_threshold_rel"] == 0.2 and m["frame_format"] == {"channels": 1, "dtype": "uint8"}

@@ -19,6 +19,7 @@ import numpy as np
 from ..codecs.base import make_codec
 from ..config import RigConfig, TimeoutConfig
 from ..controller import apply_exposure, capture_frames
+from ..sync import capture_sequence
 from ..errors import CalibrationError
 from ..protocols import ResponseCompensation
 from ..rig import build_rig
@@ -143,7 +144,7 @@ class CalibrationWizard:
                 self.say("exposure: this camera has no exposure control; set it in the rig file")
                 return
             seq = PatternSequence(grey_patterns(rig.projector.size_wh, (255, 0)), ("white", "black"))
-            rig.projector.load(seq)
+            rig.projector.load(capture_sequence(seq))
             start = getattr(cfg.camera, "exposure_us", None) or 10000.0
 
             def capture(exposure_us: float):
@@ -205,7 +206,7 @@ class CalibrationWizard:
                 rig.projector.set_gamma(None)  # measure the raw response, not a compensated one
             seq = PatternSequence(grey_patterns(rig.projector.size_wh, DEFAULT_LEVELS),
                                   tuple(f"grey-{g:03d}" for g in DEFAULT_LEVELS))
-            rig.projector.load(seq)
+            rig.projector.load(capture_sequence(seq))
             for _ in self.station.poses("response", rig, _no_advice):
                 stack = self._capture(rig, seq)
         for name, frame in zip(stack.pattern_names, stack.frames):
@@ -257,7 +258,7 @@ class CalibrationWizard:
             self._set_exposure(rig)
             psize = tuple(rig.projector.size_wh)
             seq, white_index, code = self._sequence_with_white(codec if projector else None, psize)
-            rig.projector.load(seq)
+            rig.projector.load(capture_sequence(seq))
             for n, _ in enumerate(self.station.poses("camera", rig, self._hint)):
                 full = self._capture(rig, seq)
                 white = full.frames[white_index]
@@ -397,7 +398,7 @@ class CalibrationWizard:
             self._set_exposure(rig)
             psize = tuple(rig.projector.size_wh)
             seq, white_index, code = self._sequence_with_white(codec, psize)
-            rig.projector.load(seq)
+            rig.projector.load(capture_sequence(seq))
             for _ in self.station.poses("two-plane", rig, _no_advice):
                 full = self._capture(rig, seq)
         image = full.frames[white_index]
@@ -464,7 +465,7 @@ class CalibrationWizard:
         with build_rig(cfg) as rig:
             self._set_exposure(rig)
             seq = PatternSequence(grey_patterns(rig.projector.size_wh, (255,)), ("white",))
-            rig.projector.load(seq)
+            rig.projector.load(capture_sequence(seq))
             for angle in self.station.poses("turntable", rig, _no_advice):
                 reached = rig.turntable.move_to(angle, self.timeouts.move_s)
                 stack = self._capture(rig, seq)
