@@ -64,6 +64,25 @@ def sim_capture(default_rig) -> SimCapture:
                       tuple(cfg.projector.lens.size_wh), truth, world, cal)
 
 
+def install_plugin(site: Path, monkeypatch, package: str, source: str, group: str,
+                   entry: str) -> Path:
+    """A package ``package`` (one module, ``source``) installed under ``site`` with one
+    entry point ``entry`` ("name = module:Class") in ``group``, as pip would, and put on
+    sys.path for the test."""
+    import importlib
+
+    module = package.replace("-", "_")
+    (site / module).mkdir(parents=True)
+    (site / module / "__init__.py").write_text(source)
+    dist = site / f"{module}-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {package}\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text(f"[{group}]\n{entry}\n")
+    monkeypatch.syspath_prepend(str(site))
+    importlib.invalidate_caches()
+    return site
+
+
 def _need(what: str) -> None:
     """A tool the window tests need: missing fails in CI (setup installs it), skips elsewhere."""
     msg = f"{what} not available (scripts/setup.sh installs it)"

@@ -5,7 +5,6 @@ frames) lives only in this test and scans the sim rig end to end."""
 
 from __future__ import annotations
 
-import importlib
 import json
 
 import numpy as np
@@ -17,7 +16,7 @@ from scanner.config import parse_rig
 from scanner.errors import ConfigError
 from scanner.plugins import codec_kinds
 
-from .conftest import CONFIGS
+from .conftest import CONFIGS, install_plugin
 
 TOY_CODEC = '''
 """A third-party codec: plain binary code (not Gray) for columns and rows in stripes of two
@@ -109,16 +108,8 @@ class ToyDecoder:
 @pytest.fixture
 def toy_codec(tmp_path, monkeypatch):
     """A package 'toy-codecs' installed on sys.path with its entry point (as pip would)."""
-    site = tmp_path / "site"
-    (site / "toy_codecs").mkdir(parents=True)
-    (site / "toy_codecs" / "__init__.py").write_text(TOY_CODEC)
-    dist = site / "toy_codecs-1.0.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: toy-codecs\nVersion: 1.0\n")
-    (dist / "entry_points.txt").write_text("[scanner.codecs]\ntoy-binary = toy_codecs:ToyBinaryCodec\n")
-    monkeypatch.syspath_prepend(str(site))
-    importlib.invalidate_caches()
-    return site
+    return install_plugin(tmp_path / "site", monkeypatch, "toy-codecs", TOY_CODEC, "scanner.codecs",
+                          "toy-binary = toy_codecs:ToyBinaryCodec")
 
 
 def _rig_with_codec(tmp_path, codec: dict):

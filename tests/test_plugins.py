@@ -4,7 +4,6 @@ own settings validated as rig-file fields (docs/drivers.md)."""
 
 from __future__ import annotations
 
-import importlib
 import os
 import subprocess
 import sys
@@ -20,7 +19,7 @@ from scanner.config import parse_rig
 from scanner.errors import ConfigError
 from scanner.plugins import plugin_drivers
 
-from .conftest import CONFIGS, ROOT
+from .conftest import CONFIGS, ROOT, install_plugin
 
 PLUGIN = '''
 """An example third-party projector: the off-screen renderer behind a vendor name."""
@@ -48,16 +47,8 @@ class AcmeDLP(OffscreenProjector):
 @pytest.fixture
 def acme_plugin(tmp_path, monkeypatch):
     """A package 'acme-dlp' installed on sys.path with its entry point (as pip would)."""
-    site = tmp_path / "site"
-    (site / "acme_dlp").mkdir(parents=True)
-    (site / "acme_dlp" / "__init__.py").write_text(PLUGIN)
-    dist = site / "acme_dlp-1.0.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: acme-dlp\nVersion: 1.0\n")
-    (dist / "entry_points.txt").write_text("[scanner.projectors]\nacme-dlp = acme_dlp:AcmeDLP\n")
-    monkeypatch.syspath_prepend(str(site))
-    importlib.invalidate_caches()
-    return site
+    return install_plugin(tmp_path / "site", monkeypatch, "acme-dlp", PLUGIN, "scanner.projectors",
+                          "acme-dlp = acme_dlp:AcmeDLP")
 
 
 def rig_file(tmp_path, projector: dict):
