@@ -150,79 +150,183 @@ def gray_finish(code: np.ndarray, unrel: np.ndarray, minc: np.ndarray, lit: np.n
 
 
 # ------------------------------------------------------------------ triangulation
-@njit(cache=True, inline="always")
-def _bilinear_ray(rays, center, x, y):
-    """Unit projector ray at sub-pixel (x, y) of an (H, W, 3) ray table, edges replicated,
-    and its dot product with the projector centre."""
+# Geometry is float64 where it cancels: the cross products of nearly parallel rays, the
+# depth along the camera ray, the Newton steps onto curved columns. Tables and outputs
+# stay float32. A product of two float32 numbers is exact in float64, so a cross product
+# of float32 rays computed in float64 keeps every digit the tables hold.
+# fastmath: fused multiply-add only (exact products stay exact; NaN and infinity keep
+# their meaning). error_model="numpy": a division by zero gives inf or NaN, rejected as
+# such, instead of raising, and without that per-division check loops can vectorise.
+FASTMATH = {"contract"}
+NEWTON_STEPS = 2  # ray-plane on a curved column, see _column_newton
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _closest(d0, d1, d2, p0, p1, p2, c0, c1, c2):
+    """Camera ray d (from the origin, unit) against the projector ray p from C (any
+    length): (s, num, den) with s the distance along d of its point closest to the
+    projector ray, num = C . (d x p) and den = |d x p|^2 (gap = |num| / sqrt(den)).
+
+    Cross-product form, s = ((C x p) . (d x p)) / |d x p|^2, float64: no 1 - (d . p)^2
+    cancellation for nearly parallel rays."""
+    x0 = d1 * p2 - d2 * p1
+    x1 = d2 * p0 - d0 * p2
+    x2 = d0 * p1 - d1 * p0
+    w0 = c1 * p2 - c2 * p1
+    w1 = c2 * p0 - c0 * p2
+    w2 = c0 * p1 - c1 * p0
+    den = x0 * x0 + x1 * x1 + x2 * x2
+    return (w0 * x0 + w1 * x1 + w2 * x2) / den, c0 * x0 + c1 * x1 + c2 * x2, den
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _cell(n, x):
+    """Left table index and fraction of coordinate ``x`` on an axis of ``n`` samples:
+    clamped to half a pixel beyond the outer centres (the projector image's edge), and
+    interpolated linearly, extrapolated in that outer half pixel."""
+    x = min(max(np.float64(x), -0.5), n - 0.5)
+    i0 = min(max(np.int64(np.floor(x)), 0), max(n - 2, 0))
+    return i0, x - i0
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _cell32(n, x):
+    """``_cell`` in float32 (column planes)."""
+    x = min(max(x, np.float32(-0.5)), np.float32(n - 0.5))
+    i0 = min(max(np.int64(np.floor(x)), 0), max(n - 2, 0))
+    return i0, x - np.float32(i0)
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _bilinear_ray(rays, x, y):
+    """Projector ray (float64; only its direction matters) at sub-pixel (x, y) of an
+    (H, W, 3) ray table; rays of unit projector depth make this exact for a pinhole."""
     h, w = rays.shape[0], rays.shape[1]
-    x = min(max(x, np.float32(0.0)), np.float32(w - 1))
-    y = min(max(y, np.float32(0.0)), np.float32(h - 1))
-    x0 = min(np.int64(x), w - 2) if w > 1 else 0
-    y0 = min(np.int64(y), h - 2) if h > 1 else 0
-    fx = x - np.float32(x0)
-    fy = y - np.float32(y0)
+    x0, fx = _cell(w, x)
+    y0, fy = _cell(h, y)
     x1 = min(x0 + 1, w - 1)
     y1 = min(y0 + 1, h - 1)
-    r = np.empty(3, np.float32)
-    for k in range(3):
-        top = rays[y0, x0, k] + (rays[y0, x1, k] - rays[y0, x0, k]) * fx
-        bottom = rays[y1, x0, k] + (rays[y1, x1, k] - rays[y1, x0, k]) * fx
-        r[k] = top + (bottom - top) * fy
-    n = np.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-    r /= n
-    return r[0], r[1], r[2], r[0] * center[0] + r[1] * center[1] + r[2] * center[2]
+    r0 = np.float64(rays[y0, x0, 0]) * (1 - fx) + np.float64(rays[y0, x1, 0]) * fx
+    r1 = np.float64(rays[y0, x0, 1]) * (1 - fx) + np.float64(rays[y0, x1, 1]) * fx
+    r2 = np.float64(rays[y0, x0, 2]) * (1 - fx) + np.float64(rays[y0, x1, 2]) * fx
+    q0 = np.float64(rays[y1, x0, 0]) * (1 - fx) + np.float64(rays[y1, x1, 0]) * fx
+    q1 = np.float64(rays[y1, x0, 1]) * (1 - fx) + np.float64(rays[y1, x1, 1]) * fx
+    q2 = np.float64(rays[y1, x0, 2]) * (1 - fx) + np.float64(rays[y1, x1, 2]) * fx
+    return r0 + (q0 - r0) * fy, r1 + (q1 - r1) * fy, r2 + (q2 - r2) * fy
 
 
-@njit(cache=True, inline="always")
-def _point(i, method, cam, proj, proj_rays, planes, center, u, v, valid, max_gap2, subpixel):
-    """(kept, distance along the camera ray, ray gap) of camera pixel ``i``.
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _column_newton(d0, d1, d2, s, u, lens):
+    """Distance along the camera ray d where the projector's (distorted) column
+    coordinate is ``u``: ``NEWTON_STEPS`` Newton steps from ``s``, the point on the
+    column's best-fit plane (off the curved column by up to about a pixel; the first
+    step leaves under 1e-3 pixel there, the second reaches float32's resolution).
 
-    Ray-ray: closest point of the camera ray d1 to the projector ray d2; the gap is
-    |C . (d1 x d2)| / |d1 x d2| (C: projector centre). Ray-plane: the camera ray meets
-    the (interpolated) plane of the decoded column."""
-    if not valid[i]:
-        return False, np.float32(0.0), np.float32(0.0)
-    d0, d1, d2 = cam[0, i], cam[1, i], cam[2, i]
-    if method == RAY_RAY:
-        if subpixel:
-            p0, p1, p2, p3 = _bilinear_ray(proj_rays, center, u[i], v[i])
-        else:
-            k = np.int64(v[i]) * proj_rays.shape[1] + np.int64(u[i])
-            p0, p1, p2, p3 = proj[k, 0], proj[k, 1], proj[k, 2], proj[k, 3]
-        c0, c1, c2 = center[0], center[1], center[2]
-        bb = d0 * p0 + d1 * p1 + d2 * p2  # cos of the rays' angle
-        denom = np.float32(1.0) - bb * bb  # |d1 x d2|^2
-        s = (d0 * c0 + d1 * c1 + d2 * c2 - bb * p3) / denom
-        num = (c1 * d2 - c2 * d1) * p0 + (c2 * d0 - c0 * d2) * p1 + (c0 * d1 - c1 * d0) * p2
-        keep = num * num <= max_gap2 * denom and s > 0
-        gap = abs(num) / np.sqrt(denom) if keep else np.float32(0.0)
-        return keep, s, gap
-    col = u[i]
-    i0 = min(max(np.int64(col), 0), planes.shape[1] - 1)
+    ``lens`` (a tuple: no array a loop writes can alias it) holds the projector:
+    proj_from_cam R (row-major) and t, fx, cx and OpenCV's k1 k2 p1 p2 k3 (the model
+    ``scanner.optics.Lens.project`` evaluates). No branches and no table reads, so a
+    row of these vectorises."""
+    q0 = lens[0] * d0 + lens[1] * d1 + lens[2] * d2  # the ray in the projector frame
+    q1 = lens[3] * d0 + lens[4] * d1 + lens[5] * d2
+    q2 = lens[6] * d0 + lens[7] * d1 + lens[8] * d2
+    k1, k2, p1, p2, k3 = lens[14], lens[15], lens[16], lens[17], lens[18]
+    xu = (u - lens[13]) / lens[12]  # the column's distorted normalised x
+    for _ in range(NEWTON_STEPS):
+        iz = 1.0 / (s * q2 + lens[11])
+        x = (s * q0 + lens[9]) * iz
+        y = (s * q1 + lens[10]) * iz
+        dx = (q0 - x * q2) * iz  # d(x, y)/ds
+        dy = (q1 - y * q2) * iz
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        dradial = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)  # d radial / d r2
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        dxd = ((radial + 2.0 * x * x * dradial + 2.0 * p1 * y + 6.0 * p2 * x) * dx
+               + (2.0 * x * y * dradial + 2.0 * p1 * x + 2.0 * p2 * y) * dy)
+        s -= (xd - xu) / dxd
+    return s
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _plane(d0, d1, d2, planes, u):
+    """Distance along the camera ray d (float32) to the plane of column ``u``, the
+    planes of its two neighbouring columns interpolated linearly (exact for a pinhole
+    projector, see ``Triangulator``). float32 suffices: the ray meets the plane at a
+    large angle, nothing cancels."""
+    i0, f = _cell32(planes.shape[1], u)
     i1 = min(i0 + 1, planes.shape[1] - 1)
-    f = col - np.float32(i0)
-    den = (d0 * (planes[0, i0] + (planes[0, i1] - planes[0, i0]) * f)
-           + d1 * (planes[1, i0] + (planes[1, i1] - planes[1, i0]) * f)
-           + d2 * (planes[2, i0] + (planes[2, i1] - planes[2, i0]) * f))
-    t = -(planes[3, i0] + (planes[3, i1] - planes[3, i0]) * f) / den
-    return t > 0 and np.isfinite(t), t, np.float32(0.0)
+    e = np.float32(1.0) - f
+    n0 = planes[0, i0] * e + planes[0, i1] * f
+    n1 = planes[1, i0] * e + planes[1, i1] * f
+    n2 = planes[2, i0] * e + planes[2, i1] * f
+    n3 = planes[3, i0] * e + planes[3, i1] * f
+    return -n3 / (d0 * n0 + d1 * n1 + d2 * n2)
 
 
-@njit(cache=True, parallel=True)
-def _meet(w, method, cam, proj, proj_rays, planes, center, u, v, valid, max_gap2, subpixel,
-          keep, dist, gap):
-    """Every pixel's point (dense, vectorisable); returns the kept count per row."""
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _point(i, cam0, cam1, cam2, proj, proj_rays, center, u, v, valid, max_gap2, subpixel):
+    """Ray-ray: (kept, distance along the camera ray, ray gap) of camera pixel ``i``: the
+    point of the camera ray d1 closest to the projector ray d2; the gap is
+    |C . (d1 x d2)| / |d1 x d2| (C: projector centre)."""
+    zero = np.float32(0.0)
+    if not valid[i]:
+        return False, zero, zero
+    d0 = np.float64(cam0[i])
+    d1 = np.float64(cam1[i])
+    d2 = np.float64(cam2[i])
+    if subpixel:
+        p0, p1, p2 = _bilinear_ray(proj_rays, u[i], v[i])
+    else:
+        k = np.int64(v[i]) * proj_rays.shape[1] + np.int64(u[i])
+        p0, p1, p2 = np.float64(proj[k, 0]), np.float64(proj[k, 1]), np.float64(proj[k, 2])
+    s, num, den = _closest(d0, d1, d2, p0, p1, p2, center[0], center[1], center[2])
+    keep = num * num <= max_gap2 * den and s > 0
+    gap = np.float32(abs(num) / np.sqrt(den)) if keep else zero
+    return keep, np.float32(s), gap
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
+def _meet(w, method, cam0, cam1, cam2, proj, proj_rays, planes, center, lens, u, v, valid,
+          max_gap2, subpixel, curved, keep, dist, gap):
+    """Every pixel's point; returns the kept count per row. ``curved``: ray-plane's
+    plane points then move onto the curved column surfaces (``cam0..2``, the camera ray
+    table's rows, are 1-d arrays: 2-d indexing keeps LLVM from vectorising that)."""
     rows = valid.shape[0] // w
     counts = np.zeros(rows, np.int64)
     for r in prange(rows):
         n = 0
-        for i in range(r * w, (r + 1) * w):
-            k, s, g = _point(i, method, cam, proj, proj_rays, planes, center, u, v, valid,
-                             max_gap2, subpixel)
-            keep[i] = k
-            dist[i] = s
-            gap[i] = g
-            n += k
+        if method == RAY_RAY:
+            for i in range(r * w, (r + 1) * w):
+                k, s, g = _point(i, cam0, cam1, cam2, proj, proj_rays, center, u, v, valid,
+                                 max_gap2, subpixel)
+                keep[i] = k
+                dist[i] = s
+                gap[i] = g
+                n += k
+        elif not curved:
+            for i in range(r * w, (r + 1) * w):
+                s = _plane(cam0[i], cam1[i], cam2[i], planes, u[i]) if valid[i] else -1.0
+                k = s > 0.0 and np.isfinite(s)
+                keep[i] = k
+                dist[i] = np.float32(s)
+                gap[i] = 0.0
+                n += k
+        else:
+            # the plane's point, then moved onto the curved column surface. That loop is
+            # branch-free and vectorises, but only while it writes no array it reads:
+            # its start goes in the ray-gap plane (ray-plane leaves it at zero)
+            for i in range(r * w, (r + 1) * w):
+                gap[i] = _plane(cam0[i], cam1[i], cam2[i], planes, u[i]) if valid[i] else -1.0
+            for i in range(r * w, (r + 1) * w):
+                dist[i] = np.float32(_column_newton(np.float64(cam0[i]), np.float64(cam1[i]),
+                                                    np.float64(cam2[i]), np.float64(gap[i]),
+                                                    np.float64(u[i]), lens))
+            for i in range(r * w, (r + 1) * w):
+                s = dist[i]
+                k = gap[i] > 0.0 and s > 0.0 and np.isfinite(s)
+                keep[i] = k
+                gap[i] = 0.0
+                n += k
         counts[r] = n
     return counts
 
@@ -248,17 +352,22 @@ _scratch: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
 def triangulate_pixels(width: int, method: int, cam: np.ndarray, proj: np.ndarray,
                        proj_rays: np.ndarray, planes: np.ndarray, center: np.ndarray,
-                       u: np.ndarray, v: np.ndarray, valid: np.ndarray, texture: np.ndarray,
-                       max_gap_mm: float, subpixel: bool
+                       lens: tuple[float, ...], u: np.ndarray, v: np.ndarray, valid: np.ndarray,
+                       texture: np.ndarray, max_gap_mm: float, subpixel: bool, curved: bool
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Points (n, 3) float32, grey colours (n, 3) uint8, camera pixel indices and ray
     gaps, in pixel order.
 
-    ``cam`` (3, H*W): unit camera ray per pixel; ``proj`` (Hp*Wp, 4): unit projector ray
-    d2 and d2 . C per integer pixel; ``proj_rays`` (Hp, Wp, 3) for sub-pixel codes;
-    ``planes`` (4, Wp): plane of each projector column; ``center`` C, the projector
-    centre; ``u, v, valid, texture`` flat, per camera pixel."""
-    gap2 = np.float32(max_gap_mm**2)
+    ``cam`` (3, H*W): unit camera ray per pixel; ``proj`` (Hp*Wp, 4): projector ray per
+    integer pixel, of unit depth along the projector's optical axis (padded to four
+    floats); ``proj_rays`` (Hp, Wp, 3) the same rays, for sub-pixel codes; ``planes``
+    (4, Wp): plane (n, -n . C) of each projector column, oriented and scaled alike;
+    ``center`` C (float64), the projector centre; all in the camera frame. ``curved``:
+    the projector lens distorts, so ray-plane corrects the plane's point onto the
+    column's curved surface with the projector model ``lens`` (19 floats: proj_from_cam
+    R row-major and t, fx, cx, k1 k2 p1 p2 k3). ``u, v, valid, texture``: flat, per
+    camera pixel."""
+    gap2 = np.float64(max_gap_mm) ** 2
     size = valid.shape[0]
     with _LOCK:
         if size not in _scratch:  # per-pixel work planes, kept for the next view
@@ -266,8 +375,8 @@ def triangulate_pixels(width: int, method: int, cam: np.ndarray, proj: np.ndarra
             _scratch[size] = (np.empty(size, np.bool_), np.empty(size, np.float32),
                               np.empty(size, np.float32))
         keep, dist, gap = _scratch[size]
-        counts = _meet(width, method, cam, proj, proj_rays, planes, center, u, v, valid, gap2,
-                       subpixel, keep, dist, gap)
+        counts = _meet(width, method, cam[0], cam[1], cam[2], proj, proj_rays, planes, center,
+                       lens, u, v, valid, gap2, subpixel, curved, keep, dist, gap)
         offsets = np.zeros(len(counts) + 1, np.int64)
         np.cumsum(counts, out=offsets[1:])
         n = int(offsets[-1])

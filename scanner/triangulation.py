@@ -1,10 +1,11 @@
 """Camera pixel + projector coordinate -> 3D point in the camera frame (mm).
 
-Ray-ray: the midpoint of the shortest segment between the camera ray and the projector
-ray (both axes decoded); the segment's length (the ray gap) rejects bad correspondences.
-Ray-plane: the camera ray meets the plane of the decoded projector column (columns only).
-Lens distortion of both camera and projector is undone through ray tables computed once
-per calibration, so each view costs only lookups and a little arithmetic.
+Ray-ray: the point of the camera ray closest to the projector ray (both axes decoded);
+the rays' distance there (the ray gap) rejects bad correspondences.
+Ray-plane: the camera ray meets the plane of the decoded projector column (columns only),
+or the column's curved surface of rays when the projector lens distorts. Lens distortion
+of both camera and projector is undone through ray tables computed once per calibration,
+so each view costs only lookups and a little arithmetic.
 """
 
 from __future__ import annotations
@@ -27,11 +28,20 @@ Method = Literal["ray-ray", "ray-plane"]
 class Triangulator:
     """Precomputed rays of one calibration; call it on correspondence maps.
 
-    Tables are float32: per camera pixel its unit ray d1 (structure of arrays, read in
-    order); per projector pixel its unit ray d2 and d2 . C (C: the projector centre in
-    the camera frame; one row of four, so a lookup reads one cache line). A point costs
-    two table reads and about thirty multiply-adds, done per pixel by the compiled
-    kernel of ``scanner.kernels``."""
+    Tables are float32, in the camera frame: per camera pixel its unit ray (structure of
+    arrays, read in order); per projector pixel its ray scaled to unit depth along the
+    projector's optical axis (so a pinhole's rays are linear in the pixel coordinates
+    and interpolate exactly; padded to four floats, so a lookup never straddles a cache
+    line); per projector column its plane through the projector centre C. The compiled
+    kernels of ``scanner.kernels`` do each pixel's geometry in float64.
+
+    Column planes n . X + n3 = 0 are oriented and scaled so that n has unit component
+    along the projector's x axis: for a pinhole projector n is then exactly linear in
+    the column coordinate u (in the projector frame n = (1, 0, -(u - cx) / fx)), and so
+    is n3 = -n . C, so interpolating both between neighbouring columns gives the exact
+    plane of a sub-pixel column. A distorting projector lens curves each column's fan of
+    rays; ray-plane then moves the point where the camera ray meets the (best-fit) plane
+    onto that surface, by Newton steps on the projector column coordinate."""
 
     calibration: Calibration
     method: Method = "ray-ray"
@@ -41,26 +51,28 @@ class Triangulator:
     _proj_rays: np.ndarray = field(init=False, repr=False)
     _planes: np.ndarray = field(init=False, repr=False)
     _center: np.ndarray = field(init=False, repr=False)
+    _lens: tuple[float, ...] = field(init=False, repr=False)
+    _curved: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         cal = self.calibration
         cam, proj = cal.camera.lens(), cal.projector.lens()
         cam_from_proj = invert_transform(cal.proj_from_cam.matrix())
         c = cam_from_proj[:3, 3]
-        self._center = c.astype(np.float32)
+        axes = cam_from_proj[:3, :3]  # projector x, y, z axes (columns) in the camera frame
+        self._center = c.astype(np.float64)
+        self._curved = bool(np.any(proj.dist != 0))
+        pfc = cal.proj_from_cam.matrix()
+        self._lens = tuple(float(x) for x in np.concatenate(
+            [pfc[:3, :3].ravel(), pfc[:3, 3], [proj.K[0, 0], proj.K[0, 2]], proj.dist]))
         self._cam = np.ascontiguousarray(cam.rays(cam.pixel_grid()).T, np.float32)
         pw, ph = proj.size_wh
-        rays = proj.rays(proj.pixel_grid()) @ cam_from_proj[:3, :3].T  # in the camera frame
-        self._proj = np.ascontiguousarray(  # one cache line per lookup
-            np.concatenate([rays, (rays @ c)[:, None]], axis=1), np.float32)
+        rays = proj.rays(proj.pixel_grid()) @ axes.T  # unit rays in the camera frame
+        self._proj = np.zeros((ph * pw, 4), np.float32)  # one cache line per lookup
+        self._proj[:, :3] = rays / (rays @ axes[:, 2])[:, None]  # unit projector depth
         self._proj_rays = self._proj[:, :3].reshape(ph, pw, 3)  # a view, for sub-pixel codes
-        # plane of each projector column through the projector centre: the direction
-        # least aligned with its rays' span (exact without distortion, best fit with it)
-        cols = rays.reshape(ph, pw, 3).transpose(1, 0, 2)
-        _, vecs = np.linalg.eigh(np.einsum("cvi,cvj->cij", cols, cols))
-        normals = vecs[:, :, 0]
         self._planes = np.ascontiguousarray(
-            np.concatenate([normals, -(normals @ c)[:, None]], axis=1).T, np.float32)
+            column_planes(rays.reshape(ph, pw, 3), c, axes[:, 0]).T, np.float32)
 
     @property
     def camera_shape(self) -> tuple[int, int]:
@@ -78,9 +90,26 @@ class Triangulator:
         method = kernels.RAY_RAY if self.method == "ray-ray" else kernels.RAY_PLANE
         points, colors, pixels, gaps = kernels.triangulate_pixels(
             corr.shape[1], method, self._cam, self._proj, self._proj_rays, self._planes,
-            self._center, u, v, np.ascontiguousarray(corr.valid).ravel(),
-            np.ascontiguousarray(corr.texture).ravel(), self.max_gap_mm, corr.subpixel)
+            self._center, self._lens, u, v, np.ascontiguousarray(corr.valid).ravel(),
+            np.ascontiguousarray(corr.texture).ravel(), self.max_gap_mm, corr.subpixel,
+            self._curved)
         return PointCloud(points, colors, None, pixels, gaps)
+
+
+def column_planes(rays: np.ndarray, center: np.ndarray, x_axis: np.ndarray) -> np.ndarray:
+    """Plane (n0, n1, n2, n3), n . X + n3 = 0, of each projector column: (Wp, 4) float64.
+
+    ``rays`` (Hp, Wp, 3) are the projector's unit rays and ``center`` its centre, in the
+    camera frame. Each plane passes through the centre; its normal is the direction least
+    aligned with the column's rays (exact without distortion, the best fit with it),
+    with its sign and length set by n . ``x_axis`` = 1 (the projector's x axis): every
+    normal points the same way, and for a pinhole projector the planes are linear in the
+    column coordinate, so they interpolate exactly."""
+    cols = np.asarray(rays, np.float64).transpose(1, 0, 2)
+    _, vecs = np.linalg.eigh(np.einsum("cvi,cvj->cij", cols, cols))
+    normals = vecs[:, :, 0]
+    normals = normals / (normals @ np.asarray(x_axis, np.float64))[:, None]
+    return np.concatenate([normals, -(normals @ np.asarray(center, np.float64))[:, None]], axis=1)
 
 
 _cache: dict[tuple, Triangulator] = {}

@@ -89,18 +89,31 @@ def test_ray_plane_meets_3d_targets(sim_capture, decoded):
           f"plane rms {plane.rms:.3f} normal {angle:.4f} deg surface rms {rms:.3f}")
 
 
-def test_triangulation_is_exact_for_true_correspondences(sim_capture, decoded):
-    """With the sim's true (sub-pixel) u, v the triangulated point is the true point."""
+@pytest.mark.parametrize("method", ["ray-ray", "ray-plane"])
+def test_triangulation_is_exact_for_true_correspondences(sim_capture, decoded, method):
+    """With the sim's true (sub-pixel) u, v the triangulated point is the true point, to
+    float32's resolution: thousands of times closer than with the decoded (integer) u, v.
+    Ray-plane too, though the projector's distortion curves its columns."""
     from dataclasses import replace
 
     gt = sim_capture.truth
     ok = gt.seen & (gt.lit_fraction == 1)
     exact = replace(decoded, u=np.where(ok, gt.u, np.nan).astype(np.float32),
                     v=np.where(ok, gt.v, np.nan).astype(np.float32), valid=ok, subpixel=True)
-    cloud = Triangulator(sim_capture.calibration, "ray-ray", 1.5)(exact)
-    err = np.linalg.norm(cloud.points - gt.points.reshape(-1, 3)[cloud.pixels], axis=1)
-    assert len(cloud) > 0.99 * ok.sum()
-    assert np.percentile(err, 99) < 0.1  # float32 rays and bilinear ray tables
+    tri = Triangulator(sim_capture.calibration, method, 1.5)
+    truth = gt.points.reshape(-1, 3)
+    cloud = tri(exact)
+    err = np.linalg.norm(cloud.points - truth[cloud.pixels], axis=1)
+    coarse = tri(replace(decoded, valid=decoded.valid & ok))
+    coarse_err = np.linalg.norm(coarse.points - truth[coarse.pixels], axis=1)
+    rms = float(np.sqrt(np.mean(err**2)))
+    coarse_rms = float(np.sqrt(np.mean(coarse_err**2)))
+    print(f"{method} true u, v: {len(cloud)} of {ok.sum()} points, error rms {1e3 * rms:.3f} um, "
+          f"p99 {1e3 * np.percentile(err, 99):.3f} um, max {1e3 * err.max():.3f} um; "
+          f"decoded u, v: rms {coarse_rms:.3f} mm")
+    assert len(cloud) == ok.sum()
+    assert rms < 2e-4 and err.max() < 1e-3  # mm; measured 0.04 and 0.18 um
+    assert rms < coarse_rms / 1000
 
 
 def test_validation_finds_the_artefact_without_ground_truth(sim_capture, decoded):
