@@ -3,9 +3,11 @@
 The projector is calibrated as an inverse camera. At each board pose the decoded
 camera pixels on the board are back-projected onto the board plane (known from the
 camera's pose), and grouped by the projector pixel they decoded to: the centroid of
-each group is where that projector pixel's centre lands on the board. Each projector
-pixel is thus paired with a board point without quantisation, and without local
-homographies around corners (the patented Moreno-Taubin method is not used).
+each group is where that projector pixel's centre lands on the board. Sub-pixel
+decodes instead give each projector pixel centre a local affine fit, board point
+against (u, v), of the samples within one projector pixel of it. Each projector pixel
+is thus paired with a board point without quantisation, and without local homographies
+around corners (the patented Moreno-Taubin method is not used).
 """
 
 from __future__ import annotations
@@ -102,8 +104,15 @@ def projector_samples(
     min_pixels: int = 3,
     step: int = 3,
 ) -> ProjectorSamples:
-    """Centroids, on the board plane, of the camera pixels that decoded to each projector
-    pixel (every ``step``-th projector row and column, seen by at least ``min_pixels``)."""
+    """Board points (and camera pixels) of projector pixel centres, every ``step``-th
+    projector row and column, from the decoded camera pixels on the board.
+
+    Integer maps: the centroid, on the board plane, of the camera pixels that decoded to
+    each projector pixel (seen by at least ``min_pixels``). Sub-pixel maps
+    (``corr.subpixel``): the camera pixels whose (u, v) fall within one projector pixel
+    of each centre (at least ``min_pixels`` of them, spread over both axes) give a
+    weighted least-squares affine fit of board (x, y) and camera (x, y) against (u, v),
+    evaluated at the centre: exact wherever the board is locally affine in (u, v)."""
     lens = camera.lens()
     sel = corr.valid & detection.region(corr.shape)
     ys, xs = np.nonzero(sel)
@@ -117,6 +126,15 @@ def projector_samples(
     normal = rot[:, 2]
     points = rays * ((normal @ t) / (rays @ normal))[:, None]
     board = (points - t) @ rot  # camera frame -> board frame (z ~ 0)
+    if corr.subpixel:
+        uv = np.stack([corr.u[sel], corr.v[sel]], axis=1).astype(np.float64)
+        keep, fitted = _affine_at_centres(uv, np.concatenate([board[:, :2], pix], axis=1),
+                                          projector_size_wh, min_pixels, step)
+        pw = projector_size_wh[0]
+        proj_pts = np.stack([keep % pw, keep // pw], axis=1)
+        board_pts = np.concatenate([fitted[:, :2], np.zeros((len(keep), 1))], axis=1)
+        return ProjectorSamples(board_pts.astype(np.float32), fitted[:, 2:].astype(np.float32),
+                                proj_pts.astype(np.float32))
     pw, ph = projector_size_wh
     k = corr.v[sel].astype(np.int64) * pw + corr.u[sel].astype(np.int64)
     n = pw * ph
@@ -133,6 +151,57 @@ def projector_samples(
     proj_pts = np.stack([keep % pw, keep // pw], axis=1)
     return ProjectorSamples(board_pts.astype(np.float32), cam_pts.astype(np.float32),
                             proj_pts.astype(np.float32))
+
+
+def _affine_at_centres(uv: np.ndarray, values: np.ndarray, projector_size_wh: tuple[int, int],
+                       min_pixels: int, step: int) -> tuple[np.ndarray, np.ndarray]:
+    """Projector pixel indices (row-major) of the centres kept, and ``values`` (N, m) at
+    each, from samples at sub-pixel projector coordinates ``uv`` (N, 2).
+
+    Each sample lies within one pixel of the four centres around it (floor and floor + 1
+    on each axis) and joins those on the ``step`` grid, with bilinear weights (1 - |du|)
+    (1 - |dv|), so nearer samples count more. Per centre the weighted normal equations
+    of values ~ a + b du + c dv are summed with ``np.bincount`` and solved at once;
+    a centre needs ``min_pixels`` samples whose (du, dv) spread at least a tenth of a
+    pixel along both principal axes (else its fit is not determined)."""
+    pw, ph = projector_size_wh
+    base = np.floor(uv).astype(np.int64)
+    rows, cols, wts, dus, dvs, idx = [], [], [], [], [], []
+    for a in (0, 1):
+        for b in (0, 1):
+            cu, cv = base[:, 0] + a, base[:, 1] + b
+            du, dv = uv[:, 0] - cu, uv[:, 1] - cv
+            on = ((cu % step == 0) & (cv % step == 0) & (cu >= 0) & (cu < pw) & (cv >= 0) & (cv < ph)
+                  & (np.abs(du) < 1) & (np.abs(dv) < 1))
+            rows.append(cv[on] * pw + cu[on])
+            wts.append((1 - np.abs(du[on])) * (1 - np.abs(dv[on])))
+            dus.append(du[on])
+            dvs.append(dv[on])
+            idx.append(np.flatnonzero(on))
+    key, wt = np.concatenate(rows), np.concatenate(wts)
+    du, dv, src = np.concatenate(dus), np.concatenate(dvs), np.concatenate(idx)
+    centres, group = np.unique(key, return_inverse=True)
+    m = len(centres)
+
+    def wsum(x: np.ndarray) -> np.ndarray:
+        return np.bincount(group, wt * x, minlength=m)
+
+    count = np.bincount(group, minlength=m)
+    basis = (np.ones_like(du), du, dv)
+    normal = np.empty((m, 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            normal[:, i, j] = normal[:, j, i] = wsum(basis[i] * basis[j])
+    rhs = np.stack([np.stack([wsum(basis[i] * values[src, c]) for i in range(3)], axis=1)
+                    for c in range(values.shape[1])], axis=2)  # (m, 3, columns)
+    # spread of (du, dv): the weighted covariance's smaller eigenvalue
+    w0 = np.maximum(normal[:, 0, 0], 1e-300)
+    mu, mv = normal[:, 0, 1] / w0, normal[:, 0, 2] / w0
+    suu, suv, svv = normal[:, 1, 1] / w0 - mu**2, normal[:, 1, 2] / w0 - mu * mv, normal[:, 2, 2] / w0 - mv**2
+    smallest = (suu + svv) / 2 - np.sqrt(((suu - svv) / 2) ** 2 + suv**2)
+    good = (count >= min_pixels) & (smallest > 0.1**2)
+    fitted = np.linalg.solve(normal[good], rhs[good])[:, 0, :]
+    return centres[good], fitted
 
 
 @dataclass
