@@ -263,69 +263,61 @@ def _plane(d0, d1, d2, planes, u):
     return -n3 / (d0 * n0 + d1 * n1 + d2 * n2)
 
 
-@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def _point(i, cam0, cam1, cam2, proj, proj_rays, center, u, v, valid, max_gap2, subpixel):
-    """Ray-ray: (kept, distance along the camera ray, ray gap) of camera pixel ``i``: the
-    point of the camera ray d1 closest to the projector ray d2; the gap is
-    |C . (d1 x d2)| / |d1 x d2| (C: projector centre)."""
-    zero = np.float32(0.0)
-    if not valid[i]:
-        return False, zero, zero
-    d0 = np.float64(cam0[i])
-    d1 = np.float64(cam1[i])
-    d2 = np.float64(cam2[i])
-    if subpixel:
-        p0, p1, p2 = _bilinear_ray(proj_rays, u[i], v[i])
-    else:
-        k = np.int64(v[i]) * proj_rays.shape[1] + np.int64(u[i])
-        p0, p1, p2 = np.float64(proj[k, 0]), np.float64(proj[k, 1]), np.float64(proj[k, 2])
-    s, num, den = _closest(d0, d1, d2, p0, p1, p2, center[0], center[1], center[2])
-    keep = num * num <= max_gap2 * den and s > 0
-    gap = np.float32(abs(num) / np.sqrt(den)) if keep else zero
-    return keep, np.float32(s), gap
-
-
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def _meet(w, method, cam0, cam1, cam2, proj, proj_rays, planes, center, lens, u, v, valid,
           max_gap2, subpixel, curved, keep, dist, gap):
-    """Every pixel's point; returns the kept count per row. ``curved``: ray-plane's
-    plane points then move onto the curved column surfaces (``cam0..2``, the camera ray
-    table's rows, are 1-d arrays: 2-d indexing keeps LLVM from vectorising that)."""
+    """Every pixel's point; returns the kept count per row.
+
+    Each row runs in passes: table lookups (scalar: they gather) into a row of scratch,
+    then the float64 geometry, branch-free over 1-d row slices so that LLVM vectorises
+    it (2-d indexing, a branch, or writing an array the loop reads keeps it from that).
+    Ray-ray: the closest point of the camera ray d to the projector ray p; the gap is
+    |C . (d x p)| / |d x p| (C: the projector centre). Ray-plane: the camera ray meets
+    the decoded column's plane (``_plane``); ``curved``: that point then moves onto the
+    column's curved surface (``_column_newton``)."""
     rows = valid.shape[0] // w
     counts = np.zeros(rows, np.int64)
+    c0, c1, c2 = center[0], center[1], center[2]
     for r in prange(rows):
+        a, b = r * w, (r + 1) * w
+        d0, d1, d2 = cam0[a:b], cam1[a:b], cam2[a:b]
+        ok, ur, vr = valid[a:b], u[a:b], v[a:b]
+        kr, sr, gr = keep[a:b], dist[a:b], gap[a:b]
         n = 0
         if method == RAY_RAY:
-            for i in range(r * w, (r + 1) * w):
-                k, s, g = _point(i, cam0, cam1, cam2, proj, proj_rays, center, u, v, valid,
-                                 max_gap2, subpixel)
-                keep[i] = k
-                dist[i] = s
-                gap[i] = g
-                n += k
-        elif not curved:
-            for i in range(r * w, (r + 1) * w):
-                s = _plane(cam0[i], cam1[i], cam2[i], planes, u[i]) if valid[i] else -1.0
-                k = s > 0.0 and np.isfinite(s)
-                keep[i] = k
-                dist[i] = np.float32(s)
-                gap[i] = 0.0
+            p = np.zeros((3, w))  # the projector ray of each pixel (zero where not valid)
+            for j in range(w):
+                if ok[j]:
+                    if subpixel:
+                        p[0, j], p[1, j], p[2, j] = _bilinear_ray(proj_rays, ur[j], vr[j])
+                    else:
+                        k = np.int64(vr[j]) * proj_rays.shape[1] + np.int64(ur[j])
+                        p[0, j], p[1, j], p[2, j] = proj[k, 0], proj[k, 1], proj[k, 2]
+            p0, p1, p2 = p[0], p[1], p[2]
+            for j in range(w):
+                s, num, den = _closest(np.float64(d0[j]), np.float64(d1[j]), np.float64(d2[j]),
+                                       p0[j], p1[j], p2[j], c0, c1, c2)
+                k = ok[j] & (num * num <= max_gap2 * den) & (s > 0.0)
+                kr[j] = k
+                sr[j] = np.float32(s)
+                gr[j] = np.float32(abs(num) / np.sqrt(den)) if k else np.float32(0.0)
                 n += k
         else:
-            # the plane's point, then moved onto the curved column surface. That loop is
-            # branch-free and vectorises, but only while it writes no array it reads:
-            # its start goes in the ray-gap plane (ray-plane leaves it at zero)
-            for i in range(r * w, (r + 1) * w):
-                gap[i] = _plane(cam0[i], cam1[i], cam2[i], planes, u[i]) if valid[i] else -1.0
-            for i in range(r * w, (r + 1) * w):
-                dist[i] = np.float32(_column_newton(np.float64(cam0[i]), np.float64(cam1[i]),
-                                                    np.float64(cam2[i]), np.float64(gap[i]),
-                                                    np.float64(u[i]), lens))
-            for i in range(r * w, (r + 1) * w):
-                s = dist[i]
-                k = gap[i] > 0.0 and s > 0.0 and np.isfinite(s)
-                keep[i] = k
-                gap[i] = 0.0
+            s0 = np.empty(w)  # where the camera ray meets the column's plane
+            for j in range(w):
+                s0[j] = _plane(d0[j], d1[j], d2[j], planes, ur[j]) if ok[j] else -1.0
+            if curved:
+                for j in range(w):
+                    sr[j] = np.float32(_column_newton(np.float64(d0[j]), np.float64(d1[j]),
+                                                      np.float64(d2[j]), s0[j],
+                                                      np.float64(ur[j]), lens))
+            else:
+                for j in range(w):
+                    sr[j] = np.float32(s0[j])
+            for j in range(w):
+                k = (s0[j] > 0.0) & (sr[j] > 0.0) & (abs(sr[j]) < np.inf)
+                kr[j] = k
+                gr[j] = 0.0
                 n += k
         counts[r] = n
     return counts

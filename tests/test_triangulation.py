@@ -83,7 +83,9 @@ def test_column_planes_are_oriented_alike_on_the_default_rig():
     normals = Triangulator(cal, "ray-plane")._planes[:3].T.astype(np.float64)
     x_axis = invert_transform(cal.proj_from_cam.matrix())[:3, 0]
     dots = np.einsum("ij,ij->i", normals[:-1], normals[1:])
-    print(f"smallest adjacent dot {dots.min():.6f}")
+    unit = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    turn = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", unit[:-1], unit[1:]), -1, 1)))
+    print(f"{len(dots)} adjacent pairs, normals turn {turn.min():.4f} to {turn.max():.4f} deg")
     assert len(dots) == 1279 and (dots > 0).all()
     np.testing.assert_allclose(normals @ x_axis, 1.0, atol=1e-6)
 
