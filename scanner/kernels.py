@@ -219,8 +219,10 @@ def _bilinear_ray(rays, x, y):
 def _column_newton(d0, d1, d2, s, u, lens):
     """Distance along the camera ray d where the projector's (distorted) column
     coordinate is ``u``: ``NEWTON_STEPS`` Newton steps from ``s``, the point on the
-    column's best-fit plane (off the curved column by up to about a pixel; the first
-    step leaves under 1e-3 pixel there, the second reaches float32's resolution).
+    column's best-fit plane (off the curved column by up to about a pixel; on the sim
+    rig the first step leaves under 1e-3 pixel, the second reaches float32's resolution;
+    tests/test_triangulation.py finds it converged down to a 0.6 degree triangulation
+    angle).
 
     ``lens`` (a tuple: no array a loop writes can alias it) holds the projector:
     proj_from_cam R (row-major) and t, fx, cx and OpenCV's k1 k2 p1 p2 k3 (the model

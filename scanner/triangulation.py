@@ -33,7 +33,7 @@ class Triangulator:
     projector's optical axis (so a pinhole's rays are linear in the pixel coordinates
     and interpolate exactly; padded to four floats, so a lookup never straddles a cache
     line); per projector column its plane through the projector centre C. The compiled
-    kernels of ``scanner.kernels`` do each pixel's geometry in float64.
+    kernels of ``scanner.kernels`` do the geometry in float64 where it cancels.
 
     Column planes n . X + n3 = 0 are oriented and scaled so that n has unit component
     along the projector's x axis: for a pinhole projector n is then exactly linear in

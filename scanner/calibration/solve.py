@@ -166,19 +166,19 @@ def _affine_at_centres(uv: np.ndarray, values: np.ndarray, projector_size_wh: tu
     pixel along both principal axes (else its fit is not determined)."""
     pw, ph = projector_size_wh
     base = np.floor(uv).astype(np.int64)
-    rows, cols, wts, dus, dvs, idx = [], [], [], [], [], []
+    keys, wts, dus, dvs, idx = [], [], [], [], []
     for a in (0, 1):
         for b in (0, 1):
             cu, cv = base[:, 0] + a, base[:, 1] + b
             du, dv = uv[:, 0] - cu, uv[:, 1] - cv
             on = ((cu % step == 0) & (cv % step == 0) & (cu >= 0) & (cu < pw) & (cv >= 0) & (cv < ph)
                   & (np.abs(du) < 1) & (np.abs(dv) < 1))
-            rows.append(cv[on] * pw + cu[on])
+            keys.append(cv[on] * pw + cu[on])
             wts.append((1 - np.abs(du[on])) * (1 - np.abs(dv[on])))
             dus.append(du[on])
             dvs.append(dv[on])
             idx.append(np.flatnonzero(on))
-    key, wt = np.concatenate(rows), np.concatenate(wts)
+    key, wt = np.concatenate(keys), np.concatenate(wts)
     du, dv, src = np.concatenate(dus), np.concatenate(dvs), np.concatenate(idx)
     centres, group = np.unique(key, return_inverse=True)
     m = len(centres)
