@@ -6,8 +6,9 @@ in one pass, compiled to machine code by numba (no interpreter in any pixel loop
 parallel over image rows. bench/decode.py measures them against the floor (one read of
 the frame stack).
 
-Calls are serialised by one lock: the kernels already use every core, and numba's
-default thread pool must not be entered from two Python threads at once.
+Calls are serialised by one lock (``PARALLEL_LOCK``, which other compiled modules take
+too): the kernels already use every core, and numba's default thread pool must not be
+entered from two Python threads at once.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ if "NUMBA_THREADING_LAYER_PRIORITY" not in os.environ:
     # OpenMP (libgomp, installed by setup) first: a bundled older TBB only earns a warning
     numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 _LOCK = threading.Lock()
+PARALLEL_LOCK = _LOCK  # held by every parallel numba call in the process (sim.raycast too)
 
 RAY_RAY, RAY_PLANE = 0, 1
 BAND = 32  # image rows a decode task takes through all bit pairs: long reads, state in cache

@@ -6,6 +6,7 @@ world with a pose (which a turntable may change) and gives it an albedo.
 
 from __future__ import annotations
 
+import threading
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
@@ -26,6 +27,9 @@ from scanner.sampling import sample_bilinear
 
 MISS = np.inf
 TEXEL_MM = 0.5
+_TABLES: dict[tuple, tuple[np.ndarray, tuple[float, float], float]] = {}  # texture tables
+_TABLES_MAX = 8  # a table is a few MB
+_TABLE_LOCK = threading.Lock()
 
 
 class Shape(ABC):
@@ -130,10 +134,16 @@ class Mesh(Shape):
 
     def intersect(self, o, d, t_min):
         rays = np.concatenate([o + d * t_min, d], axis=1).astype(np.float32)
-        ans = self._scene.cast_rays(self._o3c.Tensor(rays))
-        t = ans["t_hit"].numpy().astype(np.float64)
+        t, normals = self.cast(rays)
+        t = t.astype(np.float64)
         t = np.where(np.isfinite(t), t + t_min, MISS)
-        return t, ans["primitive_normals"].numpy().astype(np.float64)
+        return t, normals.astype(np.float64)
+
+    def cast(self, rays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Embree's hit distances (n,) (inf on miss) and triangle normals (n, 3), float32,
+        of local rays (n, 6) float32: origin, unit direction."""
+        ans = self._scene.cast_rays(self._o3c.Tensor(rays))
+        return ans["t_hit"].numpy(), ans["primitive_normals"].numpy()
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Unsigned distance of points (local frame) to the surface."""
@@ -214,10 +224,16 @@ class SceneBody:
         return self.shape.distance((points - t) @ rot)
 
     def albedo_at(self, points: np.ndarray) -> np.ndarray:
+        """Albedo at world points (n, 3) on this body."""
         if self.texture is None:
             return np.full(len(points), self.albedo)
         rot, t = self.pose[:3, :3], self.pose[:3, 3]
-        local = (points - t) @ rot
+        return self.albedo_local((points - t) @ rot)
+
+    def albedo_local(self, local: np.ndarray) -> np.ndarray:
+        """Albedo at local points (n, 2 or 3) on this body: textures vary over local x, y."""
+        if self.texture is None:
+            return np.full(len(local), self.albedo)
         if isinstance(self.texture, CheckerTexture):
             return checker_albedo(self.texture, local[:, :2])
         values = self._table_lookup(local[:, :2])
@@ -231,10 +247,25 @@ class SceneBody:
     def _table_lookup(self, xy: np.ndarray) -> np.ndarray:
         """The texture tabulated once, sampled bilinearly at local plane points."""
         if self._texture_image is None:
-            self._texture_image, self._texture_origin, self._texel_mm = self._tabulate()
+            self._texture_image, self._texture_origin, self._texel_mm = self._tabulated()
         (ox, oy), t = self._texture_origin, self._texel_mm
         values = sample_bilinear(self._texture_image, (xy[:, 0] - ox) / t, (xy[:, 1] - oy) / t)
         return values.astype(np.float64)
+
+    def _tabulated(self) -> tuple[np.ndarray, tuple[float, float], float]:
+        """``_tabulate``'s table, shared by every body with the same texture and shape (the
+        table is a pure function of both, and costs a second or more to make)."""
+        size = self.shape.size if isinstance(self.shape, Plane) else None
+        key = (type(self.texture).__name__, self.texture.model_dump_json(), size)
+        with _TABLE_LOCK:
+            table = _TABLES.get(key)
+            if table is None:
+                table = self._tabulate()
+                table[0].setflags(write=False)
+                _TABLES[key] = table
+                while len(_TABLES) > _TABLES_MAX:
+                    _TABLES.pop(next(iter(_TABLES)))
+            return table
 
     def _tabulate(self) -> tuple[np.ndarray, tuple[float, float], float]:
         """(table, plane position of its first sample, sample spacing in mm). ChArUco: the

@@ -20,9 +20,10 @@ from scanner.config import RigConfig
 from scanner.device_config import SimCameraConfig, SimProjectorConfig, SimTurntableConfig
 from scanner.geometry import invert_transform, turntable_transform
 
+from .raycast import Optics, camera_rays, cast_block, pack
 from .scene import SceneBody, build_body
 
-CHUNK_ROWS = 128  # sample rows cast at once: bounds memory at full resolution
+CHUNK_ROWS = 256  # sample rows cast at once: bounds memory at full resolution
 
 
 @dataclass(frozen=True)
@@ -128,97 +129,40 @@ class SimWorld:
 
     # ------------------------------------------------------------ casting
     def _rays(self, offsets: np.ndarray) -> np.ndarray:
-        s = len(offsets)
-        w, h = self.camera_lens.size_wh
-        xs = (np.arange(w)[:, None] + offsets[None, :]).ravel()
-        ys = (np.arange(h)[:, None] + offsets[None, :]).ravel()
-        gx, gy = np.meshgrid(xs, ys)
-        pix = np.stack([gx.ravel(), gy.ravel()], axis=1)
-        return self.camera_lens.rays(pix).reshape(h * s, w * s, 3)
+        """Camera rays of the sub-samples at ``offsets``: computed once per lens, shared."""
+        return camera_rays(self.camera_lens, offsets)
 
     def _cast_rays(self, rays: np.ndarray, keep_points: bool) -> _Cast:
+        """Cast rays (hs, ws, 3) into the bodies at their current poses, in row blocks
+        (bounds memory at full resolution), with the compiled caster of sim.raycast."""
         hs, ws, _ = rays.shape
+        scene = pack(self.bodies)
+        optics = Optics(self.projector_from_world, self.world_from_projector, self.projector_lens,
+                        self.cam_cfg.white_level_dn, self.cam_cfg.reference_distance_mm, self.ambient)
         map_u = np.empty((hs, ws), np.float32)
         map_v = np.empty_like(map_u)
         gain = np.empty_like(map_u)
         amb = np.empty_like(map_u)
         lit = np.empty((hs, ws), bool)
         hit_id = np.empty((hs, ws), np.int16)
-        points = np.full((hs, ws, 3), np.nan) if keep_points else None
+        points = np.empty((hs, ws, 3)) if keep_points else None
         for r0 in range(0, hs, CHUNK_ROWS):
             rows = slice(r0, min(hs, r0 + CHUNK_ROWS))
-            d = rays[rows].reshape(-1, 3)
-            res = self._shade(d)
             shp = rays[rows].shape[:2]
-            map_u[rows], map_v[rows] = res[0].reshape(shp), res[1].reshape(shp)
-            gain[rows], amb[rows] = res[2].reshape(shp), res[3].reshape(shp)
-            lit[rows], hit_id[rows] = res[4].reshape(shp), res[5].reshape(shp)
+            res = cast_block(self.bodies, scene, optics, rays[rows].reshape(-1, 3), keep_points)
+            map_u[rows], map_v[rows] = res.map_u.reshape(shp), res.map_v.reshape(shp)
+            gain[rows], amb[rows] = res.gain.reshape(shp), res.ambient.reshape(shp)
+            lit[rows], hit_id[rows] = res.lit.reshape(shp), res.hit_id.reshape(shp)
             if keep_points:
-                points[rows] = res[6].reshape(shp + (3,))
+                points[rows] = res.points.reshape(shp + (3,))
         return _Cast(map_u, map_v, gain, amb, lit, hit_id, points)
-
-    def _nearest(self, o: np.ndarray, d: np.ndarray, t_min: float):
-        n = len(d)
-        t_best = np.full(n, np.inf)
-        idx = np.full(n, -1, np.int16)
-        normal = np.zeros((n, 3))
-        for i, body in enumerate(self.bodies):
-            t, nrm = body.intersect(o, d, t_min)
-            closer = t < t_best
-            t_best[closer] = t[closer]
-            idx[closer] = i
-            normal[closer] = nrm[closer]
-        return t_best, idx, normal
-
-    def _shade(self, d: np.ndarray):
-        n = len(d)
-        o = np.zeros_like(d)
-        t, idx, normal = self._nearest(o, d, 1e-6)
-        hit = idx >= 0
-        p = d * np.where(hit, t, 0.0)[:, None]
-        # normals face the camera (bodies are two-sided)
-        flip = np.einsum("ij,ij->i", normal, d) > 0
-        normal[flip] *= -1
-        albedo = np.zeros(n)
-        for i, body in enumerate(self.bodies):
-            sel = idx == i
-            if sel.any():
-                albedo[sel] = body.albedo_at(p[sel])
-        # projector: coordinates, frustum, facing, inverse square, shadow
-        c_proj = self.world_from_projector[:3, 3]
-        pp = p @ self.projector_from_world[:3, :3].T + self.projector_from_world[:3, 3]
-        front = hit & (pp[:, 2] > 1.0)
-        uv = np.full((n, 2), -1e4)
-        if front.any():
-            uv[front] = self.projector_lens.project(pp[front])
-        pw, ph = self.projector_lens.size_wh
-        inside = front & (uv[:, 0] >= -0.5) & (uv[:, 0] <= pw - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] <= ph - 0.5)
-        to_proj = c_proj - p
-        dist = np.linalg.norm(to_proj, axis=1)
-        to_proj /= np.maximum(dist, 1e-9)[:, None]
-        cos_p = np.einsum("ij,ij->i", normal, to_proj)
-        lit = inside & (cos_p > 0)
-        if lit.any():
-            sel = np.flatnonzero(lit)
-            origin = p[sel] + normal[sel] * 1e-4
-            t_occ, _, _ = self._nearest(origin, to_proj[sel], 1e-4)
-            lit[sel[t_occ < dist[sel] - 1e-3]] = False
-        white = self.cam_cfg.white_level_dn
-        ref = self.cam_cfg.reference_distance_mm
-        gain = np.where(lit, albedo * white * cos_p * (ref / np.maximum(dist, 1e-9)) ** 2, 0.0)
-        amb = albedo * white * self.ambient
-        uv[~lit] = -1e4
-        p[~hit] = np.nan
-        return (uv[:, 0].astype(np.float32), uv[:, 1].astype(np.float32), gain.astype(np.float32),
-                amb.astype(np.float32), lit, idx, p)
 
     def _view(self) -> _Cast:
         with self.lock:
             if self._cast is None:
                 s = self.cam_cfg.supersampling
-                if self._sample_rays is None:
-                    self._sample_rays = self._rays((np.arange(s) + 0.5) / s - 0.5)
-                self._cast = self._cast_rays(self._sample_rays, keep_points=False)
+                rays = self._rays((np.arange(s) + 0.5) / s - 0.5)
+                self._cast = self._cast_rays(rays, keep_points=False)
             return self._cast
 
     # ------------------------------------------------------------ rendering
