@@ -20,6 +20,7 @@ from scanner.config import RigConfig
 from scanner.device_config import SimCameraConfig, SimProjectorConfig, SimTurntableConfig
 from scanner.geometry import invert_transform, turntable_transform
 
+from . import sensor
 from .raycast import Optics, camera_rays, cast_block, pack
 from .scene import SceneBody, build_body
 
@@ -174,21 +175,15 @@ class SimWorld:
             emission = self._dark if emission is None else emission
         light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        signal = light * cast.gain + cast.ambient
-        if self.exposure_scale != 1.0:
-            signal *= np.float32(self.exposure_scale)
+        signal = sensor.signal(light, cast.gain, cast.ambient, self.exposure_scale)
         w, h = self.camera_lens.size_wh
         if signal.shape != (h, w):
             signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)
         cfg = self.cam_cfg
         if cfg.blur_sigma_px > 0:
             signal = cv2.GaussianBlur(signal, (0, 0), cfg.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
-        np.maximum(signal, 0, out=signal)
-        sigma = np.sqrt(cfg.read_noise_dn**2 + signal * (255.0 / cfg.full_well_e))
-        noisy = signal + sigma * rng.standard_normal(signal.shape, dtype=np.float32)
-        if self.analog_gain != 1.0:
-            noisy *= np.float32(self.analog_gain)
-        return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+        z = rng.standard_normal(signal.shape, dtype=np.float32)
+        return sensor.grey_levels(signal, z, cfg.read_noise_dn, cfg.full_well_e, self.analog_gain)
 
     # ------------------------------------------------------------ truth
     def ground_truth(self) -> GroundTruth:

@@ -1,4 +1,4 @@
-"""The compiled sim caster against the numpy code it replaced."""
+"""The compiled sim caster and sensor passes against the numpy code they replaced."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from scanner.config import parse_rig
-from sim import raycast
+from sim import raycast, sensor
 from sim.world import SimWorld
 
 from .conftest import CONFIGS
@@ -114,3 +114,21 @@ def test_camera_rays_are_cast_once_per_lens():
     assert np.array_equal(rays[1, 0], a.camera_lens.rays(pix[:1])[0])
     assert np.array_equal(rays[0, 0], a.camera_lens.rays(pix[1:])[0])
     assert a._rays(np.zeros(1)).shape == (160, 200, 3)
+
+
+@pytest.mark.parametrize("scale, gain", [(1.0, 1.0), (0.37, 2.5)])
+def test_sensor_passes_are_the_numpy_expressions_bit_for_bit(scale, gain):
+    rng = np.random.default_rng(2)
+    light, g, amb = (rng.random((3, 64, 96), dtype=np.float32) * [[[1.0]], [[300.0]], [[9.0]]]).astype(np.float32)
+    expected = light * g + amb
+    if scale != 1.0:
+        expected *= np.float32(scale)
+    assert np.array_equal(sensor.signal(light, g, amb, scale), expected)
+    signal = (rng.random((64, 96), dtype=np.float32) * 320 - 20).astype(np.float32)  # dark to saturated
+    z = rng.standard_normal(signal.shape, dtype=np.float32)
+    s = np.maximum(signal, 0)
+    noisy = s + np.sqrt(1.5**2 + s * (255.0 / 10000.0)) * z
+    if gain != 1.0:
+        noisy *= np.float32(gain)
+    expected = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+    assert np.array_equal(sensor.grey_levels(signal, z, 1.5, 10000.0, gain), expected)
