@@ -5,7 +5,8 @@ The numpy shapes of sim/scene.py (``Shape.intersect``) stay the reference; the k
 here do the same float64 arithmetic, in the same order, one ray at a time (no per-ray
 temporaries, no interpreter), compiled by numba and parallel over rays. Planes, spheres
 and boxes are intersected in the kernels; triangle meshes stay with Open3D's Embree
-(what ``Mesh.intersect`` uses), their rays built and their hits merged by the kernels.
+(what ``Mesh.intersect`` uses), their rays built and their hits merged by the kernels;
+only rays that meet a mesh's bounding sphere go to Embree.
 Results equal the numpy path's except in the last bits of some float64 values (matrix
 products there go through BLAS, whose order of summation is its own).
 
@@ -15,8 +16,10 @@ every view and every SimWorld of the process (a few lenses, bounded).
 
 from __future__ import annotations
 
+import os
 import threading
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,7 +60,10 @@ def camera_rays(lens: Lens, offsets: np.ndarray) -> np.ndarray:
         ys = (np.arange(h)[:, None] + offsets[None, :]).ravel()
         gx, gy = np.meshgrid(xs, ys)
         pix = np.stack([gx.ravel(), gy.ravel()], axis=1)
-        rays = lens.rays(pix).reshape(h * s, w * s, 3)
+        # each point undistorts on its own, and OpenCV lets go of the GIL: use every core
+        parts = np.array_split(pix, 4 * (os.cpu_count() or 1))
+        with ThreadPoolExecutor(os.cpu_count()) as pool:
+            rays = np.concatenate(list(pool.map(lens.rays, parts))).reshape(h * s, w * s, 3)
         rays.setflags(write=False)
         _RAY_CACHE[key] = rays
         while sum(r.nbytes for r in _RAY_CACHE.values()) > _RAY_CACHE_BYTES and len(_RAY_CACHE) > 1:
@@ -292,9 +298,10 @@ def _toward_projector(p0, p1, p2, n0, n1, n2, proj_rot, proj_t, centre, lens, si
 
 # ------------------------------------------------------------------ passes
 @njit(cache=True, parallel=True, error_model="numpy")
-def _mesh_rays(d, origin, rot, trans, t_min, out):
+def _mesh_rays(d, origin, rot, trans, t_min, centre, radius, out, near):
     """Embree rays (n, 6) float32 of world rays (origin (n, 3), or (1, 3) for all), in a
-    mesh's local frame, started ``t_min`` along (as Mesh.intersect does)."""
+    mesh's local frame, started ``t_min`` along (as Mesh.intersect does), and whether
+    each meets the mesh's bounding sphere (those that do not cannot hit it)."""
     for i in prange(d.shape[0]):
         j = min(np.int64(i), origin.shape[0] - 1)
         a0 = origin[j, 0] - trans[0]
@@ -305,6 +312,15 @@ def _mesh_rays(d, origin, rot, trans, t_min, out):
             ld = d[i, 0] * rot[0, c] + d[i, 1] * rot[1, c] + d[i, 2] * rot[2, c]
             out[i, c] = np.float32(lo + ld * t_min)
             out[i, 3 + c] = np.float32(ld)
+        # the float32 ray as Embree takes it, from t = 0 on
+        q0 = np.float64(out[i, 0]) - centre[0]
+        q1 = np.float64(out[i, 1]) - centre[1]
+        q2 = np.float64(out[i, 2]) - centre[2]
+        e0, e1, e2 = np.float64(out[i, 3]), np.float64(out[i, 4]), np.float64(out[i, 5])
+        a = e0 * e0 + e1 * e1 + e2 * e2
+        b = q0 * e0 + q1 * e1 + q2 * e2
+        disc = b * b - a * (q0 * q0 + q1 * q1 + q2 * q2 - radius * radius)
+        near[i] = disc >= 0 and -b + np.sqrt(max(disc, 0.0)) >= 0
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -439,13 +455,17 @@ def _embree(scene: PackedScene, d: np.ndarray, origin: np.ndarray, t_min: float
     m, n = len(scene.meshes), len(d)
     if m == 0:
         return np.empty((0, 0), np.float32), np.empty((0, 0, 3), np.float32)
-    t_hit = np.empty((m, n), np.float32)
-    normals = np.empty((m, n, 3), np.float32)
+    t_hit = np.full((m, n), np.inf, np.float32)
+    normals = np.empty((m, n, 3), np.float32)  # left undefined where t_hit is inf
     rays = np.empty((n, 6), np.float32)
+    near = np.empty(n, np.bool_)
     for row, (b, mesh) in enumerate(scene.meshes):
+        centre, radius = mesh.bounding_sphere
         with PARALLEL_LOCK:
-            _mesh_rays(d, origin, scene.rot[b], scene.trans[b], t_min, rays)
-        t_hit[row], normals[row] = mesh.cast(rays)
+            _mesh_rays(d, origin, scene.rot[b], scene.trans[b], t_min, centre, radius, rays, near)
+        sel = np.flatnonzero(near)
+        if len(sel):  # Embree only for the rays that can hit
+            t_hit[row, sel], normals[row, sel] = mesh.cast(rays[sel])
     return t_hit, normals
 
 

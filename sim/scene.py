@@ -131,6 +131,11 @@ class Mesh(Shape):
             o3d.core.Tensor(self.vertices), o3d.core.Tensor(self.triangles)
         )
         self._o3c = o3d.core
+        v = self.vertices.astype(np.float64)
+        centre = (v.min(axis=0) + v.max(axis=0)) / 2 if len(v) else np.zeros(3)
+        radius = float(np.linalg.norm(v - centre, axis=1).max()) if len(v) else 0.0
+        # local centre and radius of a sphere round every vertex (a margin for float32 rays)
+        self.bounding_sphere = (centre, radius * (1 + 1e-5) + 1e-3)
 
     def intersect(self, o, d, t_min):
         rays = np.concatenate([o + d * t_min, d], axis=1).astype(np.float32)
