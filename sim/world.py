@@ -10,6 +10,7 @@ Everything is a pure function of state and seed.
 from __future__ import annotations
 
 import threading
+from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass
 
 import cv2
@@ -25,6 +26,17 @@ from .raycast import Optics, camera_rays, cast_block, pack
 from .scene import SceneBody, build_body
 
 CHUNK_ROWS = 256  # sample rows cast at once: bounds memory at full resolution
+
+
+_NOISE_POOL: ThreadPoolExecutor | None = None
+
+
+def _noise_pool() -> ThreadPoolExecutor:
+    """One worker thread for noise draws, started on first use."""
+    global _NOISE_POOL
+    if _NOISE_POOL is None:
+        _NOISE_POOL = ThreadPoolExecutor(1, thread_name_prefix="sim-noise")
+    return _NOISE_POOL
 
 
 @dataclass(frozen=True)
@@ -173,17 +185,27 @@ class SimWorld:
             cast = self._view()
             emission = self._emission if t is None else self._emission_at(t)
             emission = self._dark if emission is None else emission
-        light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        signal = sensor.signal(light, cast.gain, cast.ambient, self.exposure_scale)
+        return self._expose(cast, emission, rng)
+
+    def _expose(self, cast: _Cast, emission: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One frame of a view: the emission looked up and shaded per sub-sample, averaged
+        over each pixel, blurred by the camera lens, with noise. The noise draws are made
+        on another thread meanwhile (numpy fills them without the GIL; same stream)."""
         w, h = self.camera_lens.size_wh
-        if signal.shape != (h, w):
-            signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)
         cfg = self.cam_cfg
-        if cfg.blur_sigma_px > 0:
-            signal = cv2.GaussianBlur(signal, (0, 0), cfg.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
-        z = rng.standard_normal(signal.shape, dtype=np.float32)
-        return sensor.grey_levels(signal, z, cfg.read_noise_dn, cfg.full_well_e, self.analog_gain)
+        draws = _noise_pool().submit(rng.standard_normal, (h, w), dtype=np.float32)
+        try:
+            light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            signal = sensor.signal(light, cast.gain, cast.ambient, self.exposure_scale)
+            if signal.shape != (h, w):
+                signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)
+            if cfg.blur_sigma_px > 0:
+                signal = cv2.GaussianBlur(signal, (0, 0), cfg.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
+        finally:
+            wait([draws])  # the caller's generator is its own again, also when this failed
+        return sensor.grey_levels(signal, draws.result(), cfg.read_noise_dn, cfg.full_well_e,
+                                  self.analog_gain)
 
     # ------------------------------------------------------------ truth
     def ground_truth(self) -> GroundTruth:
