@@ -89,6 +89,9 @@ class SimCameraConfig(StrictModel):
     reference_distance_mm: float = Field(650.0, gt=0)
     supersampling: int = Field(2, ge=1, le=4)
     seed: int = 0
+    color: bool = Field(False, description="RGB frames (each body's 'color' tints its albedo)")
+    bit_depth: Literal[8, 10, 12, 16] = Field(8, description="above 8: uint16 frames, the "
+                                              "sensor's levels in the top bits")
 
 
 class OpenCVCameraConfig(StrictModel):

@@ -57,6 +57,9 @@ class _SceneObject(StrictModel):
     name: str = ""
     pose: RigidTransform = RigidTransform()
     albedo: Fraction = 0.8
+    color: tuple[Fraction, Fraction, Fraction] = Field(
+        (1.0, 1.0, 1.0), description="red, green, blue reflectance as fractions of the albedo "
+        "(seen by a colour sim camera; a grey one sees the albedo)")
     on_turntable: bool = False
 
 

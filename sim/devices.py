@@ -13,6 +13,7 @@ import numpy as np
 from scanner.config import RigConfig
 from scanner.device_config import SimCameraConfig, SimProjectorConfig, SimTurntableConfig
 from scanner.errors import DeviceError, DeviceTimeoutError
+from scanner.frames import FrameFormat
 from scanner.types import Frame, PatternSequence
 
 from .world import SimWorld
@@ -89,6 +90,8 @@ class SimCamera(_SimDevice):
         self.world = shared_world(rig, shared)
         self.config = config
         self.size_wh = tuple(config.lens.size_wh)
+        self.frame_format = FrameFormat(3 if config.color else 1,
+                                        "uint16" if config.bit_depth > 8 else "uint8")
         self._frames = 0
 
     def set_exposure(self, exposure_us: float) -> float:

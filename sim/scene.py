@@ -205,6 +205,7 @@ class SceneBody:
     albedo: float
     on_turntable: bool
     texture: NoiseTexture | CheckerTexture | CharucoTexture | None = None
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)  # RGB reflectance / albedo
     pose: np.ndarray = field(default=None)  # current pose (changes with the turntable)
     _texture_image: np.ndarray | None = field(default=None, repr=False)
     _texture_origin: tuple[float, float] = (0.0, 0.0)
@@ -306,4 +307,4 @@ def build_body(obj: SceneObject) -> SceneBody:
         raise ConfigError(f"unknown scene object kind {obj.kind!r}")
     texture = obj.texture if isinstance(obj, PlaneObject) else None
     return SceneBody(obj.name or obj.kind, shape, obj.pose.matrix(), obj.albedo,
-                     obj.on_turntable, texture)
+                     obj.on_turntable, texture, tuple(obj.color))

@@ -51,3 +51,18 @@ def grey_levels(signal: np.ndarray, z: np.ndarray, read_noise_dn: float, full_we
         _grey(signal, z, np.float32(read_noise_dn**2), np.float32(255.0 / full_well_e),
               np.float32(analog_gain), out)
     return out
+
+
+def sensor_levels(signal: np.ndarray, z: np.ndarray, read_noise_dn: float, full_well_e: float,
+                  analog_gain: float, bit_depth: int) -> np.ndarray:
+    """The frame of a float32 signal (DN of an 8-bit scale, any shape: grey or RGB) with
+    the same noise as ``grey_levels``, quantised to ``bit_depth`` bits: uint8 for 8,
+    otherwise uint16 with the levels in the top bits (as machine-vision cameras deliver)."""
+    s = np.maximum(signal, np.float32(0.0))
+    noisy = (s + np.sqrt(np.float32(read_noise_dn**2) + s * np.float32(255.0 / full_well_e)) * z) \
+        * np.float32(analog_gain)
+    if bit_depth == 8:
+        return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+    top = (1 << bit_depth) - 1
+    levels = np.clip(np.rint(noisy * np.float32(top / 255.0)), 0, top).astype(np.uint16)
+    return levels << np.uint16(16 - bit_depth)

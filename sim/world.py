@@ -90,6 +90,8 @@ class SimWorld:
         self._previous: np.ndarray | None = None  # shown until _visible_at
         self._visible_at = 0.0
         self._cast: _Cast | None = None
+        self._tint: np.ndarray | None = None
+        self._tint_of: np.ndarray | None = None  # the body ids the tints were made from
         self._truth: GroundTruth | None = None
         self._sample_rays: np.ndarray | None = None
         w, h = self.projector_lens.size_wh
@@ -193,7 +195,8 @@ class SimWorld:
         on another thread meanwhile (numpy fills them without the GIL; same stream)."""
         w, h = self.camera_lens.size_wh
         cfg = self.cam_cfg
-        draws = _noise_pool().submit(rng.standard_normal, (h, w), dtype=np.float32)
+        shape = (h, w, 3) if cfg.color else (h, w)
+        draws = _noise_pool().submit(rng.standard_normal, shape, dtype=np.float32)
         try:
             light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
                               borderMode=cv2.BORDER_CONSTANT, borderValue=0)
@@ -202,10 +205,24 @@ class SimWorld:
                 signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)
             if cfg.blur_sigma_px > 0:
                 signal = cv2.GaussianBlur(signal, (0, 0), cfg.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
+            if cfg.color:  # each body reflects its own share of red, green and blue
+                signal = signal[:, :, None] * self._tints()
         finally:
             wait([draws])  # the caller's generator is its own again, also when this failed
+        if cfg.color or cfg.bit_depth != 8:
+            return sensor.sensor_levels(signal, draws.result(), cfg.read_noise_dn, cfg.full_well_e,
+                                        self.analog_gain, cfg.bit_depth)
         return sensor.grey_levels(signal, draws.result(), cfg.read_noise_dn, cfg.full_well_e,
                                   self.analog_gain)
+
+    def _tints(self) -> np.ndarray:
+        """(H, W, 3) float32: the RGB reflectance share of the body each pixel sees (1 where
+        none), for the current view (from the ground truth's body per pixel)."""
+        ids = self.ground_truth().object_id
+        if self._tint_of is not ids:  # a new view
+            table = np.array([b.color for b in self.bodies] + [(1.0, 1.0, 1.0)], np.float32)
+            self._tint, self._tint_of = table[ids], ids  # id -1 (nothing hit): the last row
+        return self._tint
 
     # ------------------------------------------------------------ truth
     def ground_truth(self) -> GroundTruth:
