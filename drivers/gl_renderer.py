@@ -15,7 +15,7 @@ import numpy as np
 
 from scanner.calibration.model import Calibration
 from scanner.calibration.response import precompensation_lut
-from scanner.errors import DeviceError
+from scanner.device import ProjectorBase
 from scanner.types import PatternSequence
 
 _VERTEX = """
@@ -61,13 +61,13 @@ def compensation_gamma(section, rig) -> float | None:
     return cal.projector_gamma if isinstance(cal, Calibration) else None
 
 
-class RendererProjector:
-    """What the window and off-screen projectors share: gamma, loading, the open check.
-    Subclasses set ``_renderer`` when open and make their GL context current in
-    ``_active()``."""
+class RendererProjector(ProjectorBase):
+    """What the window and off-screen projectors share: gamma and loading (the device
+    base checks the open state, the sequence's size and the pattern index). Subclasses
+    set ``_renderer`` when open and make their GL context current in ``_active()``."""
 
     gamma: float | None
-    _renderer: "PatternRenderer | None"
+    _renderer: "PatternRenderer | None" = None
 
     def _active(self) -> AbstractContextManager:
         raise NotImplementedError
@@ -79,15 +79,9 @@ class RendererProjector:
             with self._active():
                 self._renderer.set_lut(response_lut(gamma))
 
-    def load(self, sequence: PatternSequence) -> None:
-        renderer = self._require_open()
+    def _do_load(self, sequence: PatternSequence) -> None:
         with self._active():
-            renderer.load(sequence)
-
-    def _require_open(self) -> "PatternRenderer":
-        if self._renderer is None:
-            raise DeviceError("projector: not open")
-        return self._renderer
+            self._renderer.load(sequence)
 
 
 class PatternRenderer:
@@ -113,11 +107,8 @@ class PatternRenderer:
         self._lut.write(lut.tobytes())
 
     def load(self, sequence: PatternSequence) -> None:
-        """Upload every pattern once (replacing an earlier sequence)."""
-        if sequence.size_wh != self.size_wh:
-            raise DeviceError(f"projector: the patterns are {sequence.size_wh[0]}x"
-                              f"{sequence.size_wh[1]} but the projector is {self.size_wh[0]}x"
-                              f"{self.size_wh[1]}")
+        """Upload every pattern once (replacing an earlier sequence); the projector's
+        device base has checked that they are of the renderer's size."""
         self.release_patterns()
         w, h = self.size_wh
         for image in sequence.images:
@@ -126,8 +117,7 @@ class PatternRenderer:
             self._textures.append(tex)
 
     def draw(self, index: int) -> None:
-        if not 0 <= index < len(self._textures):
-            raise DeviceError(f"projector: pattern {index} is not loaded ({len(self._textures)} are)")
+        """Draw loaded pattern ``index`` (the device base has checked it is loaded)."""
         self.ctx.viewport = (0, 0, *self.size_wh)
         self._textures[index].use(0)
         self._lut.use(1)

@@ -35,41 +35,40 @@ class OffscreenProjector(RendererProjector):
     def describe(self) -> str:
         return f"off-screen projector {self.size_wh[0]}x{self.size_wh[1]} ({self.config.backend})"
 
-    def open(self) -> None:
+    def _do_open(self) -> None:
         kwargs = {"backend": "egl"} if self.config.backend == "egl" else {}
         try:
-            ctx = moderngl.create_standalone_context(require=330, **kwargs)
+            self._ctx = ctx = moderngl.create_standalone_context(require=330, **kwargs)
         except Exception as exc:  # noqa: BLE001 - glcontext raises plain Exceptions
             raise DeviceError(f"projector: no off-screen OpenGL 3.3 context ({exc}); on Linux "
                               "install Mesa's EGL and drivers (libegl1 libegl-mesa0 "
                               "libgl1-mesa-dri), or set backend: default") from None
-        try:
-            with ctx:  # current only while in use: a thread may hold one GL context at a
-                # time across EGL and GLX, and a window projector may come next
-                self._fbo = ctx.framebuffer(color_attachments=[ctx.renderbuffer(self.size_wh, 4)])
-                self._renderer = PatternRenderer(ctx, self.size_wh)
-                self._renderer.set_lut(response_lut(self.gamma))
-        except Exception:
-            ctx.release()
-            raise
-        self._ctx = ctx
+        with ctx:  # current only while in use: a thread may hold one GL context at a
+            # time across EGL and GLX, and a window projector may come next
+            self._fbo = ctx.framebuffer(color_attachments=[ctx.renderbuffer(self.size_wh, 4)])
+            self._renderer = PatternRenderer(ctx, self.size_wh)
+            self._renderer.set_lut(response_lut(self.gamma))
 
-    def close(self) -> None:
-        if self._ctx is None:
+    def _do_close(self) -> None:
+        """Also after a failed open: frees what it took."""
+        ctx = self._ctx
+        if ctx is None:
             return
         try:
-            with self._ctx:
-                self._renderer.release()
-                self._fbo.release()
+            with ctx:
+                if self._renderer is not None:
+                    self._renderer.release()
+                if self._fbo is not None:
+                    self._fbo.release()
         finally:
-            self._ctx.release()
+            ctx.release()
             self._ctx = self._fbo = self._renderer = None
 
     def _active(self) -> moderngl.Context:
         return self._ctx  # as a context manager: current while in use, released after
 
-    def show(self, index: int, timeout_s: float) -> float:
-        renderer = self._require_open()
+    def _do_show(self, index: int, timeout_s: float) -> float:
+        renderer = self._renderer
         t0 = time.monotonic()
         with self._active():
             self._fbo.use()

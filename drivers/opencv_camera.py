@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from scanner.config import RigConfig
+from scanner.device import CameraBase
 from scanner.device_config import OpenCVCameraConfig
 from scanner.errors import DeviceError, DeviceTimeoutError
 from scanner.types import Frame
@@ -43,7 +44,9 @@ def resolve_device(device: str | int) -> tuple[str | int, int]:
     raise DeviceError(f"camera: {device} is neither an index, a device path, a USB identity nor a file")
 
 
-class OpenCVCamera:
+class OpenCVCamera(CameraBase):
+    """A camera (or video file) through ``cv2.VideoCapture``; see the module docstring."""
+
     def __init__(self, config: OpenCVCameraConfig, rig: RigConfig | None = None, shared: dict | None = None,
                  capture_factory: Callable[..., Any] = cv2.VideoCapture) -> None:
         self.config = config
@@ -55,7 +58,7 @@ class OpenCVCamera:
     def describe(self) -> str:
         return f"OpenCV camera {self.config.device}"
 
-    def open(self) -> None:
+    def _do_open(self) -> None:
         target, api = resolve_device(self.config.device)
         level = cv2.utils.logging.getLogLevel()
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # we say it in one line
@@ -81,7 +84,7 @@ class OpenCVCamera:
         if c.exposure_us:
             self.set_exposure(c.exposure_us)
         if self.refused:
-            warnings.warn(f"camera {c.device} refused: {', '.join(self.refused)}", stacklevel=2)
+            warnings.warn(f"camera {c.device} refused: {', '.join(self.refused)}", stacklevel=3)
 
     def _set(self, name: str, prop: int, value: float) -> bool:
         ok = bool(self._cap.set(prop, value))
@@ -91,20 +94,18 @@ class OpenCVCamera:
 
     def set_exposure(self, exposure_us: float) -> float:
         """Manual exposure (V4L2 counts exposure in units of 100 us)."""
-        if self._cap is None:
-            raise DeviceError("camera is not open")
+        if self._cap is None:  # open() calls this before the device base marks it open
+            self._require_open()
         self._set("manual exposure", cv2.CAP_PROP_AUTO_EXPOSURE, 1)  # V4L2: 1 = manual
         self._set("exposure", cv2.CAP_PROP_EXPOSURE, exposure_us / 100.0)
         return exposure_us
 
-    def close(self) -> None:
+    def _do_close(self) -> None:
         cap, self._cap = self._cap, None
         if cap is not None:
             cap.release()
 
-    def grab(self, not_before: float, timeout_s: float = 5.0) -> Frame:
-        if self._cap is None:
-            raise DeviceError("camera is not open")
+    def _do_grab(self, not_before: float, timeout_s: float) -> Frame:
         deadline = time.monotonic() + timeout_s
         wait = not_before - time.monotonic()
         if wait > timeout_s:

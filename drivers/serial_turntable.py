@@ -12,6 +12,7 @@ import time
 from typing import Any, Callable
 
 from scanner.config import RigConfig
+from scanner.device import TurntableBase
 from scanner.device_config import SerialTurntableConfig
 from scanner.errors import DeviceError, DeviceTimeoutError
 from scanner.plugins import SERIAL_URL_HANDLERS
@@ -30,7 +31,9 @@ def _connect(url: str, baudrate: int, timeout: float):
     return serial.serial_for_url(url, baudrate=baudrate, timeout=timeout)
 
 
-class SerialTurntable:
+class SerialTurntable(TurntableBase):
+    """The turntable firmware on a serial line; see the module docstring."""
+
     def __init__(self, config: SerialTurntableConfig, rig: RigConfig | None = None,
                  shared: dict | None = None, connect: Callable[..., Any] = _connect) -> None:
         self.config = config
@@ -42,7 +45,7 @@ class SerialTurntable:
         firmware = f" ({self.firmware})" if self.firmware else ""
         return f"serial turntable on {self.config.port}{firmware}"
 
-    def open(self) -> None:
+    def _do_open(self) -> None:
         try:
             self._port = self._connect(self.config.port, self.config.baudrate, self.config.reply_timeout_s)
         except Exception as exc:  # noqa: BLE001 - pyserial raises several kinds
@@ -51,19 +54,19 @@ class SerialTurntable:
             self.firmware = self._exchange(proto.identify(), retries=1).message
             self._exchange(proto.enable())
             self._exchange(proto.absolute())
-        except DeviceError:
-            self._close_port()
+        except BaseException:
+            self._close_port()  # no motor to disable: close() finds the line closed
             raise
 
-    def close(self) -> None:
-        if self._port is None:
+    def _do_close(self) -> None:
+        if self._port is None:  # never opened, or the line died
             return
         try:
             self._exchange(proto.disable())  # the table turns freely, the motor cools
         finally:
             self._close_port()
 
-    def move_to(self, angle_rad: float, timeout_s: float = 60.0) -> float:
+    def _do_move_to(self, angle_rad: float, timeout_s: float) -> float:
         target = math.degrees(angle_rad)
 
         def for_this_move(r: proto.Reply) -> bool:  # a late reply to an earlier move is not
@@ -77,6 +80,8 @@ class SerialTurntable:
         return math.radians(reply.angle_deg)
 
     def position(self) -> float:
+        """The angle the firmware reports (radians)."""
+        self._require_open()
         return math.radians(self._exchange(proto.position(), retries=1).angle_deg)
 
     # ------------------------------------------------------------ the line
@@ -92,8 +97,9 @@ class SerialTurntable:
                   accept: Callable[[proto.Reply], bool] = lambda r: True) -> proto.Reply:
         """Send one command and wait for its reply; ``retries`` more tries on a timeout.
         Replies that ``accept`` refuses (late ones to an earlier command) are skipped."""
-        if self._port is None:
-            raise DeviceError("turntable is not open")
+        if self._port is None:  # open, but an earlier exchange found the line dead
+            raise DeviceError(f"turntable: the line to {self.config.port} is closed (it was "
+                              "disconnected); close the rig and open it again")
         timeout_s = timeout_s or self.config.reply_timeout_s
         for attempt in range(retries + 1):
             try:

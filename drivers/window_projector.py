@@ -71,30 +71,26 @@ class ModernGLProjector(RendererProjector):
         mode = "fullscreen" if self.config.fullscreen else "windowed"
         return f"moderngl projector {self.size_wh[0]}x{self.size_wh[1]} {mode} on monitor {self.config.monitor!r}"
 
-    # -- life cycle
-    def open(self) -> None:
+    # -- life cycle (the device base closes what a failed open took)
+    def _do_open(self) -> None:
         try:
             glfw = glfw_session.acquire("projector")
         except DeviceError as exc:
             raise DeviceError(f"{exc}; use kind: offscreen when no projector is attached") from None
         self._glfw = glfw
-        try:
-            self._window = self._create_window(glfw)
-            glfw.make_context_current(self._window)
-            glfw.swap_interval(1 if self.config.vsync else 0)
-            glfw.set_key_callback(self._window, self._on_key)
-            glfw.set_input_mode(self._window, glfw.CURSOR, glfw.CURSOR_HIDDEN)
-            fb = tuple(glfw.get_framebuffer_size(self._window))
-            if fb != self.size_wh:
-                raise DeviceError(f"projector: the window's framebuffer is {fb[0]}x{fb[1]}, not "
-                                  f"{self.size_wh[0]}x{self.size_wh[1]} (display scaling?)")
-            self._ctx = moderngl.create_context(require=330)
-            self._renderer = PatternRenderer(self._ctx, self.size_wh)
-            self._renderer.set_lut(response_lut(self.gamma))
-            self._clear()
-        except BaseException:
-            self.close()
-            raise
+        self._window = self._create_window(glfw)
+        glfw.make_context_current(self._window)
+        glfw.swap_interval(1 if self.config.vsync else 0)
+        glfw.set_key_callback(self._window, self._on_key)
+        glfw.set_input_mode(self._window, glfw.CURSOR, glfw.CURSOR_HIDDEN)
+        fb = tuple(glfw.get_framebuffer_size(self._window))
+        if fb != self.size_wh:
+            raise DeviceError(f"projector: the window's framebuffer is {fb[0]}x{fb[1]}, not "
+                              f"{self.size_wh[0]}x{self.size_wh[1]} (display scaling?)")
+        self._ctx = moderngl.create_context(require=330)
+        self._renderer = PatternRenderer(self._ctx, self.size_wh)
+        self._renderer.set_lut(response_lut(self.gamma))
+        self._clear()
 
     def _create_window(self, glfw: Any) -> Any:
         c = self.config
@@ -129,7 +125,7 @@ class ModernGLProjector(RendererProjector):
                               f"{w}x{h} on monitor {c.monitor!r}")
         return window
 
-    def close(self) -> None:
+    def _do_close(self) -> None:
         glfw = self._glfw
         if glfw is None:
             return
@@ -147,12 +143,12 @@ class ModernGLProjector(RendererProjector):
             self._glfw = self._window = self._ctx = self._renderer = None
 
     # -- patterns
-    def show(self, index: int, timeout_s: float) -> float:
+    def _do_show(self, index: int, timeout_s: float) -> float:
         """Draw pattern ``index``, swap (vsync) and return the time the swap finished.
 
         GL calls cannot be interrupted: a swap that takes longer than ``timeout_s`` (a
         display that stopped refreshing) raises DeviceTimeoutError once it returns."""
-        renderer = self._require_open()
+        renderer = self._renderer
         self._check_abort()
         t0 = time.monotonic()
         self._glfw.make_context_current(self._window)

@@ -23,8 +23,8 @@ PACKAGES = ("scanner", "drivers", "sim")
 # DESIGN.md's layers: 1 models, 2 algorithms, 3 devices, 4 workflows, 5 the CLI. A module
 # may import its own layer or lower ones. drivers/ and sim/ are devices (layer 3).
 LAYERS = {
-    1: ["scanner.errors", "scanner.version", "scanner.types", "scanner.geometry", "scanner.optics",
-        "scanner.ply", "scanner.yamlio", "scanner.plugins", "scanner.calibration.model",
+    1: ["scanner.errors", "scanner.version", "scanner.types", "scanner.clock", "scanner.geometry",
+        "scanner.optics", "scanner.ply", "scanner.yamlio", "scanner.plugins", "scanner.calibration.model",
         "scanner.calibration.boards", "scanner.calibration.opencv_io", "scanner.config",
         "scanner.device_config", "scanner.scene_config", "scanner.codec_config", "scanner.session"],
     2: ["scanner.kernels", "scanner.codecs", "scanner.triangulation", "scanner.fitting",
@@ -33,7 +33,7 @@ LAYERS = {
         "scanner.calibration.response", "scanner.calibration.salvi1998",
         "scanner.calibration.turntable_axis", "scanner.calibration.exposure",
         "scanner.calibration.report"],
-    3: ["scanner.protocols", "scanner.rig", "scanner.controller", "scanner.display",
+    3: ["scanner.protocols", "scanner.device", "scanner.rig", "scanner.controller", "scanner.display",
         "scanner.calibration.latency", "scanner.calibration.station", "drivers", "sim"],
     4: ["scanner.calibration.wizard", "scanner.processing"],
     5: ["scanner.cli", "scanner.__main__", "scanner"],
