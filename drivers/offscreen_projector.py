@@ -22,7 +22,7 @@ class OffscreenProjector(RendererProjector):
     ``last_image`` is the frame buffer read back after the latest ``show``."""
 
     def __init__(self, config: OffscreenProjectorConfig, rig: RigConfig | None = None,
-                 shared: dict | None = None) -> None:
+                 backend: None = None) -> None:
         self.config = config
         self.size_wh = (int(config.size_wh[0]), int(config.size_wh[1]))
         self.gamma = compensation_gamma(config, rig)

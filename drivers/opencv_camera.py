@@ -47,7 +47,7 @@ def resolve_device(device: str | int) -> tuple[str | int, int]:
 class OpenCVCamera(CameraBase):
     """A camera (or video file) through ``cv2.VideoCapture``; see the module docstring."""
 
-    def __init__(self, config: OpenCVCameraConfig, rig: RigConfig | None = None, shared: dict | None = None,
+    def __init__(self, config: OpenCVCameraConfig, rig: RigConfig | None = None, backend: None = None,
                  capture_factory: Callable[..., Any] = cv2.VideoCapture) -> None:
         self.config = config
         self.size_wh = tuple(config.size_wh)

@@ -35,7 +35,7 @@ class SerialTurntable(TurntableBase):
     """The turntable firmware on a serial line; see the module docstring."""
 
     def __init__(self, config: SerialTurntableConfig, rig: RigConfig | None = None,
-                 shared: dict | None = None, connect: Callable[..., Any] = _connect) -> None:
+                 backend: None = None, connect: Callable[..., Any] = _connect) -> None:
         self.config = config
         self._connect = connect
         self._port = None

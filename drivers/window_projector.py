@@ -57,7 +57,7 @@ class ModernGLProjector(RendererProjector):
     """Fullscreen or windowed pattern display; see the module docstring."""
 
     def __init__(self, config: ModernGLProjectorConfig, rig: RigConfig | None = None,
-                 shared: dict | None = None) -> None:
+                 backend: None = None) -> None:
         self.config = config
         self.size_wh = (int(config.size_wh[0]), int(config.size_wh[1]))
         self.gamma = compensation_gamma(config, rig)

@@ -98,12 +98,12 @@ def cmd_check(args: argparse.Namespace) -> int:
 
     config = load_rig(args.rig)
     out.print(f"{args.rig}: valid rig file '{config.name}'")
-    shared: dict = {}
+    backends: dict = {}  # shared by the devices, as in a rig
     failed = 0
     for role, section in device_sections(config):
         label = f"kind {section.kind}"
         try:
-            dev = build_device(role, section, config, shared)
+            dev = build_device(role, section, config, backends)
             label = dev.describe() if hasattr(dev, "describe") else label
             dev.open()
         except ScannerError as exc:

@@ -14,7 +14,12 @@ What the bases do for every driver built on them:
   raise DeviceError before the driver is called.
 
 The Protocols in scanner.protocols remain the contract: a driver need not use these
-bases (duck-typed plugins work as before); the built-in drivers do."""
+bases (duck-typed plugins work as before); the built-in drivers do.
+
+A driver may also declare ``backend_class``: a class built once per rig from the rig
+config (``backend_class(rig_config)``) and handed to every device of that rig whose
+class declares it, as the third constructor argument (the sim devices share one
+SimWorld this way). Drivers that declare none get None there."""
 
 from __future__ import annotations
 
@@ -58,6 +63,7 @@ class DeviceBase(ABC):
     Subclasses implement ``_do_open`` / ``_do_close`` (both optional)."""
 
     role: ClassVar[str] = "device"
+    backend_class: ClassVar[type | None] = None  # shared per rig; see the module docstring
     clock: Clock = MONOTONIC  # the time base of this device's timestamps
     _is_open: bool = False
 

@@ -1,11 +1,20 @@
 """The roles a rig's parts play. Drivers and the sim implement these; nothing here
-assumes either (DESIGN.md: tiny one-verb Protocols, implementations by technology)."""
+assumes either (DESIGN.md: tiny one-verb Protocols, implementations by technology).
+scanner.device has bases that implement the common part of them once.
+
+Times (``show``'s return value, ``grab``'s ``not_before``, frame times) are seconds on
+the device's clock: its ``clock`` attribute (scanner.clock), else ``time.monotonic``.
+The devices of one rig share a clock (real ones the monotonic clock, the sim's devices
+their world's SimClock)."""
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 from .types import Frame, PatternSequence
+
+if TYPE_CHECKING:
+    from .calibration.model import Calibration
 
 
 @runtime_checkable
@@ -19,7 +28,7 @@ class Camera(Protocol):
     def close(self) -> None: ...
 
     def grab(self, not_before: float, timeout_s: float) -> Frame:
-        """A frame whose exposure started at or after ``not_before`` (monotonic s).
+        """A frame whose exposure started at or after ``not_before`` (device clock, s).
 
         Raises DeviceTimeoutError when none arrives within ``timeout_s``."""
         ...
@@ -60,7 +69,7 @@ class Projector(Protocol):
         ...
 
     def show(self, index: int, timeout_s: float) -> float:
-        """Put pattern ``index`` on screen; return the monotonic time of the buffer swap.
+        """Put pattern ``index`` on screen; return the time of the buffer swap (device clock).
         The pattern is visible one display latency later: the capture loop waits the
         rig's measured latency (calibration ``display_latency_s``) after it."""
         ...
@@ -87,3 +96,11 @@ class Turntable(Protocol):
     def move_to(self, angle_rad: float, timeout_s: float) -> float:
         """Rotate to ``angle_rad`` and return the angle actually reached."""
         ...
+
+
+@runtime_checkable
+class CalibrationTruth(Protocol):
+    """A rig backend that knows the rig's true calibration (the sim's SimWorld); the rig
+    asks it for ``calibration: sim-truth``."""
+
+    def true_calibration(self) -> "Calibration": ...

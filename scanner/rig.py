@@ -1,28 +1,36 @@
-"""The rig factory: turns a RigConfig into open devices, importing each ``kind`` lazily,
-so ``import scanner`` never pulls in a window system, OpenGL or a simulator."""
+"""The rig factory: turns a RigConfig into devices, importing each ``kind`` lazily, so
+``import scanner`` never pulls in a window system, OpenGL or a simulator.
+
+A driver class may declare a ``backend_class``: what the devices of one rig share (the
+sim devices share one SimWorld). The factory builds each such backend once per rig, as
+``backend_class(rig_config)``, and passes it to every device whose class declares it;
+a device whose class declares none gets None. The Rig keeps the backends."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 from .calibration.model import Calibration
 from .config import RigConfig
 from .device_config import PluginDeviceConfig
 from .errors import ConfigError, DeviceError
 from .plugins import driver_class
-from .protocols import Camera, Projector, Turntable
+from .protocols import Camera, CalibrationTruth, Projector, Turntable
+
+B = TypeVar("B")
 
 
 @dataclass
 class Rig:
-    """The devices of one rig. Use as a context manager: devices close in ``finally``."""
+    """The devices of one rig and the backends they share. Use as a context manager:
+    devices close in ``finally``."""
 
     config: RigConfig
     camera: Camera
     projector: Projector
     turntable: Turntable | None
-    shared: dict[str, Any] = field(default_factory=dict)
+    backends: dict[type, Any] = field(default_factory=dict)
     opened: list[str] = field(default_factory=list)
 
     def devices(self) -> list[tuple[str, Any]]:
@@ -30,6 +38,15 @@ class Rig:
         if self.turntable is not None:
             out.append(("turntable", self.turntable))
         return out
+
+    def backend(self, cls: type[B]) -> B:
+        """The backend of class ``cls`` (or a subclass) that this rig's devices share,
+        e.g. ``rig.backend(SimWorld)``; ConfigError when no device of the rig uses one."""
+        for kind, backend in self.backends.items():
+            if issubclass(kind, cls):
+                return backend
+        have = ", ".join(k.__name__ for k in self.backends) or "none"
+        raise ConfigError(f"this rig has no {cls.__name__} (its devices share: {have})")
 
     def open(self) -> None:
         """Open every device; on failure close those opened and name every one that failed."""
@@ -60,18 +77,19 @@ class Rig:
         self.open()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def calibration(self) -> Calibration:
-        """The calibration to triangulate with: the rig file's, or the sim's truth."""
+        """The calibration to triangulate with: the rig file's, or (``sim-truth``) the true
+        one of the backend that simulates the rig."""
         cal = self.config.calibration
         if isinstance(cal, Calibration):
             return cal
-        world = self.shared.get("sim_world")
-        if world is None:
-            raise ConfigError("calibration 'sim-truth' needs a simulated camera and projector")
-        return world.true_calibration()
+        for backend in self.backends.values():
+            if isinstance(backend, CalibrationTruth):
+                return backend.true_calibration()
+        raise ConfigError("calibration 'sim-truth' needs a simulated camera and projector")
 
 
 def device_sections(config: RigConfig) -> list[tuple[str, Any]]:
@@ -82,15 +100,31 @@ def device_sections(config: RigConfig) -> list[tuple[str, Any]]:
     return out
 
 
-def build_device(role: str, section: Any, config: RigConfig, shared: dict[str, Any]) -> Any:
-    """One device (not yet open); devices built with the same ``shared`` share a sim world.
-    A third-party driver gets its own validated settings (``PluginDeviceConfig.settings``)."""
+def rig_backend(cls: type, role: str, config: RigConfig, backends: dict[type, Any]) -> Any:
+    """The backend that driver class ``cls`` declares (``backend_class``), built on first
+    use and kept in ``backends``; None when it declares none."""
+    kind = getattr(cls, "backend_class", None)
+    if kind is None:
+        return None
+    if kind not in backends:
+        try:
+            backends[kind] = kind(config)
+        except ValueError as exc:  # the rig's other devices do not fit the backend
+            raise ConfigError(f"{role}: {exc}") from None
+    return backends[kind]
+
+
+def build_device(role: str, section: Any, config: RigConfig, backends: dict[type, Any]) -> Any:
+    """One device (not yet open), as ``Driver(settings, rig_config, backend)``; devices
+    built with the same ``backends`` share them. A third-party driver gets its own
+    validated settings (``PluginDeviceConfig.settings``)."""
     settings = section.settings if isinstance(section, PluginDeviceConfig) else section
-    return driver_class(role, section.kind)(settings, config, shared)
+    cls = driver_class(role, section.kind)
+    return cls(settings, config, rig_backend(cls, role, config, backends))
 
 
 def build_rig(config: RigConfig) -> Rig:
     """Devices for every section of ``config`` (not yet open)."""
-    shared: dict[str, Any] = {}
-    devs = {role: build_device(role, sec, config, shared) for role, sec in device_sections(config)}
-    return Rig(config, devs["camera"], devs["projector"], devs.get("turntable"), shared)
+    backends: dict[type, Any] = {}
+    devs = {role: build_device(role, sec, config, backends) for role, sec in device_sections(config)}
+    return Rig(config, devs["camera"], devs["projector"], devs.get("turntable"), backends)

@@ -9,7 +9,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Frame:
-    """One camera image with the times its exposure started and ended (monotonic s)."""
+    """One camera image with the times its exposure started and ended (seconds on the
+    camera's clock: monotonic for real cameras, the sim's SimClock for the sim camera)."""
 
     image: np.ndarray  # (H, W) uint8 grey
     t_start: float

@@ -13,6 +13,8 @@ from scanner.config import RigConfig
 from scanner.scene_config import CharucoTexture, CheckerTexture, PlaneObject, SceneConfig, load_scene
 from scanner.geometry import make_transform, rotation_from_rotvec
 
+from .world import SimWorld
+
 # (tilt about x deg, tilt about y deg, in-plane deg, x mm, y mm, distance mm)
 PLAN = [
     (0, 0, 0, 0, 0, 600),
@@ -105,7 +107,7 @@ class SimStation:
         return rig_with_board(self.config, self.board)
 
     def poses(self, step: str, rig, hint):
-        world = rig.shared["sim_world"]
+        world = rig.backend(SimWorld)
         if step in ("validate", "two-plane"):
             yield 0.0
             return

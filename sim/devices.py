@@ -1,94 +1,82 @@
-"""Sim camera, projector and turntable: the Protocols implemented over one SimWorld.
+"""Sim camera, projector and turntable: the Protocols implemented over one SimWorld, on
+the device bases (scanner.device).
 
-The devices of one rig share a world (the factory passes them one ``shared`` dict), so
-what the sim projector shows is what the sim camera photographs.
+The devices of one rig share a world: each declares SimWorld as its ``backend_class``,
+so the rig factory builds one per rig and passes it to each, and what the sim projector
+shows is what the sim camera photographs. Time is the world's SimClock: ``show`` returns
+the sim time of the swap, ``grab`` moves the clock to ``not_before`` and on by the
+exposure, ``move_to`` by the table's travel time; nothing sleeps.
 """
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
+from scanner.clock import SimClock
 from scanner.config import RigConfig
+from scanner.device import CameraBase, ProjectorBase, TurntableBase
 from scanner.device_config import SimCameraConfig, SimProjectorConfig, SimTurntableConfig
-from scanner.errors import DeviceError, DeviceTimeoutError
+from scanner.errors import DeviceTimeoutError
 from scanner.types import Frame, PatternSequence
 
 from .world import SimWorld
 
 
-def shared_world(rig: RigConfig, shared: dict) -> SimWorld:
-    """The one SimWorld of a rig, built on first use."""
-    world = shared.get("sim_world")
-    if world is None:
-        world = shared["sim_world"] = SimWorld(rig)
-    return world
+class _InWorld:
+    """A device of a SimWorld: the world passed in (the rig's shared one), else its own."""
 
+    backend_class = SimWorld
+    role: str  # from the device base that comes next in the class's bases
 
-class _SimDevice:
-    role = "device"
-
-    def __init__(self) -> None:
-        self.is_open = False
-
-    def open(self) -> None:
-        self.is_open = True
-
-    def close(self) -> None:
-        self.is_open = False
-
-    def _require_open(self) -> None:
-        if not self.is_open:
-            raise DeviceError(f"sim {self.role} is not open")
+    def __init__(self, rig: RigConfig | None, world: SimWorld | None) -> None:
+        if world is None:
+            if rig is None:
+                raise ValueError(f"a sim {self.role} needs its rig's SimWorld or the rig config")
+            world = SimWorld(rig)
+        self.world = world
+        self.clock: SimClock = world.clock
 
     def describe(self) -> str:
         return f"sim {self.role}"
 
 
-class SimProjector(_SimDevice):
-    role = "projector"
+class SimProjector(_InWorld, ProjectorBase):
+    """Lights the world with the shown pattern, ``latency_s`` after the swap at the next
+    refresh of ``frame_period_s`` (so stale frames can be produced on purpose)."""
 
-    def __init__(self, config: SimProjectorConfig, rig: RigConfig, shared: dict) -> None:
-        super().__init__()
-        self.world = shared_world(rig, shared)
+    def __init__(self, config: SimProjectorConfig, rig: RigConfig | None = None,
+                 world: SimWorld | None = None) -> None:
+        super().__init__(rig, world)
         self.config = config
         self.size_wh = tuple(config.lens.size_wh)
         self._sequence: PatternSequence | None = None
 
-    def load(self, sequence: PatternSequence) -> None:
-        self._require_open()
-        if sequence.size_wh != self.size_wh:
-            raise DeviceError(f"patterns are {sequence.size_wh}, projector is {self.size_wh}")
+    def _do_load(self, sequence: PatternSequence) -> None:
         self._sequence = sequence
 
-    def show(self, index: int, timeout_s: float = 2.0) -> float:
-        self._require_open()
-        if self._sequence is None:
-            raise DeviceError("sim projector: show() before load()")
-        t_swap = time.monotonic()
-        visible = 0.0
+    def _do_show(self, index: int, timeout_s: float) -> float:
+        t_swap = self.clock.now()
+        visible = None
         if self.config.latency_s > 0:  # on screen at the first refresh after the latency
             period = self.config.frame_period_s
-            visible = np.ceil((t_swap + self.config.latency_s) / period) * period
+            visible = float(np.ceil((t_swap + self.config.latency_s) / period) * period)
         self.world.set_pattern(self._sequence.images[index], visible_at=visible)
         return t_swap
 
-    def close(self) -> None:
-        if self.is_open:
-            self.world.set_pattern(None)
+    def _do_close(self) -> None:
+        self.world.set_pattern(None)
         self._sequence = None  # as a real projector frees its textures
-        super().close()
 
 
-class SimCamera(_SimDevice):
-    role = "camera"
+class SimCamera(_InWorld, CameraBase):
+    """Renders the world when the exposure starts; exposure and gain as set."""
 
-    def __init__(self, config: SimCameraConfig, rig: RigConfig, shared: dict) -> None:
-        super().__init__()
-        self.world = shared_world(rig, shared)
+    def __init__(self, config: SimCameraConfig, rig: RigConfig | None = None,
+                 world: SimWorld | None = None) -> None:
+        super().__init__(rig, world)
         self.config = config
         self.size_wh = tuple(config.lens.size_wh)
+        self.exposure_us = float(config.exposure_us)
         self._frames = 0
 
     def set_exposure(self, exposure_us: float) -> float:
@@ -96,6 +84,7 @@ class SimCamera(_SimDevice):
         self._require_open()
         us = float(min(max(exposure_us, 10.0), self.config.max_exposure_us))
         self.world.exposure_scale = us / self.config.exposure_us
+        self.exposure_us = us
         return us
 
     @property
@@ -113,32 +102,31 @@ class SimCamera(_SimDevice):
         self.world.analog_gain = g
         return g
 
-    def grab(self, not_before: float, timeout_s: float = 5.0) -> Frame:
-        self._require_open()
-        wait = not_before - time.monotonic()
-        if wait > timeout_s:
-            raise DeviceTimeoutError(f"sim camera: no frame after {not_before:.3f} within {timeout_s} s")
-        if wait > 0:
-            time.sleep(wait)
-        t0 = time.monotonic()
+    def _do_grab(self, not_before: float, timeout_s: float) -> Frame:
+        now = self.clock.now()
+        if not_before - now > timeout_s:
+            raise DeviceTimeoutError(f"sim camera: no frame after {not_before:.3f} within {timeout_s} s "
+                                     f"(sim time is {now:.3f})")
+        t0 = self.clock.advance_to(not_before)
         rng = np.random.default_rng([self.config.seed, self._frames])
         self._frames += 1
         image = self.world.render(rng, t0)  # what the projector showed when the exposure began
-        return Frame(image, t0, time.monotonic())
+        t1 = self.clock.advance_to(t0 + 1e-6 * self.exposure_us)
+        return Frame(image, t0, t1)
 
 
-class SimTurntable(_SimDevice):
-    role = "turntable"
+class SimTurntable(_InWorld, TurntableBase):
+    """Turns the world's objects on the table at ``speed_deg_s``, on the sim clock."""
 
-    def __init__(self, config: SimTurntableConfig, rig: RigConfig, shared: dict) -> None:
-        super().__init__()
-        self.world = shared_world(rig, shared)
+    def __init__(self, config: SimTurntableConfig, rig: RigConfig | None = None,
+                 world: SimWorld | None = None) -> None:
+        super().__init__(rig, world)
         self.config = config
 
-    def move_to(self, angle_rad: float, timeout_s: float = 60.0) -> float:
-        self._require_open()
+    def _do_move_to(self, angle_rad: float, timeout_s: float) -> float:
         travel_s = abs(angle_rad - self.world.turntable_angle) / np.radians(self.config.speed_deg_s)
         if travel_s > timeout_s:
             raise DeviceTimeoutError(f"sim turntable: move needs {travel_s:.1f} s, timeout is {timeout_s} s")
+        self.clock.sleep(travel_s)
         self.world.set_turntable_angle(angle_rad)
         return float(angle_rad)

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from scanner.calibration.model import Calibration, LensParams, RigidTransform
+from scanner.clock import SimClock
 from scanner.config import RigConfig
 from scanner.device_config import SimCameraConfig, SimProjectorConfig, SimTurntableConfig
 from scanner.geometry import invert_transform, turntable_transform
@@ -53,9 +54,11 @@ class _Cast:
 
 
 class SimWorld:
-    """Scene, sim camera optics, sim projector optics and the turntable's state."""
+    """Scene, sim camera optics, sim projector optics, the turntable's state and the sim
+    clock. The sim devices of one rig share one world (their ``backend_class``), so
+    what the sim projector shows is what the sim camera photographs, on one clock."""
 
-    def __init__(self, rig: RigConfig) -> None:
+    def __init__(self, rig: RigConfig, clock: SimClock | None = None) -> None:
         if not isinstance(rig.camera, SimCameraConfig) or not isinstance(rig.projector, SimProjectorConfig):
             raise ValueError("SimWorld needs a sim camera and a sim projector")
         self.rig = rig
@@ -72,9 +75,10 @@ class SimWorld:
         self.exposure_scale = 1.0  # current exposure / configured exposure
         self.analog_gain = 1.0  # amplifies signal and sensor noise alike
         self.lock = threading.RLock()
+        self.clock = clock if clock is not None else SimClock()  # the sim devices' time base
         self._emission: np.ndarray | None = None
         self._previous: np.ndarray | None = None  # shown until _visible_at
-        self._visible_at = 0.0
+        self._visible_at = -np.inf
         self._cast: _Cast | None = None
         self._truth: GroundTruth | None = None
         self._sample_rays: np.ndarray | None = None
@@ -105,16 +109,18 @@ class SimWorld:
                 raise KeyError(f"no scene body named {name!r}")
             self.set_turntable_angle(self.turntable_angle)  # re-applies the table, clears caches
 
-    def set_pattern(self, pattern: np.ndarray | None, visible_at: float = 0.0) -> None:
-        """Show a uint8 pattern (None: projector dark) from time ``visible_at`` on (monotonic
-        s); until then the camera still sees the previous one. Stores the blurred emission."""
+    def set_pattern(self, pattern: np.ndarray | None, visible_at: float | None = None) -> None:
+        """Show a uint8 pattern (None: projector dark) from time ``visible_at`` on (on
+        ``self.clock``; None: at once); until then the camera still sees the previous one.
+        Stores the blurred emission."""
         with self.lock:
-            if visible_at > 0.0:
+            if visible_at is not None:
                 self._previous = self._emission_at(visible_at)
             self._emission = None if pattern is None else self.emission(pattern)
-            self._visible_at = visible_at
+            self._visible_at = -np.inf if visible_at is None else float(visible_at)
 
     def _emission_at(self, t: float) -> np.ndarray | None:
+        """The emission on screen at time ``t`` (sim clock)."""
         return self._emission if t >= self._visible_at else self._previous
 
     def emission(self, pattern: np.ndarray) -> np.ndarray:

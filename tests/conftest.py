@@ -13,6 +13,7 @@ from scanner import build_rig, load_rig
 from scanner.codecs import GrayCodeCodec
 from scanner.controller import capture_frames
 from scanner.types import CaptureStack
+from sim.world import SimWorld
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
@@ -57,7 +58,7 @@ def sim_capture(default_rig) -> SimCapture:
         seq = codec.generate(rig.projector.size_wh)
         rig.projector.load(seq)
         stack = capture_frames(rig, seq, cfg.scan.timeouts)
-        world = rig.shared["sim_world"]
+        world = rig.backend(SimWorld)
         truth = world.ground_truth()
         cal = rig.calibration()
     return SimCapture(cfg, stack, codec,

@@ -99,7 +99,7 @@ class FewPoses(SimStation):
         self.keep, self.lost_pose = keep, lost_pose
 
     def poses(self, step, rig, hint):
-        world = rig.shared["sim_world"]
+        world = rig.backend(SimWorld)
         plan = planned_board_poses()[: self.keep]
         for pose in plan:
             world.set_body_pose("calibration-board", pose)
@@ -214,7 +214,7 @@ class PlanAndPartialView(SimStation):
         if step != "camera":
             yield from super().poses(step, rig, hint)
             return
-        world = rig.shared["sim_world"]
+        world = rig.backend(SimWorld)
         plan = planned_board_poses()
         for pose in plan:
             world.set_body_pose(BOARD_BODY, pose)

@@ -13,6 +13,7 @@ from scanner.config import TimeoutConfig
 from scanner.controller import capture_frames
 from scanner.types import PatternSequence
 from sim.board_mover import rig_with_board_on_table
+from sim.world import SimWorld
 
 from .conftest import CONFIGS
 
@@ -89,7 +90,6 @@ def test_exposure_step_brings_a_saturated_camera_into_range(default_rig, tmp_pat
     from scanner.calibration.wizard import CalibrationWizard
     from scanner.calibration.exposure import TARGET_DN
     from sim.board_mover import SimStation, rig_with_board
-    from sim.world import SimWorld
 
     bright = default_rig.model_copy(update={"camera": default_rig.camera.model_copy(
         update={"white_level_dn": 700.0})})  # at 10 ms the light squares saturate
@@ -106,7 +106,7 @@ def test_exposure_step_brings_a_saturated_camera_into_range(default_rig, tmp_pat
     with build_rig(cfg) as rig:
         from sim.board_mover import BOARD_BODY, planned_board_poses
 
-        rig.shared["sim_world"].set_body_pose(BOARD_BODY, planned_board_poses()[0])
+        rig.backend(SimWorld).set_body_pose(BOARD_BODY, planned_board_poses()[0])
         assert rig.camera.set_exposure(cal.camera_exposure_us) == pytest.approx(cal.camera_exposure_us)
         seq = grey_sequence(rig.projector.size_wh, (255, 0))
         rig.projector.load(seq)
@@ -119,7 +119,6 @@ def test_exposure_step_brings_a_saturated_camera_into_range(default_rig, tmp_pat
 def test_salvi1998_model_on_the_sim_two_plane_object(default_rig, tmp_path):
     from scanner.calibration.wizard import CalibrationWizard
     from sim.board_mover import SimStation
-    from sim.world import SimWorld
 
     obj = load_board(CONFIGS / "boards" / "sim-two-plane-6x7-25mm.yaml")
     truth = SimWorld(default_rig).true_calibration().camera
@@ -158,7 +157,6 @@ def test_latency_step_and_stale_frames(default_rig, tmp_path):
     from scanner.calibration.wizard import CalibrationWizard
     from scanner.codecs import GrayCodeCodec
     from scanner.errors import DeviceError
-    from sim.world import SimWorld
 
     true_latency, period = 0.05, default_rig.projector.frame_period_s
     cfg = default_rig.model_copy(update={"projector": default_rig.projector.model_copy(
@@ -247,7 +245,6 @@ def test_exposure_step_raises_gain_only_beyond_the_longest_exposure(default_rig,
     from scanner.calibration.wizard import CalibrationWizard
     from scanner.calibration.exposure import TARGET_DN
     from sim.board_mover import BOARD_BODY, SimStation, planned_board_poses, rig_with_board
-    from sim.world import SimWorld
 
     dim = default_rig.model_copy(update={"camera": default_rig.camera.model_copy(
         update={"white_level_dn": 40.0, "max_exposure_us": 20000.0})})  # too dim at 20 ms
@@ -260,7 +257,7 @@ def test_exposure_step_raises_gain_only_beyond_the_longest_exposure(default_rig,
     assert cal.camera_exposure_us == pytest.approx(20000.0)
     assert 2.0 < cal.camera_gain < 8.0 and "gain" in said[-1]
     with build_rig(rig_with_board(dim, board)) as rig:
-        rig.shared["sim_world"].set_body_pose(BOARD_BODY, planned_board_poses()[0])
+        rig.backend(SimWorld).set_body_pose(BOARD_BODY, planned_board_poses()[0])
         from scanner.controller import apply_exposure
 
         apply_exposure(rig.camera, cal.camera_exposure_us, cal.camera_gain)

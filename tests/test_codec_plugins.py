@@ -16,6 +16,7 @@ from scanner import ScanController, build_rig, load_rig, process_session
 from scanner.config import parse_rig
 from scanner.errors import ConfigError
 from scanner.plugins import codec_kinds
+from sim.world import SimWorld
 
 from .conftest import CONFIGS
 
@@ -160,7 +161,7 @@ def test_plugin_codec_scans_the_sim_rig_end_to_end(toy_codec, tmp_path):
     config = load_rig(rig_yaml)
     with build_rig(config) as rig:
         result = ScanController(rig, out_dir=tmp_path / "session").run()
-        truth = rig.shared["sim_world"].ground_truth()
+        truth = rig.backend(SimWorld).ground_truth()
     assert result.status == "complete"
     cloud = result.view_clouds[0]
     lit = truth.lit & truth.pure

@@ -1,8 +1,8 @@
-"""One contract per Protocol, run on every implementation available here."""
+"""One contract per Protocol, run on every implementation available here. Times are on
+each device's clock (scanner.clock.device_clock): monotonic for real devices, the sim
+world's SimClock for the sim ones."""
 
 from __future__ import annotations
-
-import time
 
 import numpy as np
 import pytest
@@ -15,6 +15,7 @@ from scanner.config import (
     SerialTurntableConfig,
     ModernGLProjectorConfig,
 )
+from scanner.clock import device_clock
 from scanner.errors import DeviceTimeoutError
 from scanner.protocols import Camera, Projector, Turntable
 
@@ -69,29 +70,36 @@ def turntable(request, sim_rig):
     if request.param == "serial":  # the production driver, the firmware emulator behind a URL
         from drivers.serial_turntable import SerialTurntable
 
-        return SerialTurntable(SerialTurntableConfig(kind="serial", port="simturntable://contract",
-                                                     reply_timeout_s=2.0))
+        # a fast table: the timeout move below and the way back take real time
+        return SerialTurntable(SerialTurntableConfig(kind="serial", reply_timeout_s=2.0,
+                                                     port="simturntable://contract?speed=36000"))
     return sim_rig.turntable
 
 
 @pytest.mark.filterwarnings("ignore:camera .* refused")  # a video file has no camera controls
 def test_camera_contract(camera, projector):
     assert isinstance(camera, Camera)
+    now = device_clock(camera).now
     with pytest.raises(DeviceError):
-        camera.grab(time.monotonic(), 1.0)  # not open
+        camera.grab(now(), 1.0)  # not open
     camera.open()
     projector.open()
     try:
         projector.load(GrayCodeCodec().generate(projector.size_wh))
         t = projector.show(0, 1.0)
+        if device_clock(projector) is not device_clock(camera):
+            t = now()  # another time base: this projector does not light what the camera sees
         frame = camera.grab(t, 5.0)
         w, h = camera.size_wh
         assert frame.image.shape == (h, w) and frame.image.dtype == np.uint8
         assert frame.t_start >= t and frame.t_end >= frame.t_start
         with pytest.raises(DeviceTimeoutError):
-            camera.grab(time.monotonic() + 60.0, 0.1)  # nothing can arrive in time
+            camera.grab(now() + 60.0, 0.1)  # nothing can arrive in time
         with pytest.raises(TimeoutError):  # timeouts are also the built-in TimeoutError
-            camera.grab(time.monotonic() + 60.0, 0.1)
+            camera.grab(now() + 60.0, 0.1)
+        for bad in (0.0, -1.0, float("nan"), float("inf")):
+            with pytest.raises(DeviceError, match="timeout_s"):
+                camera.grab(now(), bad)
     finally:
         camera.close()
         projector.close()
@@ -109,8 +117,12 @@ def test_projector_contract(projector):
             projector.load(GrayCodeCodec().generate((64, 32)))  # wrong size
         seq = GrayCodeCodec().generate(projector.size_wh)
         projector.load(seq)
-        t0 = time.monotonic()
+        t0 = device_clock(projector).now()
         assert projector.show(len(seq) - 1, 1.0) >= t0
+        with pytest.raises(DeviceError, match="not loaded"):
+            projector.show(len(seq), 1.0)
+        with pytest.raises(DeviceError, match="timeout_s"):
+            projector.show(0, 0.0)
     finally:
         projector.close()
 
@@ -124,6 +136,8 @@ def test_turntable_contract(turntable):
         assert turntable.move_to(np.radians(45), 10.0) == pytest.approx(np.radians(45))
         with pytest.raises(DeviceTimeoutError):
             turntable.move_to(np.radians(3600), 0.01)  # too far for the timeout
+        with pytest.raises(DeviceError, match="timeout_s"):
+            turntable.move_to(0.0, float("nan"))
     finally:
         turntable.move_to(0.0, 10.0)
         turntable.close()

@@ -257,7 +257,7 @@ def test_escape_in_the_window_stops_the_scan_and_keeps_the_views(xvfb, tmp_path)
     rig = build_rig(cfg)
     shows_per_view = 1 + len(GrayCodeCodec().pattern_names(tuple(rig.projector.size_wh)))  # priming + patterns
     tee = WindowBesideSim(rig.projector, window(), xvfb, escape_at_show=shows_per_view + 1)
-    rig = Rig(rig.config, rig.camera, tee, rig.turntable, rig.shared)
+    rig = Rig(rig.config, rig.camera, tee, rig.turntable, rig.backends)
     out = tmp_path / "aborted"
     with pytest.raises(ScanAborted, match="Esc"), rig:
         ScanController(rig, plan=plan, out_dir=out).run()

@@ -18,6 +18,7 @@ from scanner.geometry import invert_transform
 from scanner.pipeline import table_from_camera
 from sim import protocol_simturntable
 from sim.turntable_emulator import Faults, TurntableEmulator
+from sim.world import SimWorld
 
 from .conftest import CONFIGS
 from .test_config_errors import broken_rig, run_cli
@@ -75,7 +76,8 @@ def _emulators(transport: str):
     started = []
 
     def make(faults=None, reply_timeout_s=0.5, on_move=None):
-        emu = TurntableEmulator(faults=faults, on_move=on_move)
+        # the emulator answers in real time: a fast table keeps the moves short (45 deg: 6 ms)
+        emu = TurntableEmulator(speed_deg_s=7200.0, faults=faults, on_move=on_move)
         if transport == "pty":
             port = emu.start()
             started.append(emu.stop)
@@ -167,7 +169,7 @@ def test_missing_port_is_named():
 def test_eight_view_scan_through_the_serial_driver(emulated_pty, tmp_path):
     cfg = load_rig(CONFIGS / "sim-turntable.yaml")
     rig = build_rig(cfg)
-    world = rig.shared["sim_world"]
+    world = rig.backend(SimWorld)
     emu, tt = emulated_pty(reply_timeout_s=2.0, on_move=lambda deg: world.set_turntable_angle(math.radians(deg)))
     rig.turntable = tt  # the production driver, talking to the firmware emulator
     with rig:

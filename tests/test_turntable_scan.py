@@ -8,6 +8,7 @@ import pytest
 from scanner import ScanController, build_rig, load_rig, read_ply
 from scanner.geometry import invert_transform
 from scanner.pipeline import table_from_camera
+from sim.world import SimWorld
 
 from .conftest import CONFIGS
 
@@ -19,7 +20,7 @@ def test_eight_views_merge_onto_the_true_surface(tmp_path):
     with build_rig(cfg) as rig:
         ctl = ScanController(rig, out_dir=tmp_path / "tt", save_frames=False)
         result = ctl.run()
-        world = rig.shared["sim_world"]
+        world = rig.backend(SimWorld)
     assert result.status == "complete" and len(result.views) == 8
     assert [v["angle_deg"] for v in result.views] == pytest.approx(list(range(0, 360, 45)))
     scan = read_ply(tmp_path / "tt" / "scan.ply")
