@@ -11,7 +11,8 @@ from .frames import FRAME_DTYPES, FrameFormat, stack_to_grey8
 
 @dataclass(frozen=True)
 class Frame:
-    """One camera image with the times its exposure started and ended (monotonic s)."""
+    """One camera image with the times its exposure started and ended (seconds on the
+    camera's clock: monotonic for real cameras, the sim's SimClock for the sim camera)."""
 
     image: np.ndarray  # (H, W) grey or (H, W, 3) RGB, uint8 or uint16 (scanner.frames)
     t_start: float

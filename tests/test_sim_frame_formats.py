@@ -11,6 +11,7 @@ import pytest
 
 from scanner import ScanController, build_rig, load_rig, process_session
 from scanner.frames import read_image
+from sim.world import SimWorld
 
 from .conftest import CONFIGS
 from .test_sim_accuracy import check_3d
@@ -38,7 +39,7 @@ def test_colour_and_16bit_sim_cameras_scan_like_the_grey_one(tmp_path, camera):
     out = tmp_path / "session"
     with build_rig(config) as rig:
         result = ScanController(rig, out_dir=out).run()
-        world = rig.shared["sim_world"]
+        world = rig.backend(SimWorld)
         truth = world.ground_truth()
     assert result.status == "complete"
     dtype, channels = ("uint16", 1) if "bit_depth" in camera else ("uint8", 3)
