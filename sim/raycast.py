@@ -71,12 +71,6 @@ def camera_rays(lens: Lens, offsets: np.ndarray) -> np.ndarray:
         return rays
 
 
-def clear_ray_cache() -> None:
-    """Forget every cached lens's rays (frees their memory)."""
-    with _RAY_LOCK:
-        _RAY_CACHE.clear()
-
-
 # ------------------------------------------------------------------ packed scene
 @dataclass(frozen=True)
 class PackedScene:
@@ -438,7 +432,8 @@ class Optics:
 
 @dataclass(frozen=True)
 class CastBlock:
-    """One block of samples: lookup tables and, when asked for, hit points."""
+    """Where ``cast_block`` writes one block of samples: lookup tables and, when wanted,
+    hit points (flat, writable; views of the view's tables)."""
 
     map_u: np.ndarray  # float32 (n,)
     map_v: np.ndarray
@@ -487,8 +482,8 @@ def nearest_hits(scene: PackedScene, origin: np.ndarray, d: np.ndarray, t_min: f
 
 
 def cast_block(bodies: list[SceneBody], scene: PackedScene, optics: Optics, d: np.ndarray,
-               keep_points: bool) -> CastBlock:
-    """Cast camera rays ``d`` (n, 3) from the camera centre and shade their hits."""
+               out: CastBlock) -> None:
+    """Cast camera rays ``d`` (n, 3) from the camera centre and shade their hits into ``out``."""
     n = len(d)
     d = np.ascontiguousarray(d, np.float64)
     pfw = optics.projector_from_world
@@ -498,11 +493,11 @@ def cast_block(bodies: list[SceneBody], scene: PackedScene, optics: Optics, d: n
     lens = optics.projector_lens
     lens_v = np.array([lens.K[0, 0], lens.K[1, 1], lens.K[0, 2], lens.K[1, 2], *lens.dist[:5]])
     size = np.array(lens.size_wh, np.float64)
-    hit_id = np.empty(n, np.int16)
-    points = np.empty((n, 3))
+    hit_id, lit = out.hit_id, out.lit
+    keep_points = out.points is not None
+    points = out.points if keep_points else np.empty((n, 3))
     normals = np.empty((n, 3))
     albedo = np.empty(n)
-    lit = np.empty(n, np.bool_)
     mesh_t, mesh_n = _embree(scene, d, np.zeros((1, 3)), PRIMARY_T_MIN)
     with PARALLEL_LOCK:
         _primary(d, scene.kind, scene.rot, scene.trans, scene.param, scene.mesh_slot, mesh_t,
@@ -527,12 +522,7 @@ def cast_block(bodies: list[SceneBody], scene: PackedScene, optics: Optics, d: n
         with PARALLEL_LOCK:
             _shadow(sel, origin, direction, dist, scene.kind, scene.rot, scene.trans, scene.param,
                     scene.mesh_slot, mesh_t, mesh_n, lit)
-    map_u = np.empty(n, np.float32)
-    map_v = np.empty(n, np.float32)
-    gain = np.empty(n, np.float32)
-    amb = np.empty(n, np.float32)
     with PARALLEL_LOCK:
         _finish(hit_id, points, normals, albedo, lit, float(optics.white_dn), float(optics.reference_mm),
-                float(optics.ambient), proj_rot, proj_t, centre, lens_v, size, map_u, map_v, gain,
-                amb, keep_points)
-    return CastBlock(map_u, map_v, gain, amb, lit, hit_id, points if keep_points else None)
+                float(optics.ambient), proj_rot, proj_t, centre, lens_v, size, out.map_u, out.map_v,
+                out.gain, out.ambient, keep_points)

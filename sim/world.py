@@ -21,7 +21,7 @@ from scanner.device_config import SimCameraConfig, SimProjectorConfig, SimTurnta
 from scanner.geometry import invert_transform, turntable_transform
 
 from . import sensor
-from .raycast import Optics, camera_rays, cast_block, pack
+from .raycast import CastBlock, Optics, camera_rays, cast_block, pack
 from .scene import SceneBody, build_body
 
 CHUNK_ROWS = 256  # sample rows cast at once: bounds memory at full resolution
@@ -149,13 +149,9 @@ class SimWorld:
         points = np.empty((hs, ws, 3)) if keep_points else None
         for r0 in range(0, hs, CHUNK_ROWS):
             rows = slice(r0, min(hs, r0 + CHUNK_ROWS))
-            shp = rays[rows].shape[:2]
-            res = cast_block(self.bodies, scene, optics, rays[rows].reshape(-1, 3), keep_points)
-            map_u[rows], map_v[rows] = res.map_u.reshape(shp), res.map_v.reshape(shp)
-            gain[rows], amb[rows] = res.gain.reshape(shp), res.ambient.reshape(shp)
-            lit[rows], hit_id[rows] = res.lit.reshape(shp), res.hit_id.reshape(shp)
-            if keep_points:
-                points[rows] = res.points.reshape(shp + (3,))
+            out = CastBlock(*(a[rows].reshape(-1) for a in (map_u, map_v, gain, amb, lit, hit_id)),
+                            None if points is None else points[rows].reshape(-1, 3))
+            cast_block(self.bodies, scene, optics, rays[rows].reshape(-1, 3), out)
         return _Cast(map_u, map_v, gain, amb, lit, hit_id, points)
 
     def _view(self) -> _Cast:
