@@ -4,27 +4,28 @@ Each pattern of a view costs a lookup of the projector's emission, shading and n
 numpy makes one pass over the sub-sample or pixel planes per operation (and a fresh array
 for most), these kernels one pass for all of them. They do numpy's float32 arithmetic
 in numpy's order (no fused multiply-add, which numba does not emit unless asked), so
-frames are bit-identical to the numpy expressions they replace.
+frames are bit-identical to the numpy expressions they replace. One thread each: they
+are bound by memory, not arithmetic, and a second thread gains little on an idle
+machine and loses much on a busy one (a parallel loop waits for its slowest thread);
+they let go of the GIL.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
-
-from scanner.kernels import PARALLEL_LOCK
+from numba import njit
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True)
 def _signal(light, gain, ambient, scale, out):
-    for y in prange(light.shape[0]):
+    for y in range(light.shape[0]):
         for x in range(light.shape[1]):
             out[y, x] = (light[y, x] * gain[y, x] + ambient[y, x]) * scale
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True)
 def _grey(signal, z, read2, per_dn, analog_gain, out):
-    for y in prange(signal.shape[0]):
+    for y in range(signal.shape[0]):
         for x in range(signal.shape[1]):
             s = max(signal[y, x], np.float32(0.0))
             sigma = np.sqrt(read2 + s * per_dn)
@@ -35,8 +36,7 @@ def _grey(signal, z, read2, per_dn, analog_gain, out):
 def signal(light: np.ndarray, gain: np.ndarray, ambient: np.ndarray, scale: float) -> np.ndarray:
     """``(light * gain + ambient) * float32(scale)``, float32 planes of one shape (DN)."""
     out = np.empty(light.shape, np.float32)
-    with PARALLEL_LOCK:
-        _signal(light, gain, ambient, np.float32(scale), out)
+    _signal(light, gain, ambient, np.float32(scale), out)
     return out
 
 
@@ -47,7 +47,6 @@ def grey_levels(signal: np.ndarray, z: np.ndarray, read_noise_dn: float, full_we
     ``clip(rint((s + sqrt(read^2 + s * 255 / full_well) * z) * gain), 0, 255)`` at s =
     max(signal, 0), in float32."""
     out = np.empty(signal.shape, np.uint8)
-    with PARALLEL_LOCK:
-        _grey(signal, z, np.float32(read_noise_dn**2), np.float32(255.0 / full_well_e),
-              np.float32(analog_gain), out)
+    _grey(signal, z, np.float32(read_noise_dn**2), np.float32(255.0 / full_well_e),
+          np.float32(analog_gain), out)
     return out
