@@ -4,9 +4,12 @@ A frame is stale when the camera still saw the previous pattern (the display lat
 outran the wait). Where a pattern changes every projector pixel from the one before it
 (white to black, a pattern to its inverse), every lit camera pixel must change too, so
 the frame is checked against the previous one. A codec without such pairs (phase
-shifting, colour codes) gets a sync flash: before every ``SYNC_EVERY``-th unchecked
-pattern the projector briefly shows that pattern's opposite (black where it is bright,
-white where it is dark), and the pattern's frame is checked against the flash's. The
+shifting, colour codes, grey levels) gets a sync flash: before every ``SYNC_EVERY``-th
+unchecked pattern in a row the projector briefly shows that pattern's opposite (black
+where it is bright, white where it is dark), and the pattern's frame is checked against
+the flash's; the first pattern of such a code gets one too, so a camera lagging from the
+start is caught. A sequence of fewer patterns (a white frame to light a board) goes
+unchecked, as nothing decodes it. The
 flashes are extra patterns loaded after the codec's own and never enter the stack."""
 
 from __future__ import annotations
@@ -65,13 +68,13 @@ def capture_plan(sequence: PatternSequence) -> CapturePlan:
     prime_ok = changes_everywhere(images[prime], images[0])
     check: list[object] = []
     flashes: list[np.ndarray] = []
-    unchecked = 0 if prime_ok else 1
+    unchecked = 0
     for i in range(len(images)):
         dense = prime_ok if i == 0 else changes_everywhere(images[i], images[i - 1])
         if dense:
             check.append("previous")
             unchecked = 0
-        elif unchecked + 1 >= SYNC_EVERY or (i == 0 and not prime_ok):
+        elif unchecked + 1 >= SYNC_EVERY or (i == 0 and len(images) >= SYNC_EVERY):
             check.append(len(images) + len(flashes))
             flashes.append(opposite(images[i]))
             unchecked = 0

@@ -29,7 +29,7 @@ def grey_sequence(size_wh, levels) -> PatternSequence:
 def test_projector_gamma_from_grey_frames(default_rig):
     with build_rig(default_rig) as rig:
         seq = grey_sequence(rig.projector.size_wh, LEVELS)
-        rig.projector.load(seq)
+        rig.projector.load(capture_sequence(seq))
         stack = capture_frames(rig, seq, TimeoutConfig())
     resp = fit_response(stack.frames, LEVELS)
     print(f"gamma {resp.gamma:.4f} (true {default_rig.projector.gamma}), fit rms {resp.rms:.5f}")
@@ -48,7 +48,7 @@ def test_turntable_axis_from_board_on_the_table():
     with build_rig(cfg) as rig:
         truth = rig.calibration()
         white = grey_sequence(rig.projector.size_wh, (255,))
-        rig.projector.load(white)
+        rig.projector.load(capture_sequence(white))
         for a in angles:
             reached = rig.turntable.move_to(float(a), 10.0)
             stack = capture_frames(rig, white, TimeoutConfig())
@@ -110,7 +110,7 @@ def test_exposure_step_brings_a_saturated_camera_into_range(default_rig, tmp_pat
         rig.backend(SimWorld).set_body_pose(BOARD_BODY, planned_board_poses()[0])
         assert rig.camera.set_exposure(cal.camera_exposure_us) == pytest.approx(cal.camera_exposure_us)
         seq = grey_sequence(rig.projector.size_wh, (255, 0))
-        rig.projector.load(seq)
+        rig.projector.load(capture_sequence(seq))
         white, black = capture_frames(rig, seq, TimeoutConfig()).frames
     lit = white.astype(int) - black > 10
     assert abs(np.percentile(white[lit], 99.9) - TARGET_DN) <= 15
@@ -180,7 +180,7 @@ def test_latency_step_and_stale_frames(default_rig, tmp_path):
     assert cal.display_latency_s > measured
     with build_rig(cfg) as rig:
         seq = GrayCodeCodec().generate(rig.projector.size_wh)
-        rig.projector.load(seq)
+        rig.projector.load(capture_sequence(seq))
         with pytest.raises(DeviceError, match="still saw the previous pattern.*--step latency"):
             capture_frames(rig, seq, TimeoutConfig(), latency_s=0.0, retries=0)
         stale = []
@@ -286,7 +286,7 @@ def test_exposure_step_raises_gain_only_beyond_the_longest_exposure(default_rig,
 
         apply_exposure(rig.camera, cal.camera_exposure_us, cal.camera_gain)
         seq = grey_sequence(rig.projector.size_wh, (255, 0))
-        rig.projector.load(seq)
+        rig.projector.load(capture_sequence(seq))
         white, black = capture_frames(rig, seq, TimeoutConfig()).frames
     lit = white.astype(int) - black > 10
     assert abs(np.percentile(white[lit], 99.9) - TARGET_DN) <= 15
