@@ -20,6 +20,7 @@ import numpy as np
 from scanner.config import RigConfig
 from scanner.device import CameraBase
 from scanner.device_config import OpenCVCameraConfig
+from scanner.frames import FrameFormat
 from scanner.errors import DeviceError, DeviceTimeoutError
 from scanner.types import Frame
 
@@ -51,6 +52,7 @@ class OpenCVCamera(CameraBase):
                  capture_factory: Callable[..., Any] = cv2.VideoCapture) -> None:
         self.config = config
         self.size_wh = tuple(config.size_wh)
+        self.frame_format = FrameFormat(3 if config.color else 1, "uint8")
         self._factory = capture_factory
         self._cap = None
         self.refused: list[str] = []
@@ -126,9 +128,11 @@ class OpenCVCamera(CameraBase):
             if failures >= READ_RETRIES or not self._cap.isOpened():
                 raise DeviceError(f"camera {self.config.device} stopped delivering frames "
                                   "(disconnected?); the views already captured are saved")
-        if image.ndim == 3:
-            image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-        if image.shape != (self.size_wh[1], self.size_wh[0]):
+        if image.ndim == 2 and self.config.color:
+            image = cv2.cvtColor(image, cv2.COLOR_GRAY2RGB)  # a mono device in a colour rig
+        elif image.ndim == 3:
+            image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB if self.config.color else cv2.COLOR_BGR2GRAY)
+        if image.shape[:2] != (self.size_wh[1], self.size_wh[0]):
             raise DeviceError(f"camera {self.config.device} delivers {image.shape[1]}x{image.shape[0]}, "
                               f"the rig file says {self.size_wh[0]}x{self.size_wh[1]}")
         return Frame(np.ascontiguousarray(image, np.uint8), t0, time.monotonic())

@@ -106,6 +106,8 @@ class OpenCVCameraConfig(StrictModel):
     fps: float | None = Field(None, gt=0)
     flush_frames: int = Field(2, ge=0, le=10, description="frames dropped after not_before: "
                               "the driver's queue may still hold older ones")
+    color: bool = Field(False, description="deliver RGB frames (decoding uses their "
+                        "luminance; point colours keep the colour); false: grey")
 
 
 CameraConfig = Annotated[

@@ -17,6 +17,7 @@ from scanner.config import (
 )
 from scanner.clock import device_clock
 from scanner.errors import DeviceTimeoutError
+from scanner.controller import camera_format
 from scanner.protocols import Camera, Projector, Turntable
 
 from .conftest import CONFIGS
@@ -28,14 +29,23 @@ def sim_rig():
     yield rig
 
 
-CAMERAS = ["sim", "opencv"]
+CAMERAS = ["sim", "sim-rgb16", "opencv", "opencv-rgb"]
 PROJECTORS = ["sim", "offscreen", "moderngl"]
 TURNTABLES = ["sim", "serial"]
 
 
+@pytest.fixture(scope="module")
+def sim_rgb16_rig():
+    """The sim rig with a colour 16-bit camera (its own world)."""
+    config = load_rig(CONFIGS / "sim-turntable.yaml")
+    return build_rig(config.with_camera(config.camera.model_copy(update={"color": True, "bit_depth": 16})))
+
+
 @pytest.fixture(params=CAMERAS)
 def camera(request, sim_rig, tmp_path_factory):
-    if request.param == "opencv":  # the production driver on OpenCV's file backend
+    if request.param == "sim-rgb16":
+        return request.getfixturevalue("sim_rgb16_rig").camera
+    if request.param.startswith("opencv"):  # the production driver on OpenCV's file backend
         import cv2
 
         from drivers.opencv_camera import OpenCVCamera
@@ -46,7 +56,7 @@ def camera(request, sim_rig, tmp_path_factory):
             writer.write(np.full((120, 160, 3), 4 * k, np.uint8))
         writer.release()
         return OpenCVCamera(OpenCVCameraConfig(kind="opencv", device=str(path), size_wh=(160, 120),
-                                               flush_frames=0))
+                                               flush_frames=0, color=request.param == "opencv-rgb"))
     return sim_rig.camera
 
 
@@ -91,7 +101,8 @@ def test_camera_contract(camera, projector):
             t = now()  # another time base: this projector does not light what the camera sees
         frame = camera.grab(t, 5.0)
         w, h = camera.size_wh
-        assert frame.image.shape == (h, w) and frame.image.dtype == np.uint8
+        fmt = camera_format(camera)  # what the camera says it delivers, it delivers
+        assert frame.image.shape == fmt.shape(h, w) and frame.image.dtype == fmt.dtype
         assert frame.t_start >= t and frame.t_end >= frame.t_start
         with pytest.raises(DeviceTimeoutError):
             camera.grab(now() + 60.0, 0.1)  # nothing can arrive in time
