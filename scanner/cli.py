@@ -16,7 +16,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from .version import __version__
-from .errors import ConfigError, ScannerError
+from .errors import ConfigError, ScannerError, SessionError, Terminated, notes_of, storage_error
 
 console = Console(stderr=True)
 out = Console()
@@ -69,22 +69,118 @@ def _shipped_help(what: str, kind: str = "rig", default: bool = True) -> str:
 
 def cmd_capture(args: argparse.Namespace) -> int:
     from .config import load_rig
-    from .controller import ScanController
+    from .memory_budget import check_memory
     from .resources import find_config
+
+    if args.resume:
+        if args.out:
+            raise ConfigError("--resume continues the session in its own folder; leave out --out")
+        return _resume(args)
+    rig_path = find_config(args.rig)
+    config = load_rig(rig_path)
+    out_dir = Path(args.out) if args.out else Path("scans") / time.strftime("%Y%m%d-%H%M%S")
+    _check_out_dir(out_dir, "--out" if args.out else "the default session folder")
+    if (out_dir / "session.json").exists():
+        raise ConfigError(f"{out_dir}: already holds a session (choose another --out, or "
+                          f"--resume {out_dir} to carry it on)")
+    check_memory(config, rig_path)
+    return _scan(args, config, out_dir, rig_path=rig_path)
+
+
+def _check_out_dir(out_dir: Path, option: str) -> None:
+    """A session folder must be a folder, or creatable: not a file, nor under one."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError(f"{option} {out_dir}: is a file, not a folder (choose another)")
+    for parent in out_dir.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ConfigError(f"{option} {out_dir}: {parent} is a file, not a folder")
+            break
+
+
+def _scan(args: argparse.Namespace, config, out_dir: Path, rig_path: Path | None = None,
+          resume=None, calibration=None) -> int:
+    """Build the rig, scan (or carry on ``resume``) and report; a device that fails to
+    close after a complete scan is a warning, not a failure."""
+    from .controller import ScanController
     from .rig import build_rig
 
-    config = load_rig(find_config(args.rig))
-    out_dir = Path(args.out) if args.out else Path("scans") / time.strftime("%Y%m%d-%H%M%S")
-    if (out_dir / "session.json").exists():
-        raise ConfigError(f"{out_dir}: already holds a session (choose another --out)")
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with build_rig(config) as rig:
-        with Progress(*columns, console=console, transient=False, disable=args.quiet) as bar:
-            result = ScanController(rig, out_dir=out_dir, save_frames=not args.no_frames,
-                                    progress=RichProgress(bar)).run()
-    out.print(_summary_table(f"scan {out_dir}", result.views, result.timings.get("total_s")))
-    out.print(f"wrote {out_dir / 'scan.ply'}")
+    result = None
+    try:
+        with build_rig(config) as rig:
+            with Progress(*columns, console=console, transient=False, disable=args.quiet) as bar:
+                save = resume.manifest.get("save_frames", True) if resume else not args.no_frames
+                controller = ScanController(rig, calibration=calibration, out_dir=out_dir,
+                                            save_frames=save, progress=RichProgress(bar),
+                                            rig_file=rig_path)
+                result = controller.run(resume=resume)
+    except ScannerError as exc:
+        if result is None:
+            raise
+        console.print(f"scanner: warning: the scan completed, then {exc}", markup=False,
+                      highlight=False, soft_wrap=True)
+    out.print(_summary_table(f"scan {result.session_dir}", result.views, result.timings.get("total_s")))
+    out.print(f"wrote {result.session_dir / 'scan.ply'}")
     return 0
+
+
+def _resume(args: argparse.Namespace) -> int:
+    """``capture --resume DIR``: the session's own rig and calibration, from its first
+    unfinished view; refused when its rig file has since changed in a way that matters."""
+    from pydantic import ValidationError
+
+    from .calibration.model import Calibration
+    from .config import RigConfig, load_rig
+    from .memory_budget import check_memory
+    from .resources import find_config
+    from .session import SavedSession
+    from .yamlio import format_validation_error
+
+    session = SavedSession.open(args.resume)
+    m = session.manifest
+    where = session.root / "session.json"
+    if m.get("status") == "complete":
+        raise ConfigError(f"--resume {session.root}: the session is complete; nothing to carry on")
+    try:
+        stored = RigConfig.model_validate(m["rig"])
+        calibration = Calibration.model_validate(m["calibration"])
+    except ValidationError as exc:
+        raise SessionError(format_validation_error(where, exc, m)) from None
+    rig_file = args.rig or m.get("rig_file")
+    if rig_file is not None and (args.rig or Path(rig_file).is_file()):
+        path = find_config(rig_file)
+        change = rig_change(stored, load_rig(path))
+        if change:
+            raise ConfigError(f"--resume {session.root}: the rig file {path} changed since the capture "
+                              f"({change}); resume needs the rig the session was captured with")
+    check_memory(stored, where)
+    return _scan(args, stored, session.root, resume=session, calibration=calibration,
+                 rig_path=Path(rig_file) if rig_file else None)
+
+
+IGNORED_RIG_CHANGES = (("name",), ("scan", "timeouts"))  # these do not change a scan's data
+
+
+def rig_change(before, after) -> str | None:
+    """The first difference between two rigs that changes what a scan measures, as
+    ``field.path: was X, now Y``; None when they scan alike."""
+    def walk(a, b, path: tuple) -> str | None:
+        if path in IGNORED_RIG_CHANGES:
+            return None
+        if isinstance(a, dict) and isinstance(b, dict):
+            for key in list(a) + [k for k in b if k not in a]:
+                found = walk(a.get(key), b.get(key), path + (key,))
+                if found:
+                    return found
+            return None
+        if a != b:
+            from .yamlio import shorten
+
+            return f"{'.'.join(map(str, path))}: was {shorten(repr(a))}, now {shorten(repr(b))}"
+        return None
+
+    return walk(before.model_dump(mode="json"), after.model_dump(mode="json"), ())
 
 
 def cmd_process(args: argparse.Namespace) -> int:
@@ -97,7 +193,7 @@ def cmd_process(args: argparse.Namespace) -> int:
     tri = {k: v for k, v in {"method": args.method, "max_gap_mm": args.max_gap_mm}.items()
            if v is not None}
     t0 = time.perf_counter()
-    result = process_session(args.session, codec, tri)
+    result = process_session(args.session, codec, tri, allow_empty=args.allow_empty)
     out.print(_summary_table(f"processed {args.session}", result.views, time.perf_counter() - t0))
     out.print(f"wrote {Path(args.session) / 'scan.ply'}")
     return 0
@@ -124,8 +220,11 @@ def cmd_check(args: argparse.Namespace) -> int:
     from .resources import find_config
     from .rig import build_device, device_sections
 
+    from .memory_budget import check_memory
+
     rig_path = find_config(args.rig)
     config = load_rig(rig_path)
+    check_memory(config, rig_path)  # before a device allocates for an absurd size
     out.print(f"{rig_path}: valid rig file '{config.name}'")
     backends: dict = {}  # shared by the devices, as in a rig
     failed = 0
@@ -308,6 +407,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", help="session folder to create (default: scans/DATE-TIME)")
     c.add_argument("--no-frames", action="store_true", help="do not save the raw frames")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.add_argument("--resume", metavar="DIR", help="carry on an interrupted or failed session from "
+                   "its first unfinished view, with its own rig and calibration")
     c.set_defaults(func=cmd_capture)
 
     r = sub.add_parser("process", help="recompute every cloud of a session from its frames")
@@ -320,6 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "--set bit_threshold_rel=0.1; the three above are shorthands for Gray code")
     r.add_argument("--method", choices=["ray-ray", "ray-plane"], help="triangulation")
     r.add_argument("--max-gap-mm", type=float, help="drop points whose rays pass farther apart")
+    r.add_argument("--allow-empty", action="store_true",
+                   help="write the result even when it has no point (refused by default: it "
+                        "would replace good clouds by empty ones)")
     r.set_defaults(func=cmd_process)
 
     b = sub.add_parser("calibrate", help="calibrate the rig step by step (wizard)")
@@ -357,16 +461,63 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+MAX_ERROR_LINE = 400  # characters; longer messages are cut (a value pasted by mistake)
+
+
+def report_error(message: str, exc: BaseException | None = None) -> None:
+    """The one error line: the message, then what else failed on the way out."""
+    notes = notes_of(exc) if exc is not None else []
+    line = " ".join((message + "".join(f"; {n}" for n in notes)).split())
+    if len(line) > MAX_ERROR_LINE:
+        line = line[: MAX_ERROR_LINE - 1] + "…"
+    console.print(f"scanner: error: {line}", markup=False, highlight=False, soft_wrap=True)
+
+
+def _stop_on(signum: int, frame: object) -> None:
+    """SIGTERM / SIGHUP: stop like Ctrl-C (devices closed, views kept), once; a repeat
+    while cleaning up is ignored, since the clean-up itself is bounded by timeouts."""
+    import signal
+
+    signal.signal(signum, signal.SIG_IGN)
+    raise Terminated(signal.Signals(signum).name, signum)
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
     args = build_parser().parse_args(argv)
+    before = {}
+    if threading_is_main():
+        before = {sig: signal.signal(sig, _stop_on) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        return _run(args)
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return args.func(args)
     except ScannerError as exc:
-        console.print(f"scanner: error: {exc}", markup=False, highlight=False, soft_wrap=True)
+        report_error(str(exc), exc)
         return exc.exit_code
-    except KeyboardInterrupt:
-        console.print("scanner: interrupted; what was captured is in the session folder")
+    except OSError as exc:  # a file operation nobody expected to fail: still one line
+        error = storage_error(exc)
+        report_error(str(error), exc)
+        return error.exit_code
+    except Terminated as exc:
+        report_error(f"stopped by {exc.signal_name}; what was captured is in the session folder", exc)
+        return exc.exit_code
+    except KeyboardInterrupt as exc:
+        report_error("interrupted; what was captured is in the session folder", exc)
         return 130
+
+
+def threading_is_main() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
 
 
 if __name__ == "__main__":

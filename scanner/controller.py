@@ -7,6 +7,7 @@ triangulated and written on a worker thread while the next view is captured.
 
 from __future__ import annotations
 
+import shutil
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -20,12 +21,13 @@ from .version import __version__
 from .calibration.model import Calibration
 from .codecs.base import make_codec
 from .config import ScanPlan, TimeoutConfig
-from .errors import DeviceError, ScanAborted
+from .errors import DeviceError, ScanAborted, SessionError, Terminated, add_note, storage_error
 from .frames import FrameFormat, to_grey8
 from .pipeline import ScanPipeline, ViewResult
 from .protocols import ExposureControl, GainControl
 from .rig import Rig
-from .session import SessionWriter
+from .ply import read_ply
+from .session import SavedSession, SessionWriter, view_dir
 from .sync import capture_plan, capture_sequence
 from .types import CaptureStack, PatternSequence, PointCloud
 
@@ -150,8 +152,10 @@ class ScanController:
         out_dir: str | Path | None = None,
         save_frames: bool | None = None,
         progress: ScanProgress | None = None,
+        rig_file: str | Path | None = None,
     ) -> None:
         self.rig = rig
+        self.rig_file = Path(rig_file).resolve() if rig_file is not None else None
         self.plan = plan or rig.config.scan
         self.calibration = calibration or rig.calibration()
         self.out_dir = Path(out_dir) if out_dir is not None else None
@@ -168,6 +172,7 @@ class ScanController:
             "software": {"name": "scanner", "version": __version__},
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "rig": self.rig.config.model_dump(mode="json"),
+            "rig_file": str(self.rig_file) if self.rig_file else None,
             "calibration": self.calibration.model_dump(mode="json"),
             "codec": self.codec.params(),
             "pattern_names": list(self.sequence.names),
@@ -177,13 +182,21 @@ class ScanController:
             "save_frames": self.save_frames,
         }
 
-    def run(self) -> ScanResult:
+    def run(self, resume: SavedSession | None = None) -> ScanResult:
+        """Scan every view of the plan; ``resume``: carry on that session, keeping the
+        views it finished and scanning the others (their partial frames are discarded)."""
         plan, rig = self.plan, self.rig
-        writer = SessionWriter(self.out_dir, self.manifest()) if self.out_dir else None
-        t_start = time.perf_counter()
         views: dict[int, ViewResult] = {}
+        if resume is not None:
+            views = self._restore(resume)
+            writer = SessionWriter(resume.root, {**resume.manifest, "resumed": time.strftime(
+                "%Y-%m-%dT%H:%M:%S%z")}, resume=True)
+        else:
+            writer = SessionWriter(self.out_dir, self.manifest()) if self.out_dir else None
+        t_start = time.perf_counter()
         pending: list[Future] = []
         status = "failed"
+        failure: BaseException | None = None
         w, h = rig.camera.size_wh
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="scan-worker") as worker:
             try:
@@ -191,6 +204,8 @@ class ScanController:
                                self.calibration.camera_gain)  # as the calibration wizard chose
                 rig.projector.load(capture_sequence(self.sequence))
                 for view, angle_deg in enumerate(plan.angles_deg):
+                    if view in views:
+                        continue  # finished before the scan was resumed
                     angle = float(np.radians(angle_deg))
                     t0 = time.perf_counter()
                     if rig.turntable is not None:
@@ -204,6 +219,7 @@ class ScanController:
                     def on_frame(i: int, name: str, image: np.ndarray, view: int = view, decoder=decoder):
                         decoder.feed(i, image)
                         if writer and self.save_frames:
+                            self._raise_finished(pending)  # a failed write stops the scan now
                             pending.append(worker.submit(writer.write_frame, view, i, name, image))
                         if self.progress:
                             self.progress.pattern_done(view, i)
@@ -218,11 +234,14 @@ class ScanController:
                 for fut in pending:
                     fut.result()
                 status = "complete"
-            except (KeyboardInterrupt, ScanAborted):
-                status = "aborted by user"
+            except Terminated as exc:
+                status, failure = f"aborted: {exc.signal_name}", exc
+                raise
+            except (KeyboardInterrupt, ScanAborted) as exc:
+                status, failure = "aborted by user", exc
                 raise
             except Exception as exc:
-                status = f"failed: {exc}"
+                status, failure = f"failed: {exc}", exc
                 raise
             finally:
                 for fut in pending:  # what was captured is written before we leave
@@ -235,9 +254,36 @@ class ScanController:
                 records = [views[k].record() for k in sorted(views)]
                 summary = self._summary(records, time.perf_counter() - t_start)
                 if writer:
-                    writer.finish(status, cloud if len(cloud) else None, summary)
-        return ScanResult(self.out_dir, records, cloud, status, summary,
+                    try:
+                        writer.finish(status, cloud if len(cloud) else None, summary)
+                    except Exception as exc:  # noqa: BLE001 - reported after the scan's own error
+                        if failure is None:
+                            raise
+                        add_note(failure, f"then {exc}")
+        return ScanResult(writer.root if writer else None, records, cloud, status, summary,
                           {k: views[k].cloud for k in sorted(views)})
+
+    def _restore(self, session: SavedSession) -> dict[int, ViewResult]:
+        """The views a session finished, from their saved clouds; the frames of a view it
+        did not finish are removed, so it is captured afresh."""
+        done: dict[int, ViewResult] = {}
+        for rec in session.manifest["views"]:
+            path = view_dir(session.root, rec["index"]) / "cloud.ply"
+            try:
+                cloud = read_ply(path)
+            except (OSError, ValueError, SessionError) as exc:
+                raise SessionError(f"{path}: cannot read the finished view's cloud ({exc}); "
+                                   "run 'scanner process' on the session first") from None
+            done[rec["index"]] = self.pipeline.restore(
+                rec["index"], float(np.radians(rec["angle_deg"])), cloud,
+                float(rec.get("coverage", 0.0)), rec.get("timings", {}))
+        for view in range(len(self.plan.angles_deg)):
+            if view not in done and view_dir(session.root, view).exists():
+                try:
+                    shutil.rmtree(view_dir(session.root, view))
+                except OSError as exc:
+                    raise storage_error(exc, view_dir(session.root, view)) from None
+        return done
 
     @staticmethod
     def _raise_finished(pending: list[Future]) -> None:

@@ -11,7 +11,8 @@ from typing import Annotated, Any, ClassVar, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, PrivateAttr, Tag, ValidationError, model_validator
 
-from .calibration.model import LensParams, PositiveSize, RigidTransform, StrictModel, TurntableAxis
+from .calibration.model import (FieldValueError, LensParams, PositiveSize, RigidTransform, Seed,
+                                StrictModel, TurntableAxis)
 from .plugins import PLUGIN_TAG, builtin_kinds, driver_class, plugin_drivers, unknown_kind_message
 
 Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
@@ -88,10 +89,17 @@ class SimCameraConfig(StrictModel):
     max_gain: float = Field(16.0, ge=1.0, description="analogue gain range: 1 to this (noise grows with it)")
     reference_distance_mm: float = Field(650.0, gt=0)
     supersampling: int = Field(2, ge=1, le=4)
-    seed: int = 0
+    seed: Seed = 0
     color: bool = Field(False, description="RGB frames (each body's 'color' tints its albedo)")
     bit_depth: Literal[8, 10, 12, 16] = Field(8, description="above 8: uint16 frames, the "
                                               "sensor's levels in the top bits")
+
+    @model_validator(mode="after")
+    def _exposure_in_range(self) -> "SimCameraConfig":
+        if self.exposure_us > self.max_exposure_us:
+            raise FieldValueError("exposure_us", f"above the sensor's max_exposure_us "
+                                  f"({self.max_exposure_us:g}; got {self.exposure_us:g})")
+        return self
 
 
 class OpenCVCameraConfig(StrictModel):

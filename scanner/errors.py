@@ -9,6 +9,33 @@ class ScannerError(Exception):
     exit_code = 1
 
 
+def add_note(exc: BaseException, note: str) -> None:
+    """Attach what else went wrong while ``exc`` was on its way out (a device that then
+    failed to close): the CLI reports ``exc`` first, then these."""
+    notes = getattr(exc, "scanner_notes", None)
+    if notes is None:
+        notes = []
+        try:
+            exc.scanner_notes = notes  # type: ignore[attr-defined]
+        except AttributeError:
+            return
+    notes.append(note)
+
+
+def notes_of(exc: BaseException) -> list[str]:
+    return list(getattr(exc, "scanner_notes", ()))
+
+
+class Terminated(KeyboardInterrupt):
+    """The process was asked to stop (SIGTERM, SIGHUP): handled like Ctrl-C, so devices
+    are closed and what was captured is kept, then the exit status is 128 + signal."""
+
+    def __init__(self, signal_name: str, signal_number: int) -> None:
+        super().__init__(signal_name)
+        self.signal_name = signal_name
+        self.exit_code = 128 + signal_number
+
+
 class ConfigError(ScannerError):
     """A rig file, calibration file or command-line value is wrong."""
 
@@ -19,6 +46,19 @@ class SessionError(ScannerError):
     """A saved session folder is incomplete or unreadable."""
 
     exit_code = 2
+
+
+class StorageError(ScannerError):
+    """A file or folder could not be written or read (full disk, read-only, not a folder)."""
+
+    exit_code = 3
+
+
+def storage_error(exc: OSError, path: object = None) -> StorageError:
+    """One line for a failed file operation: the path and the system's reason."""
+    where = exc.filename if exc.filename is not None else path
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return StorageError(f"{where}: {reason}" if where is not None else reason)
 
 
 class DeviceError(ScannerError):

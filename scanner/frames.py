@@ -83,11 +83,15 @@ def color_rows(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(image).reshape(-1, 3)
 
 
-def write_image(path: str, image: np.ndarray, png_compression: int = 1) -> bool:
-    """Write an image file at its own depth (RGB turned to the file's BGR order)."""
+def encode_png(image: np.ndarray, png_compression: int = 1) -> bytes:
+    """An image as PNG bytes at its own depth (RGB turned to the file's BGR order), so
+    the caller writes the file itself and sees the system's error if that fails."""
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
-    return bool(cv2.imwrite(path, image, [cv2.IMWRITE_PNG_COMPRESSION, png_compression]))
+    ok, data = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, png_compression])
+    if not ok:
+        raise ValueError(f"cannot encode a {image.shape} {image.dtype} image as PNG")
+    return data.tobytes()
 
 
 def read_image(path: str) -> np.ndarray | None:

@@ -153,6 +153,16 @@ class ScanPipeline:
             result.timings[key] = result.timings.get(key, 0.0) + time.perf_counter() - t0
         return result
 
+    def restore(self, index: int, angle_rad: float, cloud: PointCloud, coverage: float,
+                timings: dict[str, float] | None = None) -> ViewResult:
+        """A view finished earlier (a resumed scan), from its saved camera-frame cloud,
+        with this chain's transform into the scan frame."""
+        result = ViewResult(index, float(angle_rad), cloud, coverage, timings=dict(timings or {}))
+        for stage in self.view_stages:
+            if isinstance(stage, TurntableFrame):
+                result = stage(result, None)
+        return result
+
     def merge(self, views: list[ViewResult]) -> PointCloud:
         """Run the scan stages, then put every view's cloud into the scan frame, in view order."""
         views = sorted(views, key=lambda v: v.index)

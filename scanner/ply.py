@@ -38,10 +38,17 @@ def write_ply(path: str | Path, cloud: PointCloud) -> None:
         rec["red"], rec["green"], rec["blue"] = cloud.colors.T
     path = Path(path)
     tmp = path.with_suffix(path.suffix + ".part")
-    with open(tmp, "wb") as f:
-        f.write(("\n".join(header) + "\n").encode("ascii"))
-        f.write(rec.tobytes())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(("\n".join(header) + "\n").encode("ascii"))
+            f.write(rec.tobytes())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass  # the write's own error is the one reported
+        raise
 
 
 def read_ply(path: str | Path) -> PointCloud:

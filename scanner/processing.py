@@ -3,6 +3,7 @@ the same decoder and triangulation as a live scan (optionally other settings).""
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +14,7 @@ from pydantic import ValidationError
 from .calibration.model import Calibration
 from .codecs.base import make_codec
 from .config import TriangulationConfig
-from .errors import ConfigError, SessionError
+from .errors import ConfigError, ScannerError, SessionError, storage_error
 from .pipeline import ScanPipeline
 from .ply import write_ply
 from .yamlio import format_validation_error
@@ -31,23 +32,36 @@ def process_session(
     root: str | Path,
     codec_overrides: dict | None = None,
     triangulation_overrides: dict | None = None,
+    allow_empty: bool = False,
 ) -> ProcessResult:
     """Re-decode and re-triangulate a saved session in place.
 
-    Every frame of every view is read and checked before anything is written, so a
-    missing or damaged frame leaves the session exactly as it was."""
+    Every frame of every view is read and checked before anything is written, and the
+    new clouds are written beside the old ones and swapped in only when every view has
+    succeeded, so a failure leaves the session exactly as it was. A result without a
+    single point is refused (it would replace good clouds by empty ones) unless
+    ``allow_empty``. A session that stopped early is marked complete when its recorded
+    views are every view its plan asked for."""
     session = SavedSession.open(root)
     m = session.manifest
     if not m.get("save_frames", True):
         raise SessionError(f"{root}: this session was captured with --no-frames; nothing to process")
+    if not m["views"]:
+        raise SessionError(f"{root}: the session holds no finished view; nothing to process")
     where = Path(root) / "session.json"
     try:
         make_codec(m["codec"])  # what the session stored must be valid on its own
-        tri = TriangulationConfig.model_validate(
-            {**m["rig"]["scan"]["triangulation"], **(triangulation_overrides or {})})
         calibration = Calibration.model_validate(m["calibration"])
-    except (ValueError, TypeError) as exc:
+    except ValidationError as exc:
+        raise SessionError(format_validation_error(where, exc, m)) from None
+    except (ValueError, TypeError, ScannerError) as exc:
         raise SessionError(f"{where}: {exc}") from None
+    tri_saved = (m["rig"].get("scan") or {}).get("triangulation") or {}
+    tri_wanted = {**tri_saved, **(triangulation_overrides or {})}
+    try:
+        tri = TriangulationConfig.model_validate(tri_wanted)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(Path("triangulation setting"), exc, tri_wanted)) from None
     overrides = dict(codec_overrides or {})
     try:  # a mistake in the settings asked for is the user's, not the session's
         codec = make_codec({**m["codec"], **overrides})
@@ -70,12 +84,45 @@ def process_session(
         corr = codec.decode(stacks[view], proj)
         timings = {**rec.get("timings", {}), "decode_s": time.perf_counter() - t0}
         views.append(pipeline.view(view, float(np.radians(rec["angle_deg"])), corr, timings))
-    for result in views:
-        write_ply(view_dir(session.root, result.index) / "cloud.ply", result.cloud)
     cloud = pipeline.merge(views)
-    write_ply(session.root / "scan.ply", cloud)
+    if len(cloud) == 0 and not allow_empty:
+        raise SessionError(f"{root}: these settings leave no point in any view; nothing was "
+                           "overwritten (loosen the thresholds, or --allow-empty to write it anyway)")
     records = [{**rec, **result.record()} for rec, result in zip(m["views"], views)]
     m = {**m, "views": records, "codec": codec.params(), "processed": {
         "at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "triangulation": tri.model_dump()}}
-    write_json_atomic(session.root / "session.json", m)
+    planned = (m["rig"].get("scan") or {}).get("angles_deg")
+    if isinstance(planned, list) and len(records) == len(planned) and m.get("status") != "complete":
+        m["status"] = "complete"
+        m["completed_by"] = "scanner process"
+    _swap_in(session.root, [(view_dir(session.root, r.index) / "cloud.ply", r.cloud) for r in views]
+             + [(session.root / "scan.ply", cloud)], m)
     return ProcessResult(records, cloud)
+
+
+NEW = ".processing.ply"  # a new cloud waits under this name until every one is written
+
+
+def _swap_in(root: Path, clouds: list[tuple[Path, PointCloud]], manifest: dict) -> None:
+    """Write every new cloud beside its old one, then swap them in and save the manifest;
+    a failed write leaves the old clouds and manifest, and no new file, behind."""
+    staged = [(path.with_name(path.stem + NEW), path, cloud) for path, cloud in clouds]
+    try:
+        for new, _, cloud in staged:
+            write_ply(new, cloud)
+        for new, final, _ in staged:
+            os.replace(new, final)
+        write_json_atomic(root / "session.json", manifest)
+    except OSError as exc:
+        raise storage_error(exc) from None
+    finally:
+        for new, _, _ in staged:
+            for leftover in (new, new.with_suffix(new.suffix + ".part")):
+                _remove(leftover)
+
+
+def _remove(path: Path) -> None:
+    try:
+        path.unlink(missing_ok=True)
+    except OSError:
+        pass  # the first error is the one reported

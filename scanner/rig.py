@@ -14,7 +14,7 @@ from typing import Any, TypeVar
 from .calibration.model import Calibration
 from .config import RigConfig
 from .device_config import PluginDeviceConfig
-from .errors import ConfigError, DeviceError
+from .errors import ConfigError, DeviceError, ScannerError, add_note
 from .plugins import driver_class
 from .protocols import Camera, CalibrationTruth, Projector, Turntable
 
@@ -58,8 +58,12 @@ class Rig:
             except Exception as exc:  # noqa: BLE001 - collected and reported together
                 failures.append(f"{role}: {exc}")
         if failures:
-            self.close()
-            raise DeviceError("could not open " + "; ".join(failures))
+            error = DeviceError("could not open " + "; ".join(failures))
+            try:
+                self.close()
+            except ScannerError as close_error:
+                add_note(error, str(close_error))
+            raise error
 
     def close(self) -> None:
         errors = []
@@ -77,8 +81,15 @@ class Rig:
         self.open()
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, exc: BaseException | None, tb: object) -> None:
+        """Close every device; when an error is already on its way out, a failure to
+        close is attached to it (the first error is the one reported)."""
+        try:
+            self.close()
+        except ScannerError as close_error:
+            if exc is None:
+                raise
+            add_note(exc, str(close_error))
 
     def calibration(self) -> Calibration:
         """The calibration to triangulate with: the rig file's, or (``sim-truth``) the true

@@ -6,10 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from .calibration.boards import CharucoBoardConfig
-from .calibration.model import RigidTransform, StrictModel
+from .calibration.model import FieldValueError, RigidTransform, Seed, StrictModel
 from .errors import ConfigError
 from .yamlio import load_model
 
@@ -23,7 +23,13 @@ class NoiseTexture(StrictModel):
     low: Fraction = 0.4
     high: Fraction = 0.9
     scale_mm: float = Field(40.0, gt=0)
-    seed: int = 0
+    seed: Seed = 0
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "NoiseTexture":
+        if self.high < self.low:
+            raise FieldValueError("high", f"must be at least low ({self.low:g}; got {self.high:g})")
+        return self
 
 
 class CheckerTexture(StrictModel):

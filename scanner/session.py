@@ -6,17 +6,21 @@ a failure stays readable, and ``scanner process`` can redo everything from the f
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from .errors import SessionError
-from .frames import FrameFormat, read_image, write_image
+from .calibration.model import PositiveSize
+from .errors import SessionError, storage_error
+from .frames import FrameFormat, encode_png, read_image
 from .ply import write_ply
 from .types import CaptureStack, PointCloud
+from .yamlio import format_validation_error
 
 MANIFEST = "session.json"
 
@@ -30,50 +34,143 @@ def frame_path(root: Path, view: int, index: int, name: str) -> Path:
 
 
 def write_json_atomic(path: Path, data: dict) -> None:
+    """``data`` as JSON at ``path``, replacing it only once fully written."""
     tmp = path.with_suffix(".json.part")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(data, indent=2))
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass  # the write's own error is the one reported
+        raise
+
+
+RESERVE = ".space-reserve"  # freed to save session.json when the disk fills up
+RESERVE_BYTES = 256 * 1024
+
+
+def write_file_atomic(path: Path, data: bytes) -> None:
+    """``data`` at ``path``, which appears only once fully written; StorageError naming
+    the path and the system's reason (disk full, read-only) when that fails."""
+    tmp = path.with_name(path.name + ".part")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except OSError as exc:
+        _discard(tmp)
+        raise storage_error(exc, path) from None
+
+
+def _discard(path: Path) -> None:
+    try:
+        path.unlink(missing_ok=True)
+    except OSError:
+        pass  # the write's own error is the one reported
 
 
 class SessionWriter:
-    """Writes one session folder as the scan goes."""
+    """Writes one session folder as the scan goes.
 
-    def __init__(self, root: str | Path, manifest: dict) -> None:
+    Every file appears under its final name only once fully written. A little space is
+    held back (``RESERVE``) and freed when a write of session.json finds the disk full,
+    so the manifest can still say why the scan stopped. ``resume``: carry on an existing
+    session, whose manifest (``SavedSession.manifest``) is given."""
+
+    def __init__(self, root: str | Path, manifest: dict, resume: bool = False) -> None:
         self.root = Path(root)
-        if (self.root / MANIFEST).exists():
+        if not resume and (self.root / MANIFEST).exists():
             raise SessionError(f"{self.root}: already holds a session (choose another --out)")
-        self.root.mkdir(parents=True, exist_ok=True)
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise storage_error(exc, self.root) from None
         self.manifest = dict(manifest)
         self.manifest.setdefault("views", [])
         self.manifest["status"] = "running"
+        self._hold_reserve()
         self.save()
 
+    def _hold_reserve(self) -> None:
+        write_file_atomic(self.root / RESERVE, bytes(RESERVE_BYTES))
+
     def save(self) -> None:
-        write_json_atomic(self.root / MANIFEST, self.manifest)
+        path = self.root / MANIFEST
+        try:
+            write_json_atomic(path, self.manifest)
+        except OSError as exc:
+            reserve = self.root / RESERVE
+            if exc.errno not in (errno.ENOSPC, errno.EDQUOT) or not reserve.exists():
+                raise storage_error(exc, path) from None
+            _discard(reserve)  # the space held back for this
+            try:
+                write_json_atomic(path, self.manifest)
+            except OSError as again:
+                raise storage_error(again, path) from None
 
     def write_frame(self, view: int, index: int, name: str, image: np.ndarray) -> None:
         path = frame_path(self.root, view, index, name)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.stem + ".part.png")
-        if not write_image(str(tmp), image):  # at the camera's depth, colour as colour
-            raise SessionError(f"{path}: could not write frame")
-        os.replace(tmp, path)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise storage_error(exc, path.parent) from None
+        write_file_atomic(path, encode_png(image))  # at the camera's depth, colour as colour
 
     def write_view(self, view: int, cloud: PointCloud, record: dict) -> None:
         vd = view_dir(self.root, view)
-        vd.mkdir(parents=True, exist_ok=True)
-        write_ply(vd / "cloud.ply", cloud)
+        try:
+            vd.mkdir(parents=True, exist_ok=True)
+            write_ply(vd / "cloud.ply", cloud)
+        except OSError as exc:
+            raise storage_error(exc, vd / "cloud.ply") from None
         views = [v for v in self.manifest["views"] if v["index"] != view]
         self.manifest["views"] = sorted(views + [record], key=lambda v: v["index"])
         self.save()
 
     def finish(self, status: str, cloud: PointCloud | None = None, summary: dict | None = None) -> None:
+        """Write scan.ply (if ``cloud``) and the final status. The status is saved even
+        when scan.ply cannot be written; that error is raised after it."""
+        failure = None
         if cloud is not None:
-            write_ply(self.root / "scan.ply", cloud)
+            try:
+                write_ply(self.root / "scan.ply", cloud)
+            except OSError as exc:
+                failure = storage_error(exc, self.root / "scan.ply")
+                _discard(self.root / "scan.ply.part")
+                self.manifest["scan_ply"] = f"not written: {failure}"
         self.manifest["status"] = status
         if summary:
             self.manifest["summary"] = summary
         self.save()
+        _discard(self.root / RESERVE)
+        if failure is not None:
+            raise failure
+
+
+class _Loose(BaseModel):
+    model_config = ConfigDict(extra="allow", allow_inf_nan=False)
+
+
+class ViewRecordFields(_Loose):
+    """What offline processing needs of a view's record (the rest is kept as written)."""
+
+    index: int = Field(ge=0, le=9999)
+    angle_deg: float
+
+
+class ManifestFields(_Loose):
+    """What offline processing needs of session.json, checked before anything is read."""
+
+    rig: dict
+    calibration: dict
+    codec: dict
+    pattern_names: list[str] = Field(min_length=1)
+    views: list[ViewRecordFields]
+    camera_size_wh: PositiveSize
+    projector_size_wh: PositiveSize
+    save_frames: bool = True
 
 
 @dataclass
@@ -90,12 +187,24 @@ class SavedSession:
         if not path.is_file():
             raise SessionError(f"{root}: no {MANIFEST} (not a scan session folder)")
         try:
-            manifest = json.loads(path.read_text())
+            manifest = json.loads(path.read_bytes().decode("utf-8"))
+        except OSError as exc:
+            raise SessionError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        except UnicodeDecodeError as exc:
+            raise SessionError(f"{path}: not a text file (byte offset {exc.start} is not UTF-8)") from None
         except json.JSONDecodeError as exc:
             raise SessionError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
-        for key in ("rig", "calibration", "codec", "pattern_names", "views"):
-            if key not in manifest:
-                raise SessionError(f"{path}: missing field {key!r}")
+        except RecursionError:
+            raise SessionError(f"{path}: nested too deeply to read") from None
+        if not isinstance(manifest, dict):
+            raise SessionError(f"{path}: expected a JSON object of session fields at the top level")
+        try:
+            ManifestFields.model_validate(manifest)
+        except ValidationError as exc:
+            raise SessionError(format_validation_error(path, exc, manifest)) from None
+        indices = [v["index"] for v in manifest["views"]]
+        if len(set(indices)) != len(indices):
+            raise SessionError(f"{path}: views: an index appears twice ({indices})")
         return cls(root, manifest)
 
     @property

@@ -67,6 +67,7 @@ def test_session_frames_keep_their_depth_and_channels(sim_capture, tmp_path, fmt
     if fmt.dtype == "uint16":
         frames = frames.astype(np.uint16) * 257 + 100
     manifest = {"rig": {}, "calibration": {}, "codec": {}, "pattern_names": list(names),
+                "camera_size_wh": [128, 96], "projector_size_wh": [1280, 800],
                 "frame_format": fmt.as_dict()}
     writer = SessionWriter(tmp_path / "s", manifest)
     for i, name in enumerate(names):

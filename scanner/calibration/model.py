@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from functools import lru_cache
+from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -13,13 +14,50 @@ from ..geometry import make_transform, rotation_from_rotvec
 from ..optics import Lens
 
 Vec3 = tuple[float, float, float]
-PositiveSize = tuple[Annotated[int, Field(gt=0)], Annotated[int, Field(gt=0)]]
+MAX_SIZE_PX = 32768  # image sides above this are a typo (and would not fit in memory)
+PositiveSize = tuple[Annotated[int, Field(gt=0, le=MAX_SIZE_PX)], Annotated[int, Field(gt=0, le=MAX_SIZE_PX)]]
+Seed = Annotated[int, Field(ge=0, le=2**32 - 1)]
+
+
+@lru_cache(maxsize=None)
+def _takes_bool(annotation: Any) -> bool:
+    """Whether true/false is a meaningful value somewhere in a field's type."""
+    if annotation is bool or annotation is Any:
+        return True
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return False  # a nested model checks its own fields
+    return any(_takes_bool(a) for a in get_args(annotation) if isinstance(a, type) or get_args(a))
+
+
+def _holds_bool(value: Any) -> bool:
+    if isinstance(value, bool):
+        return True
+    return isinstance(value, (list, tuple)) and any(_holds_bool(v) for v in value)
 
 
 class StrictModel(BaseModel):
-    """Base of every config and calibration model: unknown fields are errors."""
+    """Base of every config and calibration model: unknown fields are errors, numbers
+    are finite, and true/false is not taken for a number (YAML's ``fy: true`` is 1)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_bool_for_numbers(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            for name, value in data.items():
+                field = cls.model_fields.get(name) if isinstance(name, str) else None
+                if field is not None and _holds_bool(value) and not _takes_bool(field.annotation):
+                    raise FieldValueError(name, "expected a number or text, not true/false")
+        return data
+
+
+class FieldValueError(ValueError):
+    """A model-level check's finding about one of its fields (named in the error line)."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
 
 
 class LensParams(StrictModel):
