@@ -24,7 +24,12 @@ from scanner.frames import FrameFormat
 from scanner.errors import DeviceError, DeviceTimeoutError
 from scanner.types import Frame
 
+from .device_thread import DeviceThread
+
 READ_RETRIES = 3
+OPEN_TIMEOUT_S = 10.0  # opening a V4L2 device and setting its controls
+CONTROL_TIMEOUT_S = 2.0  # one control (exposure) after open
+CLOSE_TIMEOUT_S = 2.0  # releasing the capture object
 
 
 def resolve_device(device: str | int) -> tuple[str | int, int]:
@@ -54,7 +59,7 @@ class OpenCVCamera(CameraBase):
         self.size_wh = tuple(config.size_wh)
         self.frame_format = FrameFormat(3 if config.color else 1, "uint8")
         self._factory = capture_factory
-        self._cap = None
+        self._thread: DeviceThread | None = None  # owns the capture object while open
         self.refused: list[str] = []
 
     def describe(self) -> str:
@@ -62,15 +67,21 @@ class OpenCVCamera(CameraBase):
 
     def _do_open(self) -> None:
         target, api = resolve_device(self.config.device)
+        self._thread = thread = DeviceThread(f"camera {self.config.device}")
+        thread.call(lambda: self._open_on_thread(thread, target, api), OPEN_TIMEOUT_S, "opening")
+        if self.refused:
+            warnings.warn(f"camera {self.config.device} refused: {', '.join(self.refused)}", stacklevel=3)
+
+    def _open_on_thread(self, thread: DeviceThread, target: str | int, api: int) -> None:
         level = cv2.utils.logging.getLogLevel()
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # we say it in one line
         try:
             cap = self._factory(target, api)
         finally:
             cv2.utils.logging.setLogLevel(level)
+        thread.handle = cap  # released by close, even when the open fails below
         if cap is None or not cap.isOpened():
             raise DeviceError(f"camera: cannot open {self.config.device}")
-        self._cap = cap
         c = self.config
         w, h = self.size_wh
         wanted = [("frame width", cv2.CAP_PROP_FRAME_WIDTH, w), ("frame height", cv2.CAP_PROP_FRAME_HEIGHT, h),
@@ -82,52 +93,55 @@ class OpenCVCamera(CameraBase):
         if c.gain is not None:
             wanted.append(("gain", cv2.CAP_PROP_GAIN, c.gain))
         for name, prop, value in wanted:
-            self._set(name, prop, value)
+            self._set(cap, name, prop, value)
         if c.exposure_us:
-            self.set_exposure(c.exposure_us)
-        if self.refused:
-            warnings.warn(f"camera {c.device} refused: {', '.join(self.refused)}", stacklevel=3)
+            self._set_exposure(cap, c.exposure_us)
 
-    def _set(self, name: str, prop: int, value: float) -> bool:
-        ok = bool(self._cap.set(prop, value))
+    def _set(self, cap: Any, name: str, prop: int, value: float) -> bool:
+        ok = bool(cap.set(prop, value))
         if not ok and name not in self.refused:
             self.refused.append(name)
         return ok
 
+    def _set_exposure(self, cap: Any, exposure_us: float) -> None:
+        self._set(cap, "manual exposure", cv2.CAP_PROP_AUTO_EXPOSURE, 1)  # V4L2: 1 = manual
+        self._set(cap, "exposure", cv2.CAP_PROP_EXPOSURE, exposure_us / 100.0)  # units of 100 us
+
     def set_exposure(self, exposure_us: float) -> float:
         """Manual exposure (V4L2 counts exposure in units of 100 us)."""
-        if self._cap is None:  # open() calls this before the device base marks it open
-            self._require_open()
-        self._set("manual exposure", cv2.CAP_PROP_AUTO_EXPOSURE, 1)  # V4L2: 1 = manual
-        self._set("exposure", cv2.CAP_PROP_EXPOSURE, exposure_us / 100.0)
+        self._require_open()
+        thread = self._thread
+        thread.call(lambda: self._set_exposure(thread.handle, exposure_us), CONTROL_TIMEOUT_S,
+                    "setting the exposure")
         return exposure_us
 
     def _do_close(self) -> None:
-        cap, self._cap = self._cap, None
-        if cap is not None:
-            cap.release()
+        thread, self._thread = self._thread, None
+        if thread is None:
+            return
+        if thread.blocked:  # already reported by the call that timed out: let it go
+            thread.stop(lambda cap: cap.release(), 0.0)
+            return
+        if not thread.stop(lambda cap: cap.release(), CLOSE_TIMEOUT_S):
+            raise DeviceError(f"camera {self.config.device}: releasing it did not finish within "
+                              f"{CLOSE_TIMEOUT_S:g} s (the device stopped answering; unplug it or "
+                              "restart the program if it stays busy)")
 
     def _do_grab(self, not_before: float, timeout_s: float) -> Frame:
         deadline = time.monotonic() + timeout_s
         wait = not_before - time.monotonic()
         if wait > timeout_s:
-            raise DeviceTimeoutError(f"camera: no frame after {not_before:.3f} within {timeout_s} s")
+            raise DeviceTimeoutError(f"camera {self.config.device}: no frame after {not_before:.3f} "
+                                     f"within {timeout_s} s")
         if wait > 0:
             time.sleep(wait)
-        for _ in range(self.config.flush_frames):  # frames queued before not_before
-            self._cap.grab()
-        failures = 0
-        while True:
-            if time.monotonic() > deadline:
-                raise DeviceTimeoutError(f"camera {self.config.device}: no frame within {timeout_s} s")
-            t0 = time.monotonic()
-            ok, image = self._cap.read()
-            if ok and image is not None:
-                break
-            failures += 1
-            if failures >= READ_RETRIES or not self._cap.isOpened():
-                raise DeviceError(f"camera {self.config.device} stopped delivering frames "
-                                  "(disconnected?); the views already captured are saved")
+        thread = self._thread
+        try:
+            t0, image = thread.call(lambda: self._read_on_thread(thread.handle, deadline, timeout_s),
+                                    deadline - time.monotonic(), "reading a frame")
+        except DeviceTimeoutError:
+            raise DeviceTimeoutError(f"camera {self.config.device}: no frame within {timeout_s:g} s "
+                                     "(the device stopped answering; close and reopen it)") from None
         if image.ndim == 2 and self.config.color:
             image = cv2.cvtColor(image, cv2.COLOR_GRAY2RGB)  # a mono device in a colour rig
         elif image.ndim == 3:
@@ -136,3 +150,20 @@ class OpenCVCamera(CameraBase):
             raise DeviceError(f"camera {self.config.device} delivers {image.shape[1]}x{image.shape[0]}, "
                               f"the rig file says {self.size_wh[0]}x{self.size_wh[1]}")
         return Frame(np.ascontiguousarray(image, np.uint8), t0, time.monotonic())
+
+    def _read_on_thread(self, cap: Any, deadline: float, timeout_s: float) -> tuple[float, np.ndarray]:
+        """Drop the queued frames, then read one (bounded retries); on the device thread."""
+        for _ in range(self.config.flush_frames):  # frames queued before not_before
+            cap.grab()
+        failures = 0
+        while True:
+            if time.monotonic() > deadline:
+                raise DeviceTimeoutError(f"camera {self.config.device}: no frame within {timeout_s:g} s")
+            t0 = time.monotonic()
+            ok, image = cap.read()
+            if ok and image is not None:
+                return t0, image
+            failures += 1
+            if failures >= READ_RETRIES or not cap.isOpened():
+                raise DeviceError(f"camera {self.config.device} stopped delivering frames "
+                                  "(disconnected?); the views already captured are saved")

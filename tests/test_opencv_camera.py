@@ -3,6 +3,7 @@ injected capture object that misbehaves."""
 
 from __future__ import annotations
 
+import threading
 import time
 
 import cv2
@@ -119,3 +120,84 @@ def test_timeouts_and_bad_devices():
         OpenCVCamera(config("1234:abcd")).open()
     with pytest.raises(DeviceError, match="cannot open"):
         OpenCVCamera(config(0), capture_factory=lambda *a: None).open()
+
+
+class HungCapture(BadCapture):
+    """A capture object whose read (or release, or construction) blocks until ``unblock``:
+    a V4L2 device that stopped answering."""
+
+    def __init__(self, hang_read=True, hang_release=False):
+        super().__init__()
+        self.hang_read, self.hang_release = hang_read, hang_release
+        self.unblocked, self.released = threading.Event(), False
+
+    def read(self):
+        if self.hang_read:
+            self.unblocked.wait()
+        return super().read()
+
+    def release(self):
+        if self.hang_release:
+            self.unblocked.wait()
+        self.released = True
+        super().release()
+
+
+def device_threads():
+    return [t for t in threading.enumerate() if t.name.startswith("device camera")]
+
+
+def test_a_hung_grab_times_out_without_leaking_and_the_camera_reopens():
+    hung, good = HungCapture(), BadCapture()
+    caps = iter([hung, good])
+    cam = OpenCVCamera(config(0), capture_factory=lambda *a: next(caps))
+    before = len(device_threads())
+    cam.open()
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(DeviceTimeoutError, match=r"camera 0: no frame within 0.3 s"):
+            cam.grab(time.monotonic(), 0.3)
+        assert 0.29 < time.monotonic() - t0 < 0.6  # the timeout, enforced
+        t0 = time.monotonic()
+        for _ in range(5):  # later grabs fail at once: no thread and no wait per frame
+            with pytest.raises(DeviceError, match="still blocked in reading a frame"):
+                cam.grab(time.monotonic(), 0.3)
+        assert time.monotonic() - t0 < 0.1
+        assert len(device_threads()) == before + 1
+    finally:
+        t0 = time.monotonic()
+        cam.close()  # the hang was reported: close lets the blocked thread go, quietly
+        assert time.monotonic() - t0 < 0.2
+    cam.open()  # a new capture object on a new thread
+    try:
+        assert cam.grab(time.monotonic(), 1.0).image.shape == (120, 160)
+    finally:
+        cam.close()
+    hung.unblocked.set()  # the driver call returns at last: its thread releases it and ends
+    for t in device_threads():
+        t.join(2.0)
+    assert hung.released and not good.open and len(device_threads()) == before
+
+
+def test_a_hung_release_or_open_is_bounded(monkeypatch):
+    import drivers.opencv_camera as mod
+
+    monkeypatch.setattr(mod, "CLOSE_TIMEOUT_S", 0.2)
+    monkeypatch.setattr(mod, "OPEN_TIMEOUT_S", 0.3)
+    cap = HungCapture(hang_read=False, hang_release=True)
+    cam = make(cap)
+    cam.open()
+    cam.grab(time.monotonic(), 1.0)
+    t0 = time.monotonic()
+    with pytest.raises(DeviceError, match=r"camera 0: releasing it did not finish within 0.2 s"):
+        cam.close()
+    assert time.monotonic() - t0 < 0.5 and not cam.is_open
+    cap.unblocked.set()
+
+    gate = threading.Event()
+    stuck = OpenCVCamera(config(0), capture_factory=lambda *a: gate.wait() and BadCapture())
+    t0 = time.monotonic()
+    with pytest.raises(DeviceTimeoutError, match=r"camera 0: opening did not finish within 0.3 s"):
+        stuck.open()
+    assert time.monotonic() - t0 < 0.6 and not stuck.is_open
+    gate.set()
