@@ -2,14 +2,19 @@
 
 The device *has* a connection (any pyserial port path or URL). Every reply has a
 timeout; commands that are safe to repeat are retried a bounded number of times; noise
-lines are skipped a bounded number of times; an error reply raises at once. The motor
-is disabled on close, and the port is closed in ``finally``."""
+lines are skipped a bounded number of times; an error reply raises at once. Writes have
+a timeout too (a turntable that stops reading fills the line's buffer): one that does
+not finish raises DeviceTimeoutError. The motor is disabled on close, bounded by the
+reply timeout: a turntable that does not answer then is one clear DeviceError (check
+its power and cable), and the port is closed in ``finally`` either way."""
 
 from __future__ import annotations
 
 import math
 import time
 from typing import Any, Callable
+
+import serial
 
 from scanner.config import RigConfig
 from scanner.device import TurntableBase
@@ -22,13 +27,12 @@ from . import turntable_protocol as proto
 MAX_NOISE_LINES = 5
 
 
-def _connect(url: str, baudrate: int, timeout: float):
-    import serial
-
+def _connect(url: str, baudrate: int, timeout: float) -> Any:
+    """The pyserial port for ``url``; reads and writes time out after ``timeout`` s."""
     for package in SERIAL_URL_HANDLERS:  # simturntable://NAME: the firmware emulator
         if package not in serial.protocol_handler_packages:
             serial.protocol_handler_packages.append(package)
-    return serial.serial_for_url(url, baudrate=baudrate, timeout=timeout)
+    return serial.serial_for_url(url, baudrate=baudrate, timeout=timeout, write_timeout=timeout)
 
 
 class SerialTurntable(TurntableBase):
@@ -63,6 +67,10 @@ class SerialTurntable(TurntableBase):
             return
         try:
             self._exchange(proto.disable())  # the table turns freely, the motor cools
+        except DeviceTimeoutError:
+            raise DeviceError(f"turntable on {self.config.port} did not answer the motor-off command "
+                              f"({proto.disable()}) within {self.config.reply_timeout_s:g} s: the motor "
+                              "may still be on; check the turntable's power and cable") from None
         finally:
             self._close_port()
 
@@ -93,6 +101,13 @@ class SerialTurntable(TurntableBase):
             except Exception:  # noqa: BLE001 - closing a dead line
                 pass
 
+    def _drop_unsent(self) -> None:
+        """Forget the part of a command still queued, so no later one is glued to it."""
+        try:
+            self._port.reset_output_buffer()
+        except Exception:  # noqa: BLE001 - the line may be dead as well
+            pass
+
     def _exchange(self, command: str, timeout_s: float | None = None, retries: int = 0,
                   accept: Callable[[proto.Reply], bool] = lambda r: True) -> proto.Reply:
         """Send one command and wait for its reply; ``retries`` more tries on a timeout.
@@ -108,6 +123,11 @@ class SerialTurntable(TurntableBase):
                 reply = self._read_reply(command, timeout_s, accept)
             except DeviceError:
                 raise
+            except serial.SerialTimeoutException:  # the turntable stopped reading
+                self._drop_unsent()
+                raise DeviceTimeoutError(f"turntable: could not send {command} within "
+                                         f"{self.config.reply_timeout_s:g} s (the turntable does not "
+                                         "read: check its power and cable)") from None
             except Exception as exc:  # noqa: BLE001 - OSError, serial.SerialException and kin
                 self._close_port()  # the line is dead: close() has nothing left to say to it
                 raise DeviceError(f"turntable disconnected ({command}): {exc}") from None

@@ -1,21 +1,37 @@
-"""pyserial URL handler ``simturntable://NAME[?speed=DEG_PER_S]``: the turntable firmware
+"""pyserial URL handler ``simturntable://NAME[?OPTIONS]``: the turntable firmware
 emulator in-process, so a rig file can name a serial turntable with no hardware and no
 pseudo-terminal (any OS). pyserial finds this module as ``sim.protocol_simturntable``
 once ``sim`` is in ``serial.protocol_handler_packages`` (the serial turntable driver
 adds it).
 
-Each NAME is one emulator that lives as long as the process, as firmware outlives a
-connection; ``register`` installs a prepared one (faults, a hook to the sim world)."""
+OPTIONS (``&``-separated; commands are counted from 0 and the driver's open sends
+M115, M17, G90, so its first move is command 3; N,N means a comma-separated list):
+
+- ``speed=DEG_PER_S``  how fast the table turns (> 0; default 720): a move's reply
+  comes when the move is done;
+- ``garbage=N,N``  noise bytes on the line before the reply to these commands;
+- ``lose=N,N``  these commands get no reply at all;
+- ``stall=N:S,N:S``  the reply to command N comes S seconds late (later replies wait);
+- ``error=N,N``  these commands get ``error: motor stalled``;
+- ``disconnect=N``  the line goes dead at command N (unplugged);
+- ``deaf=N``  the firmware stops reading at command N: writes time out;
+- ``delay=S``  every reply comes S seconds late (slow firmware).
+
+An unknown option or a bad value (``speed=0``, ``lose=x``) fails the open with one line
+naming it. Each NAME is one emulator that lives as long as the process, as firmware
+outlives a connection: the options configure it when a URL first creates it.
+``register`` installs a prepared one (faults, a hook to the sim world)."""
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 import urllib.parse
 
 import serial
 
-from .turntable_emulator import TurntableEmulator
+from .turntable_emulator import Faults, TurntableEmulator
 
 _EMULATORS: dict[str, TurntableEmulator] = {}
 _LOCK = threading.Lock()
@@ -33,6 +49,59 @@ def forget(name: str) -> None:
         _EMULATORS.pop(name, None)
 
 
+OPTIONS = ("speed", "garbage", "lose", "stall", "error", "disconnect", "deaf", "delay")
+
+
+def _count(name: str, text: str) -> int:
+    if not text.isdigit():
+        raise serial.SerialException(f"{name} takes command numbers (0, 1, ...), not {text!r}")
+    return int(text)
+
+
+def _seconds(name: str, text: str, positive: bool = False) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or value < 0 or (positive and value == 0):
+        bound = "> 0" if positive else ">= 0"
+        raise serial.SerialException(f"{name} must be a number {bound}, not {text!r}")
+    return value
+
+
+def parse_options(query: str) -> tuple[float, Faults]:
+    """(speed in degrees per second, faults) from a URL's query; SerialException naming
+    the option that is unknown, repeated or malformed."""
+    try:
+        pairs = urllib.parse.parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query))
+    except ValueError:
+        raise serial.SerialException(f"options are NAME=VALUE joined by '&', not {query!r}") from None
+    given: dict[str, str] = {}
+    for key, value in pairs:
+        if key not in OPTIONS:
+            raise serial.SerialException(f"unknown option {key!r} (known: {', '.join(OPTIONS)})")
+        if key in given:
+            raise serial.SerialException(f"option {key!r} is given twice")
+        given[key] = value
+
+    def counts(key: str) -> list[int]:
+        return [_count(key, v) for v in given[key].split(",")] if key in given else []
+
+    stall = {}
+    for item in given["stall"].split(",") if "stall" in given else []:
+        n, sep, late = item.partition(":")
+        if not sep:
+            raise serial.SerialException(f"stall takes COMMAND:SECONDS pairs, not {item!r}")
+        stall[_count("stall", n)] = _seconds("stall", late)
+    faults = Faults(garbage_before=set(counts("garbage")), lose_reply=set(counts("lose")), stall=stall,
+                    error=set(counts("error")),
+                    disconnect_at=_count("disconnect", given["disconnect"]) if "disconnect" in given else None,
+                    deaf_at=_count("deaf", given["deaf"]) if "deaf" in given else None,
+                    delay_s=_seconds("delay", given["delay"]) if "delay" in given else 0.0)
+    speed = _seconds("speed (degrees per second)", given["speed"], positive=True) if "speed" in given else 720.0
+    return speed, faults
+
+
 class Serial(serial.SerialBase):
     """The emulator behind pyserial's Serial interface (read with timeouts, write)."""
 
@@ -43,17 +112,10 @@ class Serial(serial.SerialBase):
             raise serial.SerialException("port already open")
         url = urllib.parse.urlsplit(self.portstr)
         if url.scheme != "simturntable" or not url.netloc:
-            raise serial.SerialException(f"expected simturntable://NAME[?speed=DEG_PER_S], got {self.portstr!r}")
-        query = urllib.parse.parse_qs(url.query)
-        unknown = set(query) - {"speed"}
-        if unknown:
-            raise serial.SerialException(f"{self.portstr}: unknown option {sorted(unknown)[0]!r} (known: speed)")
-        try:
-            speed = float(query.get("speed", ["720"])[0])
-        except ValueError:
-            raise serial.SerialException(f"{self.portstr}: speed must be a number of degrees per second") from None
+            raise serial.SerialException(f"expected simturntable://NAME[?OPTIONS], got {self.portstr!r}")
+        speed, faults = parse_options(url.query)
         with _LOCK:
-            emu = _EMULATORS.setdefault(url.netloc, TurntableEmulator(speed_deg_s=speed))
+            emu = _EMULATORS.setdefault(url.netloc, TurntableEmulator(speed_deg_s=speed, faults=faults))
         if emu.disconnected:
             raise serial.SerialException(f"{self.portstr}: the device is gone")
         self._emu = emu
@@ -109,6 +171,12 @@ class Serial(serial.SerialBase):
 
     def write(self, data: bytes) -> int:
         self._check()
+        if self._emu.deaf():  # nobody reads the line: the write blocks until its timeout
+            deadline = None if self._write_timeout is None else time.monotonic() + self._write_timeout
+            while deadline is None or time.monotonic() < deadline:
+                time.sleep(0.01 if deadline is None else max(0.0, min(0.05, deadline - time.monotonic())))
+                self._check()
+            raise serial.SerialTimeoutException("Write timeout")
         self._tx += bytes(data)
         while b"\n" in self._tx:
             raw, self._tx = self._tx.split(b"\n", 1)

@@ -1,7 +1,8 @@
 """Turntable firmware emulator: the line protocol of docs/turntable-protocol.md behind a
 pseudo-terminal (``start``) or the pyserial URL ``simturntable://NAME`` (see
 sim/protocol_simturntable.py), so the production SerialTurntable driver is what the
-tests exercise. Fault knobs make it misbehave on chosen commands (counted from 0)."""
+tests exercise. Fault knobs make it misbehave on chosen commands (counted from 0: the
+driver's open sends M115, M17, G90, so its first move is command 3)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,8 @@ class Faults:
     stall: dict[int, float] = field(default_factory=dict)  # the reply comes this late (s)
     error: set[int] = field(default_factory=set)  # 'error: motor stalled' instead
     disconnect_at: int | None = None  # the line goes dead at this command
+    deaf_at: int | None = None  # the firmware stops reading at this command (writes time out)
+    delay_s: float = 0.0  # every reply comes this late (slow firmware)
 
 
 class TurntableEmulator:
@@ -27,6 +30,8 @@ class TurntableEmulator:
 
     def __init__(self, speed_deg_s: float = 720.0, faults: Faults | None = None,
                  on_move: Callable[[float], None] | None = None) -> None:
+        if not speed_deg_s > 0:  # a table that never arrives: a division by zero below
+            raise ValueError(f"turntable emulator: speed must be > 0 degrees per second, not {speed_deg_s}")
         self.speed = speed_deg_s
         self.faults = faults or Faults()
         self.on_move = on_move
@@ -115,6 +120,9 @@ class TurntableEmulator:
             fd = self._master
             if fd is None:
                 return
+            if self.deaf():  # the line's buffer fills; the driver's writes time out
+                time.sleep(0.05)
+                continue
             try:
                 ready, _, _ = select.select([fd], [], [], 0.05)
                 if not ready:
@@ -126,6 +134,10 @@ class TurntableEmulator:
             while b"\n" in buf:
                 raw, buf = buf.split(b"\n", 1)
                 self._answer(raw.decode("ascii", "replace"))
+
+    def deaf(self) -> bool:
+        """Whether the firmware has stopped reading its line."""
+        return self.faults.deaf_at is not None and self.count >= self.faults.deaf_at
 
     def respond(self, line: str) -> tuple[bytes | None, float]:
         """The bytes the firmware sends back for one command line (None: no reply) and
@@ -142,7 +154,7 @@ class TurntableEmulator:
         if n in f.lose_reply:
             self.log.append((line.strip(), None))
             return None, 0.0
-        delay = self._busy_s + f.stall.get(n, 0.0)
+        delay = self._busy_s + f.stall.get(n, 0.0) + f.delay_s
         out = (b"\x00\xfe#!~garbage\n" if n in f.garbage_before else b"") + reply.encode() + b"\n"
         self.log.append((line.strip(), reply))
         return out, delay
