@@ -1,6 +1,7 @@
 """One glfw library session per process, shared by the projector and preview windows:
 glfw.init() on the first acquire, glfw.terminate() when the last window is closed (a
-terminate would destroy every other window too)."""
+terminate would destroy every other window too). The X error handler of
+drivers.x11_errors is installed with it, so an X error becomes a DeviceError."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ from typing import Any
 
 from scanner.display import has_display
 from scanner.errors import DeviceError
+
+from . import x11_errors
 
 _lock = threading.Lock()
 _users = 0
@@ -24,8 +27,10 @@ def acquire(what: str) -> Any:
     if not has_display():
         raise DeviceError(f"{what}: no display (DISPLAY is not set)")
     with _lock:
-        if _users == 0 and not glfw.init():
-            raise DeviceError(f"{what}: the window system did not start")
+        if _users == 0:
+            x11_errors.install()  # before glfw opens its X connection
+            if not glfw.init():
+                raise DeviceError(f"{what}: the window system did not start")
         _users += 1
     return glfw
 
@@ -37,4 +42,5 @@ def release() -> None:
     with _lock:
         _users = max(0, _users - 1)
         if _users == 0:
-            glfw.terminate()
+            glfw.terminate()  # closes glfw's X connection
+            x11_errors.take()  # errors of the teardown: no window is left to blame

@@ -1,6 +1,6 @@
 """A preview window (glfw + moderngl, the projector's window stack) that shows an image
 scaled to fit: what the camera saw at a calibration pose, with the detected board and
-the coverage so far."""
+the coverage so far. An X error raises DeviceError (drivers.x11_errors), not an exit."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 
 from scanner.errors import DeviceError
 
-from . import glfw_session
+from . import glfw_session, x11_errors
 
 _VERTEX = """
 #version 330
@@ -72,6 +72,7 @@ class PreviewWindow:
             self._ctx = moderngl.create_context(require=330)
             self._program = self._ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
             self._vao = self._ctx.vertex_array(self._program, [])
+            x11_errors.check("preview window", x11_errors.glfw_display(glfw))
         except BaseException:
             self.close()
             raise
@@ -105,6 +106,7 @@ class PreviewWindow:
         glfw.swap_buffers(self._window)
         self._ctx.finish()
         glfw.poll_events()
+        x11_errors.check("preview window", x11_errors.glfw_display(glfw))  # not an exit
 
     def close(self) -> None:
         if self._glfw is None:
@@ -117,6 +119,7 @@ class PreviewWindow:
                     obj.release()
             if self._window is not None:
                 self._glfw.destroy_window(self._window)
+            x11_errors.check("preview window", x11_errors.glfw_display(self._glfw))
         finally:
             glfw_session.release()
             self._glfw = self._window = self._ctx = None

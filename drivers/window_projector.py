@@ -8,6 +8,9 @@ the swap to finish. The capture loop then waits the rig's measured display laten
 (calibration ``display_latency_s``) before it exposes, so every projector kind, the
 sim's and third-party ones included, is synchronised the same way.
 
+An X error (the window destroyed behind its back, a bad drawable) raises DeviceError
+from the call that caused it, instead of libX11's exit (drivers.x11_errors).
+
 Esc (or closing the window) stops the scan: the next ``show`` raises ScanAborted, and
 the views already captured stay in the session folder.
 """
@@ -25,7 +28,7 @@ from scanner.config import RigConfig
 from scanner.device_config import ModernGLProjectorConfig
 from scanner.errors import ConfigError, DeviceError, DeviceTimeoutError, ScanAborted
 
-from . import glfw_session
+from . import glfw_session, x11_errors
 from .gl_renderer import PatternRenderer, RendererProjector, compensation_gamma, response_lut
 
 
@@ -62,6 +65,7 @@ class ModernGLProjector(RendererProjector):
         self.size_wh = (int(config.size_wh[0]), int(config.size_wh[1]))
         self.gamma = compensation_gamma(config, rig)
         self.aborted = False
+        self._x_failed = False  # an X error was raised: close does not raise its echoes
         self._glfw: Any = None
         self._window: Any = None
         self._ctx: moderngl.Context | None = None
@@ -91,6 +95,7 @@ class ModernGLProjector(RendererProjector):
         self._renderer = PatternRenderer(self._ctx, self.size_wh)
         self._renderer.set_lut(response_lut(self.gamma))
         self._clear()
+        self._check_x()
 
     def _create_window(self, glfw: Any) -> Any:
         c = self.config
@@ -138,9 +143,11 @@ class ModernGLProjector(RendererProjector):
                 self._ctx.release()
             if self._window is not None:
                 glfw.destroy_window(self._window)
+            self._check_x(closing=True)
         finally:
             glfw_session.release()
             self._glfw = self._window = self._ctx = self._renderer = None
+            self._x_failed = False
 
     # -- patterns
     def _do_show(self, index: int, timeout_s: float) -> float:
@@ -157,11 +164,26 @@ class ModernGLProjector(RendererProjector):
         self._glfw.swap_buffers(self._window)
         self._ctx.finish()  # returns once the swap has happened
         t = time.monotonic()
+        self._check_x()
         if t - t0 > timeout_s:
             raise DeviceTimeoutError(f"projector: the buffer swap took {t - t0:.3f} s "
                                      f"(timeout {timeout_s} s)")
         self._check_abort()
         return t
+
+    def _check_x(self, closing: bool = False) -> None:
+        """An X error since the last check (a destroyed window, a lost display) as DeviceError;
+        at close, the errors that follow one already raised are not raised again."""
+        display = x11_errors.glfw_display(self._glfw)
+        if closing and self._x_failed:
+            x11_errors.sync(display)
+            x11_errors.take()
+            return
+        try:
+            x11_errors.check("projector", display)
+        except DeviceError:
+            self._x_failed = True
+            raise
 
     # -- Esc
     def _on_key(self, window: Any, key: int, scancode: int, action: int, mods: int) -> None:

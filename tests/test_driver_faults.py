@@ -158,3 +158,93 @@ def test_scanner_check_reports_each_url_fault_in_one_line(tmp_path, port, line):
     assert "Traceback" not in res.stdout + res.stderr
     assert "scanner: error: 1 device(s) failed" in res.stdout + res.stderr
     print(f"{port}: reported in {took:.2f} s")
+
+
+# ------------------------------------------------------------------ X errors
+_X_PROVOKE = r'''
+import ctypes, json, sys
+import numpy as np
+from drivers import x11_errors
+from scanner.errors import DeviceError
+
+x11 = ctypes.CDLL("libX11.so.6")
+x11.XOpenDisplay.restype = ctypes.c_void_p
+x11.XOpenDisplay.argtypes = [ctypes.c_char_p]
+for f in ("XMapWindow", "XDestroyWindow"):
+    getattr(x11, f).argtypes = [ctypes.c_void_p, ctypes.c_ulong]
+x11.XSync.argtypes = [ctypes.c_void_p, ctypes.c_int]
+caught = {}
+
+def attempt(name, fn):
+    try:
+        fn()
+        caught[name] = None
+    except DeviceError as exc:
+        caught[name] = str(exc)
+
+if sys.argv[1] == "bare":  # libX11's own handler: the process ends here
+    dpy = x11.XOpenDisplay(None)
+    x11.XMapWindow(dpy, 0x1fffff0)
+    x11.XSync(dpy, 0)
+    print("still running")
+    sys.exit(0)
+
+x11_errors.install()
+dpy = x11.XOpenDisplay(None)
+x11.XMapWindow(dpy, 0x1fffff0)  # no such window
+attempt("request", lambda: x11_errors.check("test", dpy))
+
+from scanner.codecs import GrayCodeCodec
+from scanner.config import ModernGLProjectorConfig
+from drivers.window_projector import ModernGLProjector
+from drivers.preview_window import PreviewWindow
+
+proj = ModernGLProjector(ModernGLProjectorConfig(kind="moderngl", monitor=0, size_wh=(640, 480),
+                                                 fullscreen=False))
+proj.open()
+proj.load(GrayCodeCodec().generate((640, 480)))
+proj.show(0, 2.0)
+glfw = proj._glfw
+x11.XDestroyWindow(glfw.get_x11_display(), glfw.get_x11_window(proj._window))  # behind its back
+attempt("projector", lambda: proj.show(1, 2.0))
+attempt("projector close", proj.close)
+
+preview = PreviewWindow()
+image = np.zeros((60, 80), np.uint8)
+preview.show(image)
+x11.XDestroyWindow(glfw.get_x11_display(), glfw.get_x11_window(preview._window))
+attempt("preview", lambda: preview.show(image))
+try:
+    preview.close()
+except DeviceError:
+    pass
+print(json.dumps(caught))
+'''
+
+
+def _provoke(mode: str):
+    import subprocess
+    import sys
+
+    from .conftest import ROOT
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, "-c", _X_PROVOKE, mode], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_x_errors_become_device_errors_not_an_exit(xvfb):
+    import json
+
+    bare = _provoke("bare")  # what happened before: libX11 ends the process, no Python error
+    assert bare.returncode == 1 and "still running" not in bare.stdout
+    assert "X Error of failed request" in bare.stderr
+    res = _provoke("drivers")
+    assert res.returncode == 0, res.stdout + res.stderr
+    caught = json.loads(res.stdout.strip().splitlines()[-1])
+    assert caught["request"].startswith("test: X error BadWindow (invalid Window parameter) in "
+                                        "X_MapWindow (resource 0x1fffff0)")
+    assert caught["projector"].startswith("projector: X error BadDrawable")
+    assert "the window system refused a request" in caught["projector"]
+    assert caught["projector close"] is None  # the echoes of a reported error are not raised again
+    assert caught["preview"].startswith("preview window: X error Bad")
