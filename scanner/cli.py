@@ -243,7 +243,7 @@ def cmd_check(args: argparse.Namespace) -> int:
             dev.close()
             out.print(f"  {role:<10} {label}: opened and closed", soft_wrap=True)
         except ScannerError as exc:
-            out.print(f"  {role:<10} {label}: FAILED to close: {exc}")
+            out.print(f"  {role:<10} {label}: FAILED to close: {exc}", soft_wrap=True)
             failed += 1
     if failed:
         console.print(f"scanner: error: {failed} device(s) failed")
