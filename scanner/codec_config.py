@@ -30,7 +30,7 @@ def codec_config(data: Any) -> CodecConfig:
     if not isinstance(data, dict):
         raise ValueError(f"expected a mapping with a codec kind (got {type(data).__name__})")
     kind = data.get("kind", DEFAULT_CODEC)
-    if kind not in codec_kinds():
+    if not isinstance(kind, str) or kind not in codec_kinds():
         raise ValueError(f"no codec kind {kind!r} (installed: {', '.join(codec_kinds())})")
     try:
         model = codec_class(kind).Config

@@ -55,7 +55,7 @@ def _by_kind(role: str):
 
     def tag(value: Any) -> str:
         kind = value.get("kind") if isinstance(value, dict) else getattr(value, "kind", None)
-        return kind if kind in builtin else PLUGIN_TAG
+        return kind if isinstance(kind, str) and kind in builtin else PLUGIN_TAG
 
     return Discriminator(tag)
 
