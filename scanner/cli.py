@@ -173,7 +173,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
     # no --artefact: the shipped default; --artefact '': the validate step measures nothing
     artefact = load_artefact(find_config(args.artefact, "artefact")) if args.artefact != "" else None
-    station = station_for(config, board, args.auto)
+    station = station_for(config, board, args.auto, artefact)
 
     def say(message: str) -> None:
         out.print(message, soft_wrap=True, markup=False, highlight=False)

@@ -120,9 +120,8 @@ def test_calibrate_defaults_resolve_from_another_folder(tmp_path, monkeypatch):
     assert artefact is not None
     from sim.board_mover import SimStation  # the validate step's scene, found the same way
 
-    station = SimStation(load_rig(find_config(None)), board)
-    assert station.validation_scene == CONFIGS / "scenes" / "vdi2634.yaml"
-    assert len(station.config_for("validate").scene.objects) == 3
+    station = SimStation(load_rig(find_config(None)), board, artefact=artefact)
+    assert len(station.config_for("validate").scene.objects) == 3  # the rig's own, holding it
 
 
 def test_unknown_rig_name_is_one_line_listing_the_shipped_ones(tmp_path):

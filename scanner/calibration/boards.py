@@ -15,12 +15,17 @@ from ..geometry import make_transform, rotation_from_rotvec
 from ..yamlio import read_yaml_mapping, validate_model
 from .model import StrictModel
 
+MIN_INNER_CORNERS = 3  # per side: fewer and OpenCV's chessboard finders refuse the size
+
 
 class CheckerboardConfig(StrictModel):
     """A printed chessboard; corners are counted between squares (inner corners)."""
 
     kind: Literal["checkerboard"] = "checkerboard"
-    inner_corners: tuple[int, int] = Field(description="(columns, rows) of inner corners")
+    # OpenCV finds chessboards of at least 3 x 3 inner corners (4 x 4 squares)
+    inner_corners: tuple[Annotated[int, Field(ge=MIN_INNER_CORNERS)],
+                         Annotated[int, Field(ge=MIN_INNER_CORNERS)]] = Field(
+        description="(columns, rows) of inner corners, each at least 3")
     square_mm: float = Field(gt=0)
 
     def object_points(self) -> np.ndarray:

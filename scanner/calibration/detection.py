@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 
 from ..errors import CalibrationError
+from ..frames import FRAME_DTYPES, read_image, to_grey8
 from .boards import Board, CharucoBoardConfig
 
 
@@ -26,9 +28,39 @@ class BoardDetection:
         return mask.astype(bool)
 
 
+def board_image(image: np.ndarray, what: str = "image") -> np.ndarray:
+    """``image`` as the 8-bit grey image the board finders need: colour (RGB, or RGBA)
+    and 16-bit images are converted; anything else is a CalibrationError naming ``what``
+    (OpenCV would otherwise fail deep inside with its own traceback)."""
+    image = np.asarray(image)
+    if image.ndim == 3 and image.shape[2] == 4:
+        image = image[:, :, :3]
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    if (image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3)
+            or image.dtype not in FRAME_DTYPES or min(image.shape[:2]) < 8):
+        raise CalibrationError(f"{what}: expected a grey or colour image of 8 or 16 bits "
+                               f"(got shape {image.shape}, {image.dtype})")
+    return to_grey8(image)
+
+
+def read_board_image(path: str | Path) -> np.ndarray:
+    """An image file as an 8-bit grey image for board detection; a file that is missing
+    or that OpenCV cannot read is a CalibrationError naming it."""
+    path = Path(path)
+    if not path.is_file():
+        raise CalibrationError(f"{path}: no such image file")
+    image = read_image(str(path))
+    if image is None:
+        raise CalibrationError(f"{path}: not an image OpenCV can read (expected PNG, TIFF, JPEG, ...)")
+    return board_image(image, str(path))
+
+
 def detect_board(image: np.ndarray, board: Board) -> BoardDetection:
     """The board's corners with sub-pixel accuracy (a chessboard: every inner corner; a
-    ChArUco board: those identified), or CalibrationError saying what to change."""
+    ChArUco board: those identified), or CalibrationError saying what to change. Colour
+    and 16-bit images are converted to 8-bit grey first."""
+    image = board_image(image)
     if isinstance(board, CharucoBoardConfig):
         return _detect_charuco(image, board)
     size = tuple(board.inner_corners)

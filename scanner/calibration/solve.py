@@ -12,7 +12,7 @@ around corners (the patented Moreno-Taubin method is not used).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -27,9 +27,57 @@ from .model import LensParams, RigidTransform
 CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 1000, 1e-15)
 
 
+INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+
+
+@dataclass(frozen=True)
+class QualityGate:
+    """What a lens calibration must meet to be kept: reprojection RMS, pixel aspect
+    (fx / fy), the principal point's place (within ``principal_margin`` image sizes of
+    the image: 0 a camera, inside it; a projector's lens shift puts it near or beyond the
+    bottom edge), and the share of corners that had to be dropped as outliers. A wrong
+    board file (inner corners or square size) fails here instead of being saved."""
+
+    max_rms_px: float = 1.0
+    max_aspect: float = 1.25
+    principal_margin: float = 1.0
+    max_dropped_corners: float = 0.1
+    advice: str = ("check the board file's inner_corners and square_mm against the printed "
+                   "board, that the board is flat, evenly lit and in focus, and that the poses "
+                   "tilt it and cover the image")
+
+    def check(self, what: str, lens: LensParams, rms_px: float, dropped: int = 0, total: int = 1) -> None:
+        """CalibrationError naming every threshold the result misses, and what to check."""
+        w, h = lens.size_wh
+        m = self.principal_margin
+        faults = []
+        if not np.isfinite(rms_px) or rms_px > self.max_rms_px:
+            faults.append(f"reprojection RMS {rms_px:.2f} px (at most {self.max_rms_px:g})")
+        aspect = lens.fx / lens.fy
+        if not 1 / self.max_aspect <= aspect <= self.max_aspect:
+            faults.append(f"fx / fy = {lens.fx:.0f} / {lens.fy:.0f} = {aspect:.3g} (expected "
+                          f"{1 / self.max_aspect:.2f} to {self.max_aspect:.2f})")
+        if not (-m * w <= lens.cx <= (1 + m) * w and -m * h <= lens.cy <= (1 + m) * h):
+            where = "inside the image" if m == 0 else f"within {m:g} image size(s) of the image"
+            faults.append(f"principal point ({lens.cx:.0f}, {lens.cy:.0f}) not {where} "
+                          f"({w}x{h})")
+        if total and dropped > self.max_dropped_corners * total:
+            faults.append(f"{dropped} of {total} corners far from the fit")
+        if faults:
+            raise CalibrationError(f"{what} calibration refused: {'; '.join(faults)}: {self.advice}")
+
+
+CAMERA_GATE = QualityGate(principal_margin=0.0)
+PROJECTOR_GATE = QualityGate(advice="check that the projector is in focus, that the exposure "
+                             "decodes the board well (no saturation), and that the poses tilt "
+                             "the board and move it across the projector's image")
+
+
 @dataclass
 class LensCalibration:
-    """One lens's result: intrinsics, RMS and per-view reprojection errors, board poses."""
+    """One lens's result: intrinsics, RMS and per-view reprojection errors, board poses,
+    the views used, the corners left out per view (outliers) and each intrinsic's
+    standard deviation (``std``, by name: fx fy cx cy k1 k2 p1 p2 k3)."""
 
     lens: LensParams
     rms_px: float
@@ -37,14 +85,33 @@ class LensCalibration:
     rvecs: list[np.ndarray]
     tvecs: list[np.ndarray]
     used_views: list[int] = field(default_factory=list)
+    dropped_corners: dict[int, int] = field(default_factory=dict)
+    std: dict[str, float] = field(default_factory=dict)
 
 
-def _view_errors(obj, img, rvecs, tvecs, K, dist) -> list[float]:
+def _residuals(obj, img, rvecs, tvecs, K, dist) -> list[np.ndarray]:
+    """Per view, each point's reprojection error (px)."""
     out = []
     for o, i, r, t in zip(obj, img, rvecs, tvecs):
         proj, _ = cv2.projectPoints(o, r, t, K, dist)
-        out.append(float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - i.reshape(-1, 2)) ** 2, axis=1)))))
+        out.append(np.linalg.norm(proj.reshape(-1, 2) - i.reshape(-1, 2), axis=1))
     return out
+
+
+def _view_errors(obj, img, rvecs, tvecs, K, dist) -> list[float]:
+    return [float(np.sqrt(np.mean(r**2))) for r in _residuals(obj, img, rvecs, tvecs, K, dist)]
+
+
+def _fit(object_points, image_points, views, keep, size_wh, flags):
+    obj = [np.asarray(object_points[v], np.float32)[keep[v]] for v in views]
+    img = [np.asarray(image_points[v], np.float32).reshape(-1, 2)[keep[v]].reshape(-1, 1, 2) for v in views]
+    try:
+        rms, K, dist, rvecs, tvecs, std, *_ = cv2.calibrateCameraExtended(
+            obj, img, tuple(size_wh), None, None, flags=flags, criteria=CRITERIA)
+    except cv2.error as exc:
+        raise CalibrationError(f"calibration failed ({str(exc).strip().splitlines()[-1]}): add "
+                               "poses with the board tilted and moved across the image") from None
+    return obj, img, float(rms), K, dist, list(rvecs), list(tvecs), std.ravel()
 
 
 def calibrate_lens(
@@ -54,30 +121,64 @@ def calibrate_lens(
     reject_factor: float = 3.0,
     min_views: int = 3,
     fix_k3: bool = False,
+    gate: QualityGate | None = QualityGate(),
+    what: str = "lens",
+    corner_outlier_px: float = 4.0,
+    outliers: bool = True,
 ) -> LensCalibration:
-    """OpenCV calibration of one lens; views whose error exceeds ``reject_factor`` times
-    the median are dropped once and the calibration repeated. ``fix_k3`` keeps the sixth-
-    order radial term at zero: few poses cannot pin it down (projectors: use it)."""
+    """OpenCV calibration of one lens, refused by ``gate`` (None: kept whatever it is).
+
+    Outlier corners go first: a corner whose reprojection error exceeds both
+    ``corner_outlier_px`` and five times the median is left out and the fit repeated
+    (up to three rounds), and a view that loses more than a fifth of its corners is left
+    out whole. Only then are views whose error exceeds ``reject_factor`` times the median
+    dropped, once. So a few corners found far off (where a shadow or the projector's edge
+    crosses the board) cost those corners, not good poses. ``fix_k3`` keeps the sixth-
+    order radial term at zero: few poses cannot pin it down (projectors: use it).
+    ``outliers=False``: one plain fit (the wizard's running RMS)."""
     flags = cv2.CALIB_FIX_K3 if fix_k3 else 0
     views = list(range(len(object_points)))
     if len(views) < min_views:
         raise CalibrationError(f"{len(views)} usable board pose(s); at least {min_views} are needed: "
                                "add poses with the board tilted and moved across the image")
-    for attempt in range(2):
-        obj = [np.asarray(object_points[i], np.float32) for i in views]
-        img = [np.asarray(image_points[i], np.float32).reshape(-1, 1, 2) for i in views]
-        rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, tuple(size_wh), None, None,
-                                                         flags=flags, criteria=CRITERIA)
-        errors = _view_errors(obj, img, rvecs, tvecs, K, dist)
-        median = float(np.median(errors))
-        bad = [v for v, e in zip(views, errors) if e > reject_factor * max(median, 0.05)]
-        if attempt == 1 or not bad or len(views) - len(bad) < min_views:
+    keep = {v: np.ones(len(object_points[v]), bool) for v in views}
+    total = sum(len(object_points[v]) for v in views)
+    for _ in range(3):  # outlier corners
+        obj, img, rms, K, dist, rvecs, tvecs, std = _fit(object_points, image_points, views, keep,
+                                                         size_wh, flags)
+        if not outliers:
             break
+        res = _residuals(obj, img, rvecs, tvecs, K, dist)
+        limit = max(corner_outlier_px, 5.0 * float(np.median(np.concatenate(res))))
+        changed = False
+        for v, r in zip(views, res):
+            bad = r > limit
+            if bad.any():
+                keep[v][np.flatnonzero(keep[v])[bad]] = False
+                changed = True
+        if not changed:
+            break
+        lost = [v for v in views if keep[v].sum() < max(6, 0.8 * len(keep[v]))]
+        views = [v for v in views if v not in lost] if len(views) - len(lost) >= min_views else views
+    else:
+        obj, img, rms, K, dist, rvecs, tvecs, std = _fit(object_points, image_points, views, keep,
+                                                         size_wh, flags)
+    errors = _view_errors(obj, img, rvecs, tvecs, K, dist)
+    median = float(np.median(errors))
+    bad = [v for v, e in zip(views, errors) if e > reject_factor * max(median, 0.05)]
+    if outliers and bad and len(views) - len(bad) >= min_views:
         views = [v for v in views if v not in bad]
-    if not np.all(np.isfinite(K)) or K[0, 0] <= 0:
-        raise CalibrationError("calibration diverged: add poses that tilt the board more")
-    return LensCalibration(LensParams.from_matrix(size_wh, K, dist), float(rms), errors,
-                           list(rvecs), list(tvecs), views)
+        obj, img, rms, K, dist, rvecs, tvecs, std = _fit(object_points, image_points, views, keep,
+                                                         size_wh, flags)
+        errors = _view_errors(obj, img, rvecs, tvecs, K, dist)
+    if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise CalibrationError(f"{what} calibration diverged: add poses that tilt the board more")
+    lens = LensParams.from_matrix(size_wh, K, dist)
+    dropped = {v: int((~keep[v]).sum()) for v in views if not keep[v].all()}
+    if gate is not None:
+        gate.check(what, lens, rms, sum(int((~k).sum()) for k in keep.values()), total)
+    return LensCalibration(lens, rms, errors, rvecs, tvecs, views, dropped,
+                           {n: float(s) for n, s in zip(INTRINSIC_NAMES, std)})
 
 
 @dataclass(frozen=True)
@@ -213,9 +314,11 @@ def calibrate_stereo(
     projector: LensParams,
     refine_intrinsics: bool = True,
     fix_k3: bool = True,
+    max_rms_px: float | None = QualityGate.max_rms_px,
 ) -> StereoCalibration:
     """Camera-to-projector pose from the shared board points, optionally refining both
-    lenses jointly with it (``fix_k3``: keep each lens's k3 as given)."""
+    lenses jointly with it (``fix_k3``: keep each lens's k3 as given); refused when its
+    RMS exceeds ``max_rms_px`` or a refined lens leaves the lens gates (None: kept)."""
     obj = [s.board_points for s in samples]
     cam = [s.camera_pixels.reshape(-1, 1, 2) for s in samples]
     proj = [s.projector_pixels.reshape(-1, 1, 2) for s in samples]
@@ -226,8 +329,17 @@ def calibrate_stereo(
     rms, kc, dc, kp, dp, rot, t, *_ = cv2.stereoCalibrate(
         obj, cam, proj, cl.K.copy(), cl.dist.copy(), pl.K.copy(), pl.dist.copy(),
         tuple(camera.size_wh), flags=flags, criteria=CRITERIA)
+    if not (np.all(np.isfinite(kc)) and np.all(np.isfinite(kp)) and kc[0, 0] > 0 and kc[1, 1] > 0
+            and kp[0, 0] > 0 and kp[1, 1] > 0 and np.all(np.isfinite(t))):
+        raise CalibrationError("camera-projector calibration diverged: add poses that tilt the "
+                               "board more, lit by the projector over its whole image")
     m = np.eye(4)
     m[:3, :3], m[:3, 3] = rot, t.ravel()
-    return StereoCalibration(LensParams.from_matrix(camera.size_wh, kc, dc),
-                             LensParams.from_matrix(projector.size_wh, kp, dp),
-                             RigidTransform.from_matrix(m), float(rms))
+    out = StereoCalibration(LensParams.from_matrix(camera.size_wh, kc, dc),
+                            LensParams.from_matrix(projector.size_wh, kp, dp),
+                            RigidTransform.from_matrix(m), float(rms))
+    if max_rms_px is not None:
+        gate = replace(PROJECTOR_GATE, max_rms_px=max_rms_px)
+        gate.check("camera-projector", out.projector, out.rms_px)
+        replace(CAMERA_GATE, max_rms_px=np.inf).check("camera (refined with the projector)", out.camera, 0.0)
+    return out

@@ -37,15 +37,27 @@ class Station(Protocol):
         ...
 
 
+NEEDS_TERMINAL = ("the calibration wizard asks you to place the board and press Enter, but its "
+                  "input is closed: run it in a terminal, or use --auto on a sim rig")
+
+
 class InteractiveStation:
     """Asks the user to place the board and press Enter; 'd' finishes the step, and so
-    does the wizard once coverage and error are good enough."""
+    does the wizard once coverage and error are good enough. Closed input (a script
+    with stdin from /dev/null) is a ConfigError, not an EOFError traceback."""
 
     def __init__(self, config: RigConfig, ask: Callable[[str], str] = input,
                  table_angles_deg: tuple[float, ...] = (-45, -30, -15, 0, 15, 30, 45)) -> None:
         self.config = config
-        self.ask = ask
+        self._ask = ask
         self.table_angles_deg = table_angles_deg
+
+    def ask(self, prompt: str) -> str:
+        """The user's answer to ``prompt``; ConfigError when there is no one to answer."""
+        try:
+            return self._ask(prompt)
+        except EOFError:
+            raise ConfigError(NEEDS_TERMINAL) from None
 
     def config_for(self, step: str) -> RigConfig:
         return self.config
@@ -84,12 +96,13 @@ class InteractiveStation:
             yield 0.0
 
 
-def station_for(config: RigConfig, board: Any, auto: bool) -> Station:
-    """Who places the board: the sim's scripted mover (``auto`` on a sim rig) or the user."""
+def station_for(config: RigConfig, board: Any, auto: bool, artefact: Any = None) -> Station:
+    """Who places the board: the sim's scripted mover (``auto`` on a sim rig; it puts
+    ``artefact`` in front of the rig for the validate step) or the user."""
     if not auto:
         return InteractiveStation(config)
     if not config.is_sim:
         raise ConfigError("--auto needs a sim rig (a scripted board mover); on real hardware "
                           "run the wizard without --auto and place the board when asked")
     module = importlib.import_module("sim.board_mover")  # scanner reaches sim only by name
-    return module.SimStation(config, board)
+    return module.SimStation(config, board, artefact=artefact)

@@ -30,7 +30,7 @@ from .detection import BoardDetection, detect_board
 from .model import Calibration, CameraCalibration, LensParams, RigidTransform, StepRecord, TurntableAxis
 from .opencv_io import export_opencv
 from .response import DEFAULT_LEVELS, fit_response, grey_patterns
-from .solve import calibrate_lens, calibrate_stereo, projector_samples
+from .solve import CAMERA_GATE, PROJECTOR_GATE, LensCalibration, calibrate_lens, calibrate_stereo, projector_samples
 from .station import STEPS, PoseAdvice, Station
 from .turntable_axis import fit_axis
 
@@ -47,6 +47,28 @@ def _no_advice() -> PoseAdvice:
 
 def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def _no_pose(step: str) -> CalibrationError:
+    """A station that ended a step without placing anything: nothing to compute from."""
+    return CalibrationError(f"{step}: the station gave no pose, so nothing was captured: place the "
+                            "board (or card, or artefact) when asked and confirm")
+
+
+def _intrinsics(lens: LensParams) -> str:
+    return (f"fx {lens.fx:.1f} fy {lens.fy:.1f} cx {lens.cx:.1f} cy {lens.cy:.1f} px, "
+            f"dist {np.round(lens.dist, 4).tolist()}")
+
+
+def moved_beyond_uncertainty(before: LensCalibration, after: LensParams) -> list[str]:
+    """The intrinsics (fx fy cx cy) that the joint refinement moved by more than their
+    standard deviation in the lens-only fit, each as "cx 589.6 -> 598.8 (+9.2, +-3.1)"."""
+    out = []
+    for name in ("fx", "fy", "cx", "cy"):
+        a, b, sd = getattr(before.lens, name), getattr(after, name), before.std.get(name)
+        if sd is not None and abs(b - a) > sd:
+            out.append(f"{name} {a:.1f} -> {b:.1f} ({b - a:+.1f}, +-{sd:.1f})")
+    return out
 
 
 class CalibrationWizard:
@@ -156,12 +178,15 @@ class CalibrationWizard:
             if not gains:
                 self.say("exposure: this camera has no gain control the wizard can use; its gain "
                          "stays as the rig file sets it")
+            res = None
             for _ in self.station.poses("response", rig, _no_advice):
                 res = choose_exposure(capture, start,
                                       max_exposure_us=getattr(rig.camera, "max_exposure_us", None),
                                       set_gain=rig.camera.set_gain if gains else None,
                                       max_gain=rig.camera.max_gain if gains else 1.0,
                                       start_gain=self.gain or 1.0)  # a rerun starts where it was
+            if res is None:
+                raise _no_pose("exposure")
         self.exposure = res.exposure_us
         self.gain = res.gain if gains else None
         self.records["exposure"] = StepRecord(
@@ -177,8 +202,11 @@ class CalibrationWizard:
         cfg = self.station.config_for("response")
         with build_rig(cfg) as rig:
             self._set_exposure(rig)
+            res = None
             for _ in self.station.poses("response", rig, _no_advice):
                 res = measure_latency(rig, self.timeouts)
+            if res is None:
+                raise _no_pose("latency")
         self.latency = res.safe_wait_s
         self.records["latency"] = StepRecord(date=_now(), images=0, errors={"latency_s": res.latency_s},
                                              notes=f"samples {[round(s, 4) for s in res.samples_s]}")
@@ -207,8 +235,11 @@ class CalibrationWizard:
             seq = PatternSequence(grey_patterns(rig.projector.size_wh, DEFAULT_LEVELS),
                                   tuple(f"grey-{g:03d}" for g in DEFAULT_LEVELS))
             rig.projector.load(capture_sequence(seq))
+            stack = None
             for _ in self.station.poses("response", rig, _no_advice):
                 stack = self._capture(rig, seq)
+            if stack is None:
+                raise _no_pose("response")
         for name, frame in zip(stack.pattern_names, stack.frames):
             cv2.imwrite(str(self.out / "poses" / f"response-{name}.png"), frame)
         resp = fit_response(stack.frames, DEFAULT_LEVELS)
@@ -288,13 +319,13 @@ class CalibrationWizard:
                 if len(detections) >= 3 and camera:
                     quick = calibrate_lens([d.object_points for d in detections],
                                            [d.image_points for d in detections], self.config_size(),
-                                           reject_factor=1e9)
+                                           gate=None, outliers=False)
                     msg += f", view error {quick.view_errors_px[-1]:.3f} px, RMS so far {quick.rms_px:.3f} px"
                     self._rms_so_far = quick.rms_px
                 advice = self._hint()
                 self.say(f"{msg}; {'' if advice.enough else 'next: '}{advice.text}")
         if camera:
-            self._solve_camera(detections)
+            self._solve_camera(detections, then_projector=projector)
         if projector:
             self._solve_projector(detections, corrs, psize)
 
@@ -314,9 +345,12 @@ class CalibrationWizard:
         both = PatternSequence(np.concatenate([white.images, seq.images]), white.names + seq.names)
         return both, 0, slice(1, len(both))
 
-    def _solve_camera(self, detections: list[BoardDetection]) -> None:
+    def _solve_camera(self, detections: list[BoardDetection], then_projector: bool = False) -> None:
         cam = calibrate_lens([d.object_points for d in detections], [d.image_points for d in detections],
-                             self.config_size())
+                             self.config_size(), gate=CAMERA_GATE, what="camera")
+        if cam.dropped_corners:
+            self.say("camera: left out corners found far from where the fit puts them: " + ", ".join(
+                f"{n} in pose {v}" for v, n in cam.dropped_corners.items()))
         dropped = sorted(set(range(len(detections))) - set(cam.used_views))
         if dropped:
             self.say(f"camera: left out pose(s) {dropped}: their error is far above the others'")
@@ -329,9 +363,11 @@ class CalibrationWizard:
                                                     "max_view_px": max(cam.view_errors_px)})
         cov = report.coverage(self.out / "coverage.png", self.config_size(),
                               [detections[i].image_points for i in cam.used_views])
-        self.say(f"camera: fx {cam.lens.fx:.1f} fy {cam.lens.fy:.1f} cx {cam.lens.cx:.1f} "
-                 f"cy {cam.lens.cy:.1f} px, dist {np.round(cam.lens.dist, 4).tolist()}, "
-                 f"RMS {cam.rms_px:.3f} px, coverage {100 * cov:.0f} %")
+        found = f"RMS {cam.rms_px:.3f} px, coverage {100 * cov:.0f} %"
+        if then_projector:  # what is saved comes after the joint refinement: said there
+            self.say(f"camera: {len(cam.used_views)} poses, {found}")
+        else:
+            self.say(f"camera: {_intrinsics(cam.lens)}, {found}")
 
     def _solve_projector(self, detections, corrs, psize) -> None:
         cam = getattr(self, "_camera_result", None)
@@ -345,7 +381,7 @@ class CalibrationWizard:
         samples = [projector_samples(corrs[v], detections[v], self.camera, poses[k][0], poses[k][1], psize)
                    for k, v in enumerate(views)]
         proj = calibrate_lens([s.board_points for s in samples], [s.projector_pixels for s in samples],
-                              psize, fix_k3=True)
+                              psize, fix_k3=True, gate=PROJECTOR_GATE, what="projector")
         used = [samples[i] for i in proj.used_views]
         stereo = calibrate_stereo(used, self.camera, proj.lens)
         self.camera, self.projector, self.proj_from_cam = stereo.camera, stereo.projector, stereo.proj_from_cam
@@ -363,9 +399,17 @@ class CalibrationWizard:
             report.residual_vectors(self.out / "residual-vectors.png", self.config_size(),
                                     [self._detections[v].image_points for v in cam.used_views], projected)
         t = stereo.proj_from_cam.translation_mm
-        self.say(f"projector: fx {proj.lens.fx:.1f} fy {proj.lens.fy:.1f} cx {proj.lens.cx:.1f} "
-                 f"cy {proj.lens.cy:.1f} px, RMS {proj.rms_px:.3f} px; camera to projector "
-                 f"T ({t[0]:.1f}, {t[1]:.1f}, {t[2]:.1f}) mm, stereo RMS {stereo.rms_px:.3f} px")
+        # what is saved: both lenses as the joint refinement left them
+        self.say(f"camera: {_intrinsics(stereo.camera)} (saved, refined jointly with the projector)")
+        self.say(f"projector: {_intrinsics(stereo.projector)} (saved), RMS {proj.rms_px:.3f} px alone; "
+                 f"camera to projector T ({t[0]:.1f}, {t[1]:.1f}, {t[2]:.1f}) mm, stereo RMS "
+                 f"{stereo.rms_px:.3f} px")
+        for who, alone, refined in (("camera", cam, stereo.camera), ("projector", proj, stereo.projector)):
+            moved = moved_beyond_uncertainty(alone, refined) if alone is not None else []
+            if moved:
+                self.say(f"{who}: the joint refinement moved {', '.join(moved)}: more than the "
+                         "lens-only fit's uncertainty (1 sigma); add poses that tilt the board and "
+                         "cover the image to pin them down")
 
     def step_validate(self) -> None:
         """Scan the known artefact with the new calibration and measure it."""
@@ -375,10 +419,13 @@ class CalibrationWizard:
         cal = self.calibration()
         cfg = self.station.config_for("validate")
         plan = cfg.scan.model_copy(update={"angles_deg": [0.0]})
+        result = None
         with build_rig(cfg) as rig:
             for _ in self.station.poses("validate", rig, _no_advice):
                 result = ScanController(rig, plan=plan, calibration=cal.model_copy(update={"turntable": None}),
                                         out_dir=self.out / "validation", save_frames=False).run()
+        if result is None:
+            raise _no_pose("validate")
         rep = validate_cloud(result.cloud.points, self.artefact)
         self.errors.update({f"validate_{k}": v for k, v in rep.errors().items()})
         self.records["validate"] = StepRecord(date=_now(), images=len(plan.angles_deg), errors=rep.errors(),
@@ -399,8 +446,11 @@ class CalibrationWizard:
             psize = tuple(rig.projector.size_wh)
             seq, white_index, code = self._sequence_with_white(codec, psize)
             rig.projector.load(capture_sequence(seq))
+            full = None
             for _ in self.station.poses("two-plane", rig, _no_advice):
                 full = self._capture(rig, seq)
+            if full is None:
+                raise _no_pose("two-plane")
         image = full.frames[white_index]
         stack = CaptureStack(full.frames[code], full.pattern_names[code])
         cv2.imwrite(str(self.out / "poses" / "two-plane-white.png"), image)
@@ -480,6 +530,10 @@ class CalibrationWizard:
                 corners.append(det.image_points)
                 board_points.append(det.object_points)
             rig.turntable.move_to(0.0, self.timeouts.move_s)
+        if len(angles) < 3:
+            raise CalibrationError(f"turntable: the board was found at {len(angles)} table angle(s); "
+                                   "at least 3 are needed: stand the board on the table facing the "
+                                   "camera, evenly lit, so it stays in view as the table turns")
         fit = fit_axis(angles, board_points, corners, self.camera)
         self.turntable = fit.axis
         self.errors["turntable_rms_px"] = fit.rms_px
