@@ -18,16 +18,23 @@ CAMERA = (1280, 1024)
 
 
 @pytest.fixture(scope="module")
-def calibration():
+def captures():
+    """The five captures' board detections (under the white pattern) and decoded maps."""
     root = require_shared("procam-kamino410")
     board = load_board(CONFIGS / "boards" / "checker-9x7-75mm.yaml")
     codec = GrayCodeCodec(rule="opencv", shadow_threshold=40, bit_threshold=5)
     stacks = [load_capture(root, n, codec) for n in range(5)]
-    detections = [detect_board(s.frames[0], board) for s in stacks]  # under the white pattern
+    detections = [detect_board(s.frames[0], board) for s in stacks]
+    return board, detections, [codec.decode(s, PROJECTOR) for s in stacks]
+
+
+@pytest.fixture(scope="module")
+def calibration(captures):
+    _, detections, corrs = captures
     cam = calibrate_lens([d.object_points for d in detections],
                          [d.image_points for d in detections], CAMERA)
-    samples = [projector_samples(codec.decode(s, PROJECTOR), d, cam.lens, cam.rvecs[i], cam.tvecs[i],
-                                 PROJECTOR) for i, (s, d) in enumerate(zip(stacks, detections))]
+    samples = [projector_samples(c, d, cam.lens, cam.rvecs[i], cam.tvecs[i], PROJECTOR)
+               for i, (c, d) in enumerate(zip(corrs, detections))]
     proj = calibrate_lens([s.board_points for s in samples], [s.projector_pixels for s in samples],
                           PROJECTOR, fix_k3=True)
     stereo = calibrate_stereo(samples, cam.lens, proj.lens)
@@ -78,3 +85,31 @@ def test_opencv_filestorage_round_trip_and_upstream_import(calibration, tmp_path
     np.testing.assert_allclose(up.proj_from_cam.translation_mm, [94.17, -625.99, -238.24], atol=0.01)
     # and ours agrees with it
     assert abs(stereo.projector.fx / up.projector.fx - 1) < 0.03
+
+
+def test_the_wizard_prints_the_intrinsics_it_saves(captures, tmp_path):
+    """The wizard's camera and projector solve on the real captures: the intrinsics it
+    prints are the ones it saves (after the joint refinement), and it says which the
+    refinement moved by more than their uncertainty."""
+    from scanner import load_calibration, load_rig
+    from scanner.calibration.station import InteractiveStation
+    from scanner.calibration.wizard import CalibrationWizard, moved_beyond_uncertainty
+
+    board, detections, corrs = captures
+    rig = load_rig(CONFIGS / "rig.example.yaml")  # a 1280 x 1024 camera, as the captures'
+    said = []
+    wiz = CalibrationWizard(rig, board, InteractiveStation(rig), tmp_path, say=said.append)
+    wiz._solve_camera(detections, then_projector=True)
+    wiz._solve_projector(detections, corrs, PROJECTOR)
+    wiz.result()
+    saved = load_calibration(tmp_path / "calibration.yaml")
+    print("\n".join(said))
+    for who, lens in (("camera", saved.camera), ("projector", saved.projector)):
+        line = next(m for m in said if m.startswith(f"{who}: fx"))
+        assert f"fx {lens.fx:.1f} fy {lens.fy:.1f} cx {lens.cx:.1f} cy {lens.cy:.1f}" in line, line
+    assert not any(m.startswith("camera: fx") and "saved" not in m for m in said)  # no pre-refinement line
+    moved = moved_beyond_uncertainty(wiz._camera_result, saved.camera)
+    print(f"saved camera cx {saved.camera.cx:.1f} (camera alone {wiz._camera_result.lens.cx:.1f} "
+          f"+- {wiz._camera_result.std['cx']:.1f}, upstream 587.2); moved beyond 1 sigma: {moved}")
+    assert any("the joint refinement moved" in m for m in said) == bool(
+        moved or moved_beyond_uncertainty(wiz._projector_result, saved.projector))

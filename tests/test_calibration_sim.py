@@ -244,3 +244,20 @@ def test_charuco_board_calibrates_camera_and_turntable_with_a_partial_view(tmp_p
     assert max(errs) <= 0.002 and wiz.errors["camera_rms_px"] <= 0.5
     assert 8 <= corners < 63 and wiz.records["camera"].images == 11  # the partial view is used
     assert axis_deg <= 0.1
+
+
+def test_validate_from_another_folder_uses_the_shipped_board_and_artefact(wizard_run, tmp_path):
+    """No --board, no --artefact, run from a folder without configs/: the shipped defaults
+    are found with the package; the validate step scans the artefact built at this rig's
+    working distance (its own scene, a mesh on the table, holds none)."""
+    cal, _, out, stdout = wizard_run
+    res = run_cli("calibrate", "--rig", str(CONFIGS / "sim-turntable.yaml"), "--auto", "--out", "again",
+                  "--from", str(out / "calibration.yaml"), "--step", "validate", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    again = load_calibration(tmp_path / "again" / "calibration.yaml")
+    v = again.steps["validate"].errors
+    print(f"validate from {tmp_path}: {again.steps['validate'].notes}")
+    assert abs(v["sphere0_radius_error_mm"]) <= 0.15 and abs(v["spacing_error_mm"]) <= 0.2
+    # the wizard printed the intrinsics it saved (after the joint refinement)
+    line = next(m for m in stdout.splitlines() if m.startswith("camera: fx"))
+    assert f"fx {cal.camera.fx:.1f} fy {cal.camera.fy:.1f} cx {cal.camera.cx:.1f}" in line and "saved" in line

@@ -3,12 +3,15 @@ solvers, and OpenCV FileStorage import and export. The step-by-step wizard that 
 on these is scanner.calibration.wizard (a workflow, imported only where it is run)."""
 
 from .boards import CheckerboardConfig, load_board
-from .detection import BoardDetection, detect_board
+from .detection import BoardDetection, detect_board, read_board_image
 from .model import Calibration, LensParams, RigidTransform, StrictModel, TurntableAxis
 from .opencv_io import export_opencv, import_opencv
 from .solve import (
+    CAMERA_GATE,
+    PROJECTOR_GATE,
     LensCalibration,
     ProjectorSamples,
+    QualityGate,
     StereoCalibration,
     calibrate_lens,
     calibrate_stereo,
@@ -16,8 +19,8 @@ from .solve import (
 )
 
 __all__ = [
-    "BoardDetection", "Calibration", "CheckerboardConfig", "LensCalibration", "LensParams",
+    "CAMERA_GATE", "PROJECTOR_GATE", "QualityGate", "BoardDetection", "Calibration", "CheckerboardConfig", "LensCalibration", "LensParams",
     "ProjectorSamples", "RigidTransform", "StereoCalibration", "StrictModel", "TurntableAxis",
     "calibrate_lens", "calibrate_stereo", "detect_board", "export_opencv", "import_opencv",
-    "load_board", "projector_samples",
+    "load_board", "projector_samples", "read_board_image",
 ]

@@ -56,6 +56,13 @@ def read_board_image(path: str | Path) -> np.ndarray:
     return board_image(image, str(path))
 
 
+def _dark(image: np.ndarray) -> str:
+    """Why an image is too dark to find a board in, or '' (judged by its brightest
+    hundredth: a board small in a dark room is not a dark image)."""
+    bright = float(np.percentile(image[::4, ::4], 99))
+    return f"the image is very dark (its brightest pixels grey {bright:.0f})" if bright < 60 else ""
+
+
 def detect_board(image: np.ndarray, board: Board) -> BoardDetection:
     """The board's corners with sub-pixel accuracy (a chessboard: every inner corner; a
     ChArUco board: those identified), or CalibrationError saying what to change. Colour
@@ -72,9 +79,8 @@ def detect_board(image: np.ndarray, board: Board) -> BoardDetection:
             criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
             corners = cv2.cornerSubPix(image, corners, (11, 11), (-1, -1), criteria)
     if not found:
-        mean = float(image.mean())
-        why = (f"the image is very dark (mean grey {mean:.0f}): check that the projector lights "
-               "the board, or raise the exposure" if mean < 25 else
+        why = (f"{_dark(image)}: check that the projector lights the board, or raise the exposure"
+               if _dark(image) else
                "make the whole board visible, evenly lit and in focus, and check inner_corners "
                "in the board file")
         raise CalibrationError(f"no {size[0]}x{size[1]} chessboard found: {why}")
@@ -87,9 +93,8 @@ def _detect_charuco(image: np.ndarray, board: CharucoBoardConfig) -> BoardDetect
     n = 0 if ids is None else len(ids)
     if n < board.min_corners:
         markers = 0 if marker_ids is None else len(marker_ids)
-        mean = float(image.mean())
-        why = (f"the image is very dark (mean grey {mean:.0f}): check that the projector lights "
-               "the board, or raise the exposure" if mean < 25 else
+        why = (f"{_dark(image)}: check that the projector lights the board, or raise the exposure"
+               if _dark(image) else
                "bring more of the board into view, evenly lit and in focus, and check squares, "
                "dictionary and legacy_pattern in the board file")
         raise CalibrationError(f"only {n} ChArUco corners ({markers} markers) found, at least "

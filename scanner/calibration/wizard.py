@@ -382,6 +382,7 @@ class CalibrationWizard:
                    for k, v in enumerate(views)]
         proj = calibrate_lens([s.board_points for s in samples], [s.projector_pixels for s in samples],
                               psize, fix_k3=True, gate=PROJECTOR_GATE, what="projector")
+        self._projector_result = proj
         used = [samples[i] for i in proj.used_views]
         stereo = calibrate_stereo(used, self.camera, proj.lens)
         self.camera, self.projector, self.proj_from_cam = stereo.camera, stereo.projector, stereo.proj_from_cam
