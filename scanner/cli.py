@@ -349,6 +349,9 @@ def _run_wizard(args: argparse.Namespace, wizard, out_dir: Path, board_path: Pat
     return 0
 
 
+MAX_PRINT_PX = 30000  # a side of a printed board image (an A0 sheet at 600 dpi is 28000)
+
+
 def cmd_board(args: argparse.Namespace) -> int:
     from .calibration.boards import load_board
     from .resources import find_config
@@ -358,6 +361,14 @@ def cmd_board(args: argparse.Namespace) -> int:
         raise ConfigError(f"{args.board}: a {board.kind} object is built, not printed as one sheet")
     if not 50 <= args.dpi <= 2400:
         raise ConfigError(f"--dpi: expected 50 to 2400 (got {args.dpi})")
+    if not 0 <= args.margin_mm <= 500:
+        raise ConfigError(f"--margin-mm: expected 0 to 500 (got {args.margin_mm})")
+    w_mm, h_mm = (side + 2 * args.margin_mm for side in board.size_mm)
+    w_px, h_px = (int(round(side * args.dpi / 25.4)) for side in (w_mm, h_mm))
+    if max(w_px, h_px) > MAX_PRINT_PX:
+        raise ConfigError(f"{args.board}: the sheet is {w_mm:.0f} x {h_mm:.0f} mm, {w_px} x {h_px} px "
+                          f"at {args.dpi:g} dpi (at most {MAX_PRINT_PX} a side): lower --dpi, or "
+                          "check square_mm and the square count")
     image = board.image(args.dpi / 25.4, args.margin_mm)
     target = Path(args.out)
     if target.suffix.lower() != ".png":

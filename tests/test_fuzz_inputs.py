@@ -22,7 +22,7 @@ from scanner import cli
 from .conftest import CONFIGS
 from .test_faults import small_rig
 
-EXAMPLES = int(os.environ.get("FUZZ_EXAMPLES", "40"))
+EXAMPLES = int(os.environ.get("FUZZ_EXAMPLES", "150"))
 FUZZ = settings(max_examples=EXAMPLES, deadline=timedelta(seconds=20), derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
@@ -123,8 +123,8 @@ def test_damaged_rig_text_checks_or_fails_in_one_line(tmp_path, capsys, data):
     path.write_bytes(data.draw(damaged_text(text)))
     code, line = run_main(capsys, ["check", "--rig", path])
     assert code in (0, 2, 3), line
-    if code == 2:
-        assert line.startswith(f"scanner: error: {path}")
+    if code == 2:  # the rig file, or a file it names (a damaged path to the scene)
+        assert line.startswith("scanner: error: ")
 
 
 BOARDS = sorted((CONFIGS / "boards").glob("*.yaml"))

@@ -16,6 +16,8 @@ from ..yamlio import read_yaml_mapping, validate_model
 from .model import StrictModel
 
 MIN_INNER_CORNERS = 3  # per side: fewer and OpenCV's chessboard finders refuse the size
+MAX_SQUARES = 100  # per side: more is a typo (and a printed sheet nobody could detect)
+MAX_SQUARE_MM = 500.0
 
 
 class CheckerboardConfig(StrictModel):
@@ -23,10 +25,15 @@ class CheckerboardConfig(StrictModel):
 
     kind: Literal["checkerboard"] = "checkerboard"
     # OpenCV finds chessboards of at least 3 x 3 inner corners (4 x 4 squares)
-    inner_corners: tuple[Annotated[int, Field(ge=MIN_INNER_CORNERS)],
-                         Annotated[int, Field(ge=MIN_INNER_CORNERS)]] = Field(
+    inner_corners: tuple[Annotated[int, Field(ge=MIN_INNER_CORNERS, le=MAX_SQUARES)],
+                         Annotated[int, Field(ge=MIN_INNER_CORNERS, le=MAX_SQUARES)]] = Field(
         description="(columns, rows) of inner corners, each at least 3")
-    square_mm: float = Field(gt=0)
+    square_mm: float = Field(gt=0, le=MAX_SQUARE_MM)
+
+    @property
+    def size_mm(self) -> tuple[float, float]:
+        """The squares' extent (without a margin)."""
+        return ((self.inner_corners[0] + 1) * self.square_mm, (self.inner_corners[1] + 1) * self.square_mm)
 
     def object_points(self) -> np.ndarray:
         """Inner corners in board coordinates (mm, z = 0), in OpenCV's detection order."""
@@ -64,9 +71,9 @@ class CharucoBoardConfig(StrictModel):
     numbers them (row by row from the top left)."""
 
     kind: Literal["charuco"]
-    squares: tuple[Annotated[int, Field(ge=3)], Annotated[int, Field(ge=3)]] = Field(
+    squares: tuple[Annotated[int, Field(ge=3, le=MAX_SQUARES)], Annotated[int, Field(ge=3, le=MAX_SQUARES)]] = Field(
         description="(columns, rows) of squares")
-    square_mm: float = Field(gt=0)
+    square_mm: float = Field(gt=0, le=MAX_SQUARE_MM)
     marker_mm: float = Field(gt=0, description="side of the ArUco markers")
     dictionary: ARUCO_DICTIONARIES = "DICT_5X5_100"
     legacy_pattern: bool = Field(False, description="boards printed by OpenCV before 4.6 "
@@ -87,6 +94,11 @@ class CharucoBoardConfig(StrictModel):
     @property
     def inner_corners(self) -> tuple[int, int]:
         return self.squares[0] - 1, self.squares[1] - 1
+
+    @property
+    def size_mm(self) -> tuple[float, float]:
+        """The squares' extent (without a margin)."""
+        return self.squares[0] * self.square_mm, self.squares[1] * self.square_mm
 
     def cv_board(self):
         """The OpenCV board (cv2.aruco.CharucoBoard) this file describes."""
@@ -117,7 +129,7 @@ class TwoPlaneObjectConfig(StrictModel):
 
     kind: Literal["two-plane"] = "two-plane"
     face: CheckerboardConfig
-    margin_mm: float = Field(15.0, ge=0)
+    margin_mm: float = Field(15.0, ge=0, le=MAX_SQUARE_MM)
 
     def face_size_mm(self) -> tuple[float, float]:
         cols, rows = self.face.inner_corners
@@ -150,6 +162,6 @@ def load_board(path: str | Path) -> CheckerboardConfig | CharucoBoardConfig | Tw
     path = Path(path)
     data = read_yaml_mapping(path, "board fields")
     kind = data.get("kind", "checkerboard")
-    if kind not in BOARD_KINDS:
+    if not isinstance(kind, str) or kind not in BOARD_KINDS:
         raise ConfigError(f"{path}: kind: expected one of {', '.join(BOARD_KINDS)} (got {kind!r})")
     return validate_model(BOARD_KINDS[kind], data, path)
