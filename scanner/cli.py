@@ -380,7 +380,9 @@ def cmd_board(args: argparse.Namespace) -> int:
     ok, data = cv2.imencode(".png", image)
     if not ok:
         raise ConfigError(f"--out: could not encode {target}")
-    target.write_bytes(_png_with_dpi(data.tobytes(), args.dpi))
+    from .files import write_file_atomic
+
+    write_file_atomic(target, _png_with_dpi(data.tobytes(), args.dpi))
     h, w = image.shape
     out.print(f"wrote {target}: {w} x {h} px = {w / args.dpi * 25.4:.1f} x {h / args.dpi * 25.4:.1f} mm "
               f"at {args.dpi:g} dpi; print at 100 % scale and measure a square")

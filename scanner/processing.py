@@ -18,7 +18,8 @@ from .errors import ConfigError, ScannerError, SessionError, storage_error
 from .pipeline import ScanPipeline
 from .ply import write_ply
 from .yamlio import format_validation_error
-from .session import SavedSession, view_dir, write_json_atomic
+from .files import discard, write_json_atomic
+from .session import SavedSession, view_dir
 from .types import PointCloud
 
 
@@ -118,11 +119,5 @@ def _swap_in(root: Path, clouds: list[tuple[Path, PointCloud]], manifest: dict) 
     finally:
         for new, _, _ in staged:
             for leftover in (new, new.with_suffix(new.suffix + ".part")):
-                _remove(leftover)
+                discard(leftover)
 
-
-def _remove(path: Path) -> None:
-    try:
-        path.unlink(missing_ok=True)
-    except OSError:
-        pass  # the first error is the one reported

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import errno
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .calibration.model import PositiveSize
 from .errors import SessionError, storage_error
+from .files import discard, write_file_atomic, write_json_atomic
 from .frames import FrameFormat, encode_png, read_image
 from .ply import write_ply
 from .types import CaptureStack, PointCloud
@@ -33,42 +33,8 @@ def frame_path(root: Path, view: int, index: int, name: str) -> Path:
     return view_dir(root, view) / "frames" / f"{index:03d}-{name}.png"
 
 
-def write_json_atomic(path: Path, data: dict) -> None:
-    """``data`` as JSON at ``path``, replacing it only once fully written."""
-    tmp = path.with_suffix(".json.part")
-    try:
-        tmp.write_text(json.dumps(data, indent=2))
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            tmp.unlink(missing_ok=True)
-        except OSError:
-            pass  # the write's own error is the one reported
-        raise
-
-
 RESERVE = ".space-reserve"  # freed to save session.json when the disk fills up
 RESERVE_BYTES = 256 * 1024
-
-
-def write_file_atomic(path: Path, data: bytes) -> None:
-    """``data`` at ``path``, which appears only once fully written; StorageError naming
-    the path and the system's reason (disk full, read-only) when that fails."""
-    tmp = path.with_name(path.name + ".part")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except OSError as exc:
-        _discard(tmp)
-        raise storage_error(exc, path) from None
-
-
-def _discard(path: Path) -> None:
-    try:
-        path.unlink(missing_ok=True)
-    except OSError:
-        pass  # the write's own error is the one reported
 
 
 class SessionWriter:
@@ -104,7 +70,7 @@ class SessionWriter:
             reserve = self.root / RESERVE
             if exc.errno not in (errno.ENOSPC, errno.EDQUOT) or not reserve.exists():
                 raise storage_error(exc, path) from None
-            _discard(reserve)  # the space held back for this
+            discard(reserve)  # the space held back for this
             try:
                 write_json_atomic(path, self.manifest)
             except OSError as again:
@@ -138,13 +104,13 @@ class SessionWriter:
                 write_ply(self.root / "scan.ply", cloud)
             except OSError as exc:
                 failure = storage_error(exc, self.root / "scan.ply")
-                _discard(self.root / "scan.ply.part")
+                discard(self.root / "scan.ply.part")
                 self.manifest["scan_ply"] = f"not written: {failure}"
         self.manifest["status"] = status
         if summary:
             self.manifest["summary"] = summary
         self.save()
-        _discard(self.root / RESERVE)
+        discard(self.root / RESERVE)
         if failure is not None:
             raise failure
 

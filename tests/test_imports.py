@@ -24,7 +24,7 @@ PACKAGES = ("scanner", "drivers", "sim")
 # may import its own layer or lower ones. drivers/ and sim/ are devices (layer 3).
 LAYERS = {
     1: ["scanner.errors", "scanner.version", "scanner.types", "scanner.clock", "scanner.geometry",
-        "scanner.optics", "scanner.ply", "scanner.frames", "scanner.resources", "scanner.yamlio",
+        "scanner.optics", "scanner.ply", "scanner.files", "scanner.frames", "scanner.resources", "scanner.yamlio",
         "scanner.plugins", "scanner.calibration.model",
         "scanner.calibration.boards", "scanner.calibration.opencv_io", "scanner.config",
         "scanner.device_config", "scanner.scene_config", "scanner.codec_config", "scanner.session"],

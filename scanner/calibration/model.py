@@ -211,4 +211,7 @@ class Calibration(StrictModel):
     def save(self, path: Path) -> None:
         import yaml
 
-        Path(path).write_text(yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False))
+        from ..files import write_file_atomic
+
+        text = yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+        write_file_atomic(Path(path), text.encode("utf-8"))
