@@ -99,6 +99,7 @@ class SessionWriter:
         """Write scan.ply (if ``cloud``) and the final status. The status is saved even
         when scan.ply cannot be written; that error is raised after it."""
         failure = None
+        self.manifest.pop("scan_ply", None)  # an earlier run's failure to write it
         if cloud is not None:
             try:
                 write_ply(self.root / "scan.ply", cloud)
