@@ -369,6 +369,13 @@ def cmd_board(args: argparse.Namespace) -> int:
         raise ConfigError(f"{args.board}: the sheet is {w_mm:.0f} x {h_mm:.0f} mm, {w_px} x {h_px} px "
                           f"at {args.dpi:g} dpi (at most {MAX_PRINT_PX} a side): lower --dpi, or "
                           "check square_mm and the square count")
+    marker_mm = getattr(board, "marker_mm", None)
+    if marker_mm is not None:  # a marker needs a pixel per bit, and its border
+        bits = int(board.dictionary[5]) if board.dictionary[5].isdigit() else 5
+        if marker_mm * args.dpi / 25.4 < bits + 2:
+            raise ConfigError(f"{args.board}: the {marker_mm:g} mm markers would be "
+                              f"{marker_mm * args.dpi / 25.4:.1f} px at {args.dpi:g} dpi; they need "
+                              f"{bits + 2} px: raise --dpi or marker_mm")
     image = board.image(args.dpi / 25.4, args.margin_mm)
     target = Path(args.out)
     if target.suffix.lower() != ".png":

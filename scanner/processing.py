@@ -57,7 +57,7 @@ def process_session(
         raise SessionError(format_validation_error(where, exc, m)) from None
     except (ValueError, TypeError, ScannerError) as exc:
         raise SessionError(f"{where}: {exc}") from None
-    tri_saved = (m["rig"].get("scan") or {}).get("triangulation") or {}
+    tri_saved = _section(m, where, "rig", "scan", "triangulation")
     tri_wanted = {**tri_saved, **(triangulation_overrides or {})}
     try:
         tri = TriangulationConfig.model_validate(tri_wanted)
@@ -92,13 +92,27 @@ def process_session(
     records = [{**rec, **result.record()} for rec, result in zip(m["views"], views)]
     m = {**m, "views": records, "codec": codec.params(), "processed": {
         "at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "triangulation": tri.model_dump()}}
-    planned = (m["rig"].get("scan") or {}).get("angles_deg")
+    planned = _section(m, where, "rig", "scan").get("angles_deg")
     if isinstance(planned, list) and len(records) == len(planned) and m.get("status") != "complete":
         m["status"] = "complete"
         m["completed_by"] = "scanner process"
     _swap_in(session.root, [(view_dir(session.root, r.index) / "cloud.ply", r.cloud) for r in views]
              + [(session.root / "scan.ply", cloud)], m)
     return ProcessResult(records, cloud)
+
+
+def _section(manifest: dict, where: Path, *path: str) -> dict:
+    """A nested mapping of the manifest ({} where absent: older sessions); SessionError
+    naming the field when it is there but not a mapping."""
+    node = manifest
+    for i, key in enumerate(path):
+        node = node.get(key)
+        if node is None:
+            return {}
+        if not isinstance(node, dict):
+            raise SessionError(f"{where}: {'.'.join(path[: i + 1])}: expected a mapping "
+                               f"(got {type(node).__name__})")
+    return node
 
 
 NEW = ".processing.ply"  # a new cloud waits under this name until every one is written

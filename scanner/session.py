@@ -125,6 +125,9 @@ class ViewRecordFields(_Loose):
 
     index: int = Field(ge=0, le=9999)
     angle_deg: float
+    timings: dict[str, float] = Field(default_factory=dict)
+    points: int = Field(0, ge=0)
+    coverage: float = Field(0.0, ge=0, le=1)
 
 
 class ManifestFields(_Loose):
