@@ -278,8 +278,16 @@ def _meet(w, method, cam0, cam1, cam2, proj, proj_rays, planes, center, lens, u,
     Ray-ray: the closest point of the camera ray d to the projector ray p; the gap is
     |C . (d x p)| / |d x p| (C: the projector centre). Ray-plane: the camera ray meets
     the decoded column's plane (``_plane``); ``curved``: that point then moves onto the
-    column's curved surface (``_column_newton``)."""
+    column's curved surface (``_column_newton``).
+
+    Decoded coordinates are not trusted: a pixel counts only where it is valid and its
+    (u, v) (ray-plane: its u) lies on the projector image, -0.5 to size - 0.5 (NaN does
+    not); any other is dropped, so no table is read out of bounds (numba does not check
+    indices) and no edge ray stands in for a coordinate beyond the edge."""
     rows = valid.shape[0] // w
+    hp, wp = proj_rays.shape[0], proj_rays.shape[1]
+    u_mid, v_mid = np.float32((wp - 1) / 2), np.float32((hp - 1) / 2)  # |x - mid| <= size / 2
+    u_half, v_half = np.float32(wp / 2), np.float32(hp / 2)
     counts = np.zeros(rows, np.int64)
     c0, c1, c2 = center[0], center[1], center[2]
     for r in prange(rows):
@@ -289,19 +297,20 @@ def _meet(w, method, cam0, cam1, cam2, proj, proj_rays, planes, center, lens, u,
         kr, sr, gr = keep[a:b], dist[a:b], gap[a:b]
         n = 0
         if method == RAY_RAY:
-            p = np.zeros((3, w))  # the projector ray of each pixel (zero where not valid)
+            p = np.zeros((3, w))  # the projector ray of each pixel (zero where not used)
             for j in range(w):
-                if ok[j]:
+                x, y = ur[j], vr[j]
+                if ok[j] & (abs(x - u_mid) <= u_half) & (abs(y - v_mid) <= v_half):
                     if subpixel:
-                        p[0, j], p[1, j], p[2, j] = _bilinear_ray(proj_rays, ur[j], vr[j])
-                    else:
-                        k = np.int64(vr[j]) * proj_rays.shape[1] + np.int64(ur[j])
+                        p[0, j], p[1, j], p[2, j] = _bilinear_ray(proj_rays, x, y)
+                    else:  # truncation maps -0.5 .. size - 0.5 onto 0 .. size - 1
+                        k = np.int64(y) * wp + np.int64(x)
                         p[0, j], p[1, j], p[2, j] = proj[k, 0], proj[k, 1], proj[k, 2]
             p0, p1, p2 = p[0], p[1], p[2]
             for j in range(w):
                 s, num, den = _closest(np.float64(d0[j]), np.float64(d1[j]), np.float64(d2[j]),
                                        p0[j], p1[j], p2[j], c0, c1, c2)
-                k = ok[j] & (num * num <= max_gap2 * den) & (s > 0.0)
+                k = (den > 0.0) & (num * num <= max_gap2 * den) & (s > 0.0)  # p = 0: den = 0
                 kr[j] = k
                 sr[j] = np.float32(s)
                 gr[j] = np.float32(abs(num) / np.sqrt(den)) if k else np.float32(0.0)
@@ -309,7 +318,9 @@ def _meet(w, method, cam0, cam1, cam2, proj, proj_rays, planes, center, lens, u,
         else:
             s0 = np.empty(w)  # where the camera ray meets the column's plane
             for j in range(w):
-                s0[j] = _plane(d0[j], d1[j], d2[j], planes, ur[j]) if ok[j] else -1.0
+                x = ur[j]
+                used = ok[j] & (abs(x - u_mid) <= u_half)
+                s0[j] = _plane(d0[j], d1[j], d2[j], planes, x) if used else -1.0
             if curved:
                 for j in range(w):
                     sr[j] = np.float32(_column_newton(np.float64(d0[j]), np.float64(d1[j]),
@@ -363,9 +374,18 @@ def triangulate_pixels(width: int, method: int, cam: np.ndarray, proj: np.ndarra
     column's curved surface with the projector model ``lens`` (19 floats: proj_from_cam
     R row-major and t, fx, cx, k1 k2 p1 p2 k3). ``u, v, valid``: flat, per
     camera pixel; ``texture`` is (H*W, 3) uint8 (for grey images a broadcast view: no
-    copy)."""
-    gap2 = np.float64(max_gap_mm) ** 2
+    copy). Every array's length is checked against the others first: the compiled
+    kernels index without bounds checks."""
     size = valid.shape[0]
+    hp, wp = proj_rays.shape[0], proj_rays.shape[1]
+    if width <= 0 or size % width or u.shape != (size,) or v.shape != (size,) \
+            or cam.shape != (3, size) or texture.shape != (size, 3):
+        raise ValueError(f"triangulate_pixels: u {u.shape}, v {v.shape}, valid {valid.shape}, "
+                         f"camera rays {cam.shape}, texture {texture.shape} do not fit width {width}")
+    if proj.shape != (hp * wp, 4) or planes.shape != (4, wp):
+        raise ValueError(f"triangulate_pixels: projector tables {proj.shape} and {planes.shape} "
+                         f"do not fit its {wp}x{hp} rays")
+    gap2 = np.float64(max_gap_mm) ** 2
     with _LOCK:
         if size not in _scratch:  # per-pixel work planes, kept for the next view
             _scratch.clear()

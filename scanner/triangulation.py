@@ -10,6 +10,8 @@ so each view costs only lookups and a little arithmetic.
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -25,6 +27,77 @@ from .types import CorrespondenceMap, PointCloud
 Method = Literal["ray-ray", "ray-plane"]
 
 
+@dataclass(frozen=True)
+class RayTables:
+    """The ray tables of one calibration (see ``Triangulator``); read-only, shared."""
+
+    cam: np.ndarray
+    proj: np.ndarray
+    proj_rays: np.ndarray
+    planes: np.ndarray
+    center: np.ndarray
+    lens: tuple[float, ...]
+    curved: bool
+
+    @classmethod
+    def of(cls, cal: Calibration) -> "RayTables":
+        cam, proj = cal.camera.lens(), cal.projector.lens()
+        pfc = cal.proj_from_cam.matrix()
+        cam_from_proj = invert_transform(pfc)
+        c = cam_from_proj[:3, 3]
+        axes = cam_from_proj[:3, :3]  # projector x, y, z axes (columns) in the camera frame
+        lens = tuple(float(x) for x in np.concatenate(
+            [pfc[:3, :3].ravel(), pfc[:3, 3], [proj.K[0, 0], proj.K[0, 2]], proj.dist]))
+        cam_rays = np.ascontiguousarray(cam.rays(cam.pixel_grid()).T, np.float32)
+        pw, ph = proj.size_wh
+        rays = proj.rays(proj.pixel_grid()) @ axes.T  # unit rays in the camera frame
+        table = np.zeros((ph * pw, 4), np.float32)  # one cache line per lookup
+        table[:, :3] = rays / (rays @ axes[:, 2])[:, None]  # unit projector depth
+        planes = np.ascontiguousarray(column_planes(rays.reshape(ph, pw, 3), c, axes[:, 0]).T,
+                                      np.float32)
+        out = cls(cam_rays, table, table[:, :3].reshape(ph, pw, 3), planes,
+                  c.astype(np.float64), lens, bool(np.any(proj.dist != 0)))
+        for a in (out.cam, out.proj, out.planes, out.center):
+            a.flags.writeable = False  # shared by every triangulator of equal calibrations
+        return out
+
+    @property
+    def nbytes(self) -> int:
+        return self.cam.nbytes + self.proj.nbytes + self.planes.nbytes
+
+
+RAY_CACHE_SIZE = 2  # calibrations whose ray tables are kept (~31 MB each at 1280x1024 + 1280x800)
+_ray_cache: OrderedDict[tuple[str, str, str], RayTables] = OrderedDict()
+_ray_lock = threading.Lock()
+
+
+def ray_key(cal: Calibration) -> tuple[str, str, str]:
+    """What determines the rays: camera lens, projector lens, their extrinsics (not the
+    creation time, provenance or errors, so equal calibrations share their tables)."""
+    return (cal.camera.model_dump_json(), cal.projector.model_dump_json(),
+            cal.proj_from_cam.model_dump_json())
+
+
+def ray_tables(cal: Calibration) -> RayTables:
+    """The calibration's ray tables, from a cache keyed by ``ray_key`` and holding the
+    ``RAY_CACHE_SIZE`` most recently used (a long-running process scanning with fresh but
+    equal calibrations, as sim-truth gives per scan, keeps one copy)."""
+    key = ray_key(cal)
+    with _ray_lock:
+        tables = _ray_cache.get(key)
+        if tables is None:
+            tables = _ray_cache[key] = RayTables.of(cal)
+            while len(_ray_cache) > RAY_CACHE_SIZE:
+                _ray_cache.popitem(last=False)
+        _ray_cache.move_to_end(key)
+        return tables
+
+
+def ray_cache_entries() -> int:
+    """How many calibrations' ray tables the cache holds now."""
+    return len(_ray_cache)
+
+
 @dataclass
 class Triangulator:
     """Precomputed rays of one calibration; call it on correspondence maps.
@@ -34,7 +107,8 @@ class Triangulator:
     projector's optical axis (so a pinhole's rays are linear in the pixel coordinates
     and interpolate exactly; padded to four floats, so a lookup never straddles a cache
     line); per projector column its plane through the projector centre C. The compiled
-    kernels of ``scanner.kernels`` do the geometry in float64 where it cancels.
+    kernels of ``scanner.kernels`` do the geometry in float64 where it cancels. The
+    tables come from ``ray_tables``: triangulators of equal calibrations share them.
 
     Column planes n . X + n3 = 0 are oriented and scaled so that n has unit component
     along the projector's x axis: for a pinhole projector n is then exactly linear in
@@ -47,52 +121,47 @@ class Triangulator:
     calibration: Calibration
     method: Method = "ray-ray"
     max_gap_mm: float = 1.5
-    _cam: np.ndarray = field(init=False, repr=False)
-    _proj: np.ndarray = field(init=False, repr=False)
-    _proj_rays: np.ndarray = field(init=False, repr=False)
-    _planes: np.ndarray = field(init=False, repr=False)
-    _center: np.ndarray = field(init=False, repr=False)
-    _lens: tuple[float, ...] = field(init=False, repr=False)
-    _curved: bool = field(init=False, repr=False)
+    tables: RayTables = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        cal = self.calibration
-        cam, proj = cal.camera.lens(), cal.projector.lens()
-        cam_from_proj = invert_transform(cal.proj_from_cam.matrix())
-        c = cam_from_proj[:3, 3]
-        axes = cam_from_proj[:3, :3]  # projector x, y, z axes (columns) in the camera frame
-        self._center = c.astype(np.float64)
-        self._curved = bool(np.any(proj.dist != 0))
-        pfc = cal.proj_from_cam.matrix()
-        self._lens = tuple(float(x) for x in np.concatenate(
-            [pfc[:3, :3].ravel(), pfc[:3, 3], [proj.K[0, 0], proj.K[0, 2]], proj.dist]))
-        self._cam = np.ascontiguousarray(cam.rays(cam.pixel_grid()).T, np.float32)
-        pw, ph = proj.size_wh
-        rays = proj.rays(proj.pixel_grid()) @ axes.T  # unit rays in the camera frame
-        self._proj = np.zeros((ph * pw, 4), np.float32)  # one cache line per lookup
-        self._proj[:, :3] = rays / (rays @ axes[:, 2])[:, None]  # unit projector depth
-        self._proj_rays = self._proj[:, :3].reshape(ph, pw, 3)  # a view, for sub-pixel codes
-        self._planes = np.ascontiguousarray(
-            column_planes(rays.reshape(ph, pw, 3), c, axes[:, 0]).T, np.float32)
+        self.tables = ray_tables(self.calibration)
 
     @property
     def camera_shape(self) -> tuple[int, int]:
         w, h = self.calibration.camera.size_wh
         return h, w
 
-    def __call__(self, corr: CorrespondenceMap) -> PointCloud:
-        if corr.shape != self.camera_shape:
-            raise ValueError(f"correspondence map is {corr.shape}, calibration camera is {self.camera_shape}")
+    def check(self, corr: CorrespondenceMap) -> None:
+        """Refuse a map this calibration cannot triangulate: another camera size, another
+        projector (its codes would index another projector's rays), or ray-ray without rows."""
+        cam_w, cam_h = self.calibration.camera.size_wh
+        if corr.shape != (cam_h, cam_w):
+            raise ConfigError(f"calibration: its camera is {cam_w}x{cam_h} but the frames are "
+                              f"{corr.shape[1]}x{corr.shape[0]}: use the calibration of this camera")
+        proj = tuple(self.calibration.projector.size_wh)
+        if corr.projector_size_wh is not None and tuple(corr.projector_size_wh) != proj:
+            pw, ph = corr.projector_size_wh
+            raise ConfigError(f"calibration: its projector is {proj[0]}x{proj[1]} but the codes were "
+                              f"decoded for a {pw}x{ph} projector: use the calibration of this "
+                              "projector (or the rig's projector size)")
         if self.method == "ray-ray" and corr.v is None:
             raise ConfigError("triangulation.method: ray-ray needs decoded rows (codec rows: true); "
                               "use ray-plane")
+        for name in ("u", "v", "valid", "texture"):
+            a = getattr(corr, name)
+            if a is not None and a.shape[:2] != corr.shape:
+                raise ValueError(f"correspondence map: {name} is {a.shape[:2]}, valid is {corr.shape}")
+
+    def __call__(self, corr: CorrespondenceMap) -> PointCloud:
+        self.check(corr)
+        t = self.tables
         u = np.ascontiguousarray(corr.u, np.float32).ravel()
         v = u if corr.v is None else np.ascontiguousarray(corr.v, np.float32).ravel()
         method = kernels.RAY_RAY if self.method == "ray-ray" else kernels.RAY_PLANE
         points, colors, pixels, gaps = kernels.triangulate_pixels(
-            corr.shape[1], method, self._cam, self._proj, self._proj_rays, self._planes,
-            self._center, self._lens, u, v, np.ascontiguousarray(corr.valid).ravel(),
-            color_rows(corr.texture), self.max_gap_mm, corr.subpixel, self._curved)
+            corr.shape[1], method, t.cam, t.proj, t.proj_rays, t.planes, t.center, t.lens, u, v,
+            np.ascontiguousarray(corr.valid).ravel(), color_rows(corr.texture), self.max_gap_mm,
+            corr.subpixel, t.curved)
         return PointCloud(points, colors, None, pixels, gaps)
 
 
@@ -112,23 +181,14 @@ def column_planes(rays: np.ndarray, center: np.ndarray, x_axis: np.ndarray) -> n
     return np.concatenate([normals, -(normals @ np.asarray(center, np.float64))[:, None]], axis=1)
 
 
-_cache: dict[tuple, Triangulator] = {}
-
-
 def triangulate(
     corr: CorrespondenceMap,
     calibration: Calibration,
     method: Method = "ray-ray",
     max_gap_mm: float = 1.5,
 ) -> PointCloud:
-    """Points of a correspondence map; ray tables are cached per calibration."""
-    key = (calibration.model_dump_json(), method, max_gap_mm)
-    tri = _cache.get(key)
-    if tri is None:
-        if len(_cache) > 4:
-            _cache.clear()
-        tri = _cache[key] = Triangulator(calibration, method, max_gap_mm)
-    return tri(corr)
+    """Points of a correspondence map; ray tables are cached by calibration content."""
+    return Triangulator(calibration, method, max_gap_mm)(corr)
 
 
 def organized_normals(cloud: PointCloud, shape: tuple[int, int]) -> np.ndarray:

@@ -78,7 +78,9 @@ class CorrespondenceMap:
     where ``valid`` is False; ``v`` is None for codecs that code columns only.
     ``confidence`` is in [0, 1]; ``texture`` is the fully lit image and ``ambient`` the
     unlit one, at the camera's depth and channels (colour stays colour), so texture -
-    ambient is the projector's contribution.
+    ambient is the projector's contribution. ``projector_size_wh`` is the projector the
+    codes were decoded for (the codec sets it; None: unknown), so triangulation can refuse
+    a calibration of another projector instead of reading its ray tables out of range.
     """
 
     u: np.ndarray
@@ -88,6 +90,7 @@ class CorrespondenceMap:
     texture: np.ndarray
     ambient: np.ndarray
     subpixel: bool = False
+    projector_size_wh: tuple[int, int] | None = None
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -80,7 +80,7 @@ def test_column_planes_are_oriented_alike_on_the_default_rig():
     component there (eigh's signs are arbitrary: one of the 1279 adjacent pairs of the
     default rig came out flipped before)."""
     cal = SimWorld(load_rig(CONFIGS / "sim-rig.yaml")).true_calibration()
-    normals = Triangulator(cal, "ray-plane")._planes[:3].T.astype(np.float64)
+    normals = Triangulator(cal, "ray-plane").tables.planes[:3].T.astype(np.float64)
     x_axis = invert_transform(cal.proj_from_cam.matrix())[:3, 0]
     dots = np.einsum("ij,ij->i", normals[:-1], normals[1:])
     unit = normals / np.linalg.norm(normals, axis=1, keepdims=True)
@@ -132,10 +132,10 @@ def test_nearly_parallel_rays_match_a_high_precision_reference():
     tri = Triangulator(cal, "ray-ray", 1e3)
     cloud = tri(correspondences(cal, uv, lit, subpixel=False))
     pixels = np.flatnonzero(lit)
-    d = tri._cam[:, pixels].T.astype(np.float64)
+    d = tri.tables.cam[:, pixels].T.astype(np.float64)
     k = (np.rint(uv[pixels, 1]) * cal.projector.size_wh[0] + np.rint(uv[pixels, 0])).astype(np.int64)
-    p = tri._proj[k, :3].astype(np.float64)
-    c = tri._center
+    p = tri.tables.proj[k, :3].astype(np.float64)
+    c = tri.tables.center
     s_ref, gap_ref = closest_reference(d, p, c)
     ahead = s_ref > 0  # rounded to whole pixels, some rays meet behind the camera
     np.testing.assert_array_equal(cloud.pixels, pixels[ahead])

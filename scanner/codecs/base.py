@@ -8,6 +8,7 @@ point group ``scanner.codecs``; the scan plan's ``codec.kind`` picks it."""
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import replace
 from typing import Any, ClassVar, Protocol
 
 import numpy as np
@@ -70,12 +71,13 @@ class Codec(ABC):
         """A frame-by-frame decoder for one view."""
 
     def decode(self, stack: CaptureStack, projector_size_wh: tuple[int, int]) -> CorrespondenceMap:
-        """Decode a whole stack (codecs may override with a faster batch pass)."""
+        """Decode a whole stack (codecs may override with a faster batch pass). The map
+        carries ``projector_size_wh`` (set here where the decoder left it unset)."""
         self.check_stack(stack, projector_size_wh)
         dec = self.decoder(projector_size_wh, stack.shape)
         for i in range(len(stack.pattern_names)):
             dec.feed(i, stack.frames[i])
-        return dec.result()
+        return with_projector_size(dec.result(), projector_size_wh)
 
     def check_stack(self, stack: CaptureStack, projector_size_wh: tuple[int, int]) -> None:
         if tuple(stack.pattern_names) != self.pattern_names(projector_size_wh):
@@ -86,6 +88,13 @@ class Codec(ABC):
         codec projects one (calibration steps use it instead of assuming frame 0)."""
         names = self.pattern_names(projector_size_wh)
         return names.index(which) if which in names else None
+
+
+def with_projector_size(corr: CorrespondenceMap, projector_size_wh: tuple[int, int]) -> CorrespondenceMap:
+    """``corr`` with the projector size it was decoded for (unchanged when it has one)."""
+    if corr.projector_size_wh is not None:
+        return corr
+    return replace(corr, projector_size_wh=(int(projector_size_wh[0]), int(projector_size_wh[1])))
 
 
 def make_codec(params: dict | CodecConfig) -> Codec:

@@ -262,7 +262,8 @@ class GrayCodeDecoder:
         h, w = self.shape
         v = np.empty((h, w), np.float32) if self._naxes > 1 else None
         return CorrespondenceMap(np.empty((h, w), np.float32), v, np.empty((h, w), bool),
-                                 np.empty((h, w), np.float32), self._white, self._black)
+                                 np.empty((h, w), np.float32), self._white, self._black,
+                                 projector_size_wh=(int(self.size_wh[0]), int(self.size_wh[1])))
 
     @staticmethod
     def _kernel_outputs(out: CorrespondenceMap) -> tuple[np.ndarray, ...]:
