@@ -54,6 +54,8 @@ class CapturePlan:
         return len(self.loaded) - self.n_patterns
 
 
+PLAN_CACHE_SIZE = 2  # plans kept, most recent first out last: each holds its sequence (45 MB
+# for Gray code at 1280x800), so a process scanning again and again keeps two, not nine
 _plans: dict[int, tuple[PatternSequence, CapturePlan]] = {}
 
 
@@ -86,8 +88,9 @@ def capture_plan(sequence: PatternSequence) -> CapturePlan:
         names = tuple(f"sync-{k:03d}" for k in range(len(flashes)))
         loaded = PatternSequence(np.concatenate([images, np.stack(flashes)]), sequence.names + names)
     plan = CapturePlan(loaded, len(images), prime if prime_ok else None, tuple(check))
-    if len(_plans) > 8:
-        _plans.clear()
+    _plans.pop(id(sequence), None)
+    while len(_plans) >= PLAN_CACHE_SIZE:
+        _plans.pop(next(iter(_plans)))  # the oldest
     _plans[id(sequence)] = (sequence, plan)
     return plan
 

@@ -57,7 +57,7 @@ class RayTables:
                                       np.float32)
         out = cls(cam_rays, table, table[:, :3].reshape(ph, pw, 3), planes,
                   c.astype(np.float64), lens, bool(np.any(proj.dist != 0)))
-        for a in (out.cam, out.proj, out.planes, out.center):
+        for a in (out.cam, out.proj, out.proj_rays, out.planes, out.center):
             a.flags.writeable = False  # shared by every triangulator of equal calibrations
         return out
 

@@ -220,3 +220,17 @@ def test_the_cache_stays_bounded_and_keeps_the_most_recent(fresh_cache):
     assert Triangulator(cals[3]).tables is not t3
     # tables differ where the numbers differ
     assert not np.array_equal(Triangulator(cals[1]).tables.proj, Triangulator(cals[2]).tables.proj)
+
+
+def test_the_capture_plan_cache_keeps_the_two_latest_sequences(monkeypatch):
+    """Each plan holds its sequence (45 MB for Gray code at 1280x800): a process scanning
+    again and again must not keep nine of them (the soak bench grew 43 MB a view)."""
+    from scanner import sync
+
+    monkeypatch.setattr(sync, "_plans", {})
+    seqs = [GrayCodeCodec().generate((16 + i, 8)) for i in range(5)]
+    plans = [sync.capture_plan(s) for s in seqs]
+    assert sync.PLAN_CACHE_SIZE == 2 and set(sync._plans) == {id(s) for s in seqs[-2:]}
+    assert sync.capture_plan(seqs[-1]) is plans[-1] and sync.capture_plan(seqs[-2]) is plans[-2]
+    assert sync.capture_plan(seqs[0]) is not plans[0]  # rebuilt, and seqs[-2] goes
+    assert set(sync._plans) == {id(seqs[-1]), id(seqs[0])}

@@ -1,0 +1,226 @@
+"""Soak: many consecutive views in one process, watching what a leak would grow.
+
+Run: .venv/bin/python bench/soak.py [--views 50] [--size 1280x1024] [--gl-views N] [--rig sim-rig]
+
+Phase 1 (sim): the default sim rig (``scanner.resources.find_config``) is opened once and
+scanned ``--views`` times, one single-view ``ScanController`` run each, as the README's
+Python example does (a session written without frames into a temporary folder, removed
+after each view; sim-truth gives every scan a fresh calibration, as a long-running
+process scanning again would). ``--size`` gives the sim camera another resolution, same
+field of view; the projector stays at the rig's size.
+Phase 2 (offscreen, when an off-screen OpenGL context opens here): an offscreen
+projector (``kind: offscreen``) kept open across ``--gl-views`` views, each loading the
+codec's sequence and showing every pattern, as a scan does.
+
+After each view (and a ``gc.collect()``) it prints the process's RSS (/proc/self/status
+VmRSS), open file handles (/proc/self/fd), Python threads and OS threads, and in phase 2
+the live moderngl objects (gc) and the context's ``objects`` queue; then the machine and
+a verdict per phase: RSS growth per view after the first (least squares over views 2..N)
+against ``FLAT_MB_PER_VIEW``, and whether handles, threads and GL objects came back to
+their count after view 1. Ends with one JSON line of all figures. A benchmark, not a
+test: it asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from scanner import ScanController, build_rig, kernels  # noqa: E402
+from scanner.codecs import make_codec  # noqa: E402
+from scanner.config import parse_rig  # noqa: E402
+from scanner.resources import find_config  # noqa: E402
+
+FLAT_MB_PER_VIEW = 0.5  # under a tenth of what one 320x256 view's frames and cloud hold
+
+
+def machine() -> dict:
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "usable_cores": len(os.sched_getaffinity(0)),
+            "machine": platform.machine(), "python": platform.python_version(),
+            "numpy": np.__version__, "numba": numba.__version__,
+            "kernel_threads": kernels.thread_count()}
+
+
+def status_field(name: str) -> int:
+    """A numeric field of /proc/self/status (VmRSS in kB, Threads)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(name + ":"):
+            return int(line.split()[1])
+    raise KeyError(name)
+
+
+def sample(extra: dict | None = None) -> dict:
+    gc.collect()
+    return {"rss_mb": status_field("VmRSS") / 1024, "fds": len(os.listdir("/proc/self/fd")),
+            "py_threads": threading.active_count(), "os_threads": status_field("Threads"),
+            **(extra or {})}
+
+
+def rig_config(name: str, size: tuple[int, int] | None):
+    """The rig file's config, the camera at ``size`` (same field of view) if given."""
+    import yaml
+
+    path = find_config(name)
+    data = yaml.safe_load(path.read_text())
+    if size is not None:
+        lens = data["camera"]["lens"]
+        scale = size[0] / lens["size_wh"][0]
+        lens.update(size_wh=list(size), fx=lens["fx"] * scale, fy=lens["fy"] * scale,
+                    cx=lens["cx"] * scale, cy=lens["cy"] * size[1] / lens["size_wh"][1])
+    data.setdefault("scan", {})["angles_deg"] = [0]
+    return parse_rig(data, path)
+
+
+def sim_phase(config, views: int, say) -> list[dict]:
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="soak-") as tmp, build_rig(config) as rig:
+        for i in range(views):
+            t0 = time.perf_counter()
+            out = Path(tmp) / f"scan-{i:03d}"
+            result = ScanController(rig, out_dir=out, save_frames=False).run()
+            points = len(result.cloud)
+            del result
+            shutil.rmtree(out)
+            rows.append(sample({"view": i + 1, "s": time.perf_counter() - t0, "points": points}))
+            say(rows[-1])
+    return rows
+
+
+def gl_objects() -> int:
+    """Live moderngl wrappers of GL objects (textures, buffers, programs, ...)."""
+    import moderngl
+
+    kinds = tuple(getattr(moderngl, n) for n in ("Buffer", "Texture", "TextureArray", "Texture3D",
+                                                 "TextureCube", "Framebuffer", "Renderbuffer",
+                                                 "VertexArray", "Program", "Sampler", "Query")
+                  if hasattr(moderngl, n))
+    return sum(isinstance(o, kinds) for o in gc.get_objects())
+
+
+def gl_phase(config, views: int, say) -> tuple[list[dict], dict | str]:
+    """Offscreen projector views; (rows, after-close sample) or ([], why it did not run)."""
+    try:
+        from drivers.offscreen_projector import OffscreenProjector
+        from scanner.device_config import OffscreenProjectorConfig
+        from scanner.errors import DeviceError
+    except ImportError as exc:
+        return [], f"not run: {exc}"
+    size = tuple(config.projector.lens.size_wh)
+    proj = OffscreenProjector(OffscreenProjectorConfig(kind="offscreen", size_wh=size), config)
+    try:
+        proj.open()
+    except DeviceError as exc:
+        return [], f"not run: {exc}"
+    seq = make_codec(config.scan.codec).generate(size)
+    rows = []
+    try:
+        for i in range(views):
+            t0 = time.perf_counter()
+            proj.load(seq)
+            for k in range(len(seq)):
+                proj.show(k, config.scan.timeouts.show_s)
+            queued = len(proj._ctx.objects)
+            rows.append(sample({"view": i + 1, "s": time.perf_counter() - t0,
+                                "gl_objects": gl_objects(), "ctx_queue": queued}))
+            say(rows[-1])
+    finally:
+        proj.close()
+    return rows, sample({"gl_objects": gl_objects()})
+
+
+def verdict(rows: list[dict], keys: tuple[str, ...]) -> dict:
+    """RSS slope over views 2..N and whether each count in ``keys`` is back at view 1's."""
+    if len(rows) < 3:
+        return {"flat": None, "why": "fewer than 3 views"}
+    x = np.array([r["view"] for r in rows[1:]], np.float64)
+    y = np.array([r["rss_mb"] for r in rows[1:]], np.float64)
+    slope = float(np.polyfit(x, y, 1)[0])
+    counts = {k: (rows[0][k], max(r[k] for r in rows), rows[-1][k]) for k in keys}
+    steady = all(first == most == last for first, most, last in counts.values())
+    return {"rss_first_mb": rows[0]["rss_mb"], "rss_last_mb": rows[-1]["rss_mb"],
+            "rss_span_after_first_mb": float(y.max() - y.min()), "growth_mb_per_view": slope,
+            "threshold_mb_per_view": FLAT_MB_PER_VIEW, "counts_first_max_last": counts,
+            "flat": bool(abs(slope) < FLAT_MB_PER_VIEW and steady)}
+
+
+def line(r: dict) -> str:
+    gl = f" | GL objects {r['gl_objects']} (ctx queue {r['ctx_queue']})" if "gl_objects" in r else ""
+    pts = f" | {r['points']:,} points" if "points" in r else ""
+    return (f"  view {r['view']:3d}: RSS {r['rss_mb']:7.1f} MB | fds {r['fds']} | threads "
+            f"{r['py_threads']} py / {r['os_threads']} os{gl}{pts} | {r['s']:.2f} s")
+
+
+def say_verdict(name: str, v: dict) -> None:
+    if v.get("flat") is None:
+        print(f"{name}: no verdict ({v.get('why')})")
+        return
+    counts = ", ".join(f"{k} {a}/{b}/{c}" for k, (a, b, c) in v["counts_first_max_last"].items())
+    print(f"{name}: RSS {v['rss_first_mb']:.1f} MB after view 1, {v['rss_last_mb']:.1f} MB at the end; "
+          f"growth {v['growth_mb_per_view']:+.3f} MB/view after the first (span "
+          f"{v['rss_span_after_first_mb']:.1f} MB); counts first/max/last: {counts} -> "
+          f"{'FLAT' if v['flat'] else 'GROWING'} (threshold {FLAT_MB_PER_VIEW} MB/view, counts unchanged)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--views", type=int, default=50)
+    ap.add_argument("--gl-views", type=int, default=None, help="offscreen views (default: --views; 0: skip)")
+    ap.add_argument("--size", default=None, help="sim camera WxH (default: the rig's)")
+    ap.add_argument("--rig", default="sim-rig")
+    args = ap.parse_args()
+    size = tuple(int(s) for s in args.size.lower().split("x")) if args.size else None
+    config = rig_config(args.rig, size)
+    info = machine()
+    print("machine: " + ", ".join(f"{k} {v}" for k, v in info.items()))
+    w, h = config.camera.lens.size_wh
+    pw, ph = config.projector.lens.size_wh
+    print(f"start: {line({**sample(), 'view': 0, 's': 0.0})[12:]}")
+    print(f"phase 1 (sim): {args.views} views of {args.rig}, camera {w}x{h}, projector {pw}x{ph}")
+    t0 = time.perf_counter()
+    sim_rows = sim_phase(config, args.views, lambda r: print(line(r), flush=True))
+    sim_s = time.perf_counter() - t0
+    sim_v = verdict(sim_rows, ("fds", "py_threads", "os_threads"))
+    gl_n = args.views if args.gl_views is None else args.gl_views
+    gl_rows, gl_after = [], "skipped"
+    if gl_n:
+        n = len(make_codec(config.scan.codec).pattern_names((pw, ph)))
+        print(f"phase 2 (offscreen projector {pw}x{ph}, kept open): {gl_n} views of {n} patterns")
+        gl_rows, gl_after = gl_phase(config, gl_n, lambda r: print(line(r), flush=True))
+        if isinstance(gl_after, str):
+            print(f"  {gl_after}")
+        else:
+            print(f"  after close: GL objects {gl_after['gl_objects']}, RSS {gl_after['rss_mb']:.1f} MB, "
+                  f"fds {gl_after['fds']}, threads {gl_after['py_threads']} py / {gl_after['os_threads']} os")
+    gl_v = verdict(gl_rows, ("fds", "py_threads", "os_threads", "gl_objects")) if gl_rows else None
+    say_verdict("verdict phase 1 (sim)", sim_v)
+    if gl_v is not None:
+        say_verdict("verdict phase 2 (offscreen)", gl_v)
+    print(json.dumps({"bench": "soak", **info, "camera": [w, h], "projector": [pw, ph],
+                      "sim": {"views": sim_rows, "total_s": sim_s, "verdict": sim_v},
+                      "offscreen": {"views": gl_rows, "after_close": gl_after, "verdict": gl_v}}))
+
+
+if __name__ == "__main__":
+    main()
