@@ -1,6 +1,6 @@
 """Soak: many consecutive views in one process, watching what a leak would grow.
 
-Run: .venv/bin/python bench/soak.py [--views 50] [--size 1280x1024] [--gl-views N] [--rig sim-rig]
+Run: .venv/bin/python bench/soak.py [--views 50] [--size 1280x1024] [--gl-views N] [--warmup 2]
 
 Phase 1 (sim): the default sim rig (``scanner.resources.find_config``) is opened once and
 scanned ``--views`` times, one single-view ``ScanController`` run each, as the README's
@@ -15,9 +15,10 @@ codec's sequence and showing every pattern, as a scan does.
 After each view (and a ``gc.collect()``) it prints the process's RSS (/proc/self/status
 VmRSS), open file handles (/proc/self/fd), Python threads and OS threads, and in phase 2
 the live moderngl objects (gc) and the context's ``objects`` queue; then the machine and
-a verdict per phase: RSS growth per view after the first (least squares over views 2..N)
-against ``FLAT_MB_PER_VIEW``, and whether handles, threads and GL objects came back to
-their count after view 1. Ends with one JSON line of all figures. A benchmark, not a
+a verdict per phase: RSS growth per view after the first ``--warmup`` views (2: the
+second fills the capture-plan cache's second slot), as the least-squares slope and as
+the peak rise, against ``FLAT_MB_PER_VIEW``, and whether handles, threads and GL
+objects stayed at their count after the warm-up. Ends with one JSON line of all figures. A benchmark, not a
 test: it asserts nothing.
 """
 
@@ -150,19 +151,28 @@ def gl_phase(config, views: int, say) -> tuple[list[dict], dict | str]:
     return rows, sample({"gl_objects": gl_objects()})
 
 
-def verdict(rows: list[dict], keys: tuple[str, ...]) -> dict:
-    """RSS slope over views 2..N and whether each count in ``keys`` is back at view 1's."""
-    if len(rows) < 3:
-        return {"flat": None, "why": "fewer than 3 views"}
-    x = np.array([r["view"] for r in rows[1:]], np.float64)
-    y = np.array([r["rss_mb"] for r in rows[1:]], np.float64)
+def verdict(rows: list[dict], keys: tuple[str, ...], warmup: int) -> dict:
+    """Growth after the first ``warmup`` views (they compile kernels and fill the bounded
+    caches: the second view fills the capture-plan cache's second slot): the least-squares
+    slope of RSS and the peak rise above the warm-up's RSS, each per view; flat when both
+    are under ``FLAT_MB_PER_VIEW`` (a sawtooth of a cache that fills and clears has a small
+    slope but a large peak rise) and every count in ``keys`` is what it was after the
+    warm-up."""
+    warmup = max(1, warmup)
+    if len(rows) < warmup + 2:
+        return {"flat": None, "why": f"fewer than {warmup + 2} views"}
+    base, after = rows[warmup - 1], rows[warmup:]
+    x = np.array([r["view"] for r in after], np.float64)
+    y = np.array([r["rss_mb"] for r in after], np.float64)
     slope = float(np.polyfit(x, y, 1)[0])
-    counts = {k: (rows[0][k], max(r[k] for r in rows), rows[-1][k]) for k in keys}
+    rise = float(max(y.max() - base["rss_mb"], 0.0)) / len(after)
+    counts = {k: (base[k], max(r[k] for r in after), after[-1][k]) for k in keys}
     steady = all(first == most == last for first, most, last in counts.values())
-    return {"rss_first_mb": rows[0]["rss_mb"], "rss_last_mb": rows[-1]["rss_mb"],
-            "rss_span_after_first_mb": float(y.max() - y.min()), "growth_mb_per_view": slope,
-            "threshold_mb_per_view": FLAT_MB_PER_VIEW, "counts_first_max_last": counts,
-            "flat": bool(abs(slope) < FLAT_MB_PER_VIEW and steady)}
+    return {"warmup_views": warmup, "rss_view1_mb": rows[0]["rss_mb"], "rss_warm_mb": base["rss_mb"],
+            "rss_last_mb": rows[-1]["rss_mb"], "rss_peak_mb": float(y.max()),
+            "growth_mb_per_view": slope, "peak_rise_mb_per_view": rise,
+            "threshold_mb_per_view": FLAT_MB_PER_VIEW, "counts_warm_max_last": counts,
+            "flat": bool(abs(slope) < FLAT_MB_PER_VIEW and rise < FLAT_MB_PER_VIEW and steady)}
 
 
 def line(r: dict) -> str:
@@ -176,11 +186,13 @@ def say_verdict(name: str, v: dict) -> None:
     if v.get("flat") is None:
         print(f"{name}: no verdict ({v.get('why')})")
         return
-    counts = ", ".join(f"{k} {a}/{b}/{c}" for k, (a, b, c) in v["counts_first_max_last"].items())
-    print(f"{name}: RSS {v['rss_first_mb']:.1f} MB after view 1, {v['rss_last_mb']:.1f} MB at the end; "
-          f"growth {v['growth_mb_per_view']:+.3f} MB/view after the first (span "
-          f"{v['rss_span_after_first_mb']:.1f} MB); counts first/max/last: {counts} -> "
-          f"{'FLAT' if v['flat'] else 'GROWING'} (threshold {FLAT_MB_PER_VIEW} MB/view, counts unchanged)")
+    counts = ", ".join(f"{k} {a}/{b}/{c}" for k, (a, b, c) in v["counts_warm_max_last"].items())
+    print(f"{name}: RSS {v['rss_view1_mb']:.1f} MB after view 1, {v['rss_warm_mb']:.1f} MB after "
+          f"the {v['warmup_views']} warm-up views, peak {v['rss_peak_mb']:.1f}, end {v['rss_last_mb']:.1f} MB; "
+          f"after the warm-up growth {v['growth_mb_per_view']:+.3f} MB/view (slope), peak rise "
+          f"{v['peak_rise_mb_per_view']:.3f} MB/view; counts warm/max/last: {counts} -> "
+          f"{'FLAT' if v['flat'] else 'GROWING'} (flat: slope and peak rise under "
+          f"{FLAT_MB_PER_VIEW} MB/view, counts unchanged)")
 
 
 def main() -> None:
@@ -189,6 +201,7 @@ def main() -> None:
     ap.add_argument("--gl-views", type=int, default=None, help="offscreen views (default: --views; 0: skip)")
     ap.add_argument("--size", default=None, help="sim camera WxH (default: the rig's)")
     ap.add_argument("--rig", default="sim-rig")
+    ap.add_argument("--warmup", type=int, default=2, help="views before growth is counted")
     args = ap.parse_args()
     size = tuple(int(s) for s in args.size.lower().split("x")) if args.size else None
     config = rig_config(args.rig, size)
@@ -201,7 +214,7 @@ def main() -> None:
     t0 = time.perf_counter()
     sim_rows = sim_phase(config, args.views, lambda r: print(line(r), flush=True))
     sim_s = time.perf_counter() - t0
-    sim_v = verdict(sim_rows, ("fds", "py_threads", "os_threads"))
+    sim_v = verdict(sim_rows, ("fds", "py_threads", "os_threads"), args.warmup)
     gl_n = args.views if args.gl_views is None else args.gl_views
     gl_rows, gl_after = [], "skipped"
     if gl_n:
@@ -213,7 +226,8 @@ def main() -> None:
         else:
             print(f"  after close: GL objects {gl_after['gl_objects']}, RSS {gl_after['rss_mb']:.1f} MB, "
                   f"fds {gl_after['fds']}, threads {gl_after['py_threads']} py / {gl_after['os_threads']} os")
-    gl_v = verdict(gl_rows, ("fds", "py_threads", "os_threads", "gl_objects")) if gl_rows else None
+    gl_v = verdict(gl_rows, ("fds", "py_threads", "os_threads", "gl_objects"), args.warmup) \
+        if gl_rows else None
     say_verdict("verdict phase 1 (sim)", sim_v)
     if gl_v is not None:
         say_verdict("verdict phase 2 (offscreen)", gl_v)
