@@ -13,7 +13,7 @@ projector (``kind: offscreen``) kept open across ``--gl-views`` views, each load
 codec's sequence and showing every pattern, as a scan does.
 
 After each view (and a ``gc.collect()``) it prints the process's RSS (/proc/self/status
-VmRSS), open file handles (/proc/self/fd), Python threads and OS threads, and in phase 2
+VmRSS; after glibc's ``malloc_trim(0)``, and raw before it), open file handles (/proc/self/fd), Python threads and OS threads, and in phase 2
 the live moderngl objects (gc) and the context's ``objects`` queue; then the machine and
 a verdict per phase: RSS growth per view after the first ``--warmup`` views (2: the
 second fills the capture-plan cache's second slot), as the least-squares slope and as
@@ -25,6 +25,7 @@ test: it asserts nothing.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import gc
 import json
 import os
@@ -72,9 +73,28 @@ def status_field(name: str) -> int:
     raise KeyError(name)
 
 
+def _malloc_trim():
+    """glibc's malloc_trim, or None elsewhere."""
+    try:
+        return ctypes.CDLL("libc.so.6").malloc_trim
+    except (OSError, AttributeError):
+        return None
+
+
+MALLOC_TRIM = _malloc_trim()
+
+
 def sample(extra: dict | None = None) -> dict:
+    """The process now, after ``gc.collect()``: RSS as it is (``rss_raw_mb``) and after
+    glibc's ``malloc_trim(0)`` hands freed heap pages back (``rss_mb``, what the verdict
+    uses: glibc keeps freed large blocks of the worker thread's arena, so raw RSS wanders
+    by a hundred MB or more at 1280x1024 with no live memory growing)."""
     gc.collect()
-    return {"rss_mb": status_field("VmRSS") / 1024, "fds": len(os.listdir("/proc/self/fd")),
+    raw = status_field("VmRSS") / 1024
+    if MALLOC_TRIM is not None:
+        MALLOC_TRIM(0)
+    return {"rss_mb": status_field("VmRSS") / 1024, "rss_raw_mb": raw,
+            "fds": len(os.listdir("/proc/self/fd")),
             "py_threads": threading.active_count(), "os_threads": status_field("Threads"),
             **(extra or {})}
 
@@ -110,18 +130,22 @@ def sim_phase(config, views: int, say) -> list[dict]:
 
 
 def gl_objects() -> int:
-    """Live moderngl wrappers of GL objects (textures, buffers, programs, ...)."""
+    """GL objects alive (textures, buffers, programs, ...): moderngl wrappers not yet
+    released (a released one's ``mglo`` is an InvalidObject; a closed context may still
+    hold the wrapper of the framebuffer it last bound)."""
     import moderngl
 
     kinds = tuple(getattr(moderngl, n) for n in ("Buffer", "Texture", "TextureArray", "Texture3D",
                                                  "TextureCube", "Framebuffer", "Renderbuffer",
                                                  "VertexArray", "Program", "Sampler", "Query")
                   if hasattr(moderngl, n))
-    return sum(isinstance(o, kinds) for o in gc.get_objects())
+    return sum(isinstance(o, kinds) and type(getattr(o, "mglo", None)).__name__ != "InvalidObject"
+               for o in gc.get_objects())
 
 
 def gl_phase(config, views: int, say) -> tuple[list[dict], dict | str]:
-    """Offscreen projector views; (rows, after-close sample) or ([], why it did not run)."""
+    """Offscreen projector views; (rows, GL objects before it opened) or ([], why it did
+    not run). The caller samples after close, once this frame's locals are gone."""
     try:
         from drivers.offscreen_projector import OffscreenProjector
         from scanner.device_config import OffscreenProjectorConfig
@@ -129,6 +153,7 @@ def gl_phase(config, views: int, say) -> tuple[list[dict], dict | str]:
     except ImportError as exc:
         return [], f"not run: {exc}"
     size = tuple(config.projector.lens.size_wh)
+    before = gl_objects()
     proj = OffscreenProjector(OffscreenProjectorConfig(kind="offscreen", size_wh=size), config)
     try:
         proj.open()
@@ -148,7 +173,7 @@ def gl_phase(config, views: int, say) -> tuple[list[dict], dict | str]:
             say(rows[-1])
     finally:
         proj.close()
-    return rows, sample({"gl_objects": gl_objects()})
+    return rows, {"gl_objects_before_open": before}
 
 
 def verdict(rows: list[dict], keys: tuple[str, ...], warmup: int) -> dict:
@@ -166,11 +191,13 @@ def verdict(rows: list[dict], keys: tuple[str, ...], warmup: int) -> dict:
     y = np.array([r["rss_mb"] for r in after], np.float64)
     slope = float(np.polyfit(x, y, 1)[0])
     rise = float(max(y.max() - base["rss_mb"], 0.0)) / len(after)
+    raw_slope = float(np.polyfit(x, [r["rss_raw_mb"] for r in after], 1)[0])
     counts = {k: (base[k], max(r[k] for r in after), after[-1][k]) for k in keys}
     steady = all(first == most == last for first, most, last in counts.values())
     return {"warmup_views": warmup, "rss_view1_mb": rows[0]["rss_mb"], "rss_warm_mb": base["rss_mb"],
             "rss_last_mb": rows[-1]["rss_mb"], "rss_peak_mb": float(y.max()),
             "growth_mb_per_view": slope, "peak_rise_mb_per_view": rise,
+            "raw_growth_mb_per_view": raw_slope, "malloc_trim": MALLOC_TRIM is not None,
             "threshold_mb_per_view": FLAT_MB_PER_VIEW, "counts_warm_max_last": counts,
             "flat": bool(abs(slope) < FLAT_MB_PER_VIEW and rise < FLAT_MB_PER_VIEW and steady)}
 
@@ -178,7 +205,7 @@ def verdict(rows: list[dict], keys: tuple[str, ...], warmup: int) -> dict:
 def line(r: dict) -> str:
     gl = f" | GL objects {r['gl_objects']} (ctx queue {r['ctx_queue']})" if "gl_objects" in r else ""
     pts = f" | {r['points']:,} points" if "points" in r else ""
-    return (f"  view {r['view']:3d}: RSS {r['rss_mb']:7.1f} MB | fds {r['fds']} | threads "
+    return (f"  view {r['view']:3d}: RSS {r['rss_mb']:7.1f} MB (raw {r['rss_raw_mb']:7.1f}) | fds {r['fds']} | threads "
             f"{r['py_threads']} py / {r['os_threads']} os{gl}{pts} | {r['s']:.2f} s")
 
 
@@ -190,7 +217,7 @@ def say_verdict(name: str, v: dict) -> None:
     print(f"{name}: RSS {v['rss_view1_mb']:.1f} MB after view 1, {v['rss_warm_mb']:.1f} MB after "
           f"the {v['warmup_views']} warm-up views, peak {v['rss_peak_mb']:.1f}, end {v['rss_last_mb']:.1f} MB; "
           f"after the warm-up growth {v['growth_mb_per_view']:+.3f} MB/view (slope), peak rise "
-          f"{v['peak_rise_mb_per_view']:.3f} MB/view; counts warm/max/last: {counts} -> "
+          f"{v['peak_rise_mb_per_view']:.3f} MB/view (raw RSS slope {v['raw_growth_mb_per_view']:+.3f}); counts warm/max/last: {counts} -> "
           f"{'FLAT' if v['flat'] else 'GROWING'} (flat: slope and peak rise under "
           f"{FLAT_MB_PER_VIEW} MB/view, counts unchanged)")
 
@@ -224,7 +251,9 @@ def main() -> None:
         if isinstance(gl_after, str):
             print(f"  {gl_after}")
         else:
-            print(f"  after close: GL objects {gl_after['gl_objects']}, RSS {gl_after['rss_mb']:.1f} MB, "
+            gl_after = sample({**gl_after, "gl_objects": gl_objects()})
+            print(f"  after close: GL objects {gl_after['gl_objects']} (before open "
+                  f"{gl_after['gl_objects_before_open']}), RSS {gl_after['rss_mb']:.1f} MB, "
                   f"fds {gl_after['fds']}, threads {gl_after['py_threads']} py / {gl_after['os_threads']} os")
     gl_v = verdict(gl_rows, ("fds", "py_threads", "os_threads", "gl_objects"), args.warmup) \
         if gl_rows else None
