@@ -61,10 +61,6 @@ class RayTables:
             a.flags.writeable = False  # shared by every triangulator of equal calibrations
         return out
 
-    @property
-    def nbytes(self) -> int:
-        return self.cam.nbytes + self.proj.nbytes + self.planes.nbytes
-
 
 RAY_CACHE_SIZE = 2  # calibrations whose ray tables are kept (~31 MB each at 1280x1024 + 1280x800)
 _ray_cache: OrderedDict[tuple[str, str, str], RayTables] = OrderedDict()
