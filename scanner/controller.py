@@ -19,7 +19,7 @@ import numpy as np
 
 from .version import __version__
 from .calibration.model import Calibration
-from .codecs.base import make_codec
+from .codecs.base import make_codec, with_projector_size
 from .config import ScanPlan, TimeoutConfig
 from .errors import DeviceError, ScanAborted, SessionError, Terminated, add_note, storage_error
 from .frames import FrameFormat, to_grey8
@@ -295,7 +295,7 @@ class ScanController:
 
     def _process_view(self, writer, view, angle, decoder, timings, views) -> None:
         t0 = time.perf_counter()
-        corr = decoder.result()
+        corr = with_projector_size(decoder.result(), self.projector_size)
         result = self.pipeline.view(view, angle, corr, {**timings, "decode_s": time.perf_counter() - t0})
         t1 = time.perf_counter()
         record = result.record()
