@@ -218,9 +218,8 @@ def _codec_settings(items: list[str]) -> dict:
 def cmd_check(args: argparse.Namespace) -> int:
     from .config import load_rig
     from .resources import find_config
-    from .rig import build_device, device_sections
-
     from .memory_budget import check_memory
+    from .rig import build_device, device_sections
 
     rig_path = find_config(args.rig)
     config = load_rig(rig_path)
