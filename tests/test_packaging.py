@@ -4,6 +4,7 @@ an editable install or an installed wheel, and carried whole by the wheel."""
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -91,7 +92,8 @@ print("ok", configs_dir())
 def test_shipped_names_and_lookup_in_another_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert configs_dir() == CONFIGS
-    assert shipped_names() == ["rig.example", "sim-rig", "sim-turntable"]
+    rigs = sorted(f.stem for f in CONFIGS.glob("*.yaml"))  # every rig file at the top of configs/
+    assert shipped_names() == rigs and {"rig.example", "sim-rig", "sim-turntable"} <= set(rigs)
     assert "sim-two-plane-6x7-25mm" in shipped_names("board")
     assert find_config(None) == CONFIGS / "sim-rig.yaml"
     assert find_config("sim-turntable") == find_config("sim-turntable.yaml") == CONFIGS / "sim-turntable.yaml"
@@ -100,8 +102,9 @@ def test_shipped_names_and_lookup_in_another_folder(tmp_path, monkeypatch):
     (tmp_path / "sim-turntable.yaml").write_text("name: mine\n")
     assert find_config("sim-turntable.yaml") == Path("sim-turntable.yaml")
     assert find_config("sub/sim-rig.yaml") == Path("sub/sim-rig.yaml")
-    with pytest.raises(ConfigError, match=r"^nope: no such file, and no shipped rig of that name "
-                                          r"\(shipped rigs: rig.example, sim-rig, sim-turntable\)$"):
+    listed = re.escape(", ".join(rigs))
+    with pytest.raises(ConfigError, match=rf"^nope: no such file, and no shipped rig of that name "
+                                          rf"\(shipped rigs: {listed}\)$"):
         find_config("nope")
     with pytest.raises(ConfigError, match="expected a board file or the name of a shipped board"):
         find_config("", "board")
@@ -128,8 +131,9 @@ def test_unknown_rig_name_is_one_line_listing_the_shipped_ones(tmp_path):
     res = python(["-m", "scanner", "capture", "--rig", "sim-rigg", "--out", str(tmp_path / "s")],
                  cwd=tmp_path)
     assert res.returncode == 2
+    rigs = ", ".join(sorted(f.stem for f in CONFIGS.glob("*.yaml")))
     assert res.stderr.strip() == ("scanner: error: sim-rigg: no such file, and no shipped rig of that "
-                                  "name (shipped rigs: rig.example, sim-rig, sim-turntable)")
+                                  f"name (shipped rigs: {rigs})")
     assert not (tmp_path / "s").exists()
 
 

@@ -26,6 +26,7 @@ from .. import kernels
 from ..codec_config import CodecConfig
 from ..frames import check_image, to_grey8
 from ..types import CaptureStack, CorrespondenceMap, PatternSequence
+from . import gray_edges
 from .base import Codec
 
 Rule = Literal["robust", "opencv"]
@@ -61,6 +62,8 @@ class GrayCodeConfig(CodecConfig):
                                      "fraction of white - black")
     rule: Rule = "robust"
     rows: bool = Field(True, description="code projector rows too (ray-ray needs them)")
+    edges: bool = Field(False, description="sub-pixel codes from the stripe edges, where each "
+                        "pattern and its inverse cross (scanner.codecs.gray_edges)")
 
     def check_triangulation(self, method: str) -> None:
         if method == "ray-ray" and not self.rows:
@@ -165,6 +168,30 @@ class GrayCodeDecoder:
         self._as_captured: dict[int, np.ndarray] = {}
         self._done: set[int] = set()
         self._planes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._diffs: list[np.ndarray] | None = None  # per axis (nbits, H, W) pattern - inverse
+
+    def _diff_planes(self) -> list[np.ndarray]:
+        if self._diffs is None:
+            h, w = self.shape
+            self._diffs = [np.empty((self.nbits[a], h, w), np.int16) for a in range(self._naxes)]
+        return self._diffs
+
+    def _keep_diff(self, index: int, pat: np.ndarray, inv: np.ndarray) -> None:
+        """Pattern - inverse of the pair at ``index``, for the stripe-edge refinement."""
+        axis = 0 if self.names[index].startswith("col") else 1
+        np.subtract(pat, inv, out=self._diff_planes()[axis][int(self.names[index][7:9])],
+                    dtype=np.int16)
+
+    def _refined(self, out: CorrespondenceMap) -> CorrespondenceMap:
+        """``out`` with sub-pixel codes from the stripe edges (where found)."""
+        if not self.config.edges:
+            return out
+        diffs = self._diff_planes()
+        u, _ = gray_edges.refine_axis(out.u, diffs[0], self._contrast, along_rows=True)
+        v = out.v
+        if out.v is not None:
+            v, _ = gray_edges.refine_axis(out.v, diffs[1], self._contrast, along_rows=False)
+        return replace(out, u=u, v=v, subpixel=True)
 
     def _pair_info(self, index: int) -> tuple[int, int]:
         """(axis, bit value) of the pattern pair starting at ``index``."""
@@ -184,7 +211,10 @@ class GrayCodeDecoder:
                             self._pair_bit, self._thr, self._lit, self._contrast, self._sizes,
                             self.config.rule == "robust", *self._kernel_outputs(out))
         self._done.update(range(len(self.names)))
-        return out
+        if self.config.edges:
+            for i in range(2, len(self.names), 2):
+                self._keep_diff(i, frames[i], frames[i + 1])
+        return self._refined(out)
 
     # -- frame by frame
     def feed(self, index: int, image: np.ndarray) -> None:
@@ -209,6 +239,7 @@ class GrayCodeDecoder:
         out = self._empty_output()
         kernels.gray_finish(code, unrel, minc, self._lit, self._contrast, self._sizes,
                             self.config.rule == "robust", *self._kernel_outputs(out))
+        out = self._refined(out)
         white, black = self._as_captured.get(0), self._as_captured.get(1)
         if white is not None and (white.dtype != np.uint8 or white.ndim == 3):
             out = replace(out, texture=white, ambient=black)  # colour and depth kept
@@ -225,8 +256,11 @@ class GrayCodeDecoder:
         for i in sorted(k for k in p if k % 2 == 0 and k + 1 in p):
             j = i // 2 - 1
             ax = int(self._pair_axis[j])
-            kernels.gray_accumulate(np.ascontiguousarray(p.pop(i)), np.ascontiguousarray(p.pop(i + 1)),
-                                    self._thr, code[ax], unrel[ax], minc, int(self._pair_bit[j]))
+            pat, inv = np.ascontiguousarray(p.pop(i)), np.ascontiguousarray(p.pop(i + 1))
+            if self.config.edges:
+                self._keep_diff(i, pat, inv)
+            kernels.gray_accumulate(pat, inv, self._thr, code[ax], unrel[ax], minc,
+                                    int(self._pair_bit[j]))
             self._done.update((i, i + 1))
 
     def _accumulators(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
