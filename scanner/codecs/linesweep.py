@@ -19,9 +19,8 @@ band from any Gray code transition (at B = 8, 28 frames at 1280 columns).
 
 Valid pixels: lit (white - black above ``shadow_threshold``), peak above black by at least
 ``contrast_threshold`` and ``contrast_threshold_rel`` of white - black, and a single clear
-peak (both flanks among the brightest samples, nothing brighter than
-``second_peak_ratio`` of the peak more than two lines away: an interreflection or a pixel
-over a depth edge sees two lines). Columns only unless ``rows``: then ray-plane only.
+peak (no sample brighter than ``second_peak_ratio`` of the peak more than two lines away:
+an interreflection or a pixel over a depth edge sees two lines). Columns only unless ``rows``: then ray-plane only.
 """
 
 from __future__ import annotations

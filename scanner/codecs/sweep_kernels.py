@@ -49,11 +49,12 @@ def insert(image: np.ndarray, scale: float, index: int, vals: np.ndarray, idx: n
 
 @njit(cache=True, inline="always")
 def _value_at(vals, idx, y, x, want, k):
-    """The sample of line ``want`` among a pixel's top K, or NaN when it is not there."""
+    """The sample of line ``want`` among a pixel's top K; where it is not among them, the
+    K-th brightest (it is no brighter than that: the profile is flat down there)."""
     for j in range(k):
         if idx[y, x, j] == want:
             return vals[y, x, j]
-    return np.float32(np.nan)
+    return vals[y, x, k - 1]
 
 
 @njit(cache=True, inline="always")
@@ -97,8 +98,6 @@ def _finish(vals, idx, black, white, period, circular, method, min_contrast, min
                 continue  # the peak is on the outermost line: no flank to fit
             a_lo = _value_at(vals, idx, y, x, lo, k) - b
             a_hi = _value_at(vals, idx, y, x, hi, k) - b
-            if np.isnan(a_lo) or np.isnan(a_hi):
-                continue  # a flank is not among the brightest: no single peak
             if method == GAUSSIAN:  # parabola through the logarithms: exact for a Gaussian
                 l0 = np.log(peak)
                 l_lo = np.log(max(a_lo, tiny))
@@ -115,7 +114,7 @@ def _finish(vals, idx, black, white, period, circular, method, min_contrast, min
                     elif j < 0 or j >= period:
                         continue
                     a = _value_at(vals, idx, y, x, j, k) - b
-                    if np.isnan(a) or a <= 0:
+                    if a <= 0:
                         continue
                     s0 += a
                     s1 += off * a
@@ -131,8 +130,8 @@ def finish(vals: np.ndarray, idx: np.ndarray, black: np.ndarray, white: np.ndarr
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per pixel: sub-pixel line position of the profile's peak (line units, in
     [-0.5, period - 0.5) when ``circular``), whether it is valid (peak minus ``black`` at
-    least ``min_contrast`` and ``min_rel`` of white - black; both flanks among the top K;
-    no sample more than two lines away above ``second_ratio`` of the peak), and a
+    least ``min_contrast`` and ``min_rel`` of white - black; no sample more than two lines
+    away above ``second_ratio`` of the peak; not on the outermost line of a sweep), and a
     confidence (peak over white - black)."""
     h, w = black.shape
     pos = np.empty((h, w), np.float32)
