@@ -279,19 +279,24 @@ def test_coarse_to_fine_meets_the_3d_targets(sweep_capture, sweep_decoded):
     assert max(s.rms for s in spheres) <= 0.1
 
 
-def _small_rig(codec: dict):
-    """The default sim rig at an eighth of the resolution (projector 160x100, camera
-    160x128), same geometry and scene, scanning with ``codec``."""
-    data = yaml.safe_load((CONFIGS / "sim-rig.yaml").read_text())
+def _small_rig_data(codec: dict | None = None) -> dict:
+    """configs/sim-rig-sweep.yaml at an eighth of the resolution (projector 160x100,
+    camera 160x128), same geometry and scene; ``codec`` replaces its codec section."""
+    data = yaml.safe_load((CONFIGS / "sim-rig-sweep.yaml").read_text())
     for lens in (data["camera"]["lens"], data["projector"]["lens"]):
         lens["size_wh"] = [n // 8 for n in lens["size_wh"]]
         for k in ("fx", "fy"):
             lens[k] /= 8
         for k in ("cx", "cy"):
             lens[k] = (lens[k] + 0.5) / 8 - 0.5
-    data["scan"]["codec"] = codec
-    data["scan"]["triangulation"]["method"] = "ray-plane"
-    return parse_rig(data, CONFIGS / "sim-rig.yaml")
+    if codec is not None:
+        data["scan"]["codec"] = codec
+    data["scene"] = str(CONFIGS / data["scene"])
+    return data
+
+
+def _small_rig(codec: dict):
+    return parse_rig(_small_rig_data(codec), CONFIGS / "sim-rig-sweep.yaml")
 
 
 @pytest.mark.slow
@@ -326,3 +331,34 @@ def test_full_sweep_on_a_small_rig_agrees_with_coarse_to_fine():
         rms[name] = float(np.sqrt(np.mean(np.sum((cloud.points - truth[cloud.pixels]) ** 2, axis=1))))
     print(f"3D error rms: sweep {rms['sweep']:.3f} mm, whole-pixel columns {rms['whole pixels']:.3f} mm")
     assert rms["sweep"] < rms["whole pixels"] / 3
+
+
+@pytest.mark.slow
+def test_capture_command_scans_with_the_sweep_and_refuses_ray_ray(tmp_path):
+    """``scanner capture`` with the shipped sweep settings (on the small rig): a session
+    whose codec is the line sweep and a point cloud; ray-ray is one clear error, exit 2."""
+    import json
+    import subprocess
+    import sys
+
+    def run(rig: dict, out: str) -> subprocess.CompletedProcess:
+        path = tmp_path / f"{out}.yaml"
+        path.write_text(yaml.safe_dump(rig))
+        return subprocess.run([sys.executable, "-m", "scanner", "capture", "--rig", str(path),
+                               "--out", str(tmp_path / out), "--no-frames", "--quiet"],
+                              capture_output=True, text=True, timeout=120)
+
+    ok = run(_small_rig_data(), "good")
+    assert ok.returncode == 0, ok.stderr[-2000:]
+    session = json.loads((tmp_path / "good" / "session.json").read_text())
+    assert session["rig"]["scan"]["codec"]["kind"] == "linesweep"
+    ply = (tmp_path / "good" / "scan.ply").read_bytes()
+    header = ply[:ply.index(b"end_header")].decode()
+    points = int(header.split("element vertex ")[1].split()[0])
+    assert points > 10_000
+    bad = _small_rig_data()
+    bad["scan"]["triangulation"]["method"] = "ray-ray"
+    refused = run(bad, "bad")
+    lines = refused.stderr.strip().splitlines()
+    assert refused.returncode == 2 and len(lines) == 1 and "Traceback" not in refused.stderr
+    assert "bad.yaml" in lines[0] and "ray-ray needs scan.codec.rows" in lines[0]
