@@ -99,7 +99,7 @@ def _render(codec: LineSweepCodec, u: np.ndarray, amp: np.ndarray, sigma: float 
         cv = np.arange(PROJ[1])[None, :] - v.reshape(-1, 1)
         gr = np.exp(-0.5 * (cv / sigma) ** 2)
         gr /= gr.sum(axis=1, keepdims=True)
-        light = np.einsum("nr,prc,nc->pn", gr, seq.images.astype(np.float64), gc) / 255
+        light = np.einsum("nr,prn->pn", gr, seq.images.astype(np.float64) @ gc.T) / 255
     if echo is not None:
         mask, strength = echo
         ce = np.arange(PROJ[0])[None, :] - (u.reshape(-1, 1) - 43)
