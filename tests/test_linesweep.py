@@ -257,7 +257,7 @@ def test_coarse_to_fine_decodes_sub_pixel_columns(sweep_capture, sweep_decoded):
           f"shadow {corr.valid[shadow].mean():.5f}")
     assert corr.v is None and corr.subpixel
     assert corr.valid[lit].mean() >= 0.99
-    assert rms <= 0.07  # measured 0.055 (Gray code: 0.29, whole pixels)
+    assert rms <= 0.07  # measured 0.048 (Gray code: whole pixels, 0.29 RMS)
     assert np.percentile(np.abs(err), 99) <= 0.25
     assert 1 - inliers.mean() <= 2e-4  # pixels over a sphere's edge see two surfaces
     assert corr.valid[shadow].mean() < 0.001
