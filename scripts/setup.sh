@@ -29,4 +29,6 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   .venv/bin/python -m pip install -q -e ".[test]"
   echo "$want" > "$stamp"
 fi
+# Compile the kernels now (numba caches them beside the modules), not in the first scan.
+.venv/bin/python -m scanner.warmup | tail -1
 echo "setup: ready (.venv/bin/scanner)"

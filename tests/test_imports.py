@@ -37,7 +37,7 @@ LAYERS = {
         "scanner.calibration.report"],
     3: ["scanner.protocols", "scanner.device", "scanner.rig", "scanner.controller", "scanner.display",
         "scanner.calibration.latency", "scanner.calibration.station", "drivers", "sim"],
-    4: ["scanner.calibration.wizard", "scanner.processing"],
+    4: ["scanner.calibration.wizard", "scanner.processing", "scanner.warmup"],
     5: ["scanner.cli", "scanner.__main__", "scanner"],
 }
 
