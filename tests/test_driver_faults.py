@@ -37,12 +37,20 @@ def test_a_line_nobody_reads_times_out_on_write():
     path = os.ttyname(slave)
     filler = os.open(path, os.O_WRONLY | os.O_NONBLOCK | os.O_NOCTTY)
     try:
-        for chunk in (b"x" * 4096, b"x"):  # fill the line's buffer to the last byte, as a
-            while True:                     # turntable that stopped reading does
-                try:
-                    os.write(filler, chunk)
-                except BlockingIOError:
-                    break
+        # fill the line's buffers to the last byte, as a turntable that stopped reading
+        # does; the kernel moves data between its pty buffers after a write returns, so
+        # fill again after a pause until nothing more goes in
+        for _ in range(50):
+            taken = 0
+            for chunk in (b"x" * 4096, b"x"):
+                while True:
+                    try:
+                        taken += os.write(filler, chunk)
+                    except BlockingIOError:
+                        break
+            if taken == 0:
+                break
+            time.sleep(0.02)
         tt = table(path)
         t0 = time.monotonic()
         with pytest.raises(DeviceTimeoutError, match=r"could not send M115 within 0.3 s .*power and cable"):
