@@ -8,7 +8,7 @@ codec parameters with their codec (scanner.codec_config finds them by ``kind``).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, SerializeAsAny, field_validator, model_validator
 
@@ -55,6 +55,23 @@ class TimeoutConfig(StrictModel):
     move_s: float = Field(60.0, gt=0)
 
 
+class HdrConfig(StrictModel):
+    """Several exposures per pattern, fused per pixel before decoding (scanner.hdr)."""
+
+    exposures_us: list[Annotated[float, Field(gt=0)]] = Field(
+        min_length=2, max_length=8, description="ascending exposure times; the sequence is "
+        "captured once at each")
+    saturation_fraction: float = Field(0.98, gt=0.5, le=1.0, description="a pixel's white "
+                                       "frame at or above this fraction of full scale is clipped")
+
+    @field_validator("exposures_us")
+    @classmethod
+    def _ascending(cls, v: list[float]) -> list[float]:
+        if any(b <= a for a, b in zip(v, v[1:])):
+            raise ValueError(f"expected strictly ascending exposure times (got {v})")
+        return v
+
+
 class ScanPlan(StrictModel):
     """What one scan does: codec, views (turntable angles), triangulation, storage."""
 
@@ -63,6 +80,8 @@ class ScanPlan(StrictModel):
     triangulation: TriangulationConfig = TriangulationConfig()
     timeouts: TimeoutConfig = TimeoutConfig()
     save_frames: bool = True
+    hdr: HdrConfig | None = Field(None, description="capture each view at several exposures "
+                                  "and fuse them (dark and bright surfaces in one scan)")
 
     @field_validator("codec", mode="wrap")
     @classmethod

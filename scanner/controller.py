@@ -21,8 +21,9 @@ from .version import __version__
 from .calibration.model import Calibration
 from .codecs.base import make_codec, with_projector_size
 from .config import ScanPlan, TimeoutConfig
-from .errors import DeviceError, ScanAborted, SessionError, Terminated, add_note, storage_error
+from .errors import ConfigError, DeviceError, ScanAborted, SessionError, Terminated, add_note, storage_error
 from .frames import FrameFormat, to_grey8
+from .hdr import FusedStack, fuse_exposures
 from .pipeline import ScanPipeline, ViewResult
 from .protocols import ExposureControl, GainControl
 from .rig import Rig
@@ -65,6 +66,7 @@ def capture_frames(
     latency_s: float = 0.0,
     retries: int = 2,
     on_stale: Callable[[int, float], None] | None = None,
+    check_stale: bool = True,
 ) -> CaptureStack:
     """Show each pattern and grab a frame exposed ``latency_s`` after the buffer swap;
     ``on_frame`` sees each frame as it arrives. The projector must hold
@@ -77,7 +79,9 @@ def capture_frames(
     that says what to do. ``on_stale(index, wait)`` hears of each stale frame. The first
     pattern is checked against a settled frame of the pattern least like it (or of its
     sync flash), so a camera lagging from the start is caught; sync flashes are settled
-    too, so each one checks its pattern soundly."""
+    too, so each one checks its pattern soundly. ``check_stale=False`` takes every frame
+    as it comes (an HDR pass whose short exposure leaves too little signal to judge by,
+    once another pass has checked the wait)."""
     plan = capture_plan(sequence)
     w, h = rig.camera.size_wh
     fmt = camera_format(rig.camera)
@@ -91,10 +95,10 @@ def capture_frames(
         t_swap = rig.projector.show(index, timeouts.show_s)
         return rig.camera.grab(t_swap + delay, timeouts.frame_s + delay).image
 
-    previous = None if plan.prime is None else grab(plan.prime, settled=True)
+    previous = None if plan.prime is None or not check_stale else grab(plan.prime, settled=True)
     for i, name in enumerate(sequence.names):
         for attempt in range(retries + 1):
-            against = plan.check[i]
+            against = plan.check[i] if check_stale else None
             if isinstance(against, int):  # a settled sync flash first, then the pattern
                 reference = grab(against, settled=True)
             else:
@@ -224,8 +228,16 @@ class ScanController:
                         if self.progress:
                             self.progress.pattern_done(view, i)
 
-                    capture_frames(rig, self.sequence, plan.timeouts, on_frame,
-                                   latency_s=self.calibration.display_latency_s)
+                    if plan.hdr is None:
+                        capture_frames(rig, self.sequence, plan.timeouts, on_frame,
+                                       latency_s=self.calibration.display_latency_s)
+                    else:
+                        fused = self._capture_hdr()
+                        for i, name in enumerate(self.sequence.names):
+                            on_frame(i, name, fused.stack.frames[i])
+                        if writer:
+                            pending.append(worker.submit(writer.write_exposure_map, view,
+                                                         fused.exposure_index, fused.exposures_us))
                     t_capture = time.perf_counter() - t1
                     timings = {"move_s": t_move, "capture_s": t_capture}
                     pending.append(worker.submit(self._process_view, writer, view, angle, decoder,
@@ -284,6 +296,30 @@ class ScanController:
                 except OSError as exc:
                     raise storage_error(exc, view_dir(session.root, view)) from None
         return done
+
+    def _capture_hdr(self) -> FusedStack:
+        """The view's sequence at each of the plan's exposures, fused (scanner.hdr); the
+        camera's exposure is set back afterwards."""
+        hdr, camera = self.plan.hdr, self.rig.camera
+        if not isinstance(camera, ExposureControl):
+            raise DeviceError("scan.hdr: the camera has no exposure control (set_exposure); "
+                              "remove the hdr section or use a camera that has one")
+        white = self.codec.reference_index("white", self.projector_size)
+        if white is None:
+            raise ConfigError(f"scan.hdr: the {self.codec.name} codec projects no fully lit "
+                              "pattern to judge saturation by")
+        before = self.calibration.camera_exposure_us or getattr(camera, "exposure_us", None)
+        stacks = []
+        try:  # the longest exposure first: it has the most signal to catch stale frames by
+            for exposure in reversed(hdr.exposures_us):
+                camera.set_exposure(exposure)
+                stacks.insert(0, capture_frames(self.rig, self.sequence, self.plan.timeouts,
+                                                latency_s=self.calibration.display_latency_s,
+                                                check_stale=not stacks))
+        finally:
+            if before is not None:
+                camera.set_exposure(before)
+        return fuse_exposures(stacks, hdr.exposures_us, white, hdr.saturation_fraction)
 
     @staticmethod
     def _raise_finished(pending: list[Future]) -> None:

@@ -35,7 +35,8 @@ def scan_memory_bytes(config: RigConfig) -> int:
     depth = 2 if getattr(cam, "bit_depth", 8) > 8 else 1
     pixels = cam_wh[0] * cam_wh[1]
     total = n * proj_wh[0] * proj_wh[1]  # the pattern sequence, 8-bit
-    total += 2 * n * pixels * channels * depth + 2 * pixels * PER_PIXEL_WORK_BYTES
+    passes = len(config.scan.hdr.exposures_us) if config.scan.hdr else 1  # HDR keeps each pass
+    total += (1 + passes) * n * pixels * channels * depth + 2 * pixels * PER_PIXEL_WORK_BYTES
     if cam.kind == "sim":
         s = getattr(cam, "supersampling", 1)
         total += SIM_PLANES * 4 * pixels * s * s + 4 * proj_wh[0] * proj_wh[1] * 2

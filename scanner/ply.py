@@ -29,6 +29,9 @@ def write_ply(path: str | Path, cloud: PointCloud) -> None:
     if cloud.colors is not None:
         fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
         header += ["property uchar red", "property uchar green", "property uchar blue"]
+    if cloud.confidence is not None:
+        fields += [("confidence", "<f4")]
+        header += ["property float confidence"]
     header.append("end_header")
     rec = np.empty(n, dtype=fields)
     rec["x"], rec["y"], rec["z"] = cloud.points.T
@@ -36,6 +39,8 @@ def write_ply(path: str | Path, cloud: PointCloud) -> None:
         rec["nx"], rec["ny"], rec["nz"] = cloud.normals.T
     if cloud.colors is not None:
         rec["red"], rec["green"], rec["blue"] = cloud.colors.T
+    if cloud.confidence is not None:
+        rec["confidence"] = cloud.confidence
     path = Path(path)
     tmp = path.with_suffix(path.suffix + ".part")
     try:
@@ -86,4 +91,5 @@ def read_ply(path: str | Path) -> PointCloud:
     pts = np.stack([data["x"], data["y"], data["z"]], axis=1).astype(np.float32)
     nrm = np.stack([data["nx"], data["ny"], data["nz"]], axis=1) if "nx" in names else None
     col = np.stack([data["red"], data["green"], data["blue"]], axis=1) if "red" in names else None
-    return PointCloud(pts, col, nrm)
+    conf = np.ascontiguousarray(data["confidence"], np.float32) if "confidence" in names else None
+    return PointCloud(pts, col, nrm, confidence=conf)

@@ -84,6 +84,17 @@ class SessionWriter:
             raise storage_error(exc, path.parent) from None
         write_file_atomic(path, encode_png(image))  # at the camera's depth, colour as colour
 
+    def write_exposure_map(self, view: int, index: np.ndarray, exposures_us: tuple[float, ...]) -> None:
+        """Which exposure each pixel of an HDR view came from (0 = the shortest), as a PNG
+        of the index; the exposures go into the manifest."""
+        path = view_dir(self.root, view) / "exposure-index.png"
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise storage_error(exc, path.parent) from None
+        write_file_atomic(path, encode_png(np.ascontiguousarray(index, np.uint8)))
+        self.manifest["hdr_exposures_us"] = list(exposures_us)
+
     def write_view(self, view: int, cloud: PointCloud, record: dict) -> None:
         vd = view_dir(self.root, view)
         try:

@@ -158,7 +158,8 @@ class Triangulator:
             corr.shape[1], method, t.cam, t.proj, t.proj_rays, t.planes, t.center, t.lens, u, v,
             np.ascontiguousarray(corr.valid).ravel(), color_rows(corr.texture), self.max_gap_mm,
             corr.subpixel, t.curved)
-        return PointCloud(points, colors, None, pixels, gaps)
+        confidence = np.ascontiguousarray(corr.confidence, np.float32).ravel()[pixels]
+        return PointCloud(points, colors, None, pixels, gaps, confidence)
 
 
 def column_planes(rays: np.ndarray, center: np.ndarray, x_axis: np.ndarray) -> np.ndarray:

@@ -103,13 +103,15 @@ class CorrespondenceMap:
 
 @dataclass
 class PointCloud:
-    """Points in mm with optional uint8 colours, unit normals and source pixel indices."""
+    """Points in mm with optional uint8 colours, unit normals, source pixel indices, the
+    gap between the rays that made each point, and the decoder's confidence in it."""
 
     points: np.ndarray  # (N, 3) float32
     colors: np.ndarray | None = None  # (N, 3) uint8
     normals: np.ndarray | None = None  # (N, 3) float32
     pixels: np.ndarray | None = None  # (N,) int64 flat camera pixel index
     gaps: np.ndarray | None = field(default=None)  # (N,) float32 ray gap in mm
+    confidence: np.ndarray | None = None  # (N,) float32 in [0, 1], from the correspondence map
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -120,7 +122,7 @@ class PointCloud:
         t = dst_from_src[:3, 3].astype(np.float64)
         pts = (self.points.astype(np.float64) @ rot.T + t).astype(np.float32)
         nrm = None if self.normals is None else (self.normals @ rot.T.astype(np.float32))
-        return PointCloud(pts, self.colors, nrm, self.pixels, self.gaps)
+        return PointCloud(pts, self.colors, nrm, self.pixels, self.gaps, self.confidence)
 
     @staticmethod
     def concatenate(clouds: list["PointCloud"]) -> "PointCloud":
@@ -132,4 +134,5 @@ class PointCloud:
             parts = [getattr(c, name) for c in clouds]
             return None if any(p is None for p in parts) else np.concatenate(parts)
 
-        return PointCloud(cat("points"), cat("colors"), cat("normals"), None, cat("gaps"))
+        return PointCloud(cat("points"), cat("colors"), cat("normals"), None, cat("gaps"),
+                          cat("confidence"))

@@ -30,7 +30,7 @@ LAYERS = {
         "scanner.device_config", "scanner.scene_config", "scanner.codec_config", "scanner.session"],
     2: ["scanner.kernels", "scanner.codecs", "scanner.codecs.linesweep", "scanner.codecs.sweep_kernels",
         "scanner.triangulation", "scanner.fitting",
-        "scanner.sampling", "scanner.sync", "scanner.validation", "scanner.pipeline", "scanner.memory_budget", "scanner.calibration",
+        "scanner.sampling", "scanner.sync", "scanner.hdr", "scanner.validation", "scanner.pipeline", "scanner.memory_budget", "scanner.calibration",
         "scanner.calibration.detection", "scanner.calibration.solve",
         "scanner.calibration.response", "scanner.calibration.salvi1998",
         "scanner.calibration.turntable_axis", "scanner.calibration.exposure",
