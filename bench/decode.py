@@ -1,7 +1,9 @@
-"""Decode + triangulation speed and memory for one view (44 frames), with the floor.
+"""Decode + triangulation speed and memory for one view of every built-in codec (Gray
+code plain and with stripe edges, line sweep, and any other registered), with the floor
+of that codec's own stack.
 
-Run: .venv/bin/python bench/decode.py
-Prints per resolution: seconds for decode, triangulation and both, megapixels per
+Run: .venv/bin/python bench/decode.py [--quick]   (--quick: 1280x1024 only, 5 repeats)
+Prints per codec and resolution: seconds for decode, triangulation and both, megapixels per
 second, the floor (one read pass over the whole frame stack, measured in this run),
 the ratio to the floor (``floor_ratio``) and peak extra memory as a multiple of the raw
 frame stack; ends with one JSON line of all figures.
@@ -9,6 +11,7 @@ frame stack; ends with one JSON line of all figures.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import platform
@@ -24,8 +27,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from scanner import kernels  # noqa: E402
-from scanner.codecs import GrayCodeCodec  # noqa: E402
+from scanner.codecs.base import Codec, make_codec  # noqa: E402
 from scanner.config import parse_rig  # noqa: E402
+from scanner.plugins import BUILTIN_CODECS  # noqa: E402
 from scanner.triangulation import Triangulator  # noqa: E402
 from scanner.types import CaptureStack  # noqa: E402
 from sim.world import SimWorld  # noqa: E402
@@ -47,7 +51,7 @@ def rig_at(width: int, height: int):
     return parse_rig(data, ROOT / "configs" / "sim-rig.yaml")
 
 
-def render_stack(rig, codec: GrayCodeCodec) -> CaptureStack:
+def render_stack(rig, codec: Codec) -> CaptureStack:
     world = SimWorld(rig)
     seq = codec.generate(tuple(rig.projector.lens.size_wh))
     rng = np.random.default_rng(0)
@@ -67,12 +71,24 @@ def best(fn, repeats=REPEATS) -> float:
     return min(times)
 
 
-def measure(width: int, height: int) -> dict:
+def codec_variants() -> list[tuple[dict, str]]:
+    """(codec parameters, triangulation) of every built-in codec, plus Gray code's edges."""
+    out = []
+    for params in [{"kind": k} for k in BUILTIN_CODECS] + [{"kind": "graycode", "edges": True}]:
+        try:
+            make_codec(params).config.check_triangulation("ray-ray")
+            out.append((params, "ray-ray"))
+        except ValueError:
+            out.append((params, "ray-plane"))  # a code of columns only
+    return out
+
+
+def measure(width: int, height: int, params: dict, method: str) -> dict:
     rig = rig_at(width, height)
-    codec = GrayCodeCodec()
+    codec = make_codec(params)
     stack, world = render_stack(rig, codec)
     proj = tuple(rig.projector.lens.size_wh)
-    tri = Triangulator(world.true_calibration(), "ray-ray", 1.5)
+    tri = Triangulator(world.true_calibration(), method, 1.5)
     flat = stack.frames.reshape(-1)
     t_floor = best(lambda: flat.max(), repeats=40)  # cheap and noisy: take many
     t_decode = best(lambda: codec.decode(stack, proj))
@@ -85,6 +101,7 @@ def measure(width: int, height: int) -> dict:
     tracemalloc.stop()
     mp = width * height / 1e6
     return {
+        "codec": params, "method": method,
         "resolution": f"{width}x{height}",
         "frames": len(stack.pattern_names),
         "points": len(cloud),
@@ -108,11 +125,18 @@ def main() -> None:
         "numba": numba.__version__, "kernel_threads": kernels.thread_count(),
     }
     print("machine: " + ", ".join(f"{k} {v}" for k, v in machine.items()))
+    global REPEATS
+    quick = "--quick" in sys.argv[1:]
+    if quick:
+        REPEATS = 5
+    sizes = ((1280, 1024),) if quick else ((1280, 1024), (1920, 1200))
     results = []
-    for w, h in ((1280, 1024), (1920, 1200)):
-        r = measure(w, h)
+    for (params, method), (w, h) in itertools.product(codec_variants(), sizes):
+        r = measure(w, h, params, method)
         results.append(r)
-        print(f"{r['resolution']}: {r['frames']} frames, {r['points']:,} points | floor (one read of "
+        name = ",".join(f"{k}={v}" for k, v in params.items() if k != "kind")
+        print(f"{params['kind']}{' (' + name + ')' if name else ''} {method} "
+              f"{r['resolution']}: {r['frames']} frames, {r['points']:,} points | floor (one read of "
               f"the stack) {1e3 * r['floor_s']:.1f} ms | decode {1e3 * r['decode_s']:.1f} ms | "
               f"triangulate {1e3 * r['triangulate_s']:.1f} ms | both {1e3 * r['decode_triangulate_s']:.1f} ms "
               f"= {r['megapixels_per_s']:.0f} MP/s, floor_ratio {r['floor_ratio']:.1f} | peak extra memory "
