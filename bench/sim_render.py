@@ -30,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from scanner import build_rig, load_rig  # noqa: E402
 from scanner.codecs import GrayCodeCodec  # noqa: E402
 from scanner.controller import capture_frames  # noqa: E402
+from sim.world import SimWorld  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 VIEWS = {"default": ("sim-rig.yaml", 0.0), "turntable": ("sim-turntable.yaml", 45.0)}
@@ -41,10 +42,10 @@ def capture_view(config: str, angle_deg: float) -> tuple[dict, dict]:
     codec = GrayCodeCodec(cfg.scan.codec)
     t_start = time.perf_counter()
     with build_rig(cfg) as rig:
-        world = rig.shared["sim_world"]
+        world = rig.backend(SimWorld)
         t_built = time.perf_counter()
         if rig.turntable is not None:
-            rig.turntable.move_to(np.radians(angle_deg))
+            rig.turntable.move_to(np.radians(angle_deg), 60.0)
         render = world.render
         times: list[float] = []
 
