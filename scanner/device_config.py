@@ -72,13 +72,54 @@ class PluginTurntableConfig(PluginDeviceConfig):
     role: ClassVar[str] = "turntable"
 
 
+# ------------------------------------------------------------------ sim optics
+class SimLensParams(LensParams):
+    """A sim device's true lens: the calibration model's five distortion terms plus
+    OpenCV's rational and thin-prism terms, which the calibration does not fit (a lens
+    model mismatch on purpose). ``calibration_params`` is what a perfect fit can reach."""
+
+    rational: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0), description="k4, k5, k6 of OpenCV's rational model (the radial "
+        "factor's denominator); true only, the calibration fits five terms")
+    thin_prism: tuple[float, float, float, float] = Field(
+        (0.0, 0.0, 0.0, 0.0), description="s1, s2, s3, s4 of OpenCV's thin-prism model; true only")
+
+    @property
+    def has_extra_terms(self) -> bool:
+        return any(self.rational) or any(self.thin_prism)
+
+    def opencv_dist(self) -> list[float]:
+        """OpenCV's 12-term distortion vector (k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4)."""
+        five = (list(self.dist) + [0.0] * 5)[:5]
+        return five + list(self.rational) + list(self.thin_prism)
+
+    def calibration_params(self) -> LensParams:
+        """The five-term lens the calibration model holds (extra terms dropped)."""
+        return LensParams(size_wh=self.size_wh, fx=self.fx, fy=self.fy, cx=self.cx, cy=self.cy,
+                          dist=list(self.dist))
+
+
+class Defocus(StrictModel):
+    """Thin-lens defocus of a sim lens: sharp at ``focus_mm`` (depth along the optical
+    axis); a point at depth z blurs to a circle of diameter aperture_mm * f_px *
+    |1/z - 1/focus_mm| pixels (f_px: the focal length in pixels, the mean of fx and fy),
+    rendered as a Gaussian of the disc's second moment (sigma = diameter / 4), on top of
+    the device's ``blur_sigma_px``. ``aperture_mm`` is the entrance pupil's diameter:
+    focal length / f-number (a 16 mm lens at f/4: 4 mm)."""
+
+    focus_mm: float = Field(gt=0, le=1e5)
+    aperture_mm: float = Field(gt=0, le=200.0)
+
+
 # ------------------------------------------------------------------ cameras
 class SimCameraConfig(StrictModel):
     """The simulated camera: true lens, optics and sensor of the sim world."""
 
     kind: Literal["sim"]
-    lens: LensParams
+    lens: SimLensParams
     blur_sigma_px: NonNegative = 0.7
+    defocus: Defocus | None = Field(None, description="depth-dependent blur; none: "
+                                    "blur_sigma_px everywhere")
     read_noise_dn: NonNegative = 1.5
     full_well_e: float = Field(10000.0, gt=0)
     white_level_dn: float = Field(230.0, gt=0, description="grey level of an albedo-1 surface "
@@ -130,11 +171,13 @@ class SimProjectorConfig(StrictModel):
     """The simulated projector: true lens, pose in camera coordinates, response and blur."""
 
     kind: Literal["sim"]
-    lens: LensParams
+    lens: SimLensParams
     world_from_projector: RigidTransform
     gamma: float = Field(2.2, gt=0.1, le=5.0)
     black_level: Fraction = 0.02
     blur_sigma_px: NonNegative = 0.5
+    defocus: Defocus | None = Field(None, description="depth-dependent blur of the emission "
+                                    "by the depth of the surface it lands on")
     latency_s: float = Field(0.0, ge=0, le=2.0, description="true display latency: a pattern "
                              "reaches the screen this long after show(), at the next refresh")
     frame_period_s: float = Field(1 / 60, gt=0, le=1.0)

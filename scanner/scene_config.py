@@ -59,6 +59,16 @@ class CharucoTexture(StrictModel):
 Texture = Annotated[Union[NoiseTexture, CheckerTexture, CharucoTexture], Field(discriminator="kind")]
 
 
+class Specular(StrictModel):
+    """A Blinn-Phong lobe: the projector is the light, the camera the viewer. Reflected
+    light per unit projector irradiance is albedo * cos(incidence) + strength *
+    cos(normal, half vector)^shininess, so strength 1 at the lobe's peak is as bright as
+    white paper facing the projector (a glossy highlight is many times that)."""
+
+    strength: float = Field(gt=0, le=1000.0)
+    shininess: float = Field(gt=0, le=10000.0)
+
+
 class _SceneObject(StrictModel):
     name: str = ""
     pose: RigidTransform = RigidTransform()
@@ -67,6 +77,8 @@ class _SceneObject(StrictModel):
         (1.0, 1.0, 1.0), description="red, green, blue reflectance as fractions of the albedo "
         "(seen by a colour sim camera; a grey one sees the albedo)")
     on_turntable: bool = False
+    specular: Specular | None = Field(None, description="a glossy lobe on top of the "
+                                      "matte albedo (none: matte)")
 
 
 class PlaneObject(_SceneObject):

@@ -28,6 +28,7 @@ from numba import njit, prange
 from scanner.kernels import PARALLEL_LOCK
 from scanner.optics import Lens
 
+from .lens import lens_vector
 from .scene import Box, Mesh, Plane, SceneBody, Sphere
 
 SPHERE, PLANE, BOX, MESH = 0, 1, 2, 3
@@ -259,7 +260,7 @@ def _nearest(kind, rot, trans, param, slot, mesh_t, mesh_n, j, o0, o1, o2, d0, d
 @njit(cache=True, inline="always", error_model="numpy")
 def _toward_projector(p0, p1, p2, n0, n1, n2, proj_rot, proj_t, centre, lens, size):
     """Projector pixel (u, v) of a camera-frame point (-1e4 where it is behind the
-    projector), whether that lies on the projector image, the unit direction to the
+    projector; ``lens``: sim.lens.lens_vector), whether that lies on the projector image, the unit direction to the
     projector centre, the distance to it and the cosine of the incidence at normal n."""
     q0 = p0 * proj_rot[0, 0] + p1 * proj_rot[0, 1] + p2 * proj_rot[0, 2] + proj_t[0]
     q1 = p0 * proj_rot[1, 0] + p1 * proj_rot[1, 1] + p2 * proj_rot[1, 2] + proj_t[1]
@@ -272,9 +273,16 @@ def _toward_projector(p0, p1, p2, n0, n1, n2, proj_rot, proj_t, centre, lens, si
         x = q0 / q2
         y = q1 / q2
         r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2 * c1 * x * y + c2 * (r2 + 2 * x * x)
-        yd = y * radial + c1 * (r2 + 2 * y * y) + 2 * c2 * x * y
+        if lens.shape[0] > 9:  # OpenCV's full model (sim.lens.FullModelLens.project)
+            k4, k5, k6, s1, s2, s3, s4 = (lens[9], lens[10], lens[11], lens[12], lens[13],
+                                          lens[14], lens[15])
+            radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+            xd = x * radial + 2 * c1 * x * y + c2 * (r2 + 2 * x * x) + r2 * (s1 + r2 * s2)
+            yd = y * radial + c1 * (r2 + 2 * y * y) + 2 * c2 * x * y + r2 * (s3 + r2 * s4)
+        else:
+            radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            xd = x * radial + 2 * c1 * x * y + c2 * (r2 + 2 * x * x)
+            yd = y * radial + c1 * (r2 + 2 * y * y) + 2 * c2 * x * y
         u = fx * xd + cx
         v = fy * yd + cy
         inside = (u >= -0.5) and (u <= size[0] - 0.5) and (v >= -0.5) and (v <= size[1] - 0.5)
@@ -491,7 +499,7 @@ def cast_block(bodies: list[SceneBody], scene: PackedScene, optics: Optics, d: n
     proj_t = np.ascontiguousarray(pfw[:3, 3])
     centre = np.ascontiguousarray(optics.world_from_projector[:3, 3])
     lens = optics.projector_lens
-    lens_v = np.array([lens.K[0, 0], lens.K[1, 1], lens.K[0, 2], lens.K[1, 2], *lens.dist[:5]])
+    lens_v = lens_vector(lens)
     size = np.array(lens.size_wh, np.float64)
     hit_id, lit = out.hit_id, out.lit
     keep_points = out.points is not None
@@ -526,3 +534,28 @@ def cast_block(bodies: list[SceneBody], scene: PackedScene, optics: Optics, d: n
         _finish(hit_id, points, normals, albedo, lit, float(optics.white_dn), float(optics.reference_mm),
                 float(optics.ambient), proj_rot, proj_t, centre, lens_v, size, out.map_u, out.map_v,
                 out.gain, out.ambient, keep_points)
+    for i, body in enumerate(bodies):
+        if body.specular is not None:
+            sel = np.flatnonzero(lit & (hit_id == i))
+            if len(sel):
+                out.gain[sel] = specular_gain(points[sel], normals[sel], albedo[sel], centre,
+                                              body.specular, optics)
+
+
+def specular_gain(points: np.ndarray, normals: np.ndarray, albedo: np.ndarray, centre: np.ndarray,
+                  specular: tuple[float, float], optics: Optics) -> np.ndarray:
+    """float32 gain of lit samples on a glossy body: the Lambertian term plus a
+    Blinn-Phong lobe, strength * cos(n, h)^shininess, h halfway between the directions
+    to the projector (the light) and to the camera (at the origin); both fall off with
+    the inverse square of the distance to the projector."""
+    to_proj = centre - points
+    dist = np.maximum(np.linalg.norm(to_proj, axis=1), 1e-9)
+    to_proj /= dist[:, None]
+    half = to_proj - points / np.maximum(np.linalg.norm(points, axis=1), 1e-9)[:, None]
+    half /= np.maximum(np.linalg.norm(half, axis=1), 1e-12)[:, None]
+    cos_p = np.einsum("ij,ij->i", normals, to_proj)
+    cos_h = np.clip(np.einsum("ij,ij->i", normals, half), 0.0, 1.0)
+    strength, shininess = specular
+    q = optics.reference_mm / dist
+    white = float(optics.white_dn)
+    return (white * (q * q) * (albedo * cos_p + strength * cos_h**shininess)).astype(np.float32)

@@ -1,7 +1,8 @@
 """Exact scene geometry for the simulator: planes, spheres, boxes and triangle meshes.
 
 Each shape intersects rays in its own local frame; ``SceneBody`` places a shape in the
-world with a pose (which a turntable may change) and gives it an albedo.
+world with a pose (which a turntable may change) and gives it an albedo (and, when
+configured, a specular lobe).
 """
 
 from __future__ import annotations
@@ -206,6 +207,7 @@ class SceneBody:
     on_turntable: bool
     texture: NoiseTexture | CheckerTexture | CharucoTexture | None = None
     color: tuple[float, float, float] = (1.0, 1.0, 1.0)  # RGB reflectance / albedo
+    specular: tuple[float, float] | None = None  # Blinn-Phong (strength, shininess)
     pose: np.ndarray = field(default=None)  # current pose (changes with the turntable)
     _texture_image: np.ndarray | None = field(default=None, repr=False)
     _texture_origin: tuple[float, float] = (0.0, 0.0)
@@ -306,5 +308,6 @@ def build_body(obj: SceneObject) -> SceneBody:
     else:  # pragma: no cover - the config union is closed
         raise ConfigError(f"unknown scene object kind {obj.kind!r}")
     texture = obj.texture if isinstance(obj, PlaneObject) else None
+    spec = None if obj.specular is None else (obj.specular.strength, obj.specular.shininess)
     return SceneBody(obj.name or obj.kind, shape, obj.pose.matrix(), obj.albedo,
-                     obj.on_turntable, texture, tuple(obj.color))
+                     obj.on_turntable, texture, tuple(obj.color), spec)

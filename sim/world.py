@@ -2,8 +2,10 @@
 
 Physics per camera sub-sample: exact hit on the nearest body, projector shadow by a
 visibility ray toward the projector centre, Lambertian irradiance (cosine and inverse
-square), projector gamma and black level, projector and camera defocus, ambient light,
-shot and read noise, saturation and 8-bit quantisation. Supersampling anti-aliases.
+square), an optional Blinn-Phong specular lobe, projector gamma and black level, projector
+and camera blur (fixed, or thin-lens defocus by depth: sim.defocus), lenses with terms the
+calibration does not fit (sim.lens), ambient light, shot and read noise, saturation and
+quantisation. Supersampling anti-aliases.
 Everything is a pure function of state and seed.
 """
 
@@ -11,7 +13,7 @@ from __future__ import annotations
 
 import threading
 from concurrent.futures import ThreadPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -22,7 +24,8 @@ from scanner.config import RigConfig
 from scanner.device_config import SimCameraConfig, SimProjectorConfig, SimTurntableConfig
 from scanner.geometry import invert_transform, turntable_transform
 
-from . import sensor
+from . import defocus, sensor
+from .lens import sim_lens
 from .raycast import CastBlock, Optics, camera_rays, cast_block, pack
 from .scene import SceneBody, build_body
 
@@ -65,6 +68,10 @@ class _Cast:
     lit: np.ndarray
     hit_id: np.ndarray  # int16 body index, -1 where nothing is hit
     points: np.ndarray | None  # (n, 3) float64, kept only for the centre cast
+    inv_depth: np.ndarray | None = None  # float32 1 / camera z (0: nothing hit), for defocus
+    inv_proj_depth: np.ndarray | None = None  # float32 1 / projector z of lit samples, else 0
+    camera_bank: defocus.BlurBank | None = None  # per pixel (camera defocus)
+    projector_bank: defocus.BlurBank | None = None  # per sample (projector defocus)
 
 
 class SimWorld:
@@ -79,8 +86,8 @@ class SimWorld:
         self.cam_cfg: SimCameraConfig = rig.camera
         self.proj_cfg: SimProjectorConfig = rig.projector
         self.tt_cfg = rig.turntable if isinstance(rig.turntable, SimTurntableConfig) else None
-        self.camera_lens = self.cam_cfg.lens.lens()
-        self.projector_lens = self.proj_cfg.lens.lens()
+        self.camera_lens = sim_lens(self.cam_cfg.lens)
+        self.projector_lens = sim_lens(self.proj_cfg.lens)
         self.world_from_projector = self.proj_cfg.world_from_projector.matrix()
         self.projector_from_world = invert_transform(self.world_from_projector)
         self.bodies: list[SceneBody] = [build_body(o) for o in rig.scene.objects]
@@ -140,11 +147,12 @@ class SimWorld:
         return self._emission if t >= self._visible_at else self._previous
 
     def emission(self, pattern: np.ndarray) -> np.ndarray:
-        """Linear light leaving the projector for a uint8 pattern, after its defocus."""
+        """Linear light leaving the projector for a uint8 pattern, after its fixed blur
+        (with ``defocus`` configured, the blur is applied per sample when rendering)."""
         cfg = self.proj_cfg
         lut = (cfg.black_level + (1 - cfg.black_level) * (np.arange(256) / 255.0) ** cfg.gamma)
         out = lut.astype(np.float32)[pattern]
-        if cfg.blur_sigma_px > 0:
+        if cfg.blur_sigma_px > 0 and cfg.defocus is None:
             out = cv2.GaussianBlur(out, (0, 0), cfg.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
         return out
 
@@ -153,9 +161,10 @@ class SimWorld:
         """Camera rays of the sub-samples at ``offsets``: computed once per lens, shared."""
         return camera_rays(self.camera_lens, offsets)
 
-    def _cast_rays(self, rays: np.ndarray, keep_points: bool) -> _Cast:
+    def _cast_rays(self, rays: np.ndarray, keep_points: bool, depths: bool = False) -> _Cast:
         """Cast rays (hs, ws, 3) into the bodies at their current poses, in row blocks
-        (bounds memory at full resolution), with the compiled caster of sim.raycast."""
+        (bounds memory at full resolution), with the compiled caster of sim.raycast;
+        ``depths``: also the inverse depths the defocus needs."""
         hs, ws, _ = rays.shape
         scene = pack(self.bodies)
         optics = Optics(self.projector_from_world, self.world_from_projector, self.projector_lens,
@@ -167,19 +176,59 @@ class SimWorld:
         lit = np.empty((hs, ws), bool)
         hit_id = np.empty((hs, ws), np.int16)
         points = np.empty((hs, ws, 3)) if keep_points else None
+        inv = np.empty((hs, ws), np.float32) if depths else None
+        inv_p = np.empty((hs, ws), np.float32) if depths else None
         for r0 in range(0, hs, CHUNK_ROWS):
             rows = slice(r0, min(hs, r0 + CHUNK_ROWS))
+            block = points[rows].reshape(-1, 3) if points is not None else (
+                np.empty(((rows.stop - r0) * ws, 3)) if depths else None)
             out = CastBlock(*(a[rows].reshape(-1) for a in (map_u, map_v, gain, amb, lit, hit_id)),
-                            None if points is None else points[rows].reshape(-1, 3))
+                            block)
             cast_block(self.bodies, scene, optics, rays[rows].reshape(-1, 3), out)
-        return _Cast(map_u, map_v, gain, amb, lit, hit_id, points)
+            if depths:
+                inv[rows], inv_p[rows] = self._inverse_depths(block, lit[rows].reshape(-1), ws)
+        return _Cast(map_u, map_v, gain, amb, lit, hit_id, points, inv, inv_p)
+
+    def _inverse_depths(self, points: np.ndarray, lit: np.ndarray, ws: int
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, ws) float32 1 / camera z of hit points (NaN: missed, 0) and 1 / projector
+        z of lit ones (else 0)."""
+        z = points[:, 2]
+        inv = np.where(np.isfinite(z) & (z > 0), 1.0 / np.where(z > 0, z, 1.0), 0.0)
+        pfw = self.projector_from_world
+        zp = points @ pfw[2, :3] + pfw[2, 3]
+        inv_p = np.where(lit & (zp > 0), 1.0 / np.where(zp > 0, zp, 1.0), 0.0)
+        return inv.reshape(-1, ws).astype(np.float32), inv_p.reshape(-1, ws).astype(np.float32)
+
+    def _with_banks(self, cast: _Cast) -> _Cast:
+        """The cast with the blur banks of the configured defocus (camera per pixel,
+        projector per sample)."""
+        cam, proj = self.cam_cfg, self.proj_cfg
+        cam_bank = proj_bank = None
+        if cam.defocus is not None:
+            w, h = self.camera_lens.size_wh
+            s = cam.supersampling
+            hit = (cast.hit_id >= 0).reshape(h, s, w, s)
+            n = hit.sum(axis=(1, 3))
+            inv = cast.inv_depth.reshape(h, s, w, s).sum(axis=(1, 3), dtype=np.float64) / np.maximum(n, 1)
+            f_px = float(self.camera_lens.K[0, 0] + self.camera_lens.K[1, 1]) / 2
+            sigma = defocus.sigma_px(inv, cam.defocus, f_px, cam.blur_sigma_px)
+            cam_bank = defocus.bank(defocus.fill_from_nearest(sigma, n > 0))
+        if proj.defocus is not None:
+            f_px = float(self.projector_lens.K[0, 0] + self.projector_lens.K[1, 1]) / 2
+            sigma = defocus.sigma_px(cast.inv_proj_depth, proj.defocus, f_px, proj.blur_sigma_px)
+            proj_bank = defocus.bank(sigma, use=cast.lit)
+        return replace(cast, camera_bank=cam_bank, projector_bank=proj_bank)
 
     def _view(self) -> _Cast:
         with self.lock:
             if self._cast is None:
                 s = self.cam_cfg.supersampling
                 rays = self._rays((np.arange(s) + 0.5) / s - 0.5)
-                self._cast = self._cast_rays(rays, keep_points=False)
+                wanted = self.cam_cfg.defocus is not None or self.proj_cfg.defocus is not None
+                self._cast = self._cast_rays(rays, keep_points=False, depths=wanted)
+                if wanted:
+                    self._cast = self._with_banks(self._cast)
             return self._cast
 
     # ------------------------------------------------------------ rendering
@@ -200,12 +249,17 @@ class SimWorld:
         shape = (h, w, 3) if cfg.color else (h, w)
         draws = _noise_pool().submit(rng.standard_normal, shape, dtype=np.float32)
         try:
-            light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
-                              borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            if cast.projector_bank is not None:
+                light = defocus.remap_per_sample(emission, cast.map_u, cast.map_v, cast.projector_bank)
+            else:
+                light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             signal = sensor.signal(light, cast.gain, cast.ambient, self.exposure_scale)
             if signal.shape != (h, w):
                 signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)
-            if cfg.blur_sigma_px > 0:
+            if cast.camera_bank is not None:
+                signal = defocus.blur_per_pixel(signal, cast.camera_bank)
+            elif cfg.blur_sigma_px > 0:
                 signal = cv2.GaussianBlur(signal, (0, 0), cfg.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
             if cfg.color:  # each body reflects its own share of red, green and blue
                 signal = signal[:, :, None] * self._tints()
@@ -258,9 +312,10 @@ class SimWorld:
             return np.min([b.distance(p) for b in self.bodies], axis=0)
 
     def true_calibration(self) -> Calibration:
-        """The calibration a perfect wizard would find: the sim's true parameters."""
-        cam: LensParams = self.cam_cfg.lens
+        """The calibration a perfect wizard would find: the sim's true parameters (lenses in
+        the calibration model's five terms: any rational or thin-prism terms left out)."""
+        cam: LensParams = self.cam_cfg.lens.calibration_params()  # the five-term model
         proj_from_cam = RigidTransform.from_matrix(self.projector_from_world)
         axis = self.tt_cfg.axis if self.tt_cfg is not None else None
         return Calibration(cameras={self.rig.camera_name: CameraCalibration(lens=cam, proj_from_cam=proj_from_cam)},
-                           projector=self.proj_cfg.lens, turntable=axis, source="sim-truth")
+                           projector=self.proj_cfg.lens.calibration_params(), turntable=axis, source="sim-truth")
