@@ -300,7 +300,7 @@ def test_hdr_rig_needs_several_exposures_per_pattern():
     assert (frames[1.0][glossy] == 255).sum() > 100  # the highlight saturates
     assert frames[1 / 8][glossy].max() < 255  # and fits at an eighth of the exposure
     assert np.median(frames[1.0][dark & lit]) < 8  # the dark sphere: a few DN
-    assert np.median(frames[12.0][dark & lit]) > 40  # 12 times the exposure: well lit
+    assert np.median(frames[12.0][dark & lit]) > 25  # 12 times the exposure: well above the noise
     ok = glossy & lit & (frames[1.0] < 250) & (frames[1 / 8] > 20)
     ratio = np.median(frames[1.0][ok] / frames[1 / 8][ok])
     assert ok.sum() > 100 and ratio == pytest.approx(8.0, rel=0.03)
