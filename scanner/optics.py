@@ -13,6 +13,7 @@ from numba import njit, prange
 
 UNDISTORT_ITERATIONS = 30  # at most; each pixel stops once its step is below UNDISTORT_EPS
 UNDISTORT_EPS = 1e-15  # normalised image units: far below a nanometre at a metre
+_OPENCV_CRITERIA = (3, 100, 1e-12)  # cv2.TERM_CRITERIA_COUNT | EPS, for the longer models
 
 
 @njit(cache=True, parallel=True)
@@ -83,9 +84,15 @@ class Lens:
         """Unit ray directions (N, 3) through pixel coordinates (N, 2), undistorted."""
         pts = np.ascontiguousarray(np.asarray(pixels, np.float64).reshape(-1, 2))
         d = np.empty((pts.shape[0], 3), np.float64)
-        und = np.empty((pts.shape[0], 2), np.float64)
         K = self.K
-        _undistorted(pts, K[0, 0], K[1, 1], K[0, 2], K[1, 2], *map(float, self.dist), und)
+        if len(self.dist) > 5 and np.any(self.dist[5:]):  # OpenCV's longer models (sim lenses)
+            import cv2
+
+            und = cv2.undistortPoints(pts.reshape(-1, 1, 2), K, self.dist, R=None, P=None,
+                                      criteria=_OPENCV_CRITERIA).reshape(-1, 2)
+        else:
+            und = np.empty((pts.shape[0], 2), np.float64)
+            _undistorted(pts, K[0, 0], K[1, 1], K[0, 2], K[1, 2], *map(float, self.dist[:5]), und)
         d[:, :2] = und
         d[:, 2] = 1.0
         d /= np.linalg.norm(d, axis=1, keepdims=True)

@@ -17,7 +17,7 @@ from scanner.optics import Lens
 
 class FullModelLens(Lens):
     """A Lens whose ``dist`` holds OpenCV's 12 terms (k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4).
-    ``rays`` is the base class's (cv2.undistortPoints takes 12 terms); ``project`` is
+    ``rays`` is the base class's (cv2.undistortPoints for 12 terms); ``project`` is
     cv2.projectPoints' formula, vectorised."""
 
     def project(self, points: np.ndarray) -> np.ndarray:
