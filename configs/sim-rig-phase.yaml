@@ -1,7 +1,7 @@
 # The default simulated rig (configs/sim-rig.yaml: same camera, projector and VDI/VDE 2634
-# validation scene) scanned with phase shifting: 8-step fringes of 16 projector pixels for
-# columns and rows, unwrapped by a complementary Gray code (docs/codecs.md). The
-# projector's gamma stays uncompensated: 8 steps cancel its harmonics.
+# validation scene) scanned with phase shifting: 16-step fringes of 8 projector pixels for
+# columns and rows, unwrapped by a complementary Gray code (51 patterns; docs/codecs.md).
+# The projector's gamma stays uncompensated: 5 or more steps cancel its harmonics.
 name: sim-desk-phase
 
 camera:
@@ -43,9 +43,9 @@ calibration: sim-truth
 scan:
   codec:
     kind: phaseshift
-    steps: 8
-    unwrap: graycode            # or multifrequency (periods_px: [16, 17, 18])
-    period_px: 16
+    steps: 16                   # phase steps per period
+    unwrap: graycode            # or multifrequency (then periods_px: [16, 17.3, 18.6])
+    period_px: 8                # fringe period, projector pixels
     rows: true
     min_modulation: 0.25        # fringe amplitude / mean level
     shadow_threshold: 8         # peak-to-peak fringe, grey levels

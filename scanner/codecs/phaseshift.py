@@ -76,12 +76,12 @@ class PhaseShiftConfig(CodecConfig):
     """Phase-shifting parameters (the scan plan's ``codec`` section, ``kind: phaseshift``)."""
 
     kind: Literal["phaseshift"] = "phaseshift"
-    steps: int = Field(8, ge=3, le=64, description="phase steps per fringe period (N)")
+    steps: int = Field(16, ge=3, le=64, description="phase steps per fringe period (N)")
     unwrap: Unwrap = Field("graycode", description="graycode (complementary Gray code of the "
                            "periods) or multifrequency (heterodyne beats of periods_px)")
-    period_px: float = Field(16.0, ge=4, le=4096, description="graycode: fringe period, "
+    period_px: float = Field(8.0, ge=4, le=4096, description="graycode: fringe period, "
                              "projector pixels")
-    periods_px: tuple[float, ...] = Field((16.0, 17.0, 18.0), min_length=3, max_length=8,
+    periods_px: tuple[float, ...] = Field((16.0, 17.3, 18.6), min_length=3, max_length=8,
                                           description="multifrequency: three or more fringe "
                                           "periods, projector pixels; their beats must span "
                                           "the projector")
@@ -95,7 +95,7 @@ class PhaseShiftConfig(CodecConfig):
     edge_px: float = Field(4.0, ge=0, le=4096, description="a pixel whose 3x3 neighbours' "
                            "projector positions span more than this is dropped (it mixes two "
                            "surfaces at a depth edge); 0: off")
-    unwrap_tolerance: float = Field(0.25, gt=0, lt=0.5, description="multifrequency: largest "
+    unwrap_tolerance: float = Field(0.35, gt=0, lt=0.5, description="multifrequency: largest "
                                     "miss, in periods, of a level's estimate")
 
     @field_validator("periods_px")
@@ -230,38 +230,40 @@ def heterodyne_unwrap(phases: list[np.ndarray], periods: tuple[float, ...], exte
     """(u, consistent): projector positions from the wrapped phases of fringes of the
     given periods (heterodyne beats up to one phase that spans ``extent`` pixels), and
     whether every level's estimate met its wrapped phase within ``tolerance`` periods."""
+    two_pi = np.float32(TWO_PI)
     order = np.argsort(periods)
     levels = beat_pyramid(tuple(periods))
-    wrapped = [[phases[i].astype(np.float64) for i in order]]
-    for below in levels[1:]:
-        prev, lam = wrapped[-1], levels[len(wrapped) - 1]
+    wrapped = [[phases[i] for i in order]]
+    for lv in range(1, len(levels)):
+        prev, lam = wrapped[-1], levels[lv - 1]
         row = []
-        for i in range(len(below)):
+        for i in range(len(levels[lv])):
             d = prev[i] - prev[i + 1] if lam[i] < lam[i + 1] else prev[i + 1] - prev[i]
-            row.append(np.mod(d, TWO_PI))
+            d[d < 0] += two_pi  # in [0, 2 pi): both phases are
+            row.append(d)
         wrapped.append(row)
     top = wrapped[-1][0]
-    span = TWO_PI * extent / levels[-1][0]  # the phases x + 0.5 in [0, extent] reach
-    absolute = np.where(top > 0.5 * (span + TWO_PI), top - TWO_PI, top)  # noise below 0
+    span = TWO_PI * extent / levels[-1][0]  # the phase that x + 0.5 in [0, extent] reaches
+    absolute = np.where(top > np.float32(0.5 * (span + TWO_PI)), top - two_pi, top)  # noise below 0
     ok = np.ones(top.shape, bool)
-    for lv in range(len(levels) - 2, -1, -1):
-        est = absolute * (levels[lv + 1][0] / levels[lv][0])
-        k = np.rint((est - wrapped[lv][0]) / TWO_PI)
-        absolute = wrapped[lv][0] + TWO_PI * k
-        ok &= np.abs(est - absolute) <= TWO_PI * tolerance
+    limit = np.float32(TWO_PI * tolerance)
+
+    def unwrap(estimate: np.ndarray, phase: np.ndarray) -> np.ndarray:
+        out = phase + two_pi * np.rint((estimate - phase) / two_pi)
+        ok[:] &= np.abs(estimate - out) <= limit
+        return out
+
+    for lv in range(len(levels) - 2, -1, -1):  # down the pyramid to the finest period
+        absolute = unwrap(absolute * np.float32(levels[lv + 1][0] / levels[lv][0]), wrapped[lv][0])
     lam = levels[0]
-    weights = np.array([1.0 / p**2 for p in lam])
-    u = np.zeros(top.shape)
-    for i, p in enumerate(lam):  # the other periods, unwrapped from the finest
-        if i == 0:
-            abs_i = absolute
-        else:
-            est = absolute * (lam[0] / p)
-            abs_i = wrapped[0][i] + TWO_PI * np.rint((est - wrapped[0][i]) / TWO_PI)
-            ok &= np.abs(est - abs_i) <= TWO_PI * tolerance
-        u += weights[i] * (abs_i * (p / TWO_PI))
-    u = u / weights.sum() - 0.5
-    return u.astype(np.float32), ok
+    weights = [1.0 / p**2 for p in lam]
+    u = absolute * np.float32(weights[0] * lam[0] / TWO_PI)
+    for i in range(1, len(lam)):  # the other periods, unwrapped from the finest
+        abs_i = unwrap(absolute * np.float32(lam[0] / lam[i]), wrapped[0][i])
+        u += abs_i * np.float32(weights[i] * lam[i] / TWO_PI)
+    u *= np.float32(1 / sum(weights))
+    u -= np.float32(0.5)
+    return u, ok
 
 
 class PhaseShiftDecoder:
