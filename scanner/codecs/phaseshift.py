@@ -28,10 +28,13 @@ fringe set's); the validity mask asks ``B / A >= min_modulation``, a peak-to-pea
 ``B`` among the 3x3 neighbours (camera blur spills fringes into shadowed pixels).
 
 Projector gamma: an uncompensated gamma adds harmonics ``m`` of the fringe; N steps cancel
-every harmonic except ``m = N +- 1, 2N +- 1, ...``. Gamma 2.2 (the sim's) errs by about
-0.4 % of a period with N = 3 or 4 and under 0.02 % with N >= 6 (tests/test_phaseshift.py
-measures it), so the default is 8 steps. Frames are decoded at their full depth, as
-float32 on an 8-bit scale (a 16-bit frame keeps its fractions).
+every harmonic except ``m = N +- 1, 2N +- 1, ...``. With gamma 2.2 (the sim's) the phase
+errs by 4.6 % of a period with N = 3 (the second harmonic) and 0.19 % with N = 4, and by
+no more than the 8-bit patterns' own rounding (under 0.05 %) with N >= 5
+(tests/test_phaseshift.py measures it). The default, 16 steps of 8 pixels, is chosen for
+noise: on the sim rig it reaches 0.04 mm plane RMS where 8 steps give 0.056 mm.
+Frames are decoded at their full depth, as float32 on an 8-bit scale (a 16-bit frame
+keeps its fractions of a grey level).
 """
 
 from __future__ import annotations
@@ -115,7 +118,8 @@ class PhaseShiftConfig(CodecConfig):
 
 class PhaseShiftCodec(Codec):
     """N-step phase shifting of columns and rows, with white and black frames
-    (34 patterns at 1280x800 with the defaults: 2 + 2 x (8 steps + 8 Gray code frames))."""
+    (51 patterns at 1280x800 with the defaults: 2 + 16 steps + 9 Gray code frames for
+    columns, 16 + 8 for rows)."""
 
     Config = PhaseShiftConfig
     config: PhaseShiftConfig
@@ -389,7 +393,5 @@ class PhaseShiftDecoder:
         for u in uv:
             u[~valid] = np.nan
         np.clip(conf, 0, 1, out=conf)
-        white = self._white if self._white is not None else np.zeros(self.shape, np.uint8)
-        black = self._black if self._black is not None else np.zeros(self.shape, np.uint8)
         return CorrespondenceMap(uv[0], uv[1] if len(uv) > 1 else None, valid, conf,
-                                 white, black, subpixel=True)
+                                 self._white, self._black, subpixel=True)
