@@ -148,7 +148,7 @@ class PhaseShiftCodec(Codec):
             if top < extent:
                 raise ConfigError(f"scan.codec.periods_px: the beat of {list(self.periods())} "
                                   f"spans {top:.0f} projector pixels, less than the projector's "
-                                  f"{extent} {axis}s (use periods closer together)")
+                                  f"{extent} {'columns' if axis == 'col' else 'rows'} (use periods closer together)")
 
     def pattern_names(self, projector_size_wh: tuple[int, int]) -> tuple[str, ...]:
         self._check_size(projector_size_wh)
