@@ -1,10 +1,13 @@
-"""Decode + triangulation speed and memory for one view (44 frames), with the floor.
+"""Decode + triangulation speed and memory for one view (44 frames), with the floor;
+and the phase-shifting codec's decode + unwrap against the floor of its own stack.
 
 Run: .venv/bin/python bench/decode.py
 Prints per resolution: seconds for decode, triangulation and both, megapixels per
 second, the floor (one read pass over the whole frame stack, measured in this run),
 the ratio to the floor (``floor_ratio``) and peak extra memory as a multiple of the raw
-frame stack; ends with one JSON line of all figures.
+frame stack; then the same for phase shifting (51 frames: 16 steps of 8 pixels and a
+complementary Gray code per axis; and the multi-frequency variant, 50 frames); ends with
+one JSON line of all figures.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from scanner import kernels  # noqa: E402
 from scanner.codecs import GrayCodeCodec  # noqa: E402
+from scanner.codecs.phaseshift import PhaseShiftCodec  # noqa: E402
 from scanner.config import parse_rig  # noqa: E402
 from scanner.triangulation import Triangulator  # noqa: E402
 from scanner.types import CaptureStack  # noqa: E402
@@ -47,7 +51,7 @@ def rig_at(width: int, height: int):
     return parse_rig(data, ROOT / "configs" / "sim-rig.yaml")
 
 
-def render_stack(rig, codec: GrayCodeCodec) -> CaptureStack:
+def render_stack(rig, codec) -> CaptureStack:
     world = SimWorld(rig)
     seq = codec.generate(tuple(rig.projector.lens.size_wh))
     rng = np.random.default_rng(0)
@@ -100,6 +104,21 @@ def measure(width: int, height: int) -> dict:
     }
 
 
+def measure_phase(width: int, height: int, codec: PhaseShiftCodec, repeats: int = 5) -> dict:
+    """Decode + unwrap time of one phase-shift view against one read of its own stack."""
+    rig = rig_at(width, height)
+    stack, _ = render_stack(rig, codec)
+    proj = tuple(rig.projector.lens.size_wh)
+    flat = stack.frames.reshape(-1)
+    t_floor = best(lambda: flat.max(), repeats=40)
+    t_decode = best(lambda: codec.decode(stack, proj), repeats)
+    corr = codec.decode(stack, proj)
+    return {"resolution": f"{width}x{height}", "unwrap": codec.config.unwrap,
+            "frames": len(stack.pattern_names), "coverage": corr.coverage, "floor_s": t_floor,
+            "decode_s": t_decode, "megapixels_per_s": width * height / 1e6 / t_decode,
+            "floor_ratio": t_decode / t_floor}
+
+
 def main() -> None:
     machine = {
         "machine": platform.machine(), "processor": platform.processor() or "unknown",
@@ -117,7 +136,15 @@ def main() -> None:
               f"triangulate {1e3 * r['triangulate_s']:.1f} ms | both {1e3 * r['decode_triangulate_s']:.1f} ms "
               f"= {r['megapixels_per_s']:.0f} MP/s, floor_ratio {r['floor_ratio']:.1f} | peak extra memory "
               f"{r['peak_extra_mb']:.0f} MB = {r['peak_mem_ratio']:.2f}x the {r['stack_mb']:.0f} MB stack")
-    print(json.dumps({"bench": "decode", **machine, "results": results}))
+    phase = []
+    for codec in (PhaseShiftCodec(), PhaseShiftCodec(unwrap="multifrequency", steps=8)):
+        for w, h in ((1280, 1024), (1920, 1200)):
+            r = measure_phase(w, h, codec)
+            phase.append(r)
+            print(f"phase {r['unwrap']} {r['resolution']}: {r['frames']} frames | floor {1e3 * r['floor_s']:.1f} ms "
+                  f"| decode + unwrap {1e3 * r['decode_s']:.1f} ms = {r['megapixels_per_s']:.0f} MP/s, "
+                  f"floor_ratio {r['floor_ratio']:.1f}")
+    print(json.dumps({"bench": "decode", **machine, "results": results, "phase": phase}))
 
 
 if __name__ == "__main__":

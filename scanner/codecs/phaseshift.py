@@ -50,6 +50,7 @@ from ..codec_config import CodecConfig
 from ..errors import ConfigError
 from ..frames import check_image
 from ..types import CorrespondenceMap, PatternSequence
+from . import phase_kernels
 from .base import Codec
 from .graycode import gray_bits, gray_to_binary
 
@@ -204,6 +205,11 @@ def to_float_grey(image: np.ndarray) -> np.ndarray:
     return img
 
 
+def _scale(image: np.ndarray) -> float:
+    """Factor to an 8-bit scale of a grey frame's samples."""
+    return 255.0 / 65535.0 if image.dtype == np.uint16 else 1.0
+
+
 def wrapped_phase(s: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Phase in [0, 2 pi) from the sine and cosine sums of the N frames (float32)."""
     phi = np.arctan2(s, c)
@@ -332,17 +338,17 @@ class PhaseShiftDecoder:
             role = self._role[index]
             if role[0] == "fringe":
                 _, a, j, s = role
-                self._fold(a * len(self.periods) + j, s, to_float_grey(image))
+                self._fold(a * len(self.periods) + j, s, image)
             else:
                 self._pending[index] = image
         self._done.add(index)
         self._drain()
 
-    def _fold(self, set_index: int, step: int, grey: np.ndarray) -> None:
-        acc = self._sums[set_index]
-        cv2.scaleAdd(grey, float(self._sin[step]), acc[0], dst=acc[0])
-        cv2.scaleAdd(grey, float(self._cos[step]), acc[1], dst=acc[1])
-        cv2.add(acc[2], grey, dst=acc[2])
+    def _fold(self, set_index: int, step: int, image: np.ndarray) -> None:
+        if image.ndim == 3:
+            image = to_float_grey(image)
+        phase_kernels.fold(np.ascontiguousarray(image), _scale(image), self._sums[set_index],
+                           float(self._sin[step]), float(self._cos[step]))
 
     def _drain(self) -> None:
         if self._thr is None:
@@ -351,15 +357,17 @@ class PhaseShiftDecoder:
             self._thr = 0.5 * (to_float_grey(self._white) + to_float_grey(self._black))
         for index in sorted(self._pending):
             _, a, pos, _ = self._role[index]
-            bit = to_float_grey(self._pending.pop(index)) > self._thr
-            self._codes[a] |= bit.astype(np.uint16) << np.uint16(pos)
+            image = self._pending.pop(index)
+            if image.ndim == 3:
+                image = to_float_grey(image)
+            phase_kernels.gray_bit(np.ascontiguousarray(image), _scale(image), self._thr,
+                                   self._codes[a], pos)
 
     def result(self) -> CorrespondenceMap:
         missing = [self.names[i] for i in range(len(self.names)) if i not in self._done]
         if missing:
             raise ValueError(f"decoder is missing frames: {', '.join(missing)}")
         c = self.config
-        n = np.float32(c.steps)
         uv: list[np.ndarray] = []
         lit = np.ones(self.shape, bool)  # fringes seen: the pixels the edge test looks at
         valid = np.ones(self.shape, bool)
@@ -367,18 +375,16 @@ class PhaseShiftDecoder:
         for a, (_, extent) in enumerate(self.axes):
             phases = []
             for j in range(len(self.periods)):
-                s, co, total = self._sums[a * len(self.periods) + j]
-                amp = np.hypot(s, co) * (2 / n)
-                mean = total / n
-                mod = amp / np.maximum(mean, np.float32(1e-6))
+                phase, amp, mod = phase_kernels.phase_planes(self._sums[a * len(self.periods) + j],
+                                                             c.steps)
                 lit &= (mod >= c.min_modulation) & (2 * amp >= c.shadow_threshold)
                 if c.shadow_threshold_rel > 0:
                     brightest = cv2.dilate(amp, _KERNEL_3X3, borderType=cv2.BORDER_REPLICATE)
                     valid &= amp >= brightest * np.float32(c.shadow_threshold_rel)
                 np.minimum(conf, mod, out=conf)
-                phases.append(wrapped_phase(s, co))
+                phases.append(phase)
             if c.unwrap == "graycode":
-                u, ok = complementary_unwrap(phases[0], self._codes[a], c.period_px)
+                u, ok = phase_kernels.complementary(phases[0], self._codes[a], c.period_px)
             else:
                 u, ok = heterodyne_unwrap(phases, self.periods, extent, c.unwrap_tolerance)
             lit &= (u >= -0.5) & (u <= extent - 0.5)
