@@ -31,6 +31,7 @@ LAYERS = {
     2: ["scanner.kernels", "scanner.codecs", "scanner.triangulation", "scanner.fitting",
         "scanner.sampling", "scanner.sync", "scanner.validation", "scanner.pipeline", "scanner.memory_budget", "scanner.calibration",
         "scanner.calibration.detection", "scanner.calibration.solve",
+        "scanner.codecs.phaseshift", "scanner.codecs.phase_kernels",
         "scanner.calibration.response", "scanner.calibration.salvi1998",
         "scanner.calibration.turntable_axis", "scanner.calibration.exposure",
         "scanner.calibration.report"],

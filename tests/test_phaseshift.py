@@ -14,6 +14,7 @@ import yaml
 
 from scanner import build_rig, load_rig
 from scanner.codecs.base import make_codec
+from scanner.codecs import phase_kernels
 from scanner.codecs.graycode import gray_to_binary
 from scanner.codecs.phaseshift import (PhaseShiftCodec, beat_pyramid, complementary_unwrap,
                                        heterodyne_unwrap)
@@ -127,6 +128,9 @@ def test_complementary_code_never_jumps_at_period_edges():
         code = (code << 1) | bit
     u, ok = complementary_unwrap(phi, code, period)
     assert ok.all() and np.abs(u - x).max() < 1e-3
+    uk, okk = phase_kernels.complementary(phi[None], code[None], period)  # the compiled pass
+    np.testing.assert_array_equal(uk[0], u)
+    np.testing.assert_array_equal(okk[0], ok)
     k1 = gray_to_binary(code).astype(int) >> 1
     assert (k1 != x // period).sum() == 2 * (size[0] // period - 1)
 
