@@ -25,7 +25,10 @@ Unwrapping:
 Confidence is the modulation, fringe amplitude ``B`` over mean level ``A`` (the weakest
 fringe set's); the validity mask asks ``B / A >= min_modulation``, a peak-to-peak fringe
 ``2 B >= shadow_threshold`` grey levels and ``B >= shadow_threshold_rel`` of the largest
-``B`` among the 3x3 neighbours (camera blur spills fringes into shadowed pixels).
+``B`` among the 3x3 neighbours (camera blur spills fringes into shadowed pixels); and a
+pixel whose 3x3 neighbours' projector positions span more than ``edge_px`` is dropped
+with them: the pixels on both sides of a depth edge mix two surfaces (on the sim scene
+some of them decode a whole period off without this test).
 
 Projector gamma: an uncompensated gamma adds harmonics ``m`` of the fringe; N steps cancel
 every harmonic except ``m = N +- 1, 2N +- 1, ...``. With gamma 2.2 (the sim's) the phase
@@ -34,7 +37,8 @@ no more than the 8-bit patterns' own rounding (under 0.05 %) with N >= 5
 (tests/test_phaseshift.py measures it). The default, 16 steps of 8 pixels, is chosen for
 noise: on the sim rig it reaches 0.04 mm plane RMS where 8 steps give 0.056 mm.
 Frames are decoded at their full depth, as float32 on an 8-bit scale (a 16-bit frame
-keeps its fractions of a grey level).
+keeps its fractions of a grey level). The per-pixel passes are compiled
+(``scanner.codecs.phase_kernels``); ``complementary_unwrap`` is their numpy reference.
 """
 
 from __future__ import annotations
@@ -55,7 +59,6 @@ from .base import Codec
 from .graycode import gray_bits, gray_to_binary
 
 Unwrap = Literal["graycode", "multifrequency"]
-AXES = ("col", "row")
 _LUMA = np.array([0.299, 0.587, 0.114], np.float32)  # Rec. 601, as scanner.frames.to_grey8
 _KERNEL_3X3 = np.ones((3, 3), np.uint8)
 TWO_PI = 2.0 * math.pi
@@ -210,17 +213,9 @@ def _scale(image: np.ndarray) -> float:
     return 255.0 / 65535.0 if image.dtype == np.uint16 else 1.0
 
 
-def wrapped_phase(s: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Phase in [0, 2 pi) from the sine and cosine sums of the N frames (float32)."""
-    phi = np.arctan2(s, c)
-    phi[phi < 0] += np.float32(TWO_PI)
-    phi[phi >= np.float32(TWO_PI)] = 0  # -0.0 + 2 pi rounds to 2 pi in float32
-    return phi
-
-
 def complementary_unwrap(phi: np.ndarray, code: np.ndarray, period: float
                          ) -> tuple[np.ndarray, np.ndarray]:
-    """(u, consistent): projector positions from wrapped phase and the Gray code of half
+    """numpy reference of the compiled pass. (u, consistent): projector positions from wrapped phase and the Gray code of half
     periods (``code``, all Gray frames' bits, the complementary one last), and whether the
     period code and its complementary agree where both are sure."""
     v2 = gray_to_binary(code).astype(np.int32)  # half periods
