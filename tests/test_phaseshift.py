@@ -169,6 +169,14 @@ def test_heterodyne_unwraps_noisy_phases_and_flags_misses():
     err, ok = run(0.05)  # twice as noisy: a few pixels lose a period, each one flagged
     lost = err >= 8
     assert 0 < lost.sum() < 0.01 * x.size and not ok[lost].any() and ok.mean() > 0.97
+    rng = np.random.default_rng(4)  # the compiled pass gives the same, 2D, any period order
+    phases = [((2 * np.pi * (x + 0.5) / p + rng.normal(0, 0.05, x.size)) % (2 * np.pi))
+              .astype(np.float32).reshape(1, -1) for p in periods]
+    u_ref, ok_ref = heterodyne_unwrap(phases[::-1], periods[::-1], extent, 0.35)
+    u_k, ok_k = phase_kernels.heterodyne(phases[::-1], periods[::-1], beat_pyramid(periods),
+                                         extent, 0.35)
+    assert (ok_k == ok_ref).mean() > 0.9999
+    assert np.abs(u_k - u_ref)[ok_k & ok_ref].max() < 1e-3
     # one period's phase half a fringe off: the level it unwraps misses by half a period
     phases = [((2 * np.pi * (x + 0.5) / p) % (2 * np.pi)).astype(np.float32) for p in periods]
     phases[1] = (phases[1] + np.float32(np.pi)) % np.float32(2 * np.pi)

@@ -118,3 +118,64 @@ def gray_bit(frame: np.ndarray, scale: float, thr: np.ndarray, code: np.ndarray,
     """Set bit ``pos`` of ``code`` (uint16) where the grey frame times ``scale`` is above
     ``thr`` (float32, an 8-bit scale)."""
     _gray_bit(frame, np.float32(scale), thr, code, np.uint16(1 << pos))
+
+
+@njit(cache=True, nogil=True)
+def _heterodyne(phases, sign, ratio, down, scales, top_cut, limit, u, ok):
+    k, h, w = phases.shape
+    two_pi = np.float32(2.0 * math.pi)
+    levels = ratio.shape[0] + 1
+    row = np.empty(k, np.float32)
+    first = np.empty(levels, np.float32)
+    for y in range(h):
+        for x in range(w):
+            for i in range(k):
+                row[i] = phases[i, y, x]
+            first[0] = row[0]
+            for lv in range(1, levels):  # beats of neighbours, level by level
+                for i in range(k - lv):
+                    d = (row[i] - row[i + 1]) * sign[lv - 1, i]
+                    row[i] = d + two_pi if d < 0 else d
+                first[lv] = row[0]
+            a = first[levels - 1]
+            if a > top_cut:
+                a -= two_pi  # noise below 0
+            good = True
+            for lv in range(levels - 2, -1, -1):  # down to the finest period
+                est = a * ratio[lv]
+                a = first[lv] + two_pi * np.float32(np.rint((est - first[lv]) / two_pi))
+                good &= abs(est - a) <= limit
+            acc = a * scales[0]
+            for i in range(1, k):  # the other periods, unwrapped from the finest
+                est = a * down[i]
+                p = phases[i, y, x]
+                ai = p + two_pi * np.float32(np.rint((est - p) / two_pi))
+                good &= abs(est - ai) <= limit
+                acc += ai * scales[i]
+            u[y, x] = acc - np.float32(0.5)
+            ok[y, x] = good
+
+
+def heterodyne(phases: list[np.ndarray], periods: tuple[float, ...], levels: list[list[float]],
+               extent: int, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """The compiled ``phaseshift.heterodyne_unwrap``: (u, consistent); ``levels`` is
+    ``phaseshift.beat_pyramid(periods)``."""
+    order = np.argsort(periods)
+    lam = levels[0]
+    k = len(lam)
+    stack = np.ascontiguousarray(np.stack([phases[i] for i in order]))
+    sign = np.zeros((max(1, k - 1), k), np.float32)
+    for lv in range(1, len(levels)):
+        below = levels[lv - 1]
+        for i in range(len(levels[lv])):
+            sign[lv - 1, i] = 1.0 if below[i] < below[i + 1] else -1.0
+    ratio = np.array([levels[lv + 1][0] / levels[lv][0] for lv in range(len(levels) - 1)], np.float32)
+    down = np.array([lam[0] / p for p in lam], np.float32)
+    weights = np.array([1.0 / p**2 for p in lam])
+    scales = (weights / weights.sum() * np.array(lam) / (2 * math.pi)).astype(np.float32)
+    span = 2 * math.pi * extent / levels[-1][0]
+    u = np.empty(stack.shape[1:], np.float32)
+    ok = np.empty(stack.shape[1:], np.bool_)
+    _heterodyne(stack, sign, ratio, down, scales,
+                np.float32(0.5 * (span + 2 * math.pi)), np.float32(2 * math.pi * tolerance), u, ok)
+    return u, ok

@@ -38,7 +38,7 @@ no more than the 8-bit patterns' own rounding (under 0.05 %) with N >= 5
 noise: on the sim rig it reaches 0.04 mm plane RMS where 8 steps give 0.056 mm.
 Frames are decoded at their full depth, as float32 on an 8-bit scale (a 16-bit frame
 keeps its fractions of a grey level). The per-pixel passes are compiled
-(``scanner.codecs.phase_kernels``); ``complementary_unwrap`` is their numpy reference.
+(``scanner.codecs.phase_kernels``); ``complementary_unwrap`` and ``heterodyne_unwrap`` are their numpy references.
 """
 
 from __future__ import annotations
@@ -215,9 +215,10 @@ def _scale(image: np.ndarray) -> float:
 
 def complementary_unwrap(phi: np.ndarray, code: np.ndarray, period: float
                          ) -> tuple[np.ndarray, np.ndarray]:
-    """numpy reference of the compiled pass. (u, consistent): projector positions from wrapped phase and the Gray code of half
+    """(u, consistent): projector positions from wrapped phase and the Gray code of half
     periods (``code``, all Gray frames' bits, the complementary one last), and whether the
-    period code and its complementary agree where both are sure."""
+    period code and its complementary agree where both are sure (numpy reference of
+    ``phase_kernels.complementary``)."""
     v2 = gray_to_binary(code).astype(np.int32)  # half periods
     k1 = v2 >> 1
     k2 = (v2 + 1) >> 1  # period of x + P / 2
@@ -234,7 +235,8 @@ def heterodyne_unwrap(phases: list[np.ndarray], periods: tuple[float, ...], exte
                       tolerance: float) -> tuple[np.ndarray, np.ndarray]:
     """(u, consistent): projector positions from the wrapped phases of fringes of the
     given periods (heterodyne beats up to one phase that spans ``extent`` pixels), and
-    whether every level's estimate met its wrapped phase within ``tolerance`` periods."""
+    whether every level's estimate met its wrapped phase within ``tolerance`` periods
+    (numpy reference of ``phase_kernels.heterodyne``)."""
     two_pi = np.float32(TWO_PI)
     order = np.argsort(periods)
     levels = beat_pyramid(tuple(periods))
@@ -287,6 +289,7 @@ class PhaseShiftDecoder:
         self.shape = tuple(int(s) for s in camera_shape[:2])
         self.axes = codec.axes(projector_size_wh)
         self.periods = codec.periods()
+        self._levels = beat_pyramid(self.periods)
         n = self.config.steps
         delta = TWO_PI * np.arange(n) / n
         self._sin = np.sin(delta).astype(np.float32)
@@ -381,7 +384,8 @@ class PhaseShiftDecoder:
             if c.unwrap == "graycode":
                 u, ok = phase_kernels.complementary(phases[0], self._codes[a], c.period_px)
             else:
-                u, ok = heterodyne_unwrap(phases, self.periods, extent, c.unwrap_tolerance)
+                u, ok = phase_kernels.heterodyne(phases, self.periods, self._levels, extent,
+                                                 c.unwrap_tolerance)
             lit &= (u >= -0.5) & (u <= extent - 0.5)
             valid &= ok
             uv.append(u)
