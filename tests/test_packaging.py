@@ -91,7 +91,7 @@ print("ok", configs_dir())
 def test_shipped_names_and_lookup_in_another_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert configs_dir() == CONFIGS
-    assert shipped_names() == ["rig.example", "sim-rig", "sim-turntable"]
+    assert shipped_names() == ["rig.example", "sim-rig", "sim-rig-phase", "sim-turntable"]
     assert "sim-two-plane-6x7-25mm" in shipped_names("board")
     assert find_config(None) == CONFIGS / "sim-rig.yaml"
     assert find_config("sim-turntable") == find_config("sim-turntable.yaml") == CONFIGS / "sim-turntable.yaml"
@@ -101,7 +101,7 @@ def test_shipped_names_and_lookup_in_another_folder(tmp_path, monkeypatch):
     assert find_config("sim-turntable.yaml") == Path("sim-turntable.yaml")
     assert find_config("sub/sim-rig.yaml") == Path("sub/sim-rig.yaml")
     with pytest.raises(ConfigError, match=r"^nope: no such file, and no shipped rig of that name "
-                                          r"\(shipped rigs: rig.example, sim-rig, sim-turntable\)$"):
+                                          r"\(shipped rigs: rig.example, sim-rig, sim-rig-phase, sim-turntable\)$"):
         find_config("nope")
     with pytest.raises(ConfigError, match="expected a board file or the name of a shipped board"):
         find_config("", "board")
@@ -129,7 +129,7 @@ def test_unknown_rig_name_is_one_line_listing_the_shipped_ones(tmp_path):
                  cwd=tmp_path)
     assert res.returncode == 2
     assert res.stderr.strip() == ("scanner: error: sim-rigg: no such file, and no shipped rig of that "
-                                  "name (shipped rigs: rig.example, sim-rig, sim-turntable)")
+                                  "name (shipped rigs: rig.example, sim-rig, sim-rig-phase, sim-turntable)")
     assert not (tmp_path / "s").exists()
 
 
