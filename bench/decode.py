@@ -1,12 +1,15 @@
 """Decode + triangulation speed and memory for one view of every built-in codec (Gray
-code plain and with stripe edges, line sweep, and any other registered), with the floor
+code plain and with stripe edges, line sweep, phase shift with Gray code and with
+multi-frequency unwrapping, and any other registered), with the floor
 of that codec's own stack.
 
 Run: .venv/bin/python bench/decode.py [--quick]   (--quick: 1280x1024 only, 5 repeats)
 Prints per codec and resolution: seconds for decode, triangulation and both, megapixels per
 second, the floor (one read pass over the whole frame stack, measured in this run),
 the ratio to the floor (``floor_ratio``) and peak extra memory as a multiple of the raw
-frame stack; ends with one JSON line of all figures.
+frame stack; then the same for phase shifting (51 frames: 16 steps of 8 pixels and a
+complementary Gray code per axis; and the multi-frequency variant, 50 frames); ends with
+one JSON line of all figures.
 """
 
 from __future__ import annotations
@@ -74,7 +77,8 @@ def best(fn, repeats=REPEATS) -> float:
 def codec_variants() -> list[tuple[dict, str]]:
     """(codec parameters, triangulation) of every built-in codec, plus Gray code's edges."""
     out = []
-    for params in [{"kind": k} for k in BUILTIN_CODECS] + [{"kind": "graycode", "edges": True}]:
+    extra = [{"kind": "graycode", "edges": True}, {"kind": "phaseshift", "unwrap": "multifrequency", "steps": 8}]
+    for params in [{"kind": k} for k in BUILTIN_CODECS] + extra:
         try:
             make_codec(params).config.check_triangulation("ray-ray")
             out.append((params, "ray-ray"))
