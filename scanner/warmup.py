@@ -37,7 +37,8 @@ def warm_up(say=print) -> float:
     from .sync import capture_sequence
 
     t0 = time.perf_counter()
-    variants = [{"kind": kind} for kind in BUILTIN_CODECS] + [{"kind": "graycode", "edges": True}]
+    variants = [{"kind": kind} for kind in BUILTIN_CODECS] + [
+        {"kind": "graycode", "edges": True}, {"kind": "phaseshift", "unwrap": "multifrequency", "steps": 8}]
     for params in variants:
         config = tiny_rig(params, "ray-plane")
         codec = make_codec(params)
