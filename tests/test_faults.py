@@ -168,7 +168,7 @@ def test_process_on_a_read_only_session_changes_nothing(tmp_path, captured):
 @pytest.mark.parametrize("size_kb, flags, first", [
     (600, [], "/frames/"),                  # view 0's frames do not fit
     (2200, [], "/view-001/frames/"),        # view 0 fits, view 1's frames do not
-    (400, ["--no-frames"], "/cloud.ply"),   # no frames: view 0's cloud does not fit
+    (300, ["--no-frames"], "/cloud.ply"),   # no frames: view 0's cloud (137 KB) does not fit
 ])
 def test_disk_full_stops_at_the_first_failed_write_and_the_session_says_why(tmp_path, size_kb, flags, first):
     rig = small_rig(tmp_path, angles=(0.0, 180.0))
@@ -189,6 +189,20 @@ def test_disk_full_stops_at_the_first_failed_write_and_the_session_says_why(tmp_
         assert (after / "s" / f"view-{rec['index']:03d}" / "cloud.ply").is_file()
     assert not (after / "s" / ".space-reserve").exists()
     assert proc.elapsed < 60
+
+
+@needs_small_disk
+def test_disk_full_only_for_scan_ply_keeps_a_complete_session(tmp_path):
+    """Both views' clouds fit (137 KB each), the merged scan.ply does not."""
+    rig = small_rig(tmp_path, angles=(0.0, 180.0))
+    proc, after = on_small_disk(tmp_path, ["capture", "--rig", rig, "--out", "DISK/s", "--quiet",
+                                           "--no-frames"], size_kb=400)
+    line = one_line_error(proc, 3, "scan.ply: No space left on device")
+    m = json.loads((after / "s" / "session.json").read_text())
+    assert m["status"] == "complete" and [v["index"] for v in m["views"]] == [0, 1]
+    assert m["scan_ply"] == f"not written: {line.removeprefix('scanner: error: ')}"
+    assert not (after / "s" / "scan.ply").exists()
+    no_partial_files(after)
 
 
 @needs_small_disk
