@@ -362,3 +362,24 @@ def test_capture_command_scans_with_the_sweep_and_refuses_ray_ray(tmp_path):
     lines = refused.stderr.strip().splitlines()
     assert refused.returncode == 2 and len(lines) == 1 and "Traceback" not in refused.stderr
     assert "bad.yaml" in lines[0] and "ray-ray needs scan.codec.rows" in lines[0]
+
+
+def test_the_projector_step_refuses_a_code_of_columns_only(tmp_path):
+    """Calibrating a projector needs rows as well as columns: one line, exit 4."""
+    import subprocess
+    import sys
+
+    from scanner import build_rig, load_rig
+
+    from .conftest import CONFIGS, ROOT
+
+    with build_rig(load_rig(CONFIGS / "sim-rig.yaml")) as rig:
+        rig.calibration().save(tmp_path / "earlier.yaml")
+    res = subprocess.run([sys.executable, "-m", "scanner", "calibrate", "--rig", "sim-rig-sweep", "--auto",
+                          "--step", "projector", "--from", str(tmp_path / "earlier.yaml"), "--out",
+                          str(tmp_path / "cal")], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 4 and "Traceback" not in res.stderr
+    assert res.stderr.strip() == (
+        "scanner: error: projector step: the linesweep codec codes projector columns only; calibrating "
+        "a projector needs rows too (set scan.codec.rows: true for this step, e.g. with --rig sim-rig "
+        "or a copy of the rig)")

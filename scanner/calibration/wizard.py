@@ -283,6 +283,10 @@ class CalibrationWizard:
     def step_camera_projector(self, camera: bool, projector: bool) -> None:
         cfg = self.station.config_for("camera")
         codec = make_codec(cfg.scan.codec)
+        if projector and getattr(codec.config, "rows", True) is False:
+            raise CalibrationError(f"projector step: the {codec.name} codec codes projector columns "
+                                   "only; calibrating a projector needs rows too (set scan.codec.rows: "
+                                   "true for this step, e.g. with --rig sim-rig or a copy of the rig)")
         detections: list[BoardDetection] = []
         corrs = []
         with build_rig(cfg) as rig:
@@ -312,8 +316,8 @@ class CalibrationWizard:
                 if projector:
                     corr = codec.decode(stack, psize)
                     np.savez_compressed(self.out / "poses" / f"pose-{n:02d}-projector.npz",
-                                        u=np.nan_to_num(corr.u, nan=-1).astype(np.int16),
-                                        v=np.nan_to_num(corr.v, nan=-1).astype(np.int16))
+                                        u=corr.u.astype(np.float32),  # NaN: no code; sub-pixel kept
+                                        v=corr.v.astype(np.float32))
                     corrs.append(corr)
                 msg = f"pose {n}: {len(det.image_points)} corners"
                 if len(detections) >= 3 and camera:
