@@ -11,16 +11,16 @@ thread each, without the GIL, as the sim's sensor passes: they are bound by memo
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 GAUSSIAN, CENTROID = 0, 1
 NO_INDEX = -1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _insert(image, scale, index, vals, idx):
     h, w, k = vals.shape
-    for y in range(h):
+    for y in prange(h):
         for x in range(w):
             v = np.float32(image[y, x]) * scale
             if v <= vals[y, x, k - 1]:
@@ -65,12 +65,12 @@ def _dist(a, b, period, circular):
     return d
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _finish(vals, idx, black, white, period, circular, method, min_contrast, min_rel,
             second_ratio, pos, ok, conf):
     h, w, k = vals.shape
     tiny = np.float32(0.05)  # grey levels: a flank at or below black counts as this
-    for y in range(h):
+    for y in prange(h):
         for x in range(w):
             pos[y, x] = np.nan
             ok[y, x] = False
