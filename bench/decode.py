@@ -3,7 +3,8 @@ code plain and with stripe edges, line sweep, phase shift with Gray code and wit
 multi-frequency unwrapping, and any other registered), with the floor
 of that codec's own stack.
 
-Run: .venv/bin/python bench/decode.py [--quick]   (--quick: 1280x1024 only, 5 repeats)
+Run: .venv/bin/python bench/decode.py [--quick] [--codec KIND]
+(--quick: 1280x1024 only, 5 repeats; --codec: only that codec's variants)
 Prints per codec and resolution: seconds for decode, triangulation and both, megapixels per
 second, the floor (one read pass over the whole frame stack, measured in this run),
 the ratio to the floor (``floor_ratio``) and peak extra memory as a multiple of the raw
@@ -134,8 +135,10 @@ def main() -> None:
     if quick:
         REPEATS = 5
     sizes = ((1280, 1024),) if quick else ((1280, 1024), (1920, 1200))
+    only = sys.argv[sys.argv.index("--codec") + 1] if "--codec" in sys.argv[1:-1] else None
+    variants = [v for v in codec_variants() if only is None or v[0]["kind"] == only]
     results = []
-    for (params, method), (w, h) in itertools.product(codec_variants(), sizes):
+    for (params, method), (w, h) in itertools.product(variants, sizes):
         r = measure(w, h, params, method)
         results.append(r)
         name = ",".join(f"{k}={v}" for k, v in params.items() if k != "kind")
