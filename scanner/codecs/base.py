@@ -66,6 +66,15 @@ class Codec(ABC):
     def generate(self, projector_size_wh: tuple[int, int]) -> PatternSequence:
         """Every pattern for a projector of this size, as one array."""
 
+    def blank_sequence(self, projector_size_wh: tuple[int, int]) -> tuple[tuple[str, ...], np.ndarray]:
+        """This codec's pattern names and a zeroed (N, H, W) uint8 stack for them with
+        pattern 0 fully lit: the white-then-black start the built-in codecs share."""
+        w, h = projector_size_wh
+        names = self.pattern_names(projector_size_wh)
+        images = np.zeros((len(names), h, w), np.uint8)
+        images[0] = 255
+        return names, images
+
     @abstractmethod
     def decoder(self, projector_size_wh: tuple[int, int], camera_shape: tuple[int, int]) -> Decoder:
         """A frame-by-frame decoder for one view."""

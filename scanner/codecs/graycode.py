@@ -97,10 +97,7 @@ class GrayCodeCodec(Codec):
 
     def generate(self, projector_size_wh: tuple[int, int]) -> PatternSequence:
         w, h = projector_size_wh
-        names = self.pattern_names(projector_size_wh)
-        images = np.empty((len(names), h, w), np.uint8)
-        images[0] = 255
-        images[1] = 0
+        names, images = self.blank_sequence(projector_size_wh)  # white, black, ...
         i = 2
         for length, axis in ((w, 1), (h, 0)):
             if axis == 0 and not self.config.rows:

@@ -113,9 +113,7 @@ class LineSweepCodec(Codec):
 
     def generate(self, projector_size_wh: tuple[int, int]) -> PatternSequence:
         w, h = projector_size_wh
-        names = self.pattern_names(projector_size_wh)
-        images = np.zeros((len(names), h, w), np.uint8)
-        images[0] = 255
+        names, images = self.blank_sequence(projector_size_wh)  # white, black, ...
         if self.config.mode == "full":
             cols = np.arange(w)
             images[2 + cols, :, cols] = 255

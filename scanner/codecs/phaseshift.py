@@ -168,10 +168,7 @@ class PhaseShiftCodec(Codec):
 
     def generate(self, projector_size_wh: tuple[int, int]) -> PatternSequence:
         w, h = projector_size_wh
-        names = self.pattern_names(projector_size_wh)
-        images = np.empty((len(names), h, w), np.uint8)
-        images[0] = 255
-        images[1] = 0
+        names, images = self.blank_sequence(projector_size_wh)  # white, black, ...
         i = 2
         n_steps = self.config.steps
         for axis, extent in self.axes(projector_size_wh):
