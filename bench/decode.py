@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from scanner import kernels  # noqa: E402
 from scanner.codecs.base import Codec, make_codec  # noqa: E402
 from scanner.config import parse_rig  # noqa: E402
-from scanner.plugins import BUILTIN_CODECS  # noqa: E402
+from scanner import warmup  # noqa: E402
 from scanner.triangulation import Triangulator  # noqa: E402
 from scanner.types import CaptureStack  # noqa: E402
 from sim.world import SimWorld  # noqa: E402
@@ -78,8 +78,7 @@ def best(fn, repeats=REPEATS) -> float:
 def codec_variants() -> list[tuple[dict, str]]:
     """(codec parameters, triangulation) of every built-in codec, plus Gray code's edges."""
     out = []
-    extra = [{"kind": "graycode", "edges": True}, {"kind": "phaseshift", "unwrap": "multifrequency", "steps": 8}]
-    for params in [{"kind": k} for k in BUILTIN_CODECS] + extra:
+    for params in warmup.codec_variants():
         try:
             make_codec(params).config.check_triangulation("ray-ray")
             out.append((params, "ray-ray"))

@@ -19,14 +19,15 @@ def discard(path: Path) -> None:
         pass
 
 
-def write_file_atomic(path: Path, data: bytes) -> None:
-    """``data`` at ``path``; StorageError naming the path and the system's reason (disk
-    full, read-only) when that fails, with nothing left behind."""
+def write_file_atomic(path: Path, *chunks: bytes) -> None:
+    """``chunks`` one after another at ``path``; StorageError naming the path and the
+    system's reason (disk full, read-only) when that fails, with nothing left behind."""
     path = Path(path)
     tmp = path.with_name(path.name + ".part")
     try:
         with open(tmp, "wb") as f:
-            f.write(data)
+            for chunk in chunks:
+                f.write(chunk)
         os.replace(tmp, path)
     except OSError as exc:
         discard(tmp)

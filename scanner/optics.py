@@ -8,12 +8,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numba import njit, prange
 
 UNDISTORT_ITERATIONS = 30  # at most; each pixel stops once its step is below UNDISTORT_EPS
 UNDISTORT_EPS = 1e-15  # normalised image units: far below a nanometre at a metre
-_OPENCV_CRITERIA = (3, 100, 1e-12)  # cv2.TERM_CRITERIA_COUNT | EPS, for the longer models
+_OPENCV_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)  # longer models
 
 
 @njit(cache=True, parallel=True)
@@ -86,8 +87,6 @@ class Lens:
         d = np.empty((pts.shape[0], 3), np.float64)
         K = self.K
         if len(self.dist) > 5 and np.any(self.dist[5:]):  # OpenCV's longer models (sim lenses)
-            import cv2
-
             und = cv2.undistortPoints(pts.reshape(-1, 1, 2), K, self.dist, R=None, P=None,
                                       criteria=_OPENCV_CRITERIA).reshape(-1, 2)
         else:

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
 from .errors import SessionError
+from .files import write_file_atomic
 from .types import PointCloud
 
 _PLY_TYPES = {
@@ -18,7 +18,8 @@ _PLY_TYPES = {
 
 
 def write_ply(path: str | Path, cloud: PointCloud) -> None:
-    """Write ``cloud`` atomically (a partly written file never replaces a good one)."""
+    """Write ``cloud`` atomically (a partly written file never replaces a good one);
+    StorageError naming the path when the disk or folder refuses it."""
     n = len(cloud)
     fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
     header = ["ply", "format binary_little_endian 1.0", "comment scanner point cloud, mm",
@@ -41,19 +42,7 @@ def write_ply(path: str | Path, cloud: PointCloud) -> None:
         rec["red"], rec["green"], rec["blue"] = cloud.colors.T
     if cloud.confidence is not None:
         rec["confidence"] = cloud.confidence
-    path = Path(path)
-    tmp = path.with_suffix(path.suffix + ".part")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(("\n".join(header) + "\n").encode("ascii"))
-            f.write(rec.tobytes())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            tmp.unlink(missing_ok=True)
-        except OSError:
-            pass  # the write's own error is the one reported
-        raise
+    write_file_atomic(Path(path), ("\n".join(header) + "\n").encode("ascii"), rec.tobytes())
 
 
 def read_ply(path: str | Path) -> PointCloud:

@@ -132,6 +132,5 @@ def _swap_in(root: Path, clouds: list[tuple[Path, PointCloud]], manifest: dict) 
         raise storage_error(exc) from None
     finally:
         for new, _, _ in staged:
-            for leftover in (new, new.with_suffix(new.suffix + ".part")):
-                discard(leftover)
+            discard(new)  # write_ply leaves no .part of its own
 

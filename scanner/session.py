@@ -15,7 +15,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .calibration.model import PositiveSize
-from .errors import SessionError, storage_error
+from .errors import SessionError, StorageError, storage_error
 from .files import discard, write_file_atomic, write_json_atomic
 from .frames import FrameFormat, encode_png, read_image
 from .ply import write_ply
@@ -99,9 +99,9 @@ class SessionWriter:
         vd = view_dir(self.root, view)
         try:
             vd.mkdir(parents=True, exist_ok=True)
-            write_ply(vd / "cloud.ply", cloud)
         except OSError as exc:
-            raise storage_error(exc, vd / "cloud.ply") from None
+            raise storage_error(exc, vd) from None
+        write_ply(vd / "cloud.ply", cloud)
         views = [v for v in self.manifest["views"] if v["index"] != view]
         self.manifest["views"] = sorted(views + [record], key=lambda v: v["index"])
         self.save()
@@ -114,9 +114,8 @@ class SessionWriter:
         if cloud is not None:
             try:
                 write_ply(self.root / "scan.ply", cloud)
-            except OSError as exc:
-                failure = storage_error(exc, self.root / "scan.ply")
-                discard(self.root / "scan.ply.part")
+            except StorageError as exc:
+                failure = exc
                 self.manifest["scan_ply"] = f"not written: {failure}"
         self.manifest["status"] = status
         if summary:

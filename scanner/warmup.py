@@ -11,8 +11,17 @@ import time
 TINY_CAMERA_WH = (320, 256)  # big enough for the stale-frame check (it counts changed pixels)
 
 
-def tiny_rig(codec: dict, method: str):
-    """The shipped sim rig with a tiny camera and the given codec and triangulation."""
+def codec_variants() -> list[dict]:
+    """Parameters of every built-in codec and of their variants with kernels of their own."""
+    from .plugins import BUILTIN_CODECS
+
+    return [{"kind": kind} for kind in BUILTIN_CODECS] + [
+        {"kind": "graycode", "edges": True}, {"kind": "phaseshift", "unwrap": "multifrequency", "steps": 8}]
+
+
+def tiny_rig(codec: dict):
+    """The shipped sim rig with a tiny camera and the given codec (ray-plane: every codec
+    takes it; the warm-up triangulates both ways itself)."""
     from .config import RigConfig, load_rig
     from .resources import find_config
 
@@ -22,7 +31,7 @@ def tiny_rig(codec: dict, method: str):
     lens.update(size_wh=list(TINY_CAMERA_WH), fx=lens["fx"] * scale, fy=lens["fy"] * scale,
                 cx=lens["cx"] * scale, cy=lens["cy"] * scale)
     data["scan"]["codec"] = codec
-    data["scan"]["triangulation"]["method"] = method
+    data["scan"]["triangulation"]["method"] = "ray-plane"
     return RigConfig.model_validate(data)
 
 
@@ -32,15 +41,12 @@ def warm_up(say=print) -> float:
     from .config import TriangulationConfig
     from .controller import capture_frames
     from .pipeline import ScanPipeline
-    from .plugins import BUILTIN_CODECS
     from .rig import build_rig
     from .sync import capture_sequence
 
     t0 = time.perf_counter()
-    variants = [{"kind": kind} for kind in BUILTIN_CODECS] + [
-        {"kind": "graycode", "edges": True}, {"kind": "phaseshift", "unwrap": "multifrequency", "steps": 8}]
-    for params in variants:
-        config = tiny_rig(params, "ray-plane")
+    for params in codec_variants():
+        config = tiny_rig(params)
         codec = make_codec(params)
         with build_rig(config) as rig:
             size = rig.projector.size_wh

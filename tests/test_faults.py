@@ -215,7 +215,7 @@ def test_disk_full_on_process_keeps_the_old_clouds(tmp_path, captured):
 
 
 # ------------------------------------------------------------------ signals and resume
-def _scan_until_view_1_is_being_captured(tmp_path: Path, rig: Path, out: Path, sig: int) -> subprocess.Popen:
+def _scan_until_view_1_is_being_captured(rig: Path, out: Path, sig: int) -> subprocess.Popen:
     proc = subprocess.Popen([PY, "-m", "scanner", "capture", "--rig", str(rig), "--out", str(out),
                              "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
@@ -232,7 +232,7 @@ def test_sigterm_stops_like_ctrl_c_and_resume_finishes_the_scan(tmp_path):
     angles = (0.0, 72.0, 144.0, 216.0, 288.0)
     rig = small_rig(tmp_path, angles=angles)
     out = tmp_path / "s"
-    proc = _scan_until_view_1_is_being_captured(tmp_path, rig, out, signal.SIGTERM)
+    proc = _scan_until_view_1_is_being_captured(rig, out, signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 143, stderr
     assert "Traceback" not in stderr and "stopped by SIGTERM" in stderr
@@ -435,7 +435,7 @@ def test_error_lines_are_capped(tmp_path):
 
 
 # ------------------------------------------------------------------ what fails on the way out
-def test_close_failure_after_a_complete_scan_is_a_warning(tmp_path, monkeypatch):
+def test_close_failure_after_a_complete_scan_is_a_warning(tmp_path, monkeypatch, capsys):
     from scanner import cli
     from scanner.errors import DeviceError
     from scanner.rig import Rig
@@ -449,6 +449,7 @@ def test_close_failure_after_a_complete_scan_is_a_warning(tmp_path, monkeypatch)
     rig = small_rig(tmp_path)
     code = cli.main(["capture", "--rig", str(rig), "--out", str(tmp_path / "s"), "--quiet"])
     assert code == 0
+    assert "scanner: warning: the scan completed, then could not close turntable" in capsys.readouterr().err
     m = json.loads((tmp_path / "s" / "session.json").read_text())
     assert m["status"] == "complete"
 

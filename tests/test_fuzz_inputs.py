@@ -112,7 +112,7 @@ def test_mutated_rig_files_check_or_fail_in_one_line(tmp_path, capsys, data):
     if code == 2:
         assert line.startswith(f"scanner: error: {path}")
     if code == 3:
-        assert line == "scanner: error: 1 device(s) failed" or "device(s) failed" in line
+        assert "device(s) failed" in line
 
 
 @FUZZ

@@ -277,8 +277,9 @@ class CalibrationWizard:
             self.preview(image)
 
     def config_size(self) -> tuple[int, int]:
-        cam = self.config.camera
-        return tuple(cam.lens.size_wh) if hasattr(cam, "lens") else tuple(cam.size_wh)
+        from ..memory_budget import section_size_wh
+
+        return section_size_wh(self.config.camera)
 
     def step_camera_projector(self, camera: bool, projector: bool) -> None:
         cfg = self.station.config_for("camera")
