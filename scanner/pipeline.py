@@ -16,10 +16,11 @@ from typing import Protocol
 import numpy as np
 
 from .calibration.model import Calibration
+from .codecs.base import Codec, with_projector_size
 from .config import TriangulationConfig
 from .geometry import invert_transform, make_transform, rotation_about_axis
 from .triangulation import organized_normals, triangulate
-from .types import CorrespondenceMap, PointCloud
+from .types import CaptureStack, CorrespondenceMap, PointCloud
 
 
 def table_from_camera(calibration: Calibration, angle_rad: float) -> np.ndarray:
@@ -152,6 +153,16 @@ class ScanPipeline:
             key = STAGE_TIMING_KEYS.get(stage.name, f"{stage.name}_s")
             result.timings[key] = result.timings.get(key, 0.0) + time.perf_counter() - t0
         return result
+
+    def decode_view(self, index: int, angle_rad: float, codec: Codec, stack: CaptureStack,
+                    projector_size_wh: tuple[int, int],
+                    timings: dict[str, float] | None = None) -> ViewResult:
+        """Decode one view's frame stack with ``codec`` and run every view stage on it:
+        what capture and process both call, so a faster path for a codec and method
+        (one pass from frames to points) serves both."""
+        t0 = time.perf_counter()
+        corr = with_projector_size(codec.decode(stack, projector_size_wh), projector_size_wh)
+        return self.view(index, angle_rad, corr, {**(timings or {}), "decode_s": time.perf_counter() - t0})
 
     def restore(self, index: int, angle_rad: float, cloud: PointCloud, coverage: float,
                 timings: dict[str, float] | None = None) -> ViewResult:

@@ -81,10 +81,8 @@ def process_session(
     views = []
     for rec in m["views"]:
         view = rec["index"]
-        t0 = time.perf_counter()
-        corr = codec.decode(stacks[view], proj)
-        timings = {**rec.get("timings", {}), "decode_s": time.perf_counter() - t0}
-        views.append(pipeline.view(view, float(np.radians(rec["angle_deg"])), corr, timings))
+        views.append(pipeline.decode_view(view, float(np.radians(rec["angle_deg"])), codec,
+                                          stacks[view], proj, rec.get("timings", {})))
     cloud = pipeline.merge(views)
     if len(cloud) == 0 and not allow_empty:
         raise SessionError(f"{root}: these settings leave no point in any view; nothing was "
