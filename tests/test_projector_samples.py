@@ -4,10 +4,15 @@ rig's true camera and projector)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
+import pytest
 
+from scanner import load_rig
 from scanner.calibration import BoardDetection, projector_samples
+from scanner.calibration.solve import albedo_edges
 from scanner.geometry import invert_transform
 from scanner.types import CorrespondenceMap
 from sim.world import SimWorld
@@ -98,3 +103,68 @@ def test_sub_pixel_map_needs_samples_spread_over_both_axes(default_rig):
     some = projector_samples(fine, det, cal.camera, rvec, tvec, cal.projector.size_wh)
     fewer = projector_samples(fine, det, cal.camera, rvec, tvec, cal.projector.size_wh, min_pixels=12)
     assert 0 < len(fewer.board_points) < len(some.board_points)
+
+
+def test_albedo_edges_flag_the_print_edges_and_dark_squares_only():
+    """A light square beside a dark one, blurred as the camera blurs: the five columns
+    of pixels about the edge are flagged, both interiors are not; a flat texture (or
+    none) flags nothing."""
+    lit = np.full((40, 80), 200.0, np.float32)
+    lit[:, 40:] = 20.0  # a dark square on the right
+    lit = cv2.GaussianBlur(lit, (0, 0), 0.7)
+    zeros = np.zeros((40, 80), np.uint8)
+    corr = CorrespondenceMap(zeros.astype(np.float32), zeros.astype(np.float32), zeros == 0,
+                             zeros.astype(np.float32), lit.astype(np.uint8) + 10, zeros + 10,
+                             subpixel=True)
+    edges = albedo_edges(corr)
+    assert (edges == edges[0]).all() and np.array_equal(np.flatnonzero(edges[0]), np.arange(38, 43))
+    flat = replace(corr, texture=zeros + 120)
+    assert not albedo_edges(flat).any() and not albedo_edges(replace(corr, texture=None)).any()
+
+
+@pytest.mark.slow
+def test_phase_shift_calibrates_the_projector_several_times_better_than_gray_code(default_rig):
+    """Three poses of the sim's checkerboard, decoded with Gray code and with 16-step
+    phase shifting (configs/sim-rig-phase.yaml), the board poses and camera known: the
+    projector's reprojection RMS from the phase codes is under a fifth of Gray code's
+    (the issue asks for half), and leaving the print's edges in triples it (the camera's
+    blur mixes the fringes of a dark and a light square there)."""
+    from scanner.calibration import calibrate_lens, detect_board, load_board
+    from scanner.codecs.base import make_codec
+    from scanner.types import CaptureStack
+    from sim.board_mover import BOARD_BODY, planned_board_poses, rig_with_board
+
+    from .conftest import CONFIGS
+
+    board = load_board(CONFIGS / "boards" / "sim-checker-9x7-30mm.yaml")
+    phase_rig = load_rig(CONFIGS / "sim-rig-phase.yaml")
+    world = SimWorld(rig_with_board(default_rig, board))
+    cal = world.true_calibration()
+    psize = tuple(default_rig.projector.lens.size_wh)
+    rng = np.random.default_rng(3)
+    samples: dict[str, list] = {"graycode": [], "phase": [], "phase, print edges kept": []}
+    for pose in planned_board_poses(default_rig, board)[:3]:
+        world.set_body_pose(BOARD_BODY, pose)
+        rvec, tvec = cv2.Rodrigues(pose[:3, :3])[0].ravel(), pose[:3, 3]
+        for name, codec in (("graycode", make_codec(default_rig.scan.codec)),
+                            ("phase", make_codec(phase_rig.scan.codec))):
+            seq = codec.generate(psize)
+            frames = []
+            for image in seq.images:
+                world.set_pattern(image)
+                frames.append(world.render(rng))
+            corr = codec.decode(CaptureStack(np.stack(frames), seq.names), psize)
+            det = detect_board(frames[codec.reference_index("white", psize)], board)
+            samples[name].append(projector_samples(corr, det, cal.camera, rvec, tvec, psize))
+            if name == "phase":
+                no_mask = replace(corr, texture=np.zeros_like(corr.texture))
+                samples["phase, print edges kept"].append(
+                    projector_samples(no_mask, det, cal.camera, rvec, tvec, psize))
+    rms = {}
+    for name, found in samples.items():
+        fit = calibrate_lens([s.board_points for s in found], [s.projector_pixels for s in found],
+                             psize, fix_k3=True, gate=None, what="projector")
+        rms[name] = fit.rms_px
+    print("projector reprojection RMS (px): " + ", ".join(f"{k} {v:.4f}" for k, v in rms.items()))
+    assert rms["phase"] < rms["graycode"] / 5 and rms["phase"] < 0.03
+    assert rms["phase, print edges kept"] > 3 * rms["phase"]

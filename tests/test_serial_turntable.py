@@ -166,8 +166,11 @@ def test_missing_port_is_named():
 
 
 @pytest.mark.slow
-def test_eight_view_scan_through_the_serial_driver(emulated_pty, tmp_path):
+def test_three_view_scan_through_the_serial_driver(emulated_pty, tmp_path):
+    """Views at 0, 120 and 240 degrees (the eight-view merge is tests/test_turntable_scan.py's)."""
     cfg = load_rig(CONFIGS / "sim-turntable.yaml")
+    angles = [0.0, 120.0, 240.0]
+    cfg = cfg.model_copy(update={"scan": cfg.scan.model_copy(update={"angles_deg": angles})})
     rig = build_rig(cfg)
     world = rig.backend(SimWorld)
     emu, tt = emulated_pty(reply_timeout_s=2.0, on_move=lambda deg: world.set_turntable_angle(math.radians(deg)))
@@ -175,12 +178,12 @@ def test_eight_view_scan_through_the_serial_driver(emulated_pty, tmp_path):
     with rig:
         ctl = ScanController(rig, out_dir=tmp_path / "scan", save_frames=False)
         result = ctl.run()
-    assert result.status == "complete" and len(result.views) == 8
-    assert [c for c, _ in emu.log if c.startswith("G1")] == [proto.move(a) for a in range(0, 360, 45)]
+    assert result.status == "complete" and len(result.views) == 3
+    assert [c for c, _ in emu.log if c.startswith("G1")] == [proto.move(a) for a in angles]
     world.set_turntable_angle(0.0)
     cam0 = result.cloud.transformed(invert_transform(table_from_camera(ctl.calibration, 0.0)))
     rms = float(np.sqrt(np.mean(world.distance_to_surface(cam0.points) ** 2)))
-    print(f"8 views over the serial line: {len(result.cloud)} points, RMS {rms:.3f} mm")
+    print(f"3 views over the serial line: {len(result.cloud)} points, RMS {rms:.3f} mm")
     assert rms < 0.5 and not emu.motor
 
 

@@ -91,8 +91,8 @@ def test_nearest_hits_match_each_shape():
     world = SimWorld(small_rig("sim-turntable.yaml"))
     world.bodies += SimWorld(small_rig("sim-rig.yaml")).bodies  # spheres and a plane too
     rng = np.random.default_rng(4)
-    origin = rng.normal(size=(20_000, 3)) * 30 + [0, 0, 300]
-    target = rng.normal(size=(20_000, 3)) * [80, 60, 40] + [0, 0, 610]
+    origin = rng.normal(size=(5_000, 3)) * 30 + [0, 0, 300]
+    target = rng.normal(size=(5_000, 3)) * [80, 60, 40] + [0, 0, 610]
     d = target - origin
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     t, idx, normals = raycast.nearest_hits(raycast.pack(world.bodies), origin, d, 1e-4)

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from ..errors import CalibrationError
+from ..frames import to_grey8
 from ..types import CorrespondenceMap
 from .detection import BoardDetection
 from .model import LensParams, RigidTransform
@@ -208,9 +209,15 @@ def projector_samples(
     (``corr.subpixel``): the camera pixels whose (u, v) fall within one projector pixel
     of each centre (at least ``min_pixels`` of them, spread over both axes) give a
     weighted least-squares affine fit of board (x, y) and camera (x, y) against (u, v),
-    evaluated at the centre: exact wherever the board is locally affine in (u, v)."""
+    evaluated at the centre: exact wherever the board is locally affine in (u, v). Pixels
+    at the print's edges (``albedo_edges``) are left out of the fit: there the camera's
+    blur mixes a dark and a light square's light, which biases sub-pixel codes by a
+    tenth of a pixel (six times the error inside the squares, on the sim); a fit needs no
+    particular pixels, where a centroid would shift if some were left out."""
     lens = camera.lens()
     sel = corr.valid & detection.region(corr.shape)
+    if corr.subpixel:
+        sel &= ~albedo_edges(corr)
     ys, xs = np.nonzero(sel)
     if len(xs) < 100:
         raise CalibrationError("the projector lights almost nothing on the board: check that it "
@@ -247,6 +254,29 @@ def projector_samples(
     proj_pts = np.stack([keep % pw, keep // pw], axis=1)
     return ProjectorSamples(board_pts.astype(np.float32), cam_pts.astype(np.float32),
                             proj_pts.astype(np.float32))
+
+
+ALBEDO_EDGE_WINDOW = 5  # camera pixels: wider than the camera's blur
+ALBEDO_EDGE_FRACTION = 0.2  # of the brightest projector light in the window
+
+
+def albedo_edges(corr: CorrespondenceMap, window: int = ALBEDO_EDGE_WINDOW,
+                 fraction: float = ALBEDO_EDGE_FRACTION) -> np.ndarray:
+    """(H, W) bool: pixels near an edge of the surface's albedo, where the projector's
+    light on the surface (texture - ambient, in luminance) varies within ``window``
+    pixels by more than ``fraction`` of its brightest there. What is left is the
+    interiors of the squares (of the dark ones, less: noise on their little light is a
+    large fraction of it)."""
+    texture, ambient = corr.texture, corr.ambient
+    if texture is None or np.ndim(texture) < 2:
+        return np.zeros(corr.shape, bool)
+    lit = to_grey8(np.asarray(texture)).astype(np.float32)
+    if ambient is not None and np.ndim(ambient) >= 2:
+        lit = np.maximum(lit - to_grey8(np.asarray(ambient)).astype(np.float32), 0)
+    kernel = np.ones((window, window), np.uint8)
+    brightest = cv2.dilate(lit, kernel)
+    spread = brightest - cv2.erode(lit, kernel)
+    return spread > fraction * brightest
 
 
 def _affine_at_centres(uv: np.ndarray, values: np.ndarray, projector_size_wh: tuple[int, int],
