@@ -17,6 +17,9 @@ from .plugins import PLUGIN_TAG, builtin_kinds, driver_class, plugin_drivers, un
 
 Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
 NonNegative = Annotated[float, Field(ge=0.0)]
+Mix3 = tuple[Annotated[float, Field(ge=0.0, le=4.0)], Annotated[float, Field(ge=0.0, le=4.0)],
+             Annotated[float, Field(ge=0.0, le=4.0)]]
+IDENTITY3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 
 class PluginDeviceConfig(BaseModel):
@@ -134,12 +137,19 @@ class SimCameraConfig(StrictModel):
     color: bool = Field(False, description="RGB frames (each body's 'color' tints its albedo)")
     bit_depth: Literal[8, 10, 12, 16] = Field(8, description="above 8: uint16 frames, the "
                                               "sensor's levels in the top bits")
+    bayer: Literal["RGGB", "BGGR", "GRBG", "GBRG"] | None = Field(
+        None, description="a colour filter mosaic (its top-left 2x2 block, rows first): the "
+        "sensor samples one channel per pixel, noise on the mosaic, and the frame is "
+        "demosaiced with OpenCV; none: every pixel sees all three channels")
 
     @model_validator(mode="after")
     def _exposure_in_range(self) -> "SimCameraConfig":
         if self.exposure_us > self.max_exposure_us:
             raise FieldValueError("exposure_us", f"above the sensor's max_exposure_us "
                                   f"({self.max_exposure_us:g}; got {self.exposure_us:g})")
+        if self.bayer is not None and not self.color:
+            raise FieldValueError("bayer", f"a Bayer mosaic needs color: true (got {self.bayer} "
+                                  "on a grey camera)")
         return self
 
 
@@ -181,6 +191,15 @@ class SimProjectorConfig(StrictModel):
     latency_s: float = Field(0.0, ge=0, le=2.0, description="true display latency: a pattern "
                              "reaches the screen this long after show(), at the next refresh")
     frame_period_s: float = Field(1 / 60, gt=0, le=1.0)
+    color_mixing: tuple[Mix3, Mix3, Mix3] = Field(
+        IDENTITY3, description="the primaries as the camera sees them: row = camera channel "
+        "(R, G, B), column = projector primary (R, G, B), each the channel's response to the "
+        "primary at full level relative to white_level_dn (off the diagonal: crosstalk); "
+        "a grey camera sees the mix's luminance")
+
+    @property
+    def mixing_is_identity(self) -> bool:
+        return tuple(map(tuple, self.color_mixing)) == IDENTITY3
 
 
 class ModernGLProjectorConfig(StrictModel):

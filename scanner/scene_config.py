@@ -14,6 +14,11 @@ from .errors import ConfigError
 from .yamlio import load_model
 
 Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
+RGB = tuple[Fraction, Fraction, Fraction]
+WHITE: RGB = (1.0, 1.0, 1.0)
+TextureColors = tuple[RGB, RGB]
+_COLORS_DOC = ("RGB reflectance shares of the texture's two phases ({}), blended as the "
+               "albedo is; a colour sim camera sees albedo x colour (none: the body's color)")
 
 
 class NoiseTexture(StrictModel):
@@ -24,6 +29,7 @@ class NoiseTexture(StrictModel):
     high: Fraction = 0.9
     scale_mm: float = Field(40.0, gt=0)
     seed: Seed = 0
+    colors: TextureColors | None = Field(None, description=_COLORS_DOC.format("low, high"))
 
     @model_validator(mode="after")
     def _ordered(self) -> "NoiseTexture":
@@ -43,6 +49,7 @@ class CheckerTexture(StrictModel):
     dark: Fraction = 0.08
     light: Fraction = 0.85
     edge_mm: float = Field(0.2, gt=0)
+    colors: TextureColors | None = Field(None, description=_COLORS_DOC.format("dark, light"))
 
 
 class CharucoTexture(StrictModel):
@@ -69,16 +76,38 @@ class Specular(StrictModel):
     shininess: float = Field(gt=0, le=10000.0)
 
 
+MAX_SPEED = 1e5  # mm/s and deg/s: far beyond any scan, a bound on typos
+Speed = Annotated[float, Field(ge=-MAX_SPEED, le=MAX_SPEED)]
+Speed3 = tuple[Speed, Speed, Speed]
+
+
+class Motion(StrictModel):
+    """A body moving on the sim clock: at time t (s) its pose is the configured one
+    turned by angular_velocity_deg_s * t (a rotation vector in camera coordinates,
+    about the body's own origin: a sphere's or box's centre) and shifted by
+    velocity_mm_s * t. The sim camera renders a frame with the poses at its exposure's
+    start (no motion blur)."""
+
+    velocity_mm_s: Speed3 = (0.0, 0.0, 0.0)
+    angular_velocity_deg_s: Speed3 = (0.0, 0.0, 0.0)
+
+    @property
+    def moves(self) -> bool:
+        return any(self.velocity_mm_s) or any(self.angular_velocity_deg_s)
+
+
 class _SceneObject(StrictModel):
     name: str = ""
     pose: RigidTransform = RigidTransform()
     albedo: Fraction = 0.8
-    color: tuple[Fraction, Fraction, Fraction] = Field(
-        (1.0, 1.0, 1.0), description="red, green, blue reflectance as fractions of the albedo "
+    color: RGB = Field(
+        WHITE, description="red, green, blue reflectance as fractions of the albedo "
         "(seen by a colour sim camera; a grey one sees the albedo)")
     on_turntable: bool = False
     specular: Specular | None = Field(None, description="a glossy lobe on top of the "
                                       "matte albedo (none: matte)")
+    motion: Motion | None = Field(None, description="linear and angular velocity on the sim "
+                                  "clock (none: still)")
 
 
 class PlaneObject(_SceneObject):
@@ -118,6 +147,9 @@ class SceneConfig(StrictModel):
     """The simulated world in camera coordinates (mm); ambient is a fraction of projector white."""
 
     ambient: Fraction = 0.03
+    ambient_color: RGB = Field(WHITE, description="the ambient light's colour: the share of "
+                               "``ambient`` in each camera channel (red, green, blue); a grey "
+                               "camera sees its luminance (Rec. 601 weights)")
     objects: list[SceneObject] = Field(min_length=1)
 
 

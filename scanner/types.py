@@ -21,16 +21,25 @@ class Frame:
 
 @dataclass(frozen=True)
 class PatternSequence:
-    """All patterns of one codec for one projector, as a single (N, Hp, Wp) uint8 array."""
+    """All patterns of one codec for one projector, as a single uint8 array: (N, Hp, Wp)
+    grey, or (N, Hp, Wp, 3) RGB (one level per projector primary; a grey pattern is the
+    same level on all three primaries)."""
 
     images: np.ndarray
     names: tuple[str, ...]
 
     def __post_init__(self) -> None:
-        if self.images.ndim != 3 or self.images.dtype != np.uint8:
-            raise ValueError("pattern images must be an (N, H, W) uint8 array")
+        rgb = self.images.ndim == 4 and self.images.shape[3] == 3
+        if not (self.images.ndim == 3 or rgb) or self.images.dtype != np.uint8:
+            raise ValueError("pattern images must be an (N, H, W) grey or (N, H, W, 3) RGB uint8 "
+                             f"array, got {self.images.shape} {self.images.dtype}")
         if len(self.names) != self.images.shape[0]:
             raise ValueError("one name per pattern is required")
+
+    @property
+    def is_rgb(self) -> bool:
+        """True for (N, H, W, 3) RGB patterns, False for grey ones."""
+        return self.images.ndim == 4
 
     def __len__(self) -> int:
         return int(self.images.shape[0])

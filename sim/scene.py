@@ -24,6 +24,7 @@ from scanner.scene_config import (
     SphereObject,
 )
 from scanner.errors import ConfigError
+from scanner.geometry import make_transform, rotation_from_rotvec
 from scanner.sampling import sample_bilinear
 
 MISS = np.inf
@@ -196,6 +197,29 @@ def checker_albedo(tex: CheckerTexture, xy: np.ndarray) -> np.ndarray:
     return np.where(inside, mid + amp * sign, tex.light)
 
 
+def texture_colors(tex: NoiseTexture | CheckerTexture, albedo: np.ndarray) -> np.ndarray:
+    """(n, 3) RGB reflectance shares of a coloured texture at points of ``albedo``: its two
+    colours blended by the albedo's place between the texture's two levels."""
+    lo, hi = (tex.low, tex.high) if isinstance(tex, NoiseTexture) else (tex.dark, tex.light)
+    phase = np.clip((albedo - lo) / (hi - lo), 0.0, 1.0) if hi > lo else np.full(len(albedo), 0.5)
+    a, b = (np.asarray(c, np.float64) for c in tex.colors)
+    return a + phase[:, None] * (b - a)
+
+
+@dataclass(frozen=True)
+class BodyMotion:
+    """Linear velocity (mm/s) and angular velocity (rad/s, a rotation vector about the
+    body's own origin), both in camera coordinates."""
+
+    velocity: np.ndarray
+    angular: np.ndarray
+
+    def pose_at(self, world_from_local: np.ndarray, t: float) -> np.ndarray:
+        """The pose ``world_from_local`` moved for ``t`` seconds."""
+        rot = rotation_from_rotvec(self.angular * t) @ world_from_local[:3, :3]
+        return make_transform(rot, world_from_local[:3, 3] + self.velocity * t)
+
+
 @dataclass
 class SceneBody:
     """A shape placed in the world, with albedo and whether it rides the turntable."""
@@ -208,7 +232,8 @@ class SceneBody:
     texture: NoiseTexture | CheckerTexture | CharucoTexture | None = None
     color: tuple[float, float, float] = (1.0, 1.0, 1.0)  # RGB reflectance / albedo
     specular: tuple[float, float] | None = None  # Blinn-Phong (strength, shininess)
-    pose: np.ndarray = field(default=None)  # current pose (changes with the turntable)
+    motion: BodyMotion | None = None  # pose a function of the sim clock (None: still)
+    pose: np.ndarray = field(default=None)  # current pose (changes with the turntable, motion)
     _texture_image: np.ndarray | None = field(default=None, repr=False)
     _texture_origin: tuple[float, float] = (0.0, 0.0)
     _texel_mm: float = TEXEL_MM
@@ -237,6 +262,18 @@ class SceneBody:
             return np.full(len(points), self.albedo)
         rot, t = self.pose[:3, :3], self.pose[:3, 3]
         return self.albedo_local((points - t) @ rot)
+
+    @property
+    def textured_color(self) -> bool:
+        """Its colour varies over the surface (a texture with colours)."""
+        return getattr(self.texture, "colors", None) is not None
+
+    def color_at(self, points: np.ndarray) -> np.ndarray:
+        """(n, 3) RGB reflectance shares at world points (n, 3) on this body."""
+        if not self.textured_color:
+            return np.tile(np.asarray(self.color, np.float64), (len(points), 1))
+        rot, t = self.pose[:3, :3], self.pose[:3, 3]
+        return texture_colors(self.texture, self.albedo_local((points - t) @ rot))
 
     def albedo_local(self, local: np.ndarray) -> np.ndarray:
         """Albedo at local points (n, 2 or 3) on this body: textures vary over local x, y."""
@@ -309,5 +346,9 @@ def build_body(obj: SceneObject) -> SceneBody:
         raise ConfigError(f"unknown scene object kind {obj.kind!r}")
     texture = obj.texture if isinstance(obj, PlaneObject) else None
     spec = None if obj.specular is None else (obj.specular.strength, obj.specular.shininess)
+    motion = None
+    if obj.motion is not None and obj.motion.moves:
+        motion = BodyMotion(np.asarray(obj.motion.velocity_mm_s, np.float64),
+                            np.radians(np.asarray(obj.motion.angular_velocity_deg_s, np.float64)))
     return SceneBody(obj.name or obj.kind, shape, obj.pose.matrix(), obj.albedo,
-                     obj.on_turntable, texture, tuple(obj.color), spec)
+                     obj.on_turntable, texture, tuple(obj.color), spec, motion)

@@ -24,6 +24,14 @@ def _signal(light, gain, ambient, scale, out):
 
 
 @njit(cache=True, nogil=True)
+def _signal_rgb(light, gain, ambient, ambient_rgb, scale, out):
+    for y in range(light.shape[0]):
+        for x in range(light.shape[1]):
+            for c in range(3):
+                out[y, x, c] = (light[y, x, c] * gain[y, x] + ambient[y, x] * ambient_rgb[c]) * scale
+
+
+@njit(cache=True, nogil=True)
 def _grey(signal, z, read2, per_dn, analog_gain, out):
     for y in range(signal.shape[0]):
         for x in range(signal.shape[1]):
@@ -37,6 +45,15 @@ def signal(light: np.ndarray, gain: np.ndarray, ambient: np.ndarray, scale: floa
     """``(light * gain + ambient) * float32(scale)``, float32 planes of one shape (DN)."""
     out = np.empty(light.shape, np.float32)
     _signal(light, gain, ambient, np.float32(scale), out)
+    return out
+
+
+def signal_rgb(light: np.ndarray, gain: np.ndarray, ambient: np.ndarray, ambient_rgb: np.ndarray,
+               scale: float) -> np.ndarray:
+    """``signal`` per channel of RGB light (h, w, 3) float32: ``(light * gain + ambient *
+    ambient_rgb) * float32(scale)`` (gain and ambient (h, w), ambient_rgb (3,) float32)."""
+    out = np.empty(light.shape, np.float32)
+    _signal_rgb(light, gain, ambient, np.asarray(ambient_rgb, np.float32), np.float32(scale), out)
     return out
 
 

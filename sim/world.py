@@ -6,6 +6,11 @@ square), an optional Blinn-Phong specular lobe, projector gamma and black level,
 and camera blur (fixed, or thin-lens defocus by depth: sim.defocus), lenses with terms the
 calibration does not fit (sim.lens), ambient light, shot and read noise, saturation and
 quantisation. Supersampling anti-aliases.
+Colour: RGB patterns light the scene through the projector's colour mixing matrix (the
+primaries as the camera's channels see them); a colour camera sees each body's (or
+coloured texture's) RGB reflectance, under ambient light of a colour, optionally through
+a Bayer mosaic that is then demosaiced; a grey camera sees the luminance (Rec. 601).
+Bodies may move on the sim clock: a frame is rendered with the poses at its time.
 Everything is a pure function of state and seed.
 """
 
@@ -30,6 +35,10 @@ from .raycast import CastBlock, Optics, camera_rays, cast_block, pack
 from .scene import SceneBody, build_body
 
 CHUNK_ROWS = 256  # sample rows cast at once: bounds memory at full resolution
+LUMA = np.array([0.299, 0.587, 0.114])  # Rec. 601: what a grey camera sees of R, G, B
+# OpenCV's demosaicing of each mosaic (named by its top-left 2x2 block, rows first)
+BAYER_TO_RGB = {"RGGB": cv2.COLOR_BayerRGGB2RGB, "BGGR": cv2.COLOR_BayerBGGR2RGB,
+                "GRBG": cv2.COLOR_BayerGRBG2RGB, "GBRG": cv2.COLOR_BayerGBRG2RGB}
 
 
 _NOISE_POOL: ThreadPoolExecutor | None = None
@@ -92,6 +101,15 @@ class SimWorld:
         self.projector_from_world = invert_transform(self.world_from_projector)
         self.bodies: list[SceneBody] = [build_body(o) for o in rig.scene.objects]
         self.ambient = rig.scene.ambient
+        self.ambient_color = np.asarray(rig.scene.ambient_color, np.float32)
+        white_ambient = tuple(rig.scene.ambient_color) == (1.0, 1.0, 1.0)
+        if not white_ambient and not self.cam_cfg.color:  # a grey camera: its luminance
+            self.ambient = self.ambient * float(LUMA @ self.ambient_color.astype(np.float64))
+        self.mixing = np.asarray(self.proj_cfg.color_mixing, np.float64)
+        # a colour camera needs RGB light (3 planes) for anything but grey light and white ambient
+        self._rgb_light = self.cam_cfg.color and not (white_ambient and self.proj_cfg.mixing_is_identity)
+        self.time = 0.0  # sim clock time of the bodies' poses
+        self._moving = any(b.motion is not None for b in self.bodies)
         self.turntable_angle = 0.0
         self.exposure_scale = 1.0  # current exposure / configured exposure
         self.analog_gain = 1.0  # amplifies signal and sensor noise alike
@@ -106,19 +124,41 @@ class SimWorld:
         self._truth: GroundTruth | None = None
         self._sample_rays: np.ndarray | None = None
         w, h = self.projector_lens.size_wh
-        self._dark = np.zeros((h, w), np.float32)
+        self._dark = np.zeros((h, w, 3) if self._rgb_light else (h, w), np.float32)
+        self._mosaic: np.ndarray | None = None  # channel index per pixel of a Bayer sensor
 
     # ------------------------------------------------------------ state
     def set_turntable_angle(self, angle_rad: float) -> None:
         with self.lock:
             self.turntable_angle = float(angle_rad)
-            for body in self.bodies:
-                if body.on_turntable and self.tt_cfg is not None:
-                    ax = self.tt_cfg.axis
-                    m = turntable_transform(np.array(ax.point_mm), np.array(ax.direction), angle_rad)
-                    body.pose = m @ body.world_from_local
-            self._cast = None
-            self._truth = None
+            self._place_bodies()
+
+    def set_time(self, t: float) -> None:
+        """Put moving bodies at their poses at sim time ``t`` (s); the next frame recasts
+        when one moved. Nothing happens in a scene without motion."""
+        with self.lock:
+            if not self._moving or float(t) == self.time:
+                return
+            self.time = float(t)
+            self._place_bodies()
+
+    def _place_bodies(self) -> None:
+        """Every body's pose from its configured one, its motion at ``time`` and the
+        table's angle (motion first, then the table); clears the view's caches."""
+        m = None
+        if self.tt_cfg is not None:
+            ax = self.tt_cfg.axis
+            m = turntable_transform(np.array(ax.point_mm), np.array(ax.direction), self.turntable_angle)
+        for body in self.bodies:
+            pose = body.world_from_local
+            if body.motion is not None:
+                pose = body.motion.pose_at(pose, self.time)
+            if body.on_turntable and m is not None:
+                body.pose = m @ pose
+            elif body.motion is not None:
+                body.pose = pose
+        self._cast = None
+        self._truth = None
 
     def set_body_pose(self, name: str, world_from_local: np.ndarray) -> None:
         """Move a body (the scripted board mover uses this); the next frame recasts."""
@@ -147,14 +187,29 @@ class SimWorld:
         return self._emission if t >= self._visible_at else self._previous
 
     def emission(self, pattern: np.ndarray) -> np.ndarray:
-        """Linear light leaving the projector for a uint8 pattern, after its fixed blur
-        (with ``defocus`` configured, the blur is applied per sample when rendering)."""
+        """Linear light leaving the projector for a uint8 pattern ((Hp, Wp) grey or
+        (Hp, Wp, 3) RGB), after its fixed blur (with ``defocus`` configured, the blur is
+        applied per sample when rendering): (Hp, Wp), or for a colour camera seeing RGB
+        light (Hp, Wp, 3) in the camera's channels, through the colour mixing matrix."""
         cfg = self.proj_cfg
         lut = (cfg.black_level + (1 - cfg.black_level) * (np.arange(256) / 255.0) ** cfg.gamma)
-        out = lut.astype(np.float32)[pattern]
+        out = lut.astype(np.float32)[pattern]  # per primary for RGB patterns
+        if out.ndim == 3 or self._rgb_light or not cfg.mixing_is_identity:
+            out = self._mixed(out)
         if cfg.blur_sigma_px > 0 and cfg.defocus is None:
             out = cv2.GaussianBlur(out, (0, 0), cfg.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
         return out
+
+    def _mixed(self, primaries: np.ndarray) -> np.ndarray:
+        """The linear emission of the primaries ((Hp, Wp, 3), or (Hp, Wp): the same level
+        on all three) as the camera's channels see it, crosstalk included: (Hp, Wp, 3) for
+        a colour camera, the luminance of the three channels (Hp, Wp) for a grey one."""
+        mix = self.mixing if self.cam_cfg.color else (LUMA @ self.mixing)[None]  # (channels, 3)
+        if primaries.ndim == 2:
+            out = primaries[:, :, None] * mix.sum(axis=1).astype(np.float32)
+        else:
+            out = primaries @ mix.T.astype(np.float32)
+        return np.ascontiguousarray(out if self.cam_cfg.color else out[:, :, 0])
 
     # ------------------------------------------------------------ casting
     def _rays(self, offsets: np.ndarray) -> np.ndarray:
@@ -233,57 +288,125 @@ class SimWorld:
 
     # ------------------------------------------------------------ rendering
     def render(self, rng: np.random.Generator, t: float | None = None) -> np.ndarray:
-        """The camera image of the state at time ``t`` (default: the newest): uint8 (H, W)."""
+        """The camera image of the state at time ``t`` (default: the newest; moving bodies
+        at their poses at ``t``): (H, W) grey or (H, W, 3) RGB, uint8 or uint16."""
         with self.lock:
+            if t is not None:
+                self.set_time(t)
             cast = self._view()
             emission = self._emission if t is None else self._emission_at(t)
             emission = self._dark if emission is None else emission
-        return self._expose(cast, emission, rng)
+            tints = self._tints() if self.cam_cfg.color else None
+        return self._expose(cast, emission, rng, tints)
 
-    def _expose(self, cast: _Cast, emission: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def _expose(self, cast: _Cast, emission: np.ndarray, rng: np.random.Generator,
+                tints: np.ndarray | None = None) -> np.ndarray:
         """One frame of a view: the emission looked up and shaded per sub-sample, averaged
         over each pixel, blurred by the camera lens, with noise. The noise draws are made
-        on another thread meanwhile (numpy fills them without the GIL; same stream)."""
+        on another thread meanwhile (numpy fills them without the GIL; same stream).
+        ``tints``: a colour camera's RGB reflectance shares per pixel."""
         w, h = self.camera_lens.size_wh
         cfg = self.cam_cfg
-        shape = (h, w, 3) if cfg.color else (h, w)
+        shape = (h, w, 3) if cfg.color and cfg.bayer is None else (h, w)
         draws = _noise_pool().submit(rng.standard_normal, shape, dtype=np.float32)
         try:
-            if cast.projector_bank is not None:
-                light = defocus.remap_per_sample(emission, cast.map_u, cast.map_v, cast.projector_bank)
+            if emission.ndim == 3:
+                signal = self._rgb_signal(cast, emission)
             else:
-                light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
-                                  borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            signal = sensor.signal(light, cast.gain, cast.ambient, self.exposure_scale)
-            if signal.shape != (h, w):
-                signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)
-            if cast.camera_bank is not None:
-                signal = defocus.blur_per_pixel(signal, cast.camera_bank)
-            elif cfg.blur_sigma_px > 0:
-                signal = cv2.GaussianBlur(signal, (0, 0), cfg.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
+                signal = self._grey_signal(cast, emission)
             if cfg.color:  # each body reflects its own share of red, green and blue
-                signal = signal[:, :, None] * self._tints()
+                signal = (signal[:, :, None] if signal.ndim == 2 else signal) * tints
         finally:
             wait([draws])  # the caller's generator is its own again, also when this failed
+        if cfg.bayer is not None:
+            return self._demosaiced(signal, draws.result())
         if cfg.color or cfg.bit_depth != 8:
             return sensor.sensor_levels(signal, draws.result(), cfg.read_noise_dn, cfg.full_well_e,
                                         self.analog_gain, cfg.bit_depth)
         return sensor.grey_levels(signal, draws.result(), cfg.read_noise_dn, cfg.full_well_e,
                                   self.analog_gain)
 
+    def _grey_signal(self, cast: _Cast, emission: np.ndarray) -> np.ndarray:
+        """(H, W) float32 signal (DN) of a one-plane emission: looked up per sub-sample,
+        shaded, averaged per pixel, blurred by the camera."""
+        w, h = self.camera_lens.size_wh
+        cfg = self.cam_cfg
+        if cast.projector_bank is not None:
+            light = defocus.remap_per_sample(emission, cast.map_u, cast.map_v, cast.projector_bank)
+        else:
+            light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        signal = sensor.signal(light, cast.gain, cast.ambient, self.exposure_scale)
+        if signal.shape != (h, w):
+            signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)
+        if cast.camera_bank is not None:
+            signal = defocus.blur_per_pixel(signal, cast.camera_bank)
+        elif cfg.blur_sigma_px > 0:
+            signal = cv2.GaussianBlur(signal, (0, 0), cfg.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
+        return signal
+
+    def _rgb_signal(self, cast: _Cast, emission: np.ndarray) -> np.ndarray:
+        """(H, W, 3) float32 signal (DN) of an emission in the camera's three channels,
+        as ``_grey_signal`` per channel, with the ambient light's colour (before the
+        bodies' tints)."""
+        w, h = self.camera_lens.size_wh
+        cfg = self.cam_cfg
+        if cast.projector_bank is not None:  # the defocus kernels take one plane
+            light = np.stack([defocus.remap_per_sample(np.ascontiguousarray(emission[:, :, c]),
+                                                       cast.map_u, cast.map_v, cast.projector_bank)
+                              for c in range(3)], axis=2)
+        else:
+            light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        signal = sensor.signal_rgb(light, cast.gain, cast.ambient, self.ambient_color,
+                                   self.exposure_scale)
+        if signal.shape[:2] != (h, w):
+            signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)
+        if cast.camera_bank is not None:
+            signal = np.stack([defocus.blur_per_pixel(np.ascontiguousarray(signal[:, :, c]),
+                                                      cast.camera_bank) for c in range(3)], axis=2)
+        elif cfg.blur_sigma_px > 0:
+            signal = cv2.GaussianBlur(signal, (0, 0), cfg.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
+        return signal
+
+    def _demosaiced(self, signal: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """A Bayer sensor's frame of an RGB signal (H, W, 3): each pixel samples its
+        filter's channel, noise and quantisation on the mosaic (``z``: (H, W) draws), then
+        OpenCV's demosaicing back to (H, W, 3)."""
+        cfg = self.cam_cfg
+        h, w = signal.shape[:2]
+        if self._mosaic is None or self._mosaic.shape != (h, w):
+            index = {"R": 0, "G": 1, "B": 2}
+            block = np.array([[index[c] for c in cfg.bayer[:2]], [index[c] for c in cfg.bayer[2:]]])
+            self._mosaic = np.tile(block, ((h + 1) // 2, (w + 1) // 2))[:h, :w, None]
+        raw = np.take_along_axis(signal, self._mosaic, axis=2)[:, :, 0]
+        levels = sensor.sensor_levels(raw, z, cfg.read_noise_dn, cfg.full_well_e, self.analog_gain,
+                                      cfg.bit_depth)
+        return cv2.cvtColor(levels, BAYER_TO_RGB[cfg.bayer])
+
     def _tints(self) -> np.ndarray:
-        """(H, W, 3) float32: the RGB reflectance share of the body each pixel sees (1 where
-        none), for the current view (from the ground truth's body per pixel)."""
-        ids = self.ground_truth().object_id
+        """(H, W, 3) float32: the RGB reflectance share of the surface each pixel sees at
+        its centre (1 where none), for the current view: the body's colour, or its
+        coloured texture's at the pixel's hit point (from the ground truth)."""
+        truth = self.ground_truth()
+        ids = truth.object_id
         if self._tint_of is not ids:  # a new view
             table = np.array([b.color for b in self.bodies] + [(1.0, 1.0, 1.0)], np.float32)
-            self._tint, self._tint_of = table[ids], ids  # id -1 (nothing hit): the last row
+            tint = table[ids]  # id -1 (nothing hit): the last row
+            for i, body in enumerate(self.bodies):
+                if body.textured_color:
+                    sel = ids == i
+                    tint[sel] = body.color_at(truth.points[sel])
+            self._tint, self._tint_of = tint, ids
         return self._tint
 
     # ------------------------------------------------------------ truth
-    def ground_truth(self) -> GroundTruth:
-        """Truth of the current view at pixel centres, plus sub-sample statistics."""
+    def ground_truth(self, t: float | None = None) -> GroundTruth:
+        """Truth of the current view at pixel centres, plus sub-sample statistics; at sim
+        time ``t`` (moving bodies put there), else at the bodies' current poses."""
         with self.lock:
+            if t is not None:
+                self.set_time(t)
             if self._truth is None:
                 self._truth = self._compute_truth()
             return self._truth
