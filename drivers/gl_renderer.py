@@ -1,9 +1,10 @@
 """Pattern renderer shared by the window and off-screen projectors (moderngl).
 
-Every pattern of a sequence is uploaded once as an 8-bit texture; drawing one is a single
-full-screen triangle whose fragment shader fetches the pattern's texel for each screen
-pixel (no filtering, one projector pixel per screen pixel) and maps it through the
-projector's response look-up table, so gamma pre-compensation happens on the GPU.
+Every pattern of a sequence is uploaded once as an 8-bit texture (one channel for grey
+patterns, three for RGB); drawing one is a single full-screen triangle whose fragment
+shader fetches the pattern's texel for each screen pixel (no filtering, one projector
+pixel per screen pixel) and maps each channel through the projector's response look-up
+table (the same for the three primaries), so gamma pre-compensation happens on the GPU.
 """
 
 from __future__ import annotations
@@ -32,13 +33,21 @@ _FRAGMENT = """
 uniform sampler2D pattern;
 uniform sampler2D response;  // 256 x 1: value to send for each pattern level
 uniform int height;
+uniform bool rgb;  // a three-channel pattern; else grey: one level for all primaries
 out vec4 color;
+
+float sent(float level) {
+    return texelFetch(response, ivec2(int(level * 255.0 + 0.5), 0), 0).r;
+}
+
 void main() {
     ivec2 p = ivec2(gl_FragCoord.xy);
     // pattern row 0 is the top of the screen; window coordinates start at the bottom
-    float level = texelFetch(pattern, ivec2(p.x, height - 1 - p.y), 0).r;
-    float sent = texelFetch(response, ivec2(int(level * 255.0 + 0.5), 0), 0).r;
-    color = vec4(sent, sent, sent, 1.0);
+    vec3 level = texelFetch(pattern, ivec2(p.x, height - 1 - p.y), 0).rgb;
+    if (!rgb) {
+        level = vec3(level.r);
+    }
+    color = vec4(sent(level.r), sent(level.g), sent(level.b), 1.0);
 }
 """
 
@@ -94,6 +103,8 @@ class PatternRenderer:
         self._program["pattern"].value = 0
         self._program["response"].value = 1
         self._program["height"].value = self.size_wh[1]
+        self._program["rgb"].value = False
+        self._channels = 1  # of the loaded sequence
         self._vao = ctx.vertex_array(self._program, [])
         self._lut = ctx.texture((256, 1), 1, identity_lut().tobytes(), alignment=1)
         self._lut.filter = (moderngl.NEAREST, moderngl.NEAREST)
@@ -107,12 +118,16 @@ class PatternRenderer:
         self._lut.write(lut.tobytes())
 
     def load(self, sequence: PatternSequence) -> None:
-        """Upload every pattern once (replacing an earlier sequence); the projector's
-        device base has checked that they are of the renderer's size."""
+        """Upload every pattern once (replacing an earlier sequence), grey as one channel,
+        RGB as three; the projector's device base has checked that they are of the
+        renderer's size."""
         self.release_patterns()
         w, h = self.size_wh
+        self._channels = 3 if sequence.is_rgb else 1
+        self._program["rgb"].value = sequence.is_rgb
         for image in sequence.images:
-            tex = self.ctx.texture((w, h), 1, np.ascontiguousarray(image).tobytes(), alignment=1)
+            tex = self.ctx.texture((w, h), self._channels, np.ascontiguousarray(image).tobytes(),
+                                   alignment=1)
             tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
             self._textures.append(tex)
 
@@ -124,10 +139,13 @@ class PatternRenderer:
         self._vao.render(moderngl.TRIANGLES, vertices=3)
 
     def read(self, framebuffer: moderngl.Framebuffer) -> np.ndarray:
-        """What ``framebuffer`` holds, as an (H, W) uint8 image, top row first."""
+        """What ``framebuffer`` holds, top row first: an (H, W) uint8 image after grey
+        patterns (their red channel: all three are equal), (H, W, 3) RGB after RGB ones."""
         w, h = self.size_wh
-        data = framebuffer.read(viewport=(0, 0, w, h), components=1, alignment=1)
-        return np.frombuffer(data, np.uint8).reshape(h, w)[::-1].copy()
+        c = self._channels
+        data = framebuffer.read(viewport=(0, 0, w, h), components=c, alignment=1)
+        shape = (h, w) if c == 1 else (h, w, c)
+        return np.frombuffer(data, np.uint8).reshape(shape)[::-1].copy()
 
     def release_patterns(self) -> None:
         for tex in self._textures:

@@ -178,6 +178,35 @@ def test_offscreen_shows_every_pattern_pixel_for_pixel():
         proj.close()
 
 
+def test_offscreen_rgb_patterns_round_trip_with_the_lut_per_channel():
+    """RGB patterns upload as three-channel textures and read back channel for channel;
+    gamma pre-compensation maps each primary through the same look-up table; a grey
+    sequence loaded afterwards reads back grey again."""
+    rng = np.random.default_rng(3)
+    w, h = SIZE
+    images = rng.integers(0, 256, (2, h, w, 3), dtype=np.uint8)
+    images[1, : h // 2] = (255, 0, 0)  # pure primaries: orientation and channel order show
+    images[1, h // 2:] = (0, 64, 200)
+    seq = PatternSequence(images, ("noise", "primaries"))
+    proj = offscreen()
+    proj.open()
+    try:
+        proj.load(seq)
+        for i in range(len(seq)):
+            proj.show(i, timeout_s=2.0)
+            assert proj.last_image.shape == (h, w, 3)
+            np.testing.assert_array_equal(proj.last_image, seq.images[i])
+        proj.set_gamma(2.2)
+        proj.show(0, timeout_s=2.0)
+        np.testing.assert_array_equal(proj.last_image, precompensation_lut(2.2)[seq.images[0]])
+        grey = gray_sequence()
+        proj.load(grey)
+        proj.show(3, timeout_s=2.0)
+        np.testing.assert_array_equal(proj.last_image, precompensation_lut(2.2)[grey.images[3]])
+    finally:
+        proj.close()
+
+
 def test_offscreen_takes_gamma_from_the_rig_calibration():
     cfg = load_rig(CONFIGS / "sim-rig.yaml")
     cal = Calibration.model_validate({**_some_calibration(cfg), "projector_gamma": 1.8})
