@@ -10,8 +10,9 @@ What the bases do for every driver built on them:
 - ``close()`` marks the device closed even when ``_do_close`` raises;
 - ``with device:`` opens and closes it;
 - a verb on a closed device, a timeout that is not a finite number of seconds > 0, a
-  non-finite time or angle, patterns of the wrong size, or a pattern that is not loaded
-  raise DeviceError before the driver is called.
+  non-finite time or angle, patterns that are not a PatternSequence (grey or RGB) or of
+  the wrong size, or a pattern that is not loaded raise DeviceError before the driver
+  is called.
 
 The Protocols in scanner.protocols remain the contract: a driver need not use these
 bases (duck-typed plugins work as before); the built-in drivers do.
@@ -147,11 +148,16 @@ class ProjectorBase(DeviceBase):
     _loaded: int = 0  # patterns of the loaded sequence
 
     def load(self, sequence: PatternSequence) -> None:
-        """Upload every pattern of ``sequence`` (replacing an earlier one)."""
+        """Upload every pattern of ``sequence`` (replacing an earlier one): grey
+        (N, H, W) or RGB (N, H, W, 3) patterns, which every built-in projector takes."""
         self._require_open()
+        if not isinstance(sequence, PatternSequence):
+            raise DeviceError(f"{self.role}: load takes a PatternSequence (grey or RGB uint8 "
+                              f"patterns), not {type(sequence).__name__}")
         (w, h), (pw, ph) = sequence.size_wh, tuple(self.size_wh)
         if (w, h) != (pw, ph):
-            raise DeviceError(f"{self.role}: the patterns are {w}x{h} but the projector is "
+            kind = "RGB patterns" if sequence.is_rgb else "patterns"
+            raise DeviceError(f"{self.role}: the {kind} are {w}x{h} but the projector is "
                               f"{pw}x{ph}")
         self._loaded = 0
         self._do_load(sequence)

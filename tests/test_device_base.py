@@ -99,6 +99,14 @@ def test_projector_base_checks_size_and_loaded_patterns():
             p.show(0, 1.0)
         with pytest.raises(DeviceError, match="the patterns are 2x2 but the projector is 8x4"):
             p.load(PatternSequence(np.zeros((1, 2, 2), np.uint8), ("a",)))
+        with pytest.raises(DeviceError, match="the RGB patterns are 4x8 but the projector is 8x4"):
+            p.load(PatternSequence(np.zeros((1, 8, 4, 3), np.uint8), ("a",)))
+        with pytest.raises(DeviceError, match="load takes a PatternSequence .* not ndarray"):
+            p.load(np.zeros((1, 4, 8), np.uint8))
+        with pytest.raises(ValueError, match=r"\(N, H, W, 3\) RGB uint8 array, got \(1, 4, 8, 4\)"):
+            PatternSequence(np.zeros((1, 4, 8, 4), np.uint8), ("a",))
+        p.load(PatternSequence(np.zeros((2, 4, 8, 3), np.uint8), ("a", "b")))  # RGB
+        p.show(1, 1.0)
         p.load(PatternSequence(np.zeros((3, 4, 8), np.uint8), ("a", "b", "c")))
         p.show(np.int64(2), 1.0)
         with pytest.raises(DeviceError, match=r"pattern 3 is not loaded \(3 are\)"):
@@ -109,7 +117,7 @@ def test_projector_base_checks_size_and_loaded_patterns():
     with pytest.raises(DeviceError, match="not loaded"):  # closing forgot the patterns
         p.show(0, 1.0)
     p.close()
-    assert p.shown == [2]
+    assert p.shown == [1, 2]
 
 
 def test_turntable_base_refuses_a_non_finite_angle():
