@@ -95,6 +95,27 @@ def test_primaries_on_a_white_plane_give_the_mixing_matrix_columns():
     assert green / grey_unit == pytest.approx(LUMA @ np.array(MIXING)[:, 1], abs=0.012)
 
 
+@pytest.mark.parametrize("defocus", [False, True], ids=["fixed-blur", "defocus"])
+def test_rgb_path_agrees_with_the_grey_path(defocus):
+    """Ambient light with less blue sends a colour camera through the RGB path (three
+    planes of light); its red and green channels are the grey path's frame bit for bit,
+    with fixed blur or with camera and projector defocus; blue has less ambient."""
+    data = rig_data([], color=True)
+    data["scene"] = yaml.safe_load((CONFIGS / "scenes" / "vdi2634.yaml").read_text())
+    data["scene"]["objects"][0]["color"] = [1.0, 0.45, 0.2]
+    if defocus:
+        data["camera"]["defocus"] = {"focus_mm": 650, "aperture_mm": 8}
+        data["projector"]["defocus"] = {"focus_mm": 600, "aperture_mm": 10}
+    grey_path = world_of(data)
+    data["scene"]["ambient_color"] = [1.0, 1.0, 0.5]
+    rgb_path = world_of(data)
+    stripes = np.tile((np.arange(PROJ_WH[0]) // 7 % 2 * 255).astype(np.uint8), (PROJ_WH[1], 1))
+    a, b = frame(grey_path, stripes), frame(rgb_path, stripes)
+    assert rgb_path._emission.ndim == 3 and grey_path._emission.ndim == 2
+    np.testing.assert_array_equal(a[..., :2], b[..., :2])
+    assert (b[..., 2] <= a[..., 2]).all() and (b[..., 2] < a[..., 2]).mean() > 0.5
+
+
 def test_rgb_sequence_through_the_sim_devices():
     """An RGB PatternSequence loaded into the sim projector and captured as a scan does
     (sync flashes included): each primary's share of white in every camera channel is
