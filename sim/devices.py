@@ -42,8 +42,9 @@ class _InWorld:
 
 
 class SimProjector(_InWorld, ProjectorBase):
-    """Lights the world with the shown pattern, ``latency_s`` after the swap at the next
-    refresh of ``frame_period_s`` (so stale frames can be produced on purpose)."""
+    """Lights the world with the shown pattern (grey or RGB, through the config's
+    ``color_mixing``), ``latency_s`` after the swap at the next refresh of
+    ``frame_period_s`` (so stale frames can be produced on purpose)."""
 
     def __init__(self, config: SimProjectorConfig, rig: RigConfig | None = None,
                  world: SimWorld | None = None) -> None:
@@ -70,7 +71,8 @@ class SimProjector(_InWorld, ProjectorBase):
 
 
 class SimCamera(_InWorld, CameraBase):
-    """Renders the world when the exposure starts; exposure and gain as set."""
+    """Renders the world when the exposure starts (moving bodies at their poses then);
+    exposure and gain as set."""
 
     def __init__(self, config: SimCameraConfig, rig: RigConfig | None = None,
                  world: SimWorld | None = None) -> None:
