@@ -11,7 +11,6 @@ import pytest
 import yaml
 
 from scanner import ConfigError, build_rig
-from scanner.codecs import GrayCodeCodec
 from scanner.config import parse_rig
 from scanner.controller import capture_frames
 from scanner.fitting import fit_plane, fit_sphere
