@@ -405,6 +405,380 @@ def triangulate_pixels(width: int, method: int, cam: np.ndarray, proj: np.ndarra
     return points, colors, pixels, gaps
 
 
+# ------------------------------------------------------------------ fused Gray code -> points
+# One pass from a plain Gray code stack to its compacted points (``gray_points``): each
+# task takes a band of rows through the shadow mask, every bit pair (four at a time, in
+# 8-bit lanes), the reliability rule and the triangulation, with its state in cache, into
+# short lists of its kept points; once the bands of a step are done their counts give
+# each band its place, and the bands copy their lists there. No plane of the whole image
+# is kept between decoding and triangulation: the stack is read once, each output once.
+
+@njit(cache=True, inline="always")
+def _scale_row(c, rel, exact, lut, floor, out):
+    """max(OpenCV's uint8 ``c * rel``, ``floor``) per pixel (``cv2.multiply(...,
+    dtype=CV_8U)``): where ``exact`` (the caller found this arithmetic equal to ``lut``,
+    OpenCV's own products of every level) computed in float64, rounded to nearest even
+    and saturated, a loop that vectorises; else looked up in ``lut``."""
+    if exact:
+        for x in range(c.shape[0]):
+            out[x] = max(np.uint8(min(np.rint(np.float64(c[x]) * rel), 255.0)), floor)
+    else:
+        for x in range(c.shape[0]):
+            out[x] = max(lut[c[x]], floor)
+
+
+@njit(cache=True, inline="always")
+def _reference_band(white, black, y0, n, absdiff, shadow_min, neighbours, lit_rel, lit_exact,
+                    lit_lut, thr_rel, thr_min, thr_exact, thr_lut, contrast, lit, thr, bright):
+    """Contrast (white - black saturated; ``absdiff``: |white - black|), shadow mask and
+    per-pixel bit threshold of rows ``y0 .. y0 + n``, as ``GrayCodeDecoder._set_reference``
+    gives them: lit = contrast > ``shadow_min`` and, with ``neighbours``, contrast >=
+    ``lit_rel`` x the brightest contrast of the 3x3 neighbours (borders replicated); thr
+    = max(``thr_rel`` x contrast, ``thr_min``) (products as ``_scale_row``). ``contrast``
+    holds rows y0 - 1 .. y0 + n (the halo); ``bright`` is a row of scratch."""
+    h, w = white.shape
+    for k in range(n + 2):
+        y = min(max(y0 - 1 + k, 0), h - 1)
+        if (not neighbours) and (k == 0 or k == n + 1):
+            continue
+        wr, br, cr = white[y], black[y], contrast[k]
+        if absdiff:
+            for x in range(w):
+                cr[x] = max(wr[x], br[x]) - min(wr[x], br[x])
+        else:
+            for x in range(w):
+                cr[x] = wr[x] - min(wr[x], br[x])
+    for r in range(n):
+        cr, lr, tr = contrast[r + 1], lit[r], thr[r]
+        if neighbours:
+            up, down = contrast[r], contrast[r + 2]
+            for x in range(w):
+                lr[x] = max(max(up[x], cr[x]), down[x])  # the column's brightest, for now
+            bright[0] = max(lr[0], lr[min(1, w - 1)])
+            for x in range(1, w - 1):
+                bright[x] = max(max(lr[x - 1], lr[x]), lr[x + 1])
+            if w > 1:
+                bright[w - 1] = max(lr[w - 2], lr[w - 1])
+            _scale_row(bright, lit_rel, lit_exact, lit_lut, np.uint8(0), lr)  # the minimum
+            for x in range(w):
+                lr[x] = (cr[x] > shadow_min) & (cr[x] >= lr[x])
+        else:
+            for x in range(w):
+                lr[x] = cr[x] > shadow_min
+        _scale_row(cr, thr_rel, thr_exact, thr_lut, thr_min, tr)
+
+
+@njit(cache=True, inline="always")
+def _accumulate_group(frames, group, bits, y0, n, thr, code, unrel, minc):
+    """Fold four bit pairs (frames ``group[k]`` and ``+ 1``, bit ``bits[k]`` of one byte
+    of the code) of rows ``y0 .. y0 + n`` into that byte's code and unreliable-bit planes
+    and the weakest-contrast plane: ``_accumulate_row`` four pairs at a time, in 8-bit
+    lanes, so each plane is read and written once per four pairs. A group of fewer pairs
+    repeats one with bit 0 (it changes nothing)."""
+    i0, i1, i2, i3 = group[0], group[1], group[2], group[3]
+    o0, o1, o2, o3 = bits[0], bits[1], bits[2], bits[3]
+    for r in range(n):
+        y = y0 + r
+        p0, q0, p1, q1 = frames[i0, y], frames[i0 + 1, y], frames[i1, y], frames[i1 + 1, y]
+        p2, q2, p3, q3 = frames[i2, y], frames[i2 + 1, y], frames[i3, y], frames[i3 + 1, y]
+        tr, cr, ur, mr = thr[r], code[r], unrel[r], minc[r]
+        for x in range(tr.shape[0]):
+            t = tr[x]
+            a, b = p0[x], q0[x]
+            d = np.uint8(max(a, b) - min(a, b))
+            c = o0 & np.uint8(-np.int8(a > b))
+            u = o0 & np.uint8(-np.int8(d < t))
+            m = d
+            a, b = p1[x], q1[x]
+            d = np.uint8(max(a, b) - min(a, b))
+            c |= o1 & np.uint8(-np.int8(a > b))
+            u |= o1 & np.uint8(-np.int8(d < t))
+            m = min(m, d)
+            a, b = p2[x], q2[x]
+            d = np.uint8(max(a, b) - min(a, b))
+            c |= o2 & np.uint8(-np.int8(a > b))
+            u |= o2 & np.uint8(-np.int8(d < t))
+            m = min(m, d)
+            a, b = p3[x], q3[x]
+            d = np.uint8(max(a, b) - min(a, b))
+            c |= o3 & np.uint8(-np.int8(a > b))
+            u |= o3 & np.uint8(-np.int8(d < t))
+            m = min(m, d)
+            cr[x] |= np.uint8(c)
+            ur[x] |= np.uint8(u)
+            mr[x] = min(mr[x], np.uint8(m))
+
+
+@njit(cache=True, inline="always")
+def _codes_row(lo0, hi0, ulo0, uhi0, lo1, hi1, ulo1, uhi1, two_axes, size0, size1, wp, robust,
+               lit, minc, contrast, ok, cu, index, conf):
+    """``_finish_row`` from byte planes, with integer codes: per pixel whether it is
+    valid, its column code and its projector pixel index (row * ``wp`` + column), and
+    its confidence; returns the count of valid pixels."""
+    nvalid = 0
+    for x in range(lit.shape[0]):
+        b0, good = _binary_code((np.int64(hi0[x]) << 8) | lo0[x], (np.int64(uhi0[x]) << 8) | ulo0[x],
+                                size0, robust)
+        b1, good1 = _binary_code((np.int64(hi1[x]) << 8) | lo1[x], (np.int64(uhi1[x]) << 8) | ulo1[x],
+                                 size1, robust)
+        good &= (lit[x] != 0) & (good1 | (not two_axes))
+        ok[x] = good
+        cu[x] = b0
+        index[x] = (b1 * wp if two_axes else 0) + b0
+        conf[x] = min(np.float32(minc[x]) / np.float32(max(contrast[x], 1)), np.float32(1.0))
+        nvalid += good
+    return nvalid
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _points_row(method, a, ok, cu, index, conf, cam0, cam1, cam2, proj, planes, c0, c1, c2,
+                lens, max_gap2, curved, texture, q0, q1, q2, s0, sel, sv, gv, kv,
+                l_pixel, l_points, l_colors, l_gap, l_conf, o):
+    """``_meet`` then ``_compact`` for one row of integer codes (flat offset ``a``): the
+    kept pixels' points, colours, pixels, gaps and confidences appended to the band's
+    lists from index ``o``; returns the new end. An invalid pixel gets a zero projector
+    ray (ray-ray: den = 0, no point) or no plane (ray-plane), as in ``_meet``; the
+    lookups read index 0 for it, so the loops have no branch and vectorise."""
+    w = ok.shape[0]
+    d0, d1, d2 = cam0[a:a + w], cam1[a:a + w], cam2[a:a + w]
+    zero = np.float32(0.0)
+    if method == RAY_RAY:
+        for x in range(w):
+            good = ok[x]
+            k = index[x] if good else 0
+            q0[x] = proj[k, 0] if good else zero
+            q1[x] = proj[k, 1] if good else zero
+            q2[x] = proj[k, 2] if good else zero
+        for x in range(w):
+            s, num, den = _closest(np.float64(d0[x]), np.float64(d1[x]), np.float64(d2[x]),
+                                   np.float64(q0[x]), np.float64(q1[x]), np.float64(q2[x]),
+                                   c0, c1, c2)
+            k = (den > 0.0) & (num * num <= max_gap2 * den) & (s > 0.0)
+            kv[x] = k
+            sv[x] = np.float32(s)
+            gv[x] = np.float32(abs(num) / np.sqrt(den)) if k else zero
+    else:
+        for x in range(w):
+            s0[x] = _plane(d0[x], d1[x], d2[x], planes, np.float32(cu[x])) if ok[x] else -1.0
+        if curved:
+            for x in range(w):
+                sv[x] = np.float32(_column_newton(np.float64(d0[x]), np.float64(d1[x]),
+                                                  np.float64(d2[x]), s0[x],
+                                                  np.float64(np.float32(cu[x])), lens))
+        else:
+            for x in range(w):
+                sv[x] = np.float32(s0[x])
+        for x in range(w):
+            kv[x] = (s0[x] > 0.0) & (sv[x] > 0.0) & (abs(sv[x]) < np.inf)
+            gv[x] = zero
+    m = 0
+    for x in range(w):  # the kept pixels' columns (branch-free: each writes, the kept advance)
+        sel[m] = x
+        m += kv[x]
+    points, colors, pixels = l_points[o:o + m], l_colors[o:o + m], l_pixel[o:o + m]
+    gaps, confidence = l_gap[o:o + m], l_conf[o:o + m]
+    for j in range(m):
+        x = sel[j]
+        s = sv[x]
+        points[j, 0] = d0[x] * s
+        points[j, 1] = d1[x] * s
+        points[j, 2] = d2[x] * s
+        pixels[j] = a + x
+        gaps[j] = gv[x]
+        confidence[j] = conf[x]
+    for j in range(m):
+        i = a + sel[j]
+        colors[j, 0] = texture[i, 0]
+        colors[j, 1] = texture[i, 1]
+        colors[j, 2] = texture[i, 2]
+    return o + m
+
+
+@njit(cache=True, inline="always")
+def _copy(src, n, dst, at):
+    """dst[at:at + n] = src[:n], as one vectorised loop over two 1-d slices."""
+    a, b = src[:n], dst[at:at + n]
+    for j in range(n):
+        b[j] = a[j]
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
+def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff, shadow_min,
+                 neighbours, lit_rel, lit_exact, lit_lut, thr_rel, thr_min, thr_exact, thr_lut,
+                 method, cam0, cam1, cam2, proj, planes, center, lens, max_gap2, curved, texture,
+                 tasks, points, colors, pixels, gaps, confidence):
+    """Points of a plain Gray code stack; returns (points written, pixels decoded valid).
+
+    Each step takes ``tasks`` bands (one per thread) in parallel through decoding and
+    triangulation into per-band lists of the kept points (point, colour, pixel, gap,
+    confidence; about a megabyte, in cache), then the bands copy their lists, in
+    parallel, to their offsets in the outputs (the bands' counts in order). Group ``g``
+    holds four bit pairs of byte plane ``group_plane[g]`` (axis * 2 + high byte)."""
+    _, h, w = frames.shape
+    two_axes = sizes.shape[0] > 1
+    size0 = sizes[0]
+    size1 = sizes[1] if two_axes else 1
+    wp = planes.shape[1]
+    c0, c1, c2 = center[0], center[1], center[2]
+    white, black = frames[0], frames[1]
+    nbands = (h + BAND - 1) // BAND
+    cells = BAND * w
+    # per task: its band's reference and accumulators, a row's scratch, the band's lists
+    contrast = np.empty((tasks, BAND + 2, w), np.uint8)
+    lit = np.empty((tasks, BAND, w), np.uint8)  # 0 or 1
+    thr = np.empty((tasks, BAND, w), np.uint8)
+    code = np.empty((tasks, 4, BAND, w), np.uint8)
+    unrel = np.empty((tasks, 4, BAND, w), np.uint8)
+    minc = np.empty((tasks, BAND, w), np.uint8)
+    bright = np.empty((tasks, w), np.uint8)
+    ok = np.empty((tasks, w), np.bool_)
+    cu = np.empty((tasks, w), np.int64)
+    index = np.empty((tasks, w), np.int64)
+    conf = np.empty((tasks, w), np.float32)
+    q = np.zeros((tasks, 3, w), np.float32)
+    s0 = np.empty((tasks, w))
+    sel = np.empty((tasks, w), np.int64)
+    sv = np.empty((tasks, w), np.float32)
+    gv = np.empty((tasks, w), np.float32)
+    kv = np.empty((tasks, w), np.bool_)
+    l_pixel = np.empty((tasks, cells), np.int64)
+    l_points = np.empty((tasks, cells, 3), np.float32)
+    l_colors = np.empty((tasks, cells, 3), np.uint8)
+    l_gap = np.empty((tasks, cells), np.float32)
+    l_conf = np.empty((tasks, cells), np.float32)
+    counts = np.zeros(tasks, np.int64)
+    valid_counts = np.zeros(tasks, np.int64)
+    offsets = np.zeros(tasks, np.int64)
+    written = 0
+    a1 = 2 if two_axes else 0
+    for step in range((nbands + tasks - 1) // tasks):
+        for t in prange(tasks):
+            band = step * tasks + t
+            counts[t] = 0
+            if band < nbands:
+                y0 = band * BAND
+                n = min(h, y0 + BAND) - y0
+                ct, lt, tt, mt, codet, unrelt = contrast[t], lit[t], thr[t], minc[t], code[t], unrel[t]
+                _reference_band(white, black, y0, n, absdiff, shadow_min, neighbours, lit_rel,
+                                lit_exact, lit_lut, thr_rel, thr_min, thr_exact, thr_lut, ct, lt,
+                                tt, bright[t])
+                codet[:] = 0
+                unrelt[:] = 0
+                mt[:] = 255
+                for g in range(groups.shape[0]):
+                    pl = group_plane[g]
+                    _accumulate_group(frames, groups[g], group_bits[g], y0, n, tt, codet[pl],
+                                      unrelt[pl], mt)
+                o = 0
+                nvalid = 0
+                for r in range(n):
+                    nvalid += _codes_row(codet[0, r], codet[1, r], unrelt[0, r], unrelt[1, r],
+                                         codet[a1, r], codet[a1 + 1, r], unrelt[a1, r],
+                                         unrelt[a1 + 1, r], two_axes, size0, size1, wp, robust,
+                                         lt[r], mt[r], ct[r + 1], ok[t], cu[t], index[t], conf[t])
+                    o = _points_row(method, (y0 + r) * w, ok[t], cu[t], index[t], conf[t],
+                                    cam0, cam1, cam2, proj, planes, c0, c1, c2, lens, max_gap2,
+                                    curved, texture, q[t, 0], q[t, 1], q[t, 2], s0[t], sel[t], sv[t],
+                                    gv[t], kv[t], l_pixel[t], l_points[t], l_colors[t], l_gap[t],
+                                    l_conf[t], o)
+                counts[t] = o
+                valid_counts[t] += nvalid
+        for t in range(tasks):
+            offsets[t] = written
+            written += counts[t]
+        for t in prange(tasks):
+            j, k = offsets[t], counts[t]
+            _copy(l_points[t].reshape(-1), 3 * k, points.reshape(-1), 3 * j)
+            _copy(l_colors[t].reshape(-1), 3 * k, colors.reshape(-1), 3 * j)
+            _copy(l_pixel[t], k, pixels, j)
+            _copy(l_gap[t], k, gaps, j)
+            _copy(l_conf[t], k, confidence, j)
+    return written, valid_counts.sum()
+
+
+def byte_groups(pair_frame: np.ndarray, pair_axis: np.ndarray, pair_bit: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The bit pairs as ``_accumulate_group`` takes them: groups of four pairs of one
+    byte of one axis's code, (G, 4) first frames and (G, 4) uint8 bits, and the byte
+    plane (axis * 2 + high byte) of each group; a short group repeats its first pair
+    with bit 0."""
+    high = pair_bit >= 256
+    plane = 2 * np.asarray(pair_axis, np.int64) + high
+    byte = np.where(high, pair_bit >> 8, pair_bit)
+    frames, bits, planes = [], [], []
+    for pl in dict.fromkeys(plane.tolist()):
+        members = np.flatnonzero(plane == pl)
+        for k in range(0, len(members), 4):
+            chunk = members[k:k + 4]
+            pad = 4 - len(chunk)
+            frames.append(list(pair_frame[chunk]) + [pair_frame[chunk[0]]] * pad)
+            bits.append(list(byte[chunk]) + [0] * pad)
+            planes.append(pl)
+    return (np.array(frames, np.int64).reshape(-1, 4), np.array(bits, np.uint8).reshape(-1, 4),
+            np.array(planes, np.int64))
+
+
+def _exact_scaling(rel: float, lut: np.ndarray) -> bool:
+    """Whether ``_scaled``'s arithmetic gives ``lut`` (OpenCV's products) at every level."""
+    levels = np.arange(256, dtype=np.float64)
+    return bool(np.array_equal(np.minimum(np.rint(levels * rel), 255.0).astype(np.uint8), lut))
+
+
+def gray_points(frames: np.ndarray, pair_frame: np.ndarray, pair_axis: np.ndarray,
+                pair_bit: np.ndarray, sizes: np.ndarray, robust: bool,
+                reference: tuple[bool, int, bool, float, np.ndarray, float, int, np.ndarray],
+                method: int, cam: np.ndarray, proj: np.ndarray, planes: np.ndarray,
+                center: np.ndarray, lens: tuple[float, ...], max_gap_mm: float, curved: bool,
+                texture: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Decode a plain Gray code stack and triangulate it in one pass: points (n, 3)
+    float32, colours (n, 3) uint8, camera pixel indices, ray gaps and confidences of the
+    kept pixels in pixel order (what ``gray_decode`` then ``triangulate_pixels`` give),
+    and the count of pixels decoded valid (the coverage).
+
+    The decode arguments are ``gray_decode``'s, with the reference from white and black
+    (frames 0 and 1) given as rules instead of planes, ``reference`` = (absdiff: contrast
+    |white - black|, else white - black saturated; shadow_min: lit where contrast is
+    above it; neighbours: lit also needs contrast >= lit_rel x the brightest 3x3
+    contrast; lit_rel; lit_lut: OpenCV's uint8 lit_rel x level for every level;
+    thr_rel, thr_min, thr_lut: the bit threshold max(thr_rel x contrast, thr_min), the
+    products likewise). The triangulation arguments are ``triangulate_pixels``' for
+    integer codes. Outputs are allocated for every pixel and trimmed in place (untouched
+    pages of the tail are never mapped)."""
+    absdiff, shadow_min, neighbours, lit_rel, lit_lut, thr_rel, thr_min, thr_lut = reference
+    n_img, h, w = frames.shape
+    size = h * w
+    wp = planes.shape[1]
+    if frames.dtype != np.uint8 or not frames.flags.c_contiguous or n_img < 2 \
+            or cam.shape != (3, size) or texture.shape != (size, 3) \
+            or proj.shape[1] != 4 or wp == 0 or proj.shape[0] % wp or planes.shape[0] != 4 \
+            or lit_lut.shape != (256,) or thr_lut.shape != (256,):
+        raise ValueError(f"gray_points: frames {frames.shape} {frames.dtype}, camera rays "
+                         f"{cam.shape}, texture {texture.shape}, projector tables {proj.shape} "
+                         f"and {planes.shape} do not fit")
+    hp = proj.shape[0] // wp
+    if int(pair_frame.max(initial=0)) + 1 >= n_img or int(sizes[0]) > wp \
+            or (len(sizes) > 1 and int(sizes[1]) > hp):
+        raise ValueError("gray_points: pairs or code sizes do not fit the frames and tables")
+    groups, group_bits, group_plane = byte_groups(pair_frame, pair_axis, pair_bit)
+    points = np.empty((size, 3), np.float32)
+    colors = np.empty((size, 3), np.uint8)
+    pixels = np.empty(size, np.int64)
+    gaps = np.empty(size, np.float32)
+    confidence = np.empty(size, np.float32)
+    with _LOCK:
+        n, valid = _gray_points(
+            frames, groups, group_bits, group_plane, sizes, robust, absdiff, np.uint8(shadow_min),
+            neighbours, float(lit_rel), _exact_scaling(lit_rel, lit_lut), lit_lut, float(thr_rel),
+            np.uint8(thr_min), _exact_scaling(thr_rel, thr_lut), thr_lut, method, cam[0], cam[1],
+            cam[2], proj, planes, center, lens, np.float64(max_gap_mm) ** 2, curved, texture,
+            numba.get_num_threads(), points, colors, pixels, gaps, confidence)
+    n = int(n)
+    for a in (points, colors, pixels, gaps, confidence):
+        a.resize((n,) + a.shape[1:], refcheck=False)  # shrinks in place, no copy
+    return points, colors, pixels, gaps, confidence, int(valid)
+
+
 def thread_count() -> int:
     """Threads the kernels run on."""
     return int(numba.get_num_threads())

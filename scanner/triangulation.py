@@ -127,35 +127,44 @@ class Triangulator:
         w, h = self.calibration.camera.size_wh
         return h, w
 
-    def check(self, corr: CorrespondenceMap) -> None:
-        """Refuse a map this calibration cannot triangulate: another camera size, another
+    def check_view(self, shape: tuple[int, int], projector_size_wh: tuple[int, int] | None,
+                   rows: bool) -> None:
+        """Refuse a view this calibration cannot triangulate: another camera size, another
         projector (its codes would index another projector's rays), or ray-ray without rows."""
         cam_w, cam_h = self.calibration.camera.size_wh
-        if corr.shape != (cam_h, cam_w):
+        if tuple(shape) != (cam_h, cam_w):
             raise ConfigError(f"calibration: its camera is {cam_w}x{cam_h} but the frames are "
-                              f"{corr.shape[1]}x{corr.shape[0]}: use the calibration of this camera")
+                              f"{shape[1]}x{shape[0]}: use the calibration of this camera")
         proj = tuple(self.calibration.projector.size_wh)
-        if corr.projector_size_wh is not None and tuple(corr.projector_size_wh) != proj:
-            pw, ph = corr.projector_size_wh
+        if projector_size_wh is not None and tuple(projector_size_wh) != proj:
+            pw, ph = projector_size_wh
             raise ConfigError(f"calibration: its projector is {proj[0]}x{proj[1]} but the codes were "
                               f"decoded for a {pw}x{ph} projector: use the calibration of this "
                               "projector (or the rig's projector size)")
-        if self.method == "ray-ray" and corr.v is None:
+        if self.method == "ray-ray" and not rows:
             raise ConfigError("triangulation.method: ray-ray needs decoded rows (codec rows: true); "
                               "use ray-plane")
+
+    def check(self, corr: CorrespondenceMap) -> None:
+        """``check_view`` for a correspondence map, and its planes' shapes."""
+        self.check_view(corr.shape, corr.projector_size_wh, corr.v is not None)
         for name in ("u", "v", "valid", "texture"):
             a = getattr(corr, name)
             if a is not None and a.shape[:2] != corr.shape:
                 raise ValueError(f"correspondence map: {name} is {a.shape[:2]}, valid is {corr.shape}")
+
+    @property
+    def kernel_method(self) -> int:
+        """The method as the compiled kernels name it."""
+        return kernels.RAY_RAY if self.method == "ray-ray" else kernels.RAY_PLANE
 
     def __call__(self, corr: CorrespondenceMap) -> PointCloud:
         self.check(corr)
         t = self.tables
         u = np.ascontiguousarray(corr.u, np.float32).ravel()
         v = u if corr.v is None else np.ascontiguousarray(corr.v, np.float32).ravel()
-        method = kernels.RAY_RAY if self.method == "ray-ray" else kernels.RAY_PLANE
         points, colors, pixels, gaps = kernels.triangulate_pixels(
-            corr.shape[1], method, t.cam, t.proj, t.proj_rays, t.planes, t.center, t.lens, u, v,
+            corr.shape[1], self.kernel_method, t.cam, t.proj, t.proj_rays, t.planes, t.center, t.lens, u, v,
             np.ascontiguousarray(corr.valid).ravel(), color_rows(corr.texture), self.max_gap_mm,
             corr.subpixel, t.curved)
         confidence = np.ascontiguousarray(corr.confidence, np.float32).ravel()[pixels]

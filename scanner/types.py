@@ -136,3 +136,14 @@ class PointCloud:
 
         return PointCloud(cat("points"), cat("colors"), cat("normals"), None, cat("gaps"),
                           cat("confidence"))
+
+
+@dataclass(frozen=True)
+class DecodedCloud:
+    """A view decoded and triangulated in one pass (``Codec.decode_points``): its cloud in
+    the camera frame (with the camera pixel of each point), the camera's pixel grid
+    (rows, columns) and the fraction of its pixels decoded valid."""
+
+    cloud: PointCloud
+    shape: tuple[int, int]
+    coverage: float

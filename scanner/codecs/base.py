@@ -9,13 +9,16 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import replace
-from typing import Any, ClassVar, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import numpy as np
 
 from ..codec_config import CodecConfig, codec_config
 from ..plugins import codec_class
-from ..types import CaptureStack, CorrespondenceMap, PatternSequence
+from ..types import CaptureStack, CorrespondenceMap, DecodedCloud, PatternSequence
+
+if TYPE_CHECKING:
+    from ..triangulation import Triangulator
 
 
 class Decoder(Protocol):
@@ -87,6 +90,14 @@ class Codec(ABC):
         for i in range(len(stack.pattern_names)):
             dec.feed(i, stack.frames[i])
         return with_projector_size(dec.result(), projector_size_wh)
+
+    def decode_points(self, stack: CaptureStack, projector_size_wh: tuple[int, int],
+                      triangulator: "Triangulator") -> DecodedCloud | None:
+        """Decode a whole stack and triangulate it with ``triangulator`` in one pass, where
+        this codec with these parameters and that method has such a pass; None where it has
+        not (the caller then runs ``decode`` and triangulates the map). The cloud must be
+        the one those two give: the same points, colours, pixels, gaps and confidences."""
+        return None
 
     def check_stack(self, stack: CaptureStack, projector_size_wh: tuple[int, int]) -> None:
         if tuple(stack.pattern_names) != self.pattern_names(projector_size_wh):

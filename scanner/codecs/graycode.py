@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import cv2
 import numpy as np
@@ -24,10 +24,13 @@ from pydantic import Field
 
 from .. import kernels
 from ..codec_config import CodecConfig
-from ..frames import check_image, to_grey8
-from ..types import CaptureStack, CorrespondenceMap, PatternSequence
+from ..frames import check_image, color_rows, to_grey8
+from ..types import CaptureStack, CorrespondenceMap, DecodedCloud, PatternSequence, PointCloud
 from . import gray_edges
 from .base import Codec
+
+if TYPE_CHECKING:
+    from ..triangulation import Triangulator
 
 Rule = Literal["robust", "opencv"]
 
@@ -131,6 +134,19 @@ class GrayCodeCodec(Codec):
         return out
 
 
+    def decode_points(self, stack: CaptureStack, projector_size_wh: tuple[int, int],
+                      triangulator: "Triangulator") -> DecodedCloud | None:
+        """Plain Gray code (no stripe edges), either triangulation method: decode and
+        triangulate in one compiled pass over the stack (``kernels.gray_points``), the
+        points equal to ``decode`` then ``triangulator``'s. None with stripe edges."""
+        if self.config.edges:
+            return None
+        self.check_stack(stack, projector_size_wh)
+        triangulator.check_view(stack.shape, projector_size_wh, self.config.rows)
+        dec = GrayCodeDecoder(self, projector_size_wh, stack.shape)
+        return dec.decode_points(stack.grey8().frames, stack.frames[0], triangulator)
+
+
 class GrayCodeDecoder:
     """Gray code decoder for one projector and camera size, batch or frame by frame.
 
@@ -213,6 +229,23 @@ class GrayCodeDecoder:
                 self._keep_diff(i, frames[i], frames[i + 1])
         return self._refined(out)
 
+    def decode_points(self, frames: np.ndarray, texture: np.ndarray,
+                      triangulator: "Triangulator") -> DecodedCloud:
+        """Decode an (N, H, W) uint8 stack and triangulate it in one pass; ``texture`` (the
+        white frame as captured: grey or colour) gives the point colours."""
+        if frames.shape != (len(self.names),) + tuple(self.shape) or frames.dtype != np.uint8:
+            raise ValueError(f"expected a ({len(self.names)}, {self.shape[0]}, {self.shape[1]}) "
+                             f"uint8 stack, got {frames.shape} {frames.dtype}")
+        t = triangulator.tables
+        points, colors, pixels, gaps, confidence, valid = kernels.gray_points(
+            np.ascontiguousarray(frames), self._pair_frame, self._pair_axis, self._pair_bit,
+            self._sizes, self.config.rule == "robust", self._reference_rules(),
+            triangulator.kernel_method, t.cam, t.proj, t.planes, t.center, t.lens,
+            triangulator.max_gap_mm, t.curved, color_rows(texture))
+        self._done.update(range(len(self.names)))
+        cloud = PointCloud(points, colors, None, pixels, gaps, confidence)
+        return DecodedCloud(cloud, tuple(self.shape), valid / (self.shape[0] * self.shape[1]))
+
     # -- frame by frame
     def feed(self, index: int, image: np.ndarray) -> None:
         """Take the frame of pattern ``index``: grey or RGB, 8 or 16 bit (decoded on its
@@ -288,6 +321,24 @@ class GrayCodeDecoder:
             rel = cv2.multiply(contrast, c.bit_threshold_rel, dtype=cv2.CV_8U)  # rounds
             thr = cv2.max(rel, min(255, math.ceil(c.bit_threshold)))
         self._contrast, self._lit, self._thr = contrast, lit, thr
+
+    def _reference_rules(self) -> tuple[bool, int, bool, float, np.ndarray, float, int, np.ndarray]:
+        """``_set_reference`` as rules, for ``kernels.gray_points``: (contrast |white -
+        black| (opencv) or white - black saturated; the shadow threshold as an integer
+        (integer contrast above it); whether the 3x3 neighbours count; their factor and
+        OpenCV's uint8 product of it with every level; the bit threshold's factor, its
+        minimum and the products likewise), so the kernel rounds exactly as OpenCV does."""
+        c = self.config
+        bit_min = min(255, math.ceil(c.bit_threshold))
+        shadow_min = min(255, math.floor(c.shadow_threshold))
+        if c.rule == "opencv":
+            zeros = np.zeros(256, np.uint8)
+            return True, shadow_min, False, 0.0, zeros, 0.0, bit_min, zeros
+        levels = np.arange(256, dtype=np.uint8)[None, :]
+        lit = cv2.multiply(levels, c.shadow_threshold_rel, dtype=cv2.CV_8U)[0].copy()
+        thr = cv2.multiply(levels, c.bit_threshold_rel, dtype=cv2.CV_8U)[0].copy()
+        return (False, shadow_min, c.shadow_threshold_rel > 0, float(c.shadow_threshold_rel), lit,
+                float(c.bit_threshold_rel), bit_min, thr)
 
     def _empty_output(self) -> CorrespondenceMap:
         h, w = self.shape
