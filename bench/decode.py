@@ -8,9 +8,14 @@ Run: .venv/bin/python bench/decode.py [--quick] [--codec KIND]
 Prints per codec and resolution: seconds for decode, triangulation and both, megapixels per
 second, the floor (one read pass over the whole frame stack, measured in this run),
 the ratio to the floor (``floor_ratio``) and peak extra memory as a multiple of the raw
-frame stack; then the same for phase shifting (51 frames: 16 steps of 8 pixels and a
-complementary Gray code per axis; and the multi-frequency variant, 50 frames); ends with
-one JSON line of all figures.
+frame stack; for a codec with a one-pass decode and triangulation (plain Gray code:
+``Codec.decode_points``, what ``ScanPipeline.decode_view`` runs), that pass too
+(``fused_s``, ``fused_floor_ratio``, both methods) beside the two steps; then the same
+for phase shifting (51 frames: 16 steps of 8 pixels and a complementary Gray code per
+axis; and the multi-frequency variant, 50 frames). Then the ray tables' cost: building
+them cold for the default calibration, and a view's decode_view in a fresh process
+(first view: tables built, kernels loaded from numba's cache) against the next one.
+Ends with one JSON line of all figures.
 """
 
 from __future__ import annotations
@@ -19,7 +24,9 @@ import itertools
 import json
 import os
 import platform
+import subprocess
 import sys
+import tempfile
 import time
 import tracemalloc
 from pathlib import Path
@@ -34,7 +41,8 @@ from scanner import kernels  # noqa: E402
 from scanner.codecs.base import Codec, make_codec  # noqa: E402
 from scanner.config import parse_rig  # noqa: E402
 from scanner import warmup  # noqa: E402
-from scanner.triangulation import Triangulator  # noqa: E402
+from scanner import triangulation  # noqa: E402
+from scanner.triangulation import RayTables, Triangulator  # noqa: E402
 from scanner.types import CaptureStack  # noqa: E402
 from sim.world import SimWorld  # noqa: E402
 
@@ -103,6 +111,26 @@ def measure(width: int, height: int, params: dict, method: str) -> dict:
     cloud = tri(codec.decode(stack, proj))
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
+    fused = {}
+    for fmethod in ("ray-ray", "ray-plane"):
+        try:
+            codec.config.check_triangulation(fmethod)
+        except ValueError:
+            continue
+        ftri = Triangulator(world.true_calibration(), fmethod, 1.5)
+        if codec.decode_points(stack, proj, ftri) is None:
+            break  # no one-pass decode for this codec
+        t_fused = best(lambda: codec.decode_points(stack, proj, ftri))
+        t_two = t_both if fmethod == method else best(lambda: ftri(codec.decode(stack, proj)))
+        tracemalloc.start()
+        done = codec.decode_points(stack, proj, ftri)
+        _, fpeak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        fused[fmethod] = {"fused_s": t_fused, "two_step_s": t_two, "points": len(done.cloud),
+                          "fused_floor_ratio": t_fused / t_floor,
+                          "two_step_floor_ratio": t_two / t_floor,
+                          "fused_peak_extra_mb": fpeak / 1e6}
+    t_floor_after = best(lambda: flat.max(), repeats=40)  # the floor again: how noisy
     mp = width * height / 1e6
     return {
         "codec": params, "method": method,
@@ -118,7 +146,66 @@ def measure(width: int, height: int, params: dict, method: str) -> dict:
         "stack_mb": stack.frames.nbytes / 1e6,
         "peak_extra_mb": peak / 1e6,
         "peak_mem_ratio": peak / stack.frames.nbytes,
+        "floor_after_s": t_floor_after,
+        "fused": fused,
     }
+
+
+FIRST_VIEW = """
+import json, sys, time
+import numpy as np
+t0 = time.perf_counter()
+sys.path.insert(0, {root!r})
+from bench.decode import rig_at
+from scanner.codecs.base import make_codec
+from scanner.config import TriangulationConfig
+from scanner.pipeline import ScanPipeline
+from scanner.types import CaptureStack
+from sim.world import SimWorld
+rig = rig_at(*{size!r})
+codec = make_codec({{"kind": "graycode"}})
+proj = tuple(rig.projector.lens.size_wh)
+stack = CaptureStack(np.load({path!r}), codec.pattern_names(proj))
+pipeline = ScanPipeline.for_scan(SimWorld(rig).true_calibration(), TriangulationConfig())
+t1 = time.perf_counter()
+views = []
+for i in range(3):
+    t = time.perf_counter()
+    pipeline.decode_view(i, 0.0, codec, stack, proj)
+    views.append(time.perf_counter() - t)
+print(json.dumps({{"imports_s": t1 - t0, "views_s": views}}))
+"""
+
+
+def first_view(width: int = 1280, height: int = 1024) -> dict:
+    """The ray tables' share of a first view: building them cold (best of 5, kernels
+    warm), and a fresh process's first decode_view (default Gray code, ray-ray; tables
+    built then, kernels from numba's cache) against its next ones (best of 3 processes)."""
+    rig = rig_at(width, height)
+    cal = SimWorld(rig).true_calibration()
+    RayTables.of(cal)
+    cold = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        RayTables.of(cal)
+        cold.append(time.perf_counter() - t0)
+    codec = make_codec({"kind": "graycode"})
+    stack, _ = render_stack(rig, codec)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = str(Path(tmp) / "stack.npy")
+        np.save(path, stack.frames)
+        runs = []
+        for _ in range(3):
+            out = subprocess.run([sys.executable, "-c", FIRST_VIEW.format(
+                root=str(ROOT), size=(width, height), path=path)], capture_output=True, text=True,
+                check=True, cwd=ROOT)
+            runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    first = min(r["views_s"][0] for r in runs)
+    warm = min(min(r["views_s"][1:]) for r in runs)
+    triangulation._ray_cache.clear()
+    return {"resolution": f"{width}x{height}", "ray_tables_cold_s": min(cold),
+            "first_view_s": first, "warm_view_s": warm, "first_view_extra_s": first - warm,
+            "imports_s": min(r["imports_s"] for r in runs)}
 
 
 def main() -> None:
@@ -143,11 +230,24 @@ def main() -> None:
         name = ",".join(f"{k}={v}" for k, v in params.items() if k != "kind")
         print(f"{params['kind']}{' (' + name + ')' if name else ''} {method} "
               f"{r['resolution']}: {r['frames']} frames, {r['points']:,} points | floor (one read of "
-              f"the stack) {1e3 * r['floor_s']:.1f} ms | decode {1e3 * r['decode_s']:.1f} ms | "
+              f"the stack) {1e3 * r['floor_s']:.1f} ms (again after: {1e3 * r['floor_after_s']:.1f}) | "
+              f"decode {1e3 * r['decode_s']:.1f} ms | "
               f"triangulate {1e3 * r['triangulate_s']:.1f} ms | both {1e3 * r['decode_triangulate_s']:.1f} ms "
               f"= {r['megapixels_per_s']:.0f} MP/s, floor_ratio {r['floor_ratio']:.1f} | peak extra memory "
               f"{r['peak_extra_mb']:.0f} MB = {r['peak_mem_ratio']:.2f}x the {r['stack_mb']:.0f} MB stack")
-    print(json.dumps({"bench": "decode", **machine, "results": results}))
+        for fmethod, f in r["fused"].items():
+            print(f"    one pass ({fmethod}): {1e3 * f['fused_s']:.1f} ms, fused_floor_ratio "
+                  f"{f['fused_floor_ratio']:.1f} (decode then triangulate {1e3 * f['two_step_s']:.1f} ms, "
+                  f"{f['two_step_floor_ratio']:.1f}) | {f['points']:,} points | peak extra memory "
+                  f"{f['fused_peak_extra_mb']:.0f} MB")
+    fv = None
+    if only in (None, "graycode"):
+        fv = first_view()
+        print(f"ray tables {fv['resolution']}: built cold in {1e3 * fv['ray_tables_cold_s']:.0f} ms | "
+              f"a fresh process's first view (decode_view, Gray code ray-ray) "
+              f"{1e3 * fv['first_view_s']:.0f} ms, the next {1e3 * fv['warm_view_s']:.0f} ms: "
+              f"{1e3 * fv['first_view_extra_s']:.0f} ms more")
+    print(json.dumps({"bench": "decode", **machine, "results": results, "first_view": fv}))
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ from .calibration.model import Calibration
 from .codecs.base import Codec, with_projector_size
 from .config import TriangulationConfig
 from .geometry import invert_transform, make_transform, rotation_about_axis
-from .triangulation import organized_normals, triangulate
+from .triangulation import Triangulator, organized_normals, triangulate
 from .types import CaptureStack, CorrespondenceMap, PointCloud
 
 
@@ -55,6 +55,7 @@ class ViewResult:
     coverage: float
     scan_from_view: np.ndarray = field(default_factory=lambda: np.eye(4))
     timings: dict[str, float] = field(default_factory=dict)
+    camera_shape: tuple[int, int] | None = None  # the pixel grid cloud.pixels index (rows, cols)
 
     def in_scan_frame(self) -> PointCloud:
         if np.array_equal(self.scan_from_view, np.eye(4)):
@@ -68,7 +69,10 @@ class ViewResult:
 
 
 class ViewStage(Protocol):
-    """A step applied to each view in turn."""
+    """A step applied to each view in turn. ``corr`` is None where the view was decoded
+    and triangulated in one pass (``ScanPipeline.decode_view``): a stage that needs the
+    map sets ``uses_map = True`` (stages without the attribute are taken to need it), and
+    a view decoded so is then decoded the two-step way."""
 
     name: str
 
@@ -90,6 +94,11 @@ class Triangulate:
     calibration: Calibration
     config: TriangulationConfig
     name: str = "triangulate"
+    uses_map = True
+
+    def triangulator(self) -> Triangulator:
+        """The triangulator this stage runs (ray tables shared through their cache)."""
+        return Triangulator(self.calibration, self.config.method, self.config.max_gap_mm)
 
     def __call__(self, view: ViewResult, corr: CorrespondenceMap) -> ViewResult:
         cloud = triangulate(corr, self.calibration, self.config.method, self.config.max_gap_mm)
@@ -101,11 +110,13 @@ class Normals:
     """Unit normals from the pixel grid's neighbours, oriented toward the camera."""
 
     name: str = "normals"
+    uses_map = False  # the pixel grid's shape is the view's
 
-    def __call__(self, view: ViewResult, corr: CorrespondenceMap) -> ViewResult:
+    def __call__(self, view: ViewResult, corr: CorrespondenceMap | None) -> ViewResult:
         cloud = view.cloud
         if len(cloud):
-            cloud = replace(cloud, normals=organized_normals(cloud, corr.shape))
+            shape = view.camera_shape if view.camera_shape is not None else corr.shape
+            cloud = replace(cloud, normals=organized_normals(cloud, shape))
         return replace(view, cloud=cloud)
 
 
@@ -116,8 +127,9 @@ class TurntableFrame:
 
     calibration: Calibration
     name: str = "frame"
+    uses_map = False
 
-    def __call__(self, view: ViewResult, corr: CorrespondenceMap) -> ViewResult:
+    def __call__(self, view: ViewResult, corr: CorrespondenceMap | None) -> ViewResult:
         if self.calibration.turntable is None:
             return view
         return replace(view, scan_from_view=table_from_camera(self.calibration, view.angle_rad))
@@ -146,23 +158,53 @@ class ScanPipeline:
              timings: dict[str, float] | None = None) -> ViewResult:
         """Run every view stage on one decoded view."""
         result = ViewResult(index, float(angle_rad), PointCloud(np.zeros((0, 3), np.float32)),
-                            corr.coverage, timings=dict(timings or {}))
-        for stage in self.view_stages:
+                            corr.coverage, timings=dict(timings or {}), camera_shape=corr.shape)
+        return self._run(result, corr, self.view_stages)
+
+    def _run(self, result: ViewResult, corr: CorrespondenceMap | None,
+             stages: list[ViewStage]) -> ViewResult:
+        for stage in stages:
             t0 = time.perf_counter()
             result = stage(result, corr)
             key = STAGE_TIMING_KEYS.get(stage.name, f"{stage.name}_s")
             result.timings[key] = result.timings.get(key, 0.0) + time.perf_counter() - t0
         return result
 
+    def fused_triangulator(self) -> Triangulator | None:
+        """The triangulator of a chain whose first stage triangulates and whose others
+        need no correspondence map: such views may be decoded and triangulated in one
+        pass (``Codec.decode_points``). None for any other chain."""
+        if not self.view_stages or not isinstance(self.view_stages[0], Triangulate):
+            return None
+        if any(getattr(stage, "uses_map", True) for stage in self.view_stages[1:]):
+            return None
+        return self.view_stages[0].triangulator()
+
     def decode_view(self, index: int, angle_rad: float, codec: Codec, stack: CaptureStack,
                     projector_size_wh: tuple[int, int],
                     timings: dict[str, float] | None = None) -> ViewResult:
         """Decode one view's frame stack with ``codec`` and run every view stage on it:
-        what capture and process both call, so a faster path for a codec and method
-        (one pass from frames to points) serves both."""
+        what ``scanner process`` calls. Where the codec has a one-pass decode and
+        triangulation for this chain's method (``Codec.decode_points``: plain Gray code,
+        either method), that replaces decoding and the triangulate stage; the timings then
+        hold its seconds as ``fused_s``, and as ``decode_s`` (decoding and triangulation
+        together) with ``triangulate_s`` 0, so decode_s + triangulate_s is the same sum
+        either way. Otherwise the codec decodes and every stage runs on the map."""
+        timings = dict(timings or {})
+        timings.pop("fused_s", None)  # a record of an earlier run's path
         t0 = time.perf_counter()
+        triangulator = self.fused_triangulator()
+        done = None if triangulator is None else codec.decode_points(stack, projector_size_wh,
+                                                                     triangulator)
+        if done is not None:
+            seconds = time.perf_counter() - t0
+            result = ViewResult(index, float(angle_rad), done.cloud, done.coverage,
+                                camera_shape=done.shape, timings={
+                                    **timings, "fused_s": seconds, "decode_s": seconds,
+                                    "triangulate_s": 0.0})
+            return self._run(result, None, self.view_stages[1:])
         corr = with_projector_size(codec.decode(stack, projector_size_wh), projector_size_wh)
-        return self.view(index, angle_rad, corr, {**(timings or {}), "decode_s": time.perf_counter() - t0})
+        return self.view(index, angle_rad, corr, {**timings, "decode_s": time.perf_counter() - t0})
 
     def restore(self, index: int, angle_rad: float, cloud: PointCloud, coverage: float,
                 timings: dict[str, float] | None = None) -> ViewResult:

@@ -1,6 +1,7 @@
 """Compile every compiled kernel ahead of the first scan: a tiny sim scan with each
 built-in codec, live (frame by frame) and offline (batch decode), triangulated both
-ways. numba caches what it compiles beside the modules, so the first real scan after
+ways, and decoded and triangulated in one pass where the codec has one (grey and
+colour frames). numba caches what it compiles beside the modules, so the first real scan after
 set-up does not pay for it. ``scripts/setup.sh`` runs ``python -m scanner.warmup``."""
 
 from __future__ import annotations
@@ -35,6 +36,16 @@ def tiny_rig(codec: dict):
     return RigConfig.model_validate(data)
 
 
+def colour_stack(stack):
+    """The same frames as 8-bit RGB (colour cameras' kernels take other array layouts)."""
+    import numpy as np
+
+    from .types import CaptureStack
+
+    grey = stack.grey8().frames
+    return CaptureStack(np.repeat(grey[..., None], 3, axis=3), stack.pattern_names)
+
+
 def warm_up(say=print) -> float:
     """Run the tiny scans; the seconds they took (mostly compiling, on a fresh checkout)."""
     from .codecs.base import make_codec
@@ -65,6 +76,10 @@ def warm_up(say=print) -> float:
                 continue  # a code of columns only
             pipeline = ScanPipeline.for_scan(calibration, TriangulationConfig(method=method))
             points = [len(pipeline.view(0, 0.0, corr).cloud) for corr in maps]
+            # decode and triangulate in one pass where the codec has one, grey and colour
+            points += [len(pipeline.decode_view(0, 0.0, codec, frames, size).cloud)
+                       for frames in (stack, colour_stack(stack))
+                       if codec.decode_points(frames, size, pipeline.fused_triangulator())]
             say(f"warm-up: {params} {method}: {points[0]} points")
     return time.perf_counter() - t0
 

@@ -1,0 +1,110 @@
+"""Plain Gray code decoded and triangulated in one pass (``GrayCodeCodec.decode_points``)
+gives the cloud of decoding then triangulating: same pixels, points, colours, gaps and
+confidences, for both reliability rules and both methods; ``ScanPipeline.decode_view``
+takes that pass where it can and the two steps elsewhere."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scanner import kernels
+from scanner.codecs import GrayCodeCodec
+from scanner.config import TriangulationConfig
+from scanner.controller import capture_frames
+from scanner.errors import ConfigError
+from scanner.pipeline import ScanPipeline
+from scanner.rig import build_rig
+from scanner.triangulation import Triangulator
+from scanner.types import CaptureStack
+from scanner.warmup import tiny_rig
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    """The default sim rig's 44 frames with a 320x256 camera, and its calibration."""
+    config = tiny_rig({"kind": "graycode"})
+    codec = GrayCodeCodec()
+    with build_rig(config) as rig:
+        size = rig.projector.size_wh
+        seq = codec.generate(size)
+        rig.projector.load(seq)
+        stack = capture_frames(rig, seq, config.scan.timeouts)
+        calibration = rig.calibration()
+    return stack, tuple(size), calibration
+
+
+def assert_same_cloud(fused, two_step) -> None:
+    assert len(fused) == len(two_step) > 0
+    np.testing.assert_array_equal(fused.pixels, two_step.pixels)
+    np.testing.assert_array_equal(fused.colors, two_step.colors)
+    np.testing.assert_array_equal(fused.confidence, two_step.confidence)
+    np.testing.assert_allclose(fused.points, two_step.points, rtol=1e-6, atol=0)
+    np.testing.assert_allclose(fused.gaps, two_step.gaps, rtol=1e-6, atol=1e-7)
+
+
+THRESHOLDS = {"shadow_threshold": 40.5, "shadow_threshold_rel": 0.3, "bit_threshold_rel": 0.3}
+
+
+@pytest.mark.parametrize("method, params", [
+    (method, params) for method in ("ray-ray", "ray-plane")
+    for params in ({"rule": "robust"}, {"rule": "opencv"}, THRESHOLDS)] + [
+    ("ray-plane", {"rows": False})])
+def test_one_pass_equals_decode_then_triangulate(tiny, method, params):
+    stack, size, calibration = tiny
+    codec = GrayCodeCodec(**params)
+    frames = stack.frames if codec.config.rows else stack.frames[:len(codec.pattern_names(size))]
+    stack = CaptureStack(frames, codec.pattern_names(size))
+    tri = Triangulator(calibration, method, 1.5)
+    corr = codec.decode(stack, size)
+    done = codec.decode_points(stack, size, tri)
+    assert done.shape == corr.shape and done.coverage == corr.coverage
+    assert_same_cloud(done.cloud, tri(corr))
+
+
+def test_one_pass_rounds_as_opencv_where_arithmetic_would_not(tiny, monkeypatch):
+    """The thresholds' products looked up in OpenCV's own tables (the kernel's fallback
+    where its float64 arithmetic would not give them) decode the same."""
+    stack, size, calibration = tiny
+    codec = GrayCodeCodec(**THRESHOLDS)
+    tri = Triangulator(calibration, "ray-ray", 1.5)
+    expected = tri(codec.decode(stack, size))
+    monkeypatch.setattr(kernels, "_exact_scaling", lambda rel, lut: False)
+    assert_same_cloud(codec.decode_points(stack, size, tri).cloud, expected)
+
+
+def test_one_pass_keeps_the_colour_of_colour_frames(tiny):
+    stack, size, calibration = tiny
+    rgb = stack.frames[..., None] * np.array([1.0, 0.8, 0.5])  # a tinted scene, RGB 8-bit
+    colour = CaptureStack(rgb.astype(np.uint8), stack.pattern_names)
+    codec = GrayCodeCodec()
+    tri = Triangulator(calibration, "ray-ray", 1.5)
+    done = codec.decode_points(colour, size, tri)
+    assert_same_cloud(done.cloud, tri(codec.decode(colour, size)))
+    assert (done.cloud.colors[:, 2] < done.cloud.colors[:, 0]).mean() > 0.9
+
+
+def test_one_pass_refuses_another_projector_calibration(tiny):
+    stack, size, calibration = tiny
+    other = calibration.model_copy(update={"projector": calibration.projector.model_copy(
+        update={"size_wh": (size[0] // 2, size[1] // 2)})})
+    with pytest.raises(ConfigError, match="projector"):
+        GrayCodeCodec().decode_points(stack, size, Triangulator(other, "ray-ray", 1.5))
+
+
+@pytest.mark.parametrize("method", ["ray-ray", "ray-plane"])
+def test_decode_view_takes_the_one_pass_and_gives_the_two_step_view(tiny, method):
+    stack, size, calibration = tiny
+    pipeline = ScanPipeline.for_scan(calibration, TriangulationConfig(method=method))
+    codec = GrayCodeCodec()
+    fused = pipeline.decode_view(3, 0.5, codec, stack, size, {"capture_s": 1.0, "fused_s": 9.0})
+    two_step = pipeline.view(3, 0.5, codec.decode(stack, size))
+    assert fused.timings["fused_s"] == fused.timings["decode_s"] > 0
+    assert fused.timings["triangulate_s"] == 0.0 and fused.timings["capture_s"] == 1.0
+    assert "normals_s" in fused.timings and "fused_s" not in two_step.timings
+    assert fused.coverage == two_step.coverage and fused.camera_shape == stack.shape
+    assert_same_cloud(fused.cloud, two_step.cloud)
+    np.testing.assert_allclose(fused.cloud.normals, two_step.cloud.normals, atol=1e-5)
+    edges = pipeline.decode_view(3, 0.5, GrayCodeCodec(edges=True), stack, size,
+                                 {"fused_s": 9.0})  # no one-pass decode: the two steps
+    assert "fused_s" not in edges.timings and edges.timings["triangulate_s"] > 0
