@@ -47,14 +47,18 @@ def _summary_table(title: str, views: list[dict], total_s: float | None = None) 
     table = Table(title=title)
     for col in ("view", "angle°", "points", "coverage", "capture", "decode", "3D", "write"):
         table.add_column(col, justify="right", no_wrap=True)
+    one_pass = False
     for r in views:
         t = r.get("timings", {})
+        cells = [f"{t.get(k, 0.0):.2f}" for k in ("capture_s", "decode_s", "triangulate_s", "write_s")]
+        if "fused_s" in t:  # decoded and triangulated in one pass: its time is under decode
+            cells[2], one_pass = "-", True
         table.add_row(f"{r['index']:03d}", f"{r['angle_deg']:.1f}", f"{r['points']:,}",
-                      f"{100 * r['coverage']:.1f} %", *(f"{t.get(k, 0.0):.2f}" for k in
-                      ("capture_s", "decode_s", "triangulate_s", "write_s")))
+                      f"{100 * r['coverage']:.1f} %", *cells)
     total_points = sum(r["points"] for r in views)
     table.caption = f"{total_points:,} points in {len(views)} view(s)" + (
-        f", {total_s:.1f} s in all" if total_s is not None else "") + "; stage times in s"
+        f", {total_s:.1f} s in all" if total_s is not None else "") + "; stage times in s" + (
+        "; 3D '-': decoded and triangulated in one pass, timed under decode" if one_pass else "")
     return table
 
 
