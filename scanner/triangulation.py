@@ -17,7 +17,7 @@ from typing import Literal
 
 import numpy as np
 
-from . import kernels
+from . import kernels, ray_store
 from .calibration.model import Calibration
 from .errors import ConfigError
 from .frames import color_rows
@@ -55,11 +55,24 @@ class RayTables:
         table[:, :3] = rays / (rays @ axes[:, 2])[:, None]  # unit projector depth
         planes = np.ascontiguousarray(column_planes(rays.reshape(ph, pw, 3), c, axes[:, 0]).T,
                                       np.float32)
-        out = cls(cam_rays, table, table[:, :3].reshape(ph, pw, 3), planes,
-                  c.astype(np.float64), lens, bool(np.any(proj.dist != 0)))
+        return cls.from_arrays(cam_rays, table, planes, c.astype(np.float64), np.array(lens),
+                               np.bool_(np.any(proj.dist != 0)))
+
+    @classmethod
+    def from_arrays(cls, cam: np.ndarray, proj: np.ndarray, planes: np.ndarray, center: np.ndarray,
+                    lens: np.ndarray, curved: np.ndarray) -> "RayTables":
+        """The tables from what ``arrays`` gives (as the disk cache stores them)."""
+        pw = planes.shape[1]
+        out = cls(cam, proj, proj[:, :3].reshape(-1, pw, 3), planes, center,
+                  tuple(float(x) for x in lens), bool(curved))
         for a in (out.cam, out.proj, out.proj_rays, out.planes, out.center):
             a.flags.writeable = False  # shared by every triangulator of equal calibrations
         return out
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The tables as named arrays (``from_arrays`` takes them back)."""
+        return {"cam": self.cam, "proj": self.proj, "planes": self.planes, "center": self.center,
+                "lens": np.array(self.lens, np.float64), "curved": np.bool_(self.curved)}
 
 
 RAY_CACHE_SIZE = 2  # calibrations whose ray tables are kept (~31 MB each at 1280x1024 + 1280x800)
@@ -77,16 +90,33 @@ def ray_key(cal: Calibration) -> tuple[str, str, str]:
 def ray_tables(cal: Calibration) -> RayTables:
     """The calibration's ray tables, from a cache keyed by ``ray_key`` and holding the
     ``RAY_CACHE_SIZE`` most recently used (a long-running process scanning with fresh but
-    equal calibrations, as sim-truth gives per scan, keeps one copy)."""
+    equal calibrations, as sim-truth gives per scan, keeps one copy); a process that has
+    none yet reads them from the disk cache (``scanner.ray_store``), and builds and stores
+    them there when it has none either."""
     key = ray_key(cal)
     with _ray_lock:
         tables = _ray_cache.get(key)
         if tables is None:
-            tables = _ray_cache[key] = RayTables.of(cal)
+            tables = _ray_cache[key] = _stored_tables(cal, key)
             while len(_ray_cache) > RAY_CACHE_SIZE:
                 _ray_cache.popitem(last=False)
         _ray_cache.move_to_end(key)
         return tables
+
+
+def _stored_tables(cal: Calibration, key: tuple[str, str, str]) -> RayTables:
+    """The tables of ``cal`` from the disk cache, else built (and stored there)."""
+    cw, ch = cal.camera.size_wh
+    pw, ph = cal.projector.size_wh
+    expected = {"cam": ((3, cw * ch), "float32"), "proj": ((ph * pw, 4), "float32"),
+                "planes": ((4, pw), "float32"), "center": ((3,), "float64"),
+                "lens": ((9 + 3 + 2 + len(cal.projector.dist),), "float64"), "curved": ((), "bool")}
+    stored = ray_store.load(key, expected)
+    if stored is not None:
+        return RayTables.from_arrays(**stored)
+    tables = RayTables.of(cal)
+    ray_store.save(key, tables.arrays())
+    return tables
 
 
 def ray_cache_entries() -> int:

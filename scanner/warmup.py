@@ -7,6 +7,7 @@ set-up does not pay for it. ``scripts/setup.sh`` runs ``python -m scanner.warmup
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 import time
 
 TINY_CAMERA_WH = (320, 256)  # big enough for the stale-frame check (it counts changed pixels)
@@ -81,7 +82,26 @@ def warm_up(say=print) -> float:
                        for frames in (stack, colour_stack(stack))
                        if codec.decode_points(frames, size, pipeline.fused_triangulator())]
             say(f"warm-up: {params} {method}: {points[0]} points")
+    stored = store_default_ray_tables()
+    if stored is not None:
+        say(f"warm-up: the shipped sim rig's ray tables stored in {stored}")
     return time.perf_counter() - t0
+
+
+def store_default_ray_tables() -> Path | None:
+    """Build the shipped default sim rig's ray tables into the disk cache (so the first
+    'scanner capture' reads them); the cache file, or None when the cache is off."""
+    from . import ray_store
+    from .config import load_rig
+    from .resources import find_config
+    from .rig import build_rig
+    from .triangulation import ray_key, ray_tables
+
+    with build_rig(load_rig(find_config(None))) as rig:
+        calibration = rig.calibration()
+    ray_tables(calibration)
+    path = ray_store.entry_path(ray_key(calibration))
+    return path if path is not None and path.is_file() else None
 
 
 def main() -> int:

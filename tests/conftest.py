@@ -3,7 +3,10 @@ and the real captures in ../shared/data."""
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,6 +17,12 @@ from scanner.codecs import GrayCodeCodec
 from scanner.controller import capture_frames
 from scanner.types import CaptureStack
 from sim.world import SimWorld
+
+# the ray tables' disk cache of this test run: its own folder, removed at the end (the
+# CLI's subprocesses inherit it), so tests neither read nor fill the user's cache
+_CACHE = tempfile.mkdtemp(prefix="scanner-test-cache-")
+os.environ["SCANNER_CACHE_DIR"] = _CACHE
+atexit.register(shutil.rmtree, _CACHE, True)
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"

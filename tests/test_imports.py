@@ -29,7 +29,7 @@ LAYERS = {
         "scanner.calibration.boards", "scanner.calibration.opencv_io", "scanner.config",
         "scanner.device_config", "scanner.scene_config", "scanner.codec_config", "scanner.session"],
     2: ["scanner.kernels", "scanner.codecs", "scanner.codecs.linesweep", "scanner.codecs.sweep_kernels",
-        "scanner.triangulation", "scanner.fitting",
+        "scanner.triangulation", "scanner.ray_store", "scanner.fitting",
         "scanner.sampling", "scanner.sync", "scanner.hdr", "scanner.validation", "scanner.pipeline", "scanner.memory_budget", "scanner.calibration",
         "scanner.calibration.detection", "scanner.calibration.solve",
         "scanner.codecs.phaseshift", "scanner.codecs.phase_kernels", "scanner.codecs.sequences",
