@@ -1,12 +1,15 @@
 """The scan loop: the only code that talks to devices.
 
 For each view: turn the table, show each pattern and grab a frame exposed after it is on
-screen, feed the frame to the incremental decoder. The view is then decoded,
+screen, into the view's preallocated stack; the capture thread does nothing else, so it
+keeps up with the projector. Each frame goes to disk on the frame writer's thread as it
+arrives (scanner.frame_writer); after the view's last frame, the view is decoded,
 triangulated and written on a worker thread while the next view is captured.
 """
 
 from __future__ import annotations
 
+import queue
 import shutil
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -19,7 +22,7 @@ import numpy as np
 
 from .version import __version__
 from .calibration.model import Calibration
-from .codecs.base import make_codec, with_projector_size
+from .codecs.base import make_codec
 from .config import ScanPlan, TimeoutConfig
 from .errors import ConfigError, DeviceError, ScanAborted, SessionError, Terminated, add_note, storage_error
 from .frames import FrameFormat, to_grey8
@@ -28,7 +31,8 @@ from .pipeline import ScanPipeline, ViewResult
 from .protocols import ExposureControl, GainControl
 from .rig import Rig
 from .ply import read_ply
-from .session import SavedSession, SessionWriter, view_dir
+from .frame_writer import FrameWriter
+from .session import SavedSession, SessionWriter, frame_store, view_dir
 from .sync import capture_plan, capture_sequence
 from .types import CaptureStack, PatternSequence, PointCloud
 
@@ -67,6 +71,7 @@ def capture_frames(
     retries: int = 2,
     on_stale: Callable[[int, float], None] | None = None,
     check_stale: bool = True,
+    out: np.ndarray | None = None,
 ) -> CaptureStack:
     """Show each pattern and grab a frame exposed ``latency_s`` after the buffer swap;
     ``on_frame`` sees each frame as it arrives. The projector must hold
@@ -81,11 +86,15 @@ def capture_frames(
     sync flash), so a camera lagging from the start is caught; sync flashes are settled
     too, so each one checks its pattern soundly. ``check_stale=False`` takes every frame
     as it comes (an HDR pass whose short exposure leaves too little signal to judge by,
-    once another pass has checked the wait)."""
+    once another pass has checked the wait). ``out``: the (N, H, W[, 3]) array to fill
+    (a stack reused view after view), else a new one."""
     plan = capture_plan(sequence)
     w, h = rig.camera.size_wh
     fmt = camera_format(rig.camera)
-    frames = np.empty((len(sequence), *fmt.shape(h, w)), fmt.dtype)
+    shape = (len(sequence), *fmt.shape(h, w))
+    if out is not None and (out.shape != shape or out.dtype != np.dtype(fmt.dtype)):
+        raise ValueError(f"capture into a {out.shape} {out.dtype} stack; the camera needs {shape} {fmt.dtype}")
+    frames = out if out is not None else np.empty(shape, fmt.dtype)
     wait = latency_s  # grows when frames turn out stale, and stays for the later patterns
 
     def grab(index: int, settled: bool = False) -> np.ndarray:
@@ -125,6 +134,33 @@ def capture_frames(
     return CaptureStack(frames, sequence.names)
 
 
+STACKS_IN_FLIGHT = 2  # one view captured while the one before it is decoded and written
+
+
+class StackPool:
+    """Frame stacks allocated (and touched) once, reused view after view, so the capture
+    loop never waits for memory; ``take`` waits while every stack is still in use."""
+
+    def __init__(self, count: int, shape: tuple[int, ...], dtype: str) -> None:
+        self._free: queue.SimpleQueue = queue.SimpleQueue()
+        for _ in range(count):
+            stack = np.empty(shape, dtype)
+            stack.fill(0)  # the pages are the system's now, not at the first frame
+            self._free.put(stack)
+
+    def take(self, check: Callable[[], None], poll_s: float = 0.05) -> np.ndarray:
+        """A free stack; ``check()`` runs while waiting (to raise a worker's error)."""
+        while True:
+            check()
+            try:
+                return self._free.get(timeout=poll_s)
+            except queue.Empty:
+                continue
+
+    def give_back(self, stack: np.ndarray) -> None:
+        self._free.put(stack)
+
+
 class ScanProgress(Protocol):
     """What a user interface hears about a running scan."""
 
@@ -157,7 +193,11 @@ class ScanController:
         save_frames: bool | None = None,
         progress: ScanProgress | None = None,
         rig_file: str | Path | None = None,
+        frame_layout: str = "npy",
     ) -> None:
+        if frame_layout not in ("npy", "png"):
+            raise ValueError(f"frame_layout: 'npy' or 'png', not {frame_layout!r}")
+        self.frame_layout = frame_layout  # png: one file a frame, as sessions before frames.npy
         self.rig = rig
         self.rig_file = Path(rig_file).resolve() if rig_file is not None else None
         self.plan = plan or rig.config.scan
@@ -184,6 +224,8 @@ class ScanController:
             "camera_size_wh": [w, h],
             "frame_format": camera_format(self.rig.camera).as_dict(),
             "save_frames": self.save_frames,
+            **({"frame_store": frame_store(camera_format(self.rig.camera), (h, w))}
+               if self.save_frames and self.frame_layout == "npy" else {}),
         }
 
     def run(self, resume: SavedSession | None = None) -> ScanResult:
@@ -201,7 +243,16 @@ class ScanController:
         pending: list[Future] = []
         status = "failed"
         failure: BaseException | None = None
-        w, h = rig.camera.size_wh
+        frames_out = FrameWriter(writer) if writer and self.save_frames else None
+        pool = None if plan.hdr is not None else StackPool(STACKS_IN_FLIGHT, self._stack_shape(),
+                                                           camera_format(rig.camera).dtype)
+
+        def check() -> None:
+            """Stop at the first failure of the worker or of a frame write."""
+            self._raise_finished(pending)
+            if frames_out is not None:
+                frames_out.check()
+
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="scan-worker") as worker:
             try:
                 apply_exposure(rig.camera, self.calibration.camera_exposure_us,
@@ -211,38 +262,49 @@ class ScanController:
                     if view in views:
                         continue  # finished before the scan was resumed
                     angle = float(np.radians(angle_deg))
+                    buffer = pool.take(check) if pool is not None else None
                     t0 = time.perf_counter()
                     if rig.turntable is not None:
                         angle = rig.turntable.move_to(angle, plan.timeouts.move_s)
                     t_move = time.perf_counter() - t0
-                    decoder = self.codec.decoder(self.projector_size, (h, w))
                     if self.progress:
                         self.progress.view_started(view, len(plan.angles_deg), len(self.sequence))
                     t1 = time.perf_counter()
+                    if buffer is not None:
+                        stack = CaptureStack(buffer, self.sequence.names)
+                        if frames_out is not None:
+                            frames_out.begin(view, stack)
 
-                    def on_frame(i: int, name: str, image: np.ndarray, view: int = view, decoder=decoder):
-                        decoder.feed(i, image)
-                        if writer and self.save_frames:
-                            self._raise_finished(pending)  # a failed write stops the scan now
-                            pending.append(worker.submit(writer.write_frame, view, i, name, image))
-                        if self.progress:
-                            self.progress.pattern_done(view, i)
+                        def on_frame(i: int, name: str, image: np.ndarray, view: int = view) -> None:
+                            if frames_out is not None:
+                                frames_out.frame(view, i)
+                            check()  # a failed write stops the scan now
+                            if self.progress:
+                                self.progress.pattern_done(view, i)
 
-                    if plan.hdr is None:
                         capture_frames(rig, self.sequence, plan.timeouts, on_frame,
-                                       latency_s=self.calibration.display_latency_s)
+                                       latency_s=self.calibration.display_latency_s, out=buffer)
                     else:
-                        fused = self._capture_hdr()
-                        for i, name in enumerate(self.sequence.names):
-                            on_frame(i, name, fused.stack.frames[i])
+                        fused = self._capture_hdr()  # the fused stack is the view's
+                        stack = fused.stack
+                        if frames_out is not None:
+                            frames_out.begin(view, stack)
+                        for i in range(len(self.sequence)):
+                            if frames_out is not None:
+                                frames_out.frame(view, i)
+                            if self.progress:
+                                self.progress.pattern_done(view, i)
+                        check()
                         if writer:
                             pending.append(worker.submit(writer.write_exposure_map, view,
                                                          fused.exposure_index, fused.exposures_us))
+                    if frames_out is not None:
+                        frames_out.end(view)
                     t_capture = time.perf_counter() - t1
                     timings = {"move_s": t_move, "capture_s": t_capture}
-                    pending.append(worker.submit(self._process_view, writer, view, angle, decoder,
-                                                 timings, views))
-                    self._raise_finished(pending)
+                    pending.append(worker.submit(self._process_view, writer, view, angle, stack,
+                                                 timings, views, frames_out, pool, buffer))
+                    check()
                 for fut in pending:
                     fut.result()
                 status = "complete"
@@ -256,7 +318,9 @@ class ScanController:
                 status, failure = f"failed: {exc}", exc
                 raise
             finally:
-                for fut in pending:  # what was captured is written before we leave
+                if frames_out is not None:
+                    frames_out.close()  # every frame captured reaches the disk before we leave
+                for fut in pending:  # and every view captured is written
                     if not fut.cancelled():
                         try:
                             fut.result()
@@ -275,10 +339,19 @@ class ScanController:
         return ScanResult(writer.root if writer else None, records, cloud, status, summary,
                           {k: views[k].cloud for k in sorted(views)})
 
+    def _stack_shape(self) -> tuple[int, ...]:
+        w, h = self.rig.camera.size_wh
+        return (len(self.sequence), *camera_format(self.rig.camera).shape(h, w))
+
     def _restore(self, session: SavedSession) -> dict[int, ViewResult]:
         """The views a session finished, from their saved clouds; the frames of a view it
-        did not finish are removed, so it is captured afresh."""
+        did not finish are removed, so it is captured afresh. A finished view whose
+        frames are damaged (a frames.npy cut short) is refused, naming it."""
         done: dict[int, ViewResult] = {}
+        if session.manifest.get("save_frames", True):
+            w, h = session.manifest["camera_size_wh"]
+            for rec in session.manifest["views"]:
+                session.check_frames(rec["index"], (h, w))
         for rec in session.manifest["views"]:
             path = view_dir(session.root, rec["index"]) / "cloud.ply"
             try:
@@ -295,6 +368,10 @@ class ScanController:
                     shutil.rmtree(view_dir(session.root, view))
                 except OSError as exc:
                     raise storage_error(exc, view_dir(session.root, view)) from None
+        store = session.manifest.get("frame_store")
+        if store:  # the counts of the frames just removed go too
+            session.manifest["frame_store"] = {**store, "written": {
+                k: n for k, n in store.get("written", {}).items() if k.isdigit() and int(k) in done}}
         return done
 
     def _capture_hdr(self) -> FusedStack:
@@ -329,19 +406,31 @@ class ScanController:
                 raise fut.exception()
             pending.remove(fut)
 
-    def _process_view(self, writer, view, angle, decoder, timings, views) -> None:
-        t0 = time.perf_counter()
-        corr = with_projector_size(decoder.result(), self.projector_size)
-        result = self.pipeline.view(view, angle, corr, {**timings, "decode_s": time.perf_counter() - t0})
-        t1 = time.perf_counter()
-        record = result.record()
-        if writer:
-            writer.write_view(view, result.cloud, record)
-        # the manifest holds this record: the write time reaches disk with the next save
-        record["timings"]["write_s"] = result.timings["write_s"] = time.perf_counter() - t1
-        views[view] = result
-        if self.progress:
-            self.progress.view_done(result.record())
+    def _process_view(self, writer: SessionWriter | None, view: int, angle: float, stack: CaptureStack,
+                      timings: dict, views: dict, frames_out: FrameWriter | None,
+                      pool: "StackPool | None", buffer: np.ndarray | None) -> None:
+        """Decode and triangulate a captured view, then record it once its frames are on
+        disk too (a view the manifest lists is whole); its stack goes back to the pool."""
+        try:
+            result = self.pipeline.decode_view(view, angle, self.codec, stack, self.projector_size, timings)
+            t1 = time.perf_counter()
+            if frames_out is not None:
+                frames_out.wait(view)
+            result.timings["frames_wait_s"] = time.perf_counter() - t1
+            t1 = time.perf_counter()
+            record = result.record()
+            if writer:
+                writer.write_view(view, result.cloud, record)
+            # the manifest holds this record: the write time reaches disk with the next save
+            record["timings"]["write_s"] = result.timings["write_s"] = time.perf_counter() - t1
+            views[view] = result
+            if self.progress:
+                self.progress.view_done(result.record())
+        finally:
+            if frames_out is not None:
+                frames_out.wait(view, raise_error=False)  # the writer reads the stack until then
+            if pool is not None and buffer is not None:
+                pool.give_back(buffer)
 
     @staticmethod
     def _summary(records: list[dict], total_s: float) -> dict:

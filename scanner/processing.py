@@ -37,7 +37,8 @@ def process_session(
 ) -> ProcessResult:
     """Re-decode and re-triangulate a saved session in place.
 
-    Every frame of every view is read and checked before anything is written, and the
+    Every frame of every view is checked (a frames.npy by its header and size, PNG frames
+    by reading them) before anything is written, and the
     new clouds are written beside the old ones and swapped in only when every view has
     succeeded, so a failure leaves the session exactly as it was. A result without a
     single point is refused (it would replace good clouds by empty ones) unless
@@ -76,13 +77,19 @@ def process_session(
     if list(codec.pattern_names(proj)) != m["pattern_names"]:
         raise SessionError(f"{root}: the decode settings change the pattern sequence; "
                            "only decoding options can differ from the capture")
-    stacks = {v: session.load_frames(v, (h, w)) for v in session.view_indices}
+    if session.layout == "npy":  # every view's file checked first, then read one at a time
+        for v in session.view_indices:
+            session.check_frames(v, (h, w))
+        stacks = {}
+    else:  # PNG frames are checked by reading them
+        stacks = {v: session.load_frames(v, (h, w)) for v in session.view_indices}
     pipeline = ScanPipeline.for_scan(calibration, tri)
     views = []
     for rec in m["views"]:
         view = rec["index"]
+        stack = stacks.pop(view) if stacks else session.load_frames(view, (h, w))
         views.append(pipeline.decode_view(view, float(np.radians(rec["angle_deg"])), codec,
-                                          stacks[view], proj, rec.get("timings", {})))
+                                          stack, proj, rec.get("timings", {})))
     cloud = pipeline.merge(views)
     if len(cloud) == 0 and not allow_empty:
         raise SessionError(f"{root}: these settings leave no point in any view; nothing was "

@@ -1,15 +1,20 @@
-"""A scan session on disk: session.json, view-NNN/{frames/, cloud.ply}, scan.ply.
+"""A scan session on disk: session.json, view-NNN/{frames.npy, cloud.ply}, scan.ply.
 
 The manifest is rewritten atomically after every view, so whatever was captured before
 a failure stays readable, and ``scanner process`` can redo everything from the frames.
+A view's frames are one ``frames.npy`` stack (scanner.framefile), described by the
+manifest's ``frame_store``; sessions from before it (no ``frame_store``) hold one PNG a
+frame, ``view-NNN/frames/NNN-NAME.png``, and are read (and resumed) as they are.
 """
 
 from __future__ import annotations
 
 import errno
 import json
+import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal, Protocol
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -17,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from .calibration.model import PositiveSize
 from .errors import SessionError, StorageError, storage_error
 from .files import discard, write_file_atomic, write_json_atomic
+from .framefile import FrameFileInfo, FrameFileWriter, read_frames, read_info
 from .frames import FrameFormat, encode_png, read_image
 from .ply import write_ply
 from .types import CaptureStack, PointCloud
@@ -30,7 +36,71 @@ def view_dir(root: Path, view: int) -> Path:
 
 
 def frame_path(root: Path, view: int, index: int, name: str) -> Path:
+    """One frame as PNG: the layout of sessions before ``frame_store``, and of an export."""
     return view_dir(root, view) / "frames" / f"{index:03d}-{name}.png"
+
+
+FRAME_STACK = "frames.npy"
+
+
+def frame_stack_path(root: Path, view: int) -> Path:
+    """A view's frames as one stack (scanner.framefile)."""
+    return view_dir(root, view) / FRAME_STACK
+
+
+def frame_store(fmt: FrameFormat, shape: tuple[int, int]) -> dict:
+    """The manifest's ``frame_store`` for frames of ``fmt`` and (H, W) ``shape``: where a
+    view's frames are and how they are laid out; ``written`` gets each view's count."""
+    return {"layout": "npy", "file": f"view-NNN/{FRAME_STACK}", "dtype": fmt.dtype,
+            "channels": fmt.channels, "frame_shape": list(fmt.shape(*shape)),
+            "order": "pattern_names", "written": {}}
+
+
+class ViewFrames(Protocol):
+    """The frames of one view being written, in pattern order."""
+
+    def add(self, index: int, name: str, image: np.ndarray) -> None: ...
+
+    def seal(self) -> int:
+        """Finish the view's frames (also after a failure: those written stay); the count."""
+        ...
+
+    def discard(self) -> None: ...
+
+
+class _StackFrames:
+    """A view's frames appended to its frames.npy."""
+
+    def __init__(self, path: Path, count: int, frame_shape: tuple[int, ...], dtype: np.dtype) -> None:
+        self.file = FrameFileWriter(path, count, frame_shape, dtype)
+
+    def add(self, index: int, name: str, image: np.ndarray) -> None:
+        if index != self.file.written:
+            raise ValueError(f"{self.file.path}: frame {index} after {self.file.written} frames")
+        self.file.append(image)
+
+    def seal(self) -> int:
+        return self.file.seal()
+
+    def discard(self) -> None:
+        self.file.discard()
+
+
+class _PngFrames:
+    """A view's frames as one PNG each (the earlier layout; ``scanner export-frames``)."""
+
+    def __init__(self, root: Path, view: int) -> None:
+        self.root, self.view, self.count = root, view, 0
+
+    def add(self, index: int, name: str, image: np.ndarray) -> None:
+        write_file_atomic(frame_path(self.root, self.view, index, name), encode_png(image))
+        self.count += 1
+
+    def seal(self) -> int:
+        return self.count
+
+    def discard(self) -> None:
+        pass
 
 
 RESERVE = ".space-reserve"  # freed to save session.json when the disk fills up
@@ -43,7 +113,10 @@ class SessionWriter:
     Every file appears under its final name only once fully written. A little space is
     held back (``RESERVE``) and freed when a write of session.json finds the disk full,
     so the manifest can still say why the scan stopped. ``resume``: carry on an existing
-    session, whose manifest (``SavedSession.manifest``) is given."""
+    session, whose manifest (``SavedSession.manifest``) is given. Frames are written as
+    the manifest's ``frame_store`` says (none: the PNG layout of earlier sessions). The
+    manifest may be changed from several threads (frames, views): each change and each
+    save holds the writer's lock."""
 
     def __init__(self, root: str | Path, manifest: dict, resume: bool = False) -> None:
         self.root = Path(root)
@@ -56,13 +129,22 @@ class SessionWriter:
         self.manifest = dict(manifest)
         self.manifest.setdefault("views", [])
         self.manifest["status"] = "running"
+        self._lock = threading.RLock()
         self._hold_reserve()
         self.save()
+
+    @property
+    def layout(self) -> Literal["npy", "png"]:
+        return "npy" if self.manifest.get("frame_store") else "png"
 
     def _hold_reserve(self) -> None:
         write_file_atomic(self.root / RESERVE, bytes(RESERVE_BYTES))
 
     def save(self) -> None:
+        with self._lock:
+            self._save()
+
+    def _save(self) -> None:
         path = self.root / MANIFEST
         try:
             write_json_atomic(path, self.manifest)
@@ -76,7 +158,26 @@ class SessionWriter:
             except OSError as again:
                 raise storage_error(again, path) from None
 
+    def open_frames(self, view: int, count: int, frame_shape: tuple[int, ...], dtype: np.dtype) -> ViewFrames:
+        """Start writing a view's ``count`` frames in the session's layout."""
+        folder = view_dir(self.root, view) / ("frames" if self.layout == "png" else "")
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise storage_error(exc, folder) from None
+        if self.layout == "png":
+            return _PngFrames(self.root, view)
+        return _StackFrames(frame_stack_path(self.root, view), count, frame_shape, dtype)
+
+    def record_frames(self, view: int, count: int) -> None:
+        """How many frames of ``view`` are on disk (saved with the next save)."""
+        with self._lock:
+            if self.layout == "npy":
+                store = self.manifest["frame_store"] = dict(self.manifest["frame_store"])
+                store["written"] = {**store.get("written", {}), str(view): int(count)}
+
     def write_frame(self, view: int, index: int, name: str, image: np.ndarray) -> None:
+        """One frame as PNG at ``frame_path`` (the earlier layout; tests and exports)."""
         path = frame_path(self.root, view, index, name)
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -93,7 +194,8 @@ class SessionWriter:
         except OSError as exc:
             raise storage_error(exc, path.parent) from None
         write_file_atomic(path, encode_png(np.ascontiguousarray(index, np.uint8)))
-        self.manifest["hdr_exposures_us"] = list(exposures_us)
+        with self._lock:
+            self.manifest["hdr_exposures_us"] = list(exposures_us)
 
     def write_view(self, view: int, cloud: PointCloud, record: dict) -> None:
         vd = view_dir(self.root, view)
@@ -102,25 +204,29 @@ class SessionWriter:
         except OSError as exc:
             raise storage_error(exc, vd) from None
         write_ply(vd / "cloud.ply", cloud)
-        views = [v for v in self.manifest["views"] if v["index"] != view]
-        self.manifest["views"] = sorted(views + [record], key=lambda v: v["index"])
-        self.save()
+        with self._lock:
+            views = [v for v in self.manifest["views"] if v["index"] != view]
+            self.manifest["views"] = sorted(views + [record], key=lambda v: v["index"])
+            self._save()
 
     def finish(self, status: str, cloud: PointCloud | None = None, summary: dict | None = None) -> None:
         """Write scan.ply (if ``cloud``) and the final status. The status is saved even
         when scan.ply cannot be written; that error is raised after it."""
         failure = None
-        self.manifest.pop("scan_ply", None)  # an earlier run's failure to write it
+        with self._lock:
+            self.manifest.pop("scan_ply", None)  # an earlier run's failure to write it
         if cloud is not None:
             try:
                 write_ply(self.root / "scan.ply", cloud)
             except StorageError as exc:
                 failure = exc
-                self.manifest["scan_ply"] = f"not written: {failure}"
-        self.manifest["status"] = status
-        if summary:
-            self.manifest["summary"] = summary
-        self.save()
+                with self._lock:
+                    self.manifest["scan_ply"] = f"not written: {failure}"
+        with self._lock:
+            self.manifest["status"] = status
+            if summary:
+                self.manifest["summary"] = summary
+            self._save()
         discard(self.root / RESERVE)
         if failure is not None:
             raise failure
@@ -140,6 +246,13 @@ class ViewRecordFields(_Loose):
     coverage: float = Field(0.0, ge=0, le=1)
 
 
+class FrameStoreFields(_Loose):
+    """How a session's frames are stored (sessions before it have none: PNG frames)."""
+
+    layout: Literal["npy"]
+    written: dict[str, int] = Field(default_factory=dict)
+
+
 class ManifestFields(_Loose):
     """What offline processing needs of session.json, checked before anything is read."""
 
@@ -151,6 +264,7 @@ class ManifestFields(_Loose):
     camera_size_wh: PositiveSize
     projector_size_wh: PositiveSize
     save_frames: bool = True
+    frame_store: FrameStoreFields | None = None
 
 
 @dataclass
@@ -204,13 +318,70 @@ class SavedSession:
                                f"and dtype uint8 or uint16 (got {f!r})")
         return fmt
 
+    @property
+    def layout(self) -> Literal["npy", "png"]:
+        """``npy``: one frames.npy per view; ``png``: one PNG per frame (earlier sessions)."""
+        return "npy" if self.manifest.get("frame_store") else "png"
+
+    def _expected(self, shape: tuple[int, int]) -> tuple[FrameFormat, str]:
+        fmt = self.frame_format
+        bits = "16-bit" if fmt.dtype == "uint16" else "8-bit"
+        kind = "grey" if fmt.channels == 1 else "colour"
+        return fmt, f"{shape[1]}x{shape[0]} {bits} {kind}"
+
+    def check_frames(self, view: int, shape: tuple[int, int]) -> FrameFileInfo | None:
+        """SessionError naming the view (and frame) unless a frames.npy view holds every
+        frame of the sequence, whole and as the manifest says; reads only its header and
+        size. None for a PNG session (its frames are checked as they are read)."""
+        if self.layout == "png":
+            return None
+        names = tuple(self.manifest["pattern_names"])
+        fmt, expected = self._expected(shape)
+        path = frame_stack_path(self.root, view)
+        rel = path.relative_to(self.root)
+        where = f"{self.root}: view {view:03d}"
+        if not path.is_file():
+            raise SessionError(f"{where}: frames missing ({rel})")
+        try:
+            info = read_info(path)
+        except OSError as exc:
+            raise SessionError(f"{where}: cannot read {rel} ({exc.strerror or exc})") from None
+        except ValueError as exc:
+            raise SessionError(f"{where}: {rel}: {exc}") from None
+        if info.frame_shape != fmt.shape(*shape) or info.dtype != np.dtype(fmt.dtype):
+            raise SessionError(f"{where}: {rel}: expected {expected} frames, got "
+                               f"{info.frame_shape} {info.dtype.name}")
+        recorded = self.manifest["frame_store"].get("written", {}).get(str(view))
+        if recorded is not None and recorded != info.count:
+            raise SessionError(f"{where}: {rel} holds {info.count} frames, session.json says "
+                               f"{recorded} were written (damaged or replaced)")
+        if info.whole < min(info.count, len(names)):
+            k = info.whole
+            raise SessionError(f"{where}, frame {k:03d} ({names[k]}): truncated ({rel} ends "
+                               f"{info.extra_bytes} bytes into it, after {k} whole frames of {info.count})")
+        if info.count < len(names):
+            k = info.count
+            raise SessionError(f"{where}, frame {k:03d} ({names[k]}): missing ({rel} holds {k} of "
+                               f"{len(names)} frames: the capture stopped there)")
+        if info.count > len(names) or info.extra_bytes:
+            raise SessionError(f"{where}: {rel}: holds more than the {len(names)} frames of the "
+                               f"sequence ({info.count} in its header, {info.extra_bytes} bytes after them)")
+        return info
+
     def load_frames(self, view: int, shape: tuple[int, int]) -> CaptureStack:
         """All frames of a view; names the view and frame if one is missing or damaged."""
         names = tuple(self.manifest["pattern_names"])
-        fmt = self.frame_format
+        fmt, expected = self._expected(shape)
         frames = np.empty((len(names), *fmt.shape(*shape)), fmt.dtype)
-        bits = "16-bit" if fmt.dtype == "uint16" else "8-bit"
-        kind = "grey" if fmt.channels == 1 else "colour"
+        if self.layout == "npy":
+            info = self.check_frames(view, shape)
+            path = frame_stack_path(self.root, view)
+            try:
+                read_frames(path, info, frames)
+            except (OSError, ValueError) as exc:  # changed since the check
+                raise SessionError(f"{self.root}: view {view:03d}: cannot read "
+                                   f"{path.relative_to(self.root)} ({exc})") from None
+            return CaptureStack(frames, names)
         for i, name in enumerate(names):
             path = frame_path(self.root, view, i, name)
             where = f"{self.root}: view {view:03d}, frame {i:03d} ({name})"
@@ -220,7 +391,6 @@ class SavedSession:
             if img is None:
                 raise SessionError(f"{where}: unreadable or truncated PNG")
             if img.shape != frames.shape[1:] or img.dtype != frames.dtype:
-                raise SessionError(f"{where}: expected {shape[1]}x{shape[0]} {bits} {kind}, got "
-                                   f"{img.shape} {img.dtype}")
+                raise SessionError(f"{where}: expected {expected}, got {img.shape} {img.dtype}")
             frames[i] = img
         return CaptureStack(frames, names)

@@ -1,0 +1,99 @@
+"""Frames to disk on a thread of their own, frame by frame as the capture loop hands
+them over, so that neither the capture (which must keep up with the projector) nor the
+decode worker waits for storage.
+
+The capture loop owns each view's stack; it says when a view starts (``begin``), when
+each frame is in the stack (``frame``) and when the view is done (``end``). The writer
+reads each frame straight from the stack (no copy), so the stack is reused only after
+``wait(view)``. The first failed write is kept: it stops all later writing, the view it
+hit keeps the frames written before it (sealed, readable), and ``check`` / ``wait``
+raise it, so the scan stops at the first failed write."""
+
+from __future__ import annotations
+
+import queue
+import threading
+
+from .session import SessionWriter, ViewFrames
+from .types import CaptureStack
+
+
+class FrameWriter:
+    """Writes each view's frames into the session in its layout, on one thread."""
+
+    def __init__(self, session: SessionWriter) -> None:
+        self.session = session
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._done: dict[int, threading.Event] = {}
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="frame-writer", daemon=True)
+        self._thread.start()
+
+    def begin(self, view: int, stack: CaptureStack) -> None:
+        """``view``'s frames will arrive in ``stack``, in pattern order."""
+        self._done[view] = threading.Event()
+        self._queue.put(("begin", view, stack))
+
+    def frame(self, view: int, index: int) -> None:
+        """Frame ``index`` of ``view`` is in its stack."""
+        self._queue.put(("frame", view, index))
+
+    def end(self, view: int) -> None:
+        """Every frame of ``view`` was handed over."""
+        self._queue.put(("end", view, None))
+
+    def check(self) -> None:
+        """Raise the first failed write, if one failed."""
+        if self._error is not None:
+            raise self._error
+
+    def wait(self, view: int, raise_error: bool = True) -> None:
+        """Until ``view``'s frames are on disk (or writing stopped); then ``check``."""
+        self._done[view].wait()
+        if raise_error:
+            self.check()
+
+    def close(self) -> None:
+        """Write everything handed over, seal any view left open (its frames so far) and
+        stop the thread."""
+        if self._thread.is_alive():
+            self._queue.put(("stop", None, None))
+            self._thread.join()
+
+    def _run(self) -> None:
+        open_views: dict[int, tuple[ViewFrames, CaptureStack]] = {}
+        while True:
+            op, view, arg = self._queue.get()
+            if op == "stop":
+                break
+            try:
+                if self._error is not None:
+                    continue  # nothing more is written after a failure
+                if op == "begin":
+                    frames = arg.frames
+                    open_views[view] = (self.session.open_frames(
+                        view, frames.shape[0], frames.shape[1:], frames.dtype), arg)
+                elif op == "frame":
+                    files, stack = open_views[view]
+                    files.add(arg, stack.pattern_names[arg], stack.frames[arg])
+                elif op == "end":
+                    files, _ = open_views.pop(view)
+                    self.session.record_frames(view, files.seal())
+            except BaseException as exc:  # noqa: BLE001 - handed to the scan's threads
+                self._error = exc
+                self._seal_all(open_views)
+            finally:
+                if op == "end":
+                    self._done[view].set()
+        self._seal_all(open_views)
+        for event in self._done.values():
+            event.set()
+
+    def _seal_all(self, open_views: dict[int, tuple[ViewFrames, CaptureStack]]) -> None:
+        """Keep what was written of every open view (a failure to is not the one to report)."""
+        for view, (files, _) in list(open_views.items()):
+            try:
+                self.session.record_frames(view, files.seal())
+            except Exception:  # noqa: BLE001 - seal leaves nothing half-written behind
+                files.discard()
+            del open_views[view]
