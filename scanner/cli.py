@@ -1,4 +1,5 @@
-"""Command line: ``scanner capture``, ``scanner process``, ``scanner check``.
+"""Command line: ``scanner capture``, ``scanner process``, ``scanner export-frames``,
+``scanner check`` and the calibration commands.
 
 User errors print one line and exit non-zero (2 for bad input, 3 for devices); there
 is never a traceback for them.
@@ -196,6 +197,20 @@ def cmd_process(args: argparse.Namespace) -> int:
     result = process_session(args.session, codec, tri, allow_empty=args.allow_empty)
     out.print(_summary_table(f"processed {args.session}", result.views, time.perf_counter() - t0))
     out.print(f"wrote {Path(args.session) / 'scan.ply'}")
+    return 0
+
+
+def cmd_export_frames(args: argparse.Namespace) -> int:
+    from .frame_export import export_frames
+
+    out_dir = Path(args.out) if args.out else Path(args.session) / "png"
+    _check_out_dir(out_dir, "--out")
+    try:
+        paths = export_frames(args.session, out_dir)
+    except OSError as exc:  # a folder that cannot be made
+        raise storage_error(exc) from None
+    views = len({p.parent for p in paths})
+    out.print(f"wrote {len(paths)} frames of {views} view(s) as PNG in {out_dir}", soft_wrap=True)
     return 0
 
 
@@ -444,6 +459,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the result even when it has no point (refused by default: it "
                         "would replace good clouds by empty ones)")
     r.set_defaults(func=cmd_process)
+
+    e = sub.add_parser("export-frames", help="write a session's frames as PNG files, one a frame")
+    e.add_argument("session", help="session folder written by 'scanner capture'")
+    e.add_argument("--out", help="folder for view-NNN/NNN-NAME.png (default: SESSION/png)")
+    e.set_defaults(func=cmd_export_frames)
 
     b = sub.add_parser("calibrate", help="calibrate the rig step by step (wizard)")
     b.add_argument("--rig", help=_shipped_help("rig file"))

@@ -27,6 +27,7 @@ from .config import ScanPlan, TimeoutConfig
 from .errors import ConfigError, DeviceError, ScanAborted, SessionError, Terminated, add_note, storage_error
 from .frames import FrameFormat, to_grey8
 from .hdr import FusedStack, fuse_exposures
+from .memory_budget import STACKS_IN_FLIGHT  # one view captured while the last is decoded
 from .pipeline import ScanPipeline, ViewResult
 from .protocols import ExposureControl, GainControl
 from .rig import Rig
@@ -34,6 +35,7 @@ from .ply import read_ply
 from .frame_writer import FrameWriter
 from .session import SavedSession, SessionWriter, frame_store, view_dir
 from .sync import capture_plan, capture_sequence
+from .triangulation import ray_tables
 from .types import CaptureStack, PatternSequence, PointCloud
 
 
@@ -134,7 +136,6 @@ def capture_frames(
     return CaptureStack(frames, sequence.names)
 
 
-STACKS_IN_FLIGHT = 2  # one view captured while the one before it is decoded and written
 
 
 class StackPool:
@@ -258,6 +259,8 @@ class ScanController:
                 apply_exposure(rig.camera, self.calibration.camera_exposure_us,
                                self.calibration.camera_gain)  # as the calibration wizard chose
                 rig.projector.load(capture_sequence(self.sequence))
+                # the ray tables are built while the first view is captured, not after it
+                pending.append(worker.submit(ray_tables, self.calibration))
                 for view, angle_deg in enumerate(plan.angles_deg):
                     if view in views:
                         continue  # finished before the scan was resumed

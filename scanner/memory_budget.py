@@ -14,6 +14,7 @@ from .errors import ConfigError
 GIB = 1024**3
 PER_PIXEL_WORK_BYTES = 160  # decode maps, rays, points and normals of one camera pixel
 SIM_PLANES = 8  # float32 work planes per supersample in the sim renderer
+STACKS_IN_FLIGHT = 2  # frame stacks of a scan (scanner.controller's pool holds as many)
 
 
 def section_size_wh(section: Any) -> tuple[int, int] | None:
@@ -25,8 +26,10 @@ def section_size_wh(section: Any) -> tuple[int, int] | None:
 
 def scan_memory_bytes(config: RigConfig) -> int:
     """Bytes a scan of ``config`` holds at its peak: the projector's patterns, two views'
-    frames (one being captured while the last is decoded), per-pixel work, and for a
-    sim camera the renderer's supersampled planes."""
+    frame stacks (one being captured while the last is decoded and written; with HDR,
+    each exposure's pass of the view being captured, and its fused stack, besides the
+    fused stack being decoded), per-pixel work, and for a sim camera the renderer's
+    supersampled planes."""
     cam = config.camera
     cam_wh = section_size_wh(cam) or (1920, 1200)
     proj_wh = section_size_wh(config.projector) or (1920, 1080)
@@ -35,8 +38,8 @@ def scan_memory_bytes(config: RigConfig) -> int:
     depth = 2 if getattr(cam, "bit_depth", 8) > 8 else 1
     pixels = cam_wh[0] * cam_wh[1]
     total = n * proj_wh[0] * proj_wh[1]  # the pattern sequence, 8-bit
-    passes = len(config.scan.hdr.exposures_us) if config.scan.hdr else 1  # HDR keeps each pass
-    total += (1 + passes) * n * pixels * channels * depth + 2 * pixels * PER_PIXEL_WORK_BYTES
+    stacks = STACKS_IN_FLIGHT + (len(config.scan.hdr.exposures_us) if config.scan.hdr else 0)
+    total += stacks * n * pixels * channels * depth + 2 * pixels * PER_PIXEL_WORK_BYTES
     if cam.kind == "sim":
         s = getattr(cam, "supersampling", 1)
         total += SIM_PLANES * 4 * pixels * s * s + 4 * proj_wh[0] * proj_wh[1] * 2

@@ -329,10 +329,11 @@ class SavedSession:
         kind = "grey" if fmt.channels == 1 else "colour"
         return fmt, f"{shape[1]}x{shape[0]} {bits} {kind}"
 
-    def check_frames(self, view: int, shape: tuple[int, int]) -> FrameFileInfo | None:
+    def check_frames(self, view: int, shape: tuple[int, int], partial: bool = False) -> FrameFileInfo | None:
         """SessionError naming the view (and frame) unless a frames.npy view holds every
-        frame of the sequence, whole and as the manifest says; reads only its header and
-        size. None for a PNG session (its frames are checked as they are read)."""
+        frame of the sequence (``partial``: the first ones, as a capture that stopped
+        leaves them), whole and as the manifest says; reads only its header and size.
+        None for a PNG session (its frames are checked as they are read)."""
         if self.layout == "png":
             return None
         names = tuple(self.manifest["pattern_names"])
@@ -359,7 +360,7 @@ class SavedSession:
             k = info.whole
             raise SessionError(f"{where}, frame {k:03d} ({names[k]}): truncated ({rel} ends "
                                f"{info.extra_bytes} bytes into it, after {k} whole frames of {info.count})")
-        if info.count < len(names):
+        if info.count < len(names) and not partial:
             k = info.count
             raise SessionError(f"{where}, frame {k:03d} ({names[k]}): missing ({rel} holds {k} of "
                                f"{len(names)} frames: the capture stopped there)")

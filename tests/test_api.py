@@ -105,6 +105,7 @@ def test_a_failure_mid_scan_keeps_the_views_already_captured(tmp_path):
     assert m["status"].startswith("failed: camera disconnected")
     assert [v["index"] for v in m["views"]] == [0]
     assert len(read_ply(out / "view-000" / "cloud.ply")) == m["views"][0]["points"] > 10_000
-    assert len(list((out / "view-000" / "frames").glob("*.png"))) == 44
-    assert len(list((out / "view-001" / "frames").glob("*.png"))) == 10  # frames before the failure
+    assert np.load(out / "view-000" / "frames.npy").shape[0] == 44
+    assert np.load(out / "view-001" / "frames.npy").shape[0] == 10  # frames before the failure
+    assert m["frame_store"]["written"] == {"0": 44, "1": 10}
     assert not rig.camera.inner.is_open and not rig.projector.is_open  # closed in finally

@@ -17,8 +17,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
+
+from scanner.frames import read_image
+from scanner.ply import read_ply
 
 from .conftest import CONFIGS, ROOT
 
@@ -77,6 +81,17 @@ def digest(folder: Path) -> dict[str, str]:
 def no_partial_files(folder: Path) -> None:
     left = [p.name for p in folder.rglob("*") if ".part" in p.name or p.name.endswith(".processing.ply")]
     assert not left, left
+
+
+def frames_on_disk(view_folder: Path) -> int:
+    """The frames a view's frames.npy holds, read as NumPy reads it (0 when there is none);
+    its size must be exactly its header's."""
+    path = view_folder / "frames.npy"
+    if not path.is_file():
+        return 0
+    frames = np.load(path, mmap_mode="r")
+    assert path.stat().st_size == 128 + frames.nbytes
+    return int(frames.shape[0])
 
 
 @pytest.fixture(scope="module")
@@ -166,8 +181,8 @@ def test_process_on_a_read_only_session_changes_nothing(tmp_path, captured):
 
 @needs_small_disk
 @pytest.mark.parametrize("size_kb, flags, first", [
-    (600, [], "/frames/"),                  # view 0's frames do not fit
-    (2200, [], "/view-001/frames/"),        # view 0 fits, view 1's frames do not
+    (2000, [], "/view-000/frames.npy"),     # view 0's frames (44 x 80 KB) do not fit
+    (6800, [], "/view-001/frames.npy"),     # view 0 fits, view 1's frames do not
     (300, ["--no-frames"], "/cloud.ply"),   # no frames: view 0's cloud (137 KB) does not fit
 ])
 def test_disk_full_stops_at_the_first_failed_write_and_the_session_says_why(tmp_path, size_kb, flags, first):
@@ -180,11 +195,12 @@ def test_disk_full_stops_at_the_first_failed_write_and_the_session_says_why(tmp_
     m = json.loads((after / "s" / "session.json").read_text())
     assert m["status"] == f"failed: {reported}"
     no_partial_files(after)
-    frames = sorted((after / "s").rglob("*.png"))
-    if first == "/frames/":
-        assert m["views"] == [] and 0 < len(frames) < 44  # stopped at the first failed frame
-    if first == "/view-001/frames/":
-        assert [v["index"] for v in m["views"]] == [0] and len(frames) < 2 * 44
+    written = m.get("frame_store", {}).get("written", {})
+    if first == "/view-000/frames.npy":  # stopped at the first failed frame, those before kept
+        assert m["views"] == [] and 0 < frames_on_disk(after / "s" / "view-000") == written["0"] < 44
+    if first == "/view-001/frames.npy":
+        assert [v["index"] for v in m["views"]] == [0] and frames_on_disk(after / "s" / "view-000") == 44
+        assert 0 < frames_on_disk(after / "s" / "view-001") == written["1"] < 44
     for rec in m["views"]:  # a view the manifest lists is whole
         assert (after / "s" / f"view-{rec['index']:03d}" / "cloud.ply").is_file()
     assert not (after / "s" / ".space-reserve").exists()
@@ -220,7 +236,7 @@ def _scan_until_view_1_is_being_captured(rig: Path, out: Path, sig: int) -> subp
                              "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     deadline = time.monotonic() + 120
-    while not list((out / "view-001" / "frames").glob("*.png")):  # view 1 is being captured
+    while not list((out / "view-001").glob("frames.npy*")):  # view 1 is being captured
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() < deadline
         time.sleep(0.05)
@@ -239,8 +255,8 @@ def test_sigterm_stops_like_ctrl_c_and_resume_finishes_the_scan(tmp_path):
     m = json.loads((out / "session.json").read_text())
     assert m["status"] == "aborted: SIGTERM"
     done = [v["index"] for v in m["views"]]
-    # frames reach the disk behind the capture (the worker writes them after the last
-    # view's cloud), so a later view than 1 may have been under way
+    # views are recorded behind the capture (decoded while the next one is captured), so
+    # a later view than 1 may have been under way
     assert done == list(range(len(done))) and 1 <= len(done) < len(angles)
     assert (out / "scan.ply").is_file()  # the views captured are kept
     kept = {i: (out / f"view-{i:03d}" / "cloud.ply").read_bytes() for i in done}
@@ -250,7 +266,7 @@ def test_sigterm_stops_like_ctrl_c_and_resume_finishes_the_scan(tmp_path):
     m = json.loads((out / "session.json").read_text())
     assert m["status"] == "complete" and [v["index"] for v in m["views"]] == list(range(len(angles)))
     for i in range(len(angles)):
-        assert len(list((out / f"view-{i:03d}" / "frames").glob("*.png"))) == len(m["pattern_names"])
+        assert frames_on_disk(out / f"view-{i:03d}") == len(m["pattern_names"])
     for i, data in kept.items():  # the views finished before are kept as they were
         assert (out / f"view-{i:03d}" / "cloud.ply").read_bytes() == data
     no_partial_files(out)
@@ -286,6 +302,80 @@ def test_resume_refuses_a_changed_rig_file_and_a_complete_session(tmp_path, capt
     after = digest(session)
     assert after["view-000/cloud.ply"] == before["view-000/cloud.ply"]
     assert json.loads((session / "session.json").read_text())["status"] == "complete"
+
+
+# ------------------------------------------------------------------ frames on disk
+def _cut_frames(session: Path, view: int, frame: int, extra: int = 1000) -> None:
+    """Cut a view's frames.npy short ``extra`` bytes into frame ``frame`` (a torn copy)."""
+    path = session / f"view-{view:03d}" / "frames.npy"
+    frame_bytes = int(np.prod(np.load(path, mmap_mode="r").shape[1:]))
+    with open(path, "r+b") as f:
+        f.truncate(128 + frame * frame_bytes + extra)
+
+
+def test_process_of_the_saved_frames_gives_the_captured_cloud(tmp_path, captured):
+    session = copy_session(captured, tmp_path / "s")
+    assert run_cli("process", session).returncode == 0
+    a, b = read_ply(captured / "scan.ply"), read_ply(session / "scan.ply")
+    assert len(a) == len(b) > 8000
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.colors, b.colors)
+
+
+def test_a_torn_frames_file_is_one_line_from_process_and_resume(tmp_path, captured):
+    session = copy_session(captured, tmp_path / "s")
+    names = json.loads((session / "session.json").read_text())["pattern_names"]
+    _cut_frames(session, 1, 30)
+    before = digest(session)
+    one_line_error(run_cli("process", session), 2, "view 001, frame 030", f"({names[30]}): truncated",
+                   "30 whole frames of 44")
+    assert digest(session) == before
+    _edit_json(session / "session.json", status="aborted by user")  # view 1 finished, its frames torn
+    before = digest(session)
+    one_line_error(run_cli("capture", "--resume", session), 2, "view 001, frame 030", "truncated")
+    assert digest(session) == before
+
+
+def test_old_png_sessions_still_process_and_resume(tmp_path, captured):
+    """A session of one PNG a frame (view-NNN/frames/NNN-NAME.png, no frame_store), as
+    scans wrote them before frames.npy: processed to the same cloud, resumed in its layout."""
+    session = copy_session(captured, tmp_path / "s")
+    m = json.loads((session / "session.json").read_text())
+    assert run_cli("export-frames", session, "--out", session / "png").returncode == 0
+    for view in (0, 1):
+        (session / "png" / f"view-{view:03d}").rename(session / f"view-{view:03d}" / "frames")
+        (session / f"view-{view:03d}" / "frames.npy").unlink()
+    del m["frame_store"]
+    (session / "session.json").write_text(json.dumps(m))
+    (session / "scan.ply").unlink()
+    assert run_cli("process", session).returncode == 0
+    np.testing.assert_array_equal(read_ply(session / "scan.ply").points, read_ply(captured / "scan.ply").points)
+    # resumed, the missing view is captured in the session's own layout
+    shutil.rmtree(session / "view-001")
+    _edit_json(session / "session.json", status="aborted by user", views=m["views"][:1])
+    assert run_cli("capture", "--resume", session, "--quiet").returncode == 0
+    assert len(list((session / "view-001" / "frames").glob("*.png"))) == 44
+    assert not (session / "view-001" / "frames.npy").exists()
+    assert "frame_store" not in json.loads((session / "session.json").read_text())
+    one_line_error(run_cli("export-frames", session), 2, "PNG files already")
+
+
+def test_export_frames_writes_each_frame_as_png(tmp_path, captured):
+    session = copy_session(captured, tmp_path / "s")
+    res = run_cli("export-frames", session)
+    assert res.returncode == 0, res.stderr
+    assert "wrote 88 frames of 2 view(s)" in res.stdout
+    names = json.loads((session / "session.json").read_text())["pattern_names"]
+    pngs = sorted((session / "png" / "view-001").iterdir())
+    assert [p.name for p in pngs] == [f"{i:03d}-{n}.png" for i, n in enumerate(names)]
+    stack = np.load(session / "view-001" / "frames.npy")
+    np.testing.assert_array_equal(read_image(str(pngs[17])), stack[17])
+    (tmp_path / "file").write_text("x")
+    one_line_error(run_cli("export-frames", session, "--out", tmp_path / "file"), 2, "is a file, not a folder")
+    _cut_frames(session, 0, 5)
+    one_line_error(run_cli("export-frames", session, "--out", tmp_path / "e"), 2, "view 000, frame 005",
+                   "truncated")
+    assert not (tmp_path / "e").exists()  # every view is checked before a file is written
 
 
 # ------------------------------------------------------------------ process: no silent loss

@@ -1,5 +1,5 @@
 """Frames of any depth and channels: (H, W) or (H, W, 3), uint8 or uint16, carried from
-capture to session PNGs to decode. Gray code decodes the luminance; the texture keeps the
+capture to the session's frames.npy (or the PNGs of earlier sessions) to decode. Gray code decodes the luminance; the texture keeps the
 camera's colour and depth. Built here from the default sim view's grey frames."""
 
 from __future__ import annotations
@@ -9,8 +9,10 @@ import json
 import numpy as np
 import pytest
 
+from scanner.errors import SessionError
+from scanner.frame_writer import FrameWriter
 from scanner.frames import FrameFormat, check_image, color_rows, to_grey8
-from scanner.session import SavedSession, SessionWriter
+from scanner.session import SavedSession, SessionWriter, frame_store
 from scanner.triangulation import triangulate
 from scanner.types import CaptureStack
 
@@ -56,8 +58,33 @@ def test_frame_by_frame_decoder_takes_colour_and_keeps_it(sim_capture):
     assert np.mean(c[lit, 2] / c[lit, 0]) == pytest.approx(0.55, abs=0.02)
 
 
+def _write_view(root, fmt, frames, names, layout: str, hand_over=None) -> SessionWriter:
+    """A session with view 0's frames written through the frame writer, as a scan does
+    (``layout`` npy: one frames.npy; png: one PNG a frame, the layout of earlier
+    sessions); ``hand_over``: only that many frames, and the view left unfinished."""
+    h, w = frames.shape[1:3]
+    manifest = {"rig": {}, "calibration": {}, "codec": {}, "pattern_names": list(names),
+                "camera_size_wh": [w, h], "projector_size_wh": [1280, 800],
+                "frame_format": fmt.as_dict()}
+    if layout == "npy":
+        manifest["frame_store"] = frame_store(fmt, (h, w))
+    writer = SessionWriter(root, manifest)
+    out = FrameWriter(writer)
+    out.begin(0, CaptureStack(frames, tuple(names)))
+    for i in range(len(names) if hand_over is None else hand_over):
+        out.frame(0, i)
+    if hand_over is None:
+        out.end(0)
+        out.wait(0)
+    out.close()
+    writer.manifest["views"] = [{"index": 0, "angle_deg": 0.0}]
+    writer.save()
+    return writer
+
+
+@pytest.mark.parametrize("layout", ["npy", "png"])
 @pytest.mark.parametrize("fmt", [FrameFormat(3, "uint8"), FrameFormat(1, "uint16"), FrameFormat(3, "uint16")])
-def test_session_frames_keep_their_depth_and_channels(sim_capture, tmp_path, fmt):
+def test_session_frames_keep_their_depth_and_channels(sim_capture, tmp_path, fmt, layout):
     """Frames written to a session come back bit for bit, colour channels in order."""
     stack = sim_capture.stack
     names = stack.pattern_names[:3]
@@ -66,14 +93,16 @@ def test_session_frames_keep_their_depth_and_channels(sim_capture, tmp_path, fmt
         frames = _as_rgb(frames, (1.0, 0.7, 0.3))
     if fmt.dtype == "uint16":
         frames = frames.astype(np.uint16) * 257 + 100
-    manifest = {"rig": {}, "calibration": {}, "codec": {}, "pattern_names": list(names),
-                "camera_size_wh": [128, 96], "projector_size_wh": [1280, 800],
-                "frame_format": fmt.as_dict()}
-    writer = SessionWriter(tmp_path / "s", manifest)
-    for i, name in enumerate(names):
-        writer.write_frame(0, i, name, frames[i])
-    writer.manifest["views"] = [{"index": 0, "angle_deg": 0.0}]
-    writer.save()
+    frames = np.ascontiguousarray(frames)
+    _write_view(tmp_path / "s", fmt, frames, names, layout)
+    if layout == "npy":  # a plain NumPy file, exactly one header and the frames long
+        path = tmp_path / "s" / "view-000" / "frames.npy"
+        np.testing.assert_array_equal(np.load(path), frames)
+        assert path.stat().st_size == 128 + frames.nbytes
+        assert json.loads((tmp_path / "s" / "session.json").read_text())["frame_store"]["written"] == {"0": 3}
+    else:
+        assert sorted(p.name for p in (tmp_path / "s" / "view-000" / "frames").iterdir()) == [
+            f"{i:03d}-{n}.png" for i, n in enumerate(names)]
     back = SavedSession.open(tmp_path / "s").load_frames(0, (96, 128))
     assert back.frames.dtype == frames.dtype and back.format == fmt
     np.testing.assert_array_equal(back.frames, frames)
@@ -83,6 +112,27 @@ def test_session_frames_keep_their_depth_and_channels(sim_capture, tmp_path, fmt
     (tmp_path / "s" / "session.json").write_text(json.dumps(m))
     with pytest.raises(Exception, match="expected 128x96 8-bit grey"):
         SavedSession.open(tmp_path / "s").load_frames(0, (96, 128))
+
+
+def test_a_view_left_unfinished_keeps_its_frames_and_is_not_processed(sim_capture, tmp_path):
+    """Frames handed over before a scan stopped are sealed, readable; the view is named
+    as short of frames; a frames.npy cut short is named at the frame it cuts."""
+    stack = sim_capture.stack
+    frames = np.ascontiguousarray(stack.frames[:4, :64, :80])
+    names = stack.pattern_names[:4]
+    _write_view(tmp_path / "s", FrameFormat(), frames, names, "npy", hand_over=2)
+    path = tmp_path / "s" / "view-000" / "frames.npy"
+    np.testing.assert_array_equal(np.load(path), frames[:2])
+    assert not list(path.parent.glob("*.part"))
+    session = SavedSession.open(tmp_path / "s")
+    assert session.manifest["frame_store"]["written"] == {"0": 2}
+    assert session.check_frames(0, (64, 80), partial=True).count == 2
+    with pytest.raises(SessionError, match=rf"view 000, frame 002 \({names[2]}\): missing .*holds 2 of 4"):
+        session.load_frames(0, (64, 80))
+    with open(path, "r+b") as f:
+        f.truncate(128 + 80 * 64 + 100)
+    with pytest.raises(SessionError, match=rf"view 000, frame 001 \({names[1]}\): truncated .* 100 bytes into it"):
+        session.check_frames(0, (64, 80), partial=True)
 
 
 def test_bad_frames_are_refused():

@@ -119,7 +119,7 @@ def test_hdr_scan_through_the_cli_keeps_the_exposure_map(tmp_path):
 
     index = cv2.imread(str(tmp_path / "s" / "view-000" / "exposure-index.png"), cv2.IMREAD_UNCHANGED)
     assert set(np.unique(index)) == {0, 1}  # the sphere short, the plane long
-    assert len(list((tmp_path / "s" / "view-000" / "frames").glob("*.png"))) == len(m["pattern_names"])
+    assert np.load(tmp_path / "s" / "view-000" / "frames.npy").shape[0] == len(m["pattern_names"])
     res = subprocess.run([sys.executable, "-m", "scanner", "process", str(tmp_path / "s")], cwd=ROOT,
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr

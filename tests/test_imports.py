@@ -27,7 +27,8 @@ LAYERS = {
         "scanner.optics", "scanner.ply", "scanner.files", "scanner.frames", "scanner.resources", "scanner.yamlio",
         "scanner.plugins", "scanner.calibration.model",
         "scanner.calibration.boards", "scanner.calibration.opencv_io", "scanner.config",
-        "scanner.device_config", "scanner.scene_config", "scanner.codec_config", "scanner.session"],
+        "scanner.device_config", "scanner.scene_config", "scanner.codec_config", "scanner.session",
+        "scanner.framefile", "scanner.frame_writer"],
     2: ["scanner.kernels", "scanner.codecs", "scanner.codecs.linesweep", "scanner.codecs.sweep_kernels",
         "scanner.triangulation", "scanner.fitting",
         "scanner.sampling", "scanner.sync", "scanner.hdr", "scanner.validation", "scanner.pipeline", "scanner.memory_budget", "scanner.calibration",
@@ -38,7 +39,7 @@ LAYERS = {
         "scanner.calibration.report"],
     3: ["scanner.protocols", "scanner.device", "scanner.rig", "scanner.controller", "scanner.display",
         "scanner.calibration.latency", "scanner.calibration.station", "drivers", "sim"],
-    4: ["scanner.calibration.wizard", "scanner.processing", "scanner.warmup"],
+    4: ["scanner.calibration.wizard", "scanner.processing", "scanner.warmup", "scanner.frame_export"],
     5: ["scanner.cli", "scanner.__main__", "scanner"],
 }
 

@@ -35,8 +35,10 @@ def test_capture_writes_a_complete_session(session):
     (view,) = m["views"]
     assert set(view["timings"]) >= {"capture_s", "decode_s", "triangulate_s", "write_s"}
     assert view["points"] > 900_000 and 0.5 < view["coverage"] < 1.0
-    frames = sorted((out / "view-000" / "frames").glob("*.png"))
-    assert len(frames) == 44 and frames[0].name == "000-white.png"
+    frames = np.load(out / "view-000" / "frames.npy", mmap_mode="r")  # one stack a view
+    assert frames.shape == (44, 1024, 1280) and frames.dtype == np.uint8
+    assert m["frame_store"]["written"] == {"0": 44} and m["pattern_names"][0] == "white"
+    assert frames[0].mean() > 3 * frames[1].mean()  # white, then black
     assert "points" in res.stdout and "scan.ply" in res.stdout  # the summary
 
 
@@ -77,17 +79,21 @@ def test_process_names_a_bad_frame_and_changes_nothing(session, tmp_path, damage
     out, _ = session
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
-    frame = copy / "view-000" / "frames" / "017-col-bit07-inv.png"
+    frames = copy / "view-000" / "frames.npy"
     if damage == "missing":
-        frame.unlink()
-    else:
-        frame.write_bytes(frame.read_bytes()[:5000])
+        frames.unlink()
+    else:  # cut short in the middle of frame 17
+        with open(frames, "r+b") as f:
+            f.truncate(128 + 17 * 1280 * 1024 + 5000)
     before = {p: p.read_bytes() for p in (copy / "scan.ply", copy / "session.json",
                                           copy / "view-000" / "cloud.ply")}
     res = run_cli("process", str(copy))
     assert res.returncode == 2
     (line,) = res.stderr.strip().splitlines()
-    assert "view 000, frame 017 (col-bit07-inv)" in line and damage[:5] in line
+    if damage == "missing":
+        assert "view 000: frames missing (view-000/frames.npy)" in line
+    else:
+        assert "view 000, frame 017 (col-bit07-inv): truncated" in line and "17 whole frames of 44" in line
     assert "Traceback" not in res.stderr
     for p, data in before.items():
         assert p.read_bytes() == data, f"{p} changed"

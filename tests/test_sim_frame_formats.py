@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from scanner import ScanController, build_rig, load_rig, process_session
-from scanner.frames import read_image
 from sim.world import SimWorld
 
 from .conftest import CONFIGS
@@ -45,8 +44,9 @@ def test_colour_and_16bit_sim_cameras_scan_like_the_grey_one(tmp_path, camera):
     dtype, channels = ("uint16", 1) if "bit_depth" in camera else ("uint8", 3)
     manifest = json.loads((out / "session.json").read_text())
     assert manifest["frame_format"] == {"channels": channels, "dtype": dtype}
-    white = read_image(str(out / "view-000" / "frames" / "000-white.png"))
+    white = np.load(out / "view-000" / "frames.npy", mmap_mode="r")[0]
     assert white.dtype == dtype and white.ndim == (3 if channels == 3 else 2)
+    assert manifest["frame_store"]["frame_shape"] == list(white.shape)
 
     cloud = result.view_clouds[0]
     spheres, spacing, plane, angle, rms = check_3d(_View(truth, world), cloud)
