@@ -245,8 +245,7 @@ class ScanController:
         status = "failed"
         failure: BaseException | None = None
         frames_out = FrameWriter(writer) if writer and self.save_frames else None
-        pool = None if plan.hdr is not None else StackPool(STACKS_IN_FLIGHT, self._stack_shape(),
-                                                           camera_format(rig.camera).dtype)
+        pool: StackPool | None = None
 
         def check() -> None:
             """Stop at the first failure of the worker or of a frame write."""
@@ -259,6 +258,8 @@ class ScanController:
                 apply_exposure(rig.camera, self.calibration.camera_exposure_us,
                                self.calibration.camera_gain)  # as the calibration wizard chose
                 rig.projector.load(capture_sequence(self.sequence))
+                if plan.hdr is None:  # HDR views are fused into stacks of their own
+                    pool = StackPool(STACKS_IN_FLIGHT, self._stack_shape(), camera_format(rig.camera).dtype)
                 # the ray tables are built while the first view is captured, not after it
                 pending.append(worker.submit(ray_tables, self.calibration))
                 for view, angle_deg in enumerate(plan.angles_deg):
