@@ -176,15 +176,6 @@ class SessionWriter:
                 store = self.manifest["frame_store"] = dict(self.manifest["frame_store"])
                 store["written"] = {**store.get("written", {}), str(view): int(count)}
 
-    def write_frame(self, view: int, index: int, name: str, image: np.ndarray) -> None:
-        """One frame as PNG at ``frame_path`` (the earlier layout; tests and exports)."""
-        path = frame_path(self.root, view, index, name)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise storage_error(exc, path.parent) from None
-        write_file_atomic(path, encode_png(image))  # at the camera's depth, colour as colour
-
     def write_exposure_map(self, view: int, index: np.ndarray, exposures_us: tuple[float, ...]) -> None:
         """Which exposure each pixel of an HDR view came from (0 = the shortest), as a PNG
         of the index; the exposures go into the manifest."""
