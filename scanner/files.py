@@ -19,7 +19,7 @@ def discard(path: Path) -> None:
         pass
 
 
-def write_file_atomic(path: Path, *chunks: bytes) -> None:
+def write_file_atomic(path: Path, *chunks: bytes | memoryview) -> None:
     """``chunks`` one after another at ``path``; StorageError naming the path and the
     system's reason (disk full, read-only) when that fails, with nothing left behind."""
     path = Path(path)

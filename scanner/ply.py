@@ -42,7 +42,8 @@ def write_ply(path: str | Path, cloud: PointCloud) -> None:
         rec["red"], rec["green"], rec["blue"] = cloud.colors.T
     if cloud.confidence is not None:
         rec["confidence"] = cloud.confidence
-    write_file_atomic(Path(path), ("\n".join(header) + "\n").encode("ascii"), rec.tobytes())
+    # the records' own buffer, not a copy: a copy would hold the GIL for a cloud's size
+    write_file_atomic(Path(path), ("\n".join(header) + "\n").encode("ascii"), memoryview(rec.view(np.uint8)))
 
 
 def read_ply(path: str | Path) -> PointCloud:
