@@ -136,8 +136,6 @@ def capture_frames(
     return CaptureStack(frames, sequence.names)
 
 
-
-
 class StackPool:
     """Frame stacks allocated (and touched) once, reused view after view, so the capture
     loop never waits for memory; ``take`` waits while every stack is still in use."""
@@ -412,7 +410,7 @@ class ScanController:
 
     def _process_view(self, writer: SessionWriter | None, view: int, angle: float, stack: CaptureStack,
                       timings: dict, views: dict, frames_out: FrameWriter | None,
-                      pool: "StackPool | None", buffer: np.ndarray | None) -> None:
+                      pool: StackPool | None, buffer: np.ndarray | None) -> None:
         """Decode and triangulate a captured view, then record it once its frames are on
         disk too (a view the manifest lists is whole); its stack goes back to the pool."""
         try:

@@ -6,8 +6,8 @@ The capture loop owns each view's stack; it says when a view starts (``begin``),
 each frame is in the stack (``frame``) and when the view is done (``end``). The writer
 reads each frame straight from the stack (no copy), so the stack is reused only after
 ``wait(view)``. The first failed write is kept: it stops all later writing, the view it
-hit keeps the frames written before it (sealed, readable), and ``check`` / ``wait``
-raise it, so the scan stops at the first failed write."""
+hit keeps the frames written before it (sealed, readable), and ``check`` (and ``wait``
+for a view it kept from the disk) raise it, so the scan stops at the first failed write."""
 
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ class FrameWriter:
         self.session = session
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._done: dict[int, threading.Event] = {}
+        self._whole: set[int] = set()  # views whose every frame is on disk
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="frame-writer", daemon=True)
         self._thread.start()
@@ -48,10 +49,12 @@ class FrameWriter:
             raise self._error
 
     def wait(self, view: int, raise_error: bool = True) -> None:
-        """Until ``view``'s frames are on disk (or writing stopped); then ``check``."""
+        """Until ``view``'s frames are on disk, or writing stopped: then (``raise_error``)
+        the failed write that kept them from it."""
         self._done[view].wait()
-        if raise_error:
+        if raise_error and view not in self._whole:
             self.check()
+            raise RuntimeError(f"view {view}: its frames were not all handed over")
 
     def close(self) -> None:
         """Write everything handed over, seal any view left open (its frames so far) and
@@ -79,6 +82,7 @@ class FrameWriter:
                 elif op == "end":
                     files, _ = open_views.pop(view)
                     self.session.record_frames(view, files.seal())
+                    self._whole.add(view)
             except BaseException as exc:  # noqa: BLE001 - handed to the scan's threads
                 self._error = exc
                 self._seal_all(open_views)
