@@ -46,6 +46,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from scanner import ScanController  # noqa: E402
+from scanner.clock import MONOTONIC  # noqa: E402
 from scanner.config import load_rig  # noqa: E402
 from scanner.device import CameraBase, ProjectorBase  # noqa: E402
 from scanner.frames import FrameFormat  # noqa: E402
@@ -73,9 +74,9 @@ class VsyncProjector(ProjectorBase):
         pass
 
     def _do_show(self, index: int, timeout_s: float) -> float:
-        now = time.monotonic()
+        now = MONOTONIC.now()
         swap = (np.floor(now / PERIOD_S) + 1) * PERIOD_S
-        time.sleep(max(0.0, swap - time.monotonic()))
+        MONOTONIC.sleep_until(swap)
         with self.lock:
             self.shown = index
             self.log.append((index, swap))
@@ -94,12 +95,12 @@ class ReplayCamera(CameraBase):
         self.last_end = 0.0
 
     def _do_grab(self, not_before: float, timeout_s: float) -> Frame:
-        time.sleep(max(0.0, not_before - time.monotonic()))
+        MONOTONIC.sleep_until(not_before)
         with self.projector.lock:
             index = self.projector.shown
         end = not_before + EXPOSURE_S
-        time.sleep(max(0.0, end - time.monotonic()))
-        self.last_end = time.monotonic()
+        MONOTONIC.sleep_until(end)
+        self.last_end = MONOTONIC.now()
         return Frame(self.frames[index], not_before, end)
 
 
