@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 import yaml
 
-from scanner.frames import read_image
+from scanner import cli
+from scanner.frames import encode_png, read_image
 from scanner.ply import read_ply
 
 from .conftest import CONFIGS, ROOT
@@ -305,6 +306,17 @@ def test_resume_refuses_a_changed_rig_file_and_a_complete_session(tmp_path, capt
 
 
 # ------------------------------------------------------------------ frames on disk
+def run_here(capsys, *args) -> tuple[int, str]:
+    """The CLI in this process (no interpreter to start): its exit status and its one
+    stderr line, if any; never a traceback."""
+    code = cli.main([str(a) for a in args])
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert "Traceback" not in err and len(lines) <= 1, err
+    assert not lines or lines[0].startswith("scanner: error: ")
+    return code, (lines[0] if lines else "")
+
+
 def _cut_frames(session: Path, view: int, frame: int, extra: int = 1000) -> None:
     """Cut a view's frames.npy short ``extra`` bytes into frame ``frame`` (a torn copy)."""
     path = session / f"view-{view:03d}" / "frames.npy"
@@ -313,16 +325,16 @@ def _cut_frames(session: Path, view: int, frame: int, extra: int = 1000) -> None
         f.truncate(128 + frame * frame_bytes + extra)
 
 
-def test_process_of_the_saved_frames_gives_the_captured_cloud(tmp_path, captured):
+def test_process_of_the_saved_frames_gives_the_captured_cloud(tmp_path, captured, capsys):
     session = copy_session(captured, tmp_path / "s")
-    assert run_cli("process", session).returncode == 0
+    assert run_here(capsys, "process", session) == (0, "")
     a, b = read_ply(captured / "scan.ply"), read_ply(session / "scan.ply")
     assert len(a) == len(b) > 8000
     np.testing.assert_array_equal(a.points, b.points)
     np.testing.assert_array_equal(a.colors, b.colors)
 
 
-def test_a_torn_frames_file_is_one_line_from_process_and_resume(tmp_path, captured):
+def test_a_torn_frames_file_is_one_line_from_process_and_resume(tmp_path, captured, capsys):
     session = copy_session(captured, tmp_path / "s")
     names = json.loads((session / "session.json").read_text())["pattern_names"]
     _cut_frames(session, 1, 30)
@@ -332,35 +344,39 @@ def test_a_torn_frames_file_is_one_line_from_process_and_resume(tmp_path, captur
     assert digest(session) == before
     _edit_json(session / "session.json", status="aborted by user")  # view 1 finished, its frames torn
     before = digest(session)
-    one_line_error(run_cli("capture", "--resume", session), 2, "view 001, frame 030", "truncated")
+    code, line = run_here(capsys, "capture", "--resume", session)
+    assert code == 2 and "view 001, frame 030" in line and "truncated" in line
     assert digest(session) == before
 
 
-def test_old_png_sessions_still_process_and_resume(tmp_path, captured):
+def test_old_png_sessions_still_process_and_resume(tmp_path, captured, capsys):
     """A session of one PNG a frame (view-NNN/frames/NNN-NAME.png, no frame_store), as
     scans wrote them before frames.npy: processed to the same cloud, resumed in its layout."""
     session = copy_session(captured, tmp_path / "s")
     m = json.loads((session / "session.json").read_text())
-    assert run_cli("export-frames", session, "--out", session / "png").returncode == 0
     for view in (0, 1):
-        (session / "png" / f"view-{view:03d}").rename(session / f"view-{view:03d}" / "frames")
+        stack = np.load(session / f"view-{view:03d}" / "frames.npy")
+        (session / f"view-{view:03d}" / "frames").mkdir()
+        for i, name in enumerate(m["pattern_names"]):
+            (session / f"view-{view:03d}" / "frames" / f"{i:03d}-{name}.png").write_bytes(encode_png(stack[i]))
         (session / f"view-{view:03d}" / "frames.npy").unlink()
     del m["frame_store"]
     (session / "session.json").write_text(json.dumps(m))
     (session / "scan.ply").unlink()
-    assert run_cli("process", session).returncode == 0
+    assert run_here(capsys, "process", session) == (0, "")
     np.testing.assert_array_equal(read_ply(session / "scan.ply").points, read_ply(captured / "scan.ply").points)
     # resumed, the missing view is captured in the session's own layout
     shutil.rmtree(session / "view-001")
     _edit_json(session / "session.json", status="aborted by user", views=m["views"][:1])
-    assert run_cli("capture", "--resume", session, "--quiet").returncode == 0
+    assert run_here(capsys, "capture", "--resume", session, "--quiet") == (0, "")
     assert len(list((session / "view-001" / "frames").glob("*.png"))) == 44
     assert not (session / "view-001" / "frames.npy").exists()
     assert "frame_store" not in json.loads((session / "session.json").read_text())
-    one_line_error(run_cli("export-frames", session), 2, "PNG files already")
+    code, line = run_here(capsys, "export-frames", session)
+    assert code == 2 and "PNG files already" in line
 
 
-def test_export_frames_writes_each_frame_as_png(tmp_path, captured):
+def test_export_frames_writes_each_frame_as_png(tmp_path, captured, capsys):
     session = copy_session(captured, tmp_path / "s")
     res = run_cli("export-frames", session)
     assert res.returncode == 0, res.stderr
@@ -371,10 +387,11 @@ def test_export_frames_writes_each_frame_as_png(tmp_path, captured):
     stack = np.load(session / "view-001" / "frames.npy")
     np.testing.assert_array_equal(read_image(str(pngs[17])), stack[17])
     (tmp_path / "file").write_text("x")
-    one_line_error(run_cli("export-frames", session, "--out", tmp_path / "file"), 2, "is a file, not a folder")
+    code, line = run_here(capsys, "export-frames", session, "--out", tmp_path / "file")
+    assert code == 2 and "is a file, not a folder" in line
     _cut_frames(session, 0, 5)
-    one_line_error(run_cli("export-frames", session, "--out", tmp_path / "e"), 2, "view 000, frame 005",
-                   "truncated")
+    code, line = run_here(capsys, "export-frames", session, "--out", tmp_path / "e")
+    assert code == 2 and "view 000, frame 005" in line and "truncated" in line
     assert not (tmp_path / "e").exists()  # every view is checked before a file is written
 
 
