@@ -31,7 +31,7 @@ from .memory_budget import STACKS_IN_FLIGHT  # one view captured while the last 
 from .pipeline import ScanPipeline, ViewResult
 from .protocols import ExposureControl, GainControl
 from .rig import Rig
-from .ply import read_ply
+from .ply import ply_records, read_ply
 from .frame_writer import FrameWriter
 from .session import SavedSession, SessionWriter, frame_store, view_dir
 from .sync import capture_plan, capture_sequence
@@ -232,6 +232,7 @@ class ScanController:
         views it finished and scanning the others (their partial frames are discarded)."""
         plan, rig = self.plan, self.rig
         views: dict[int, ViewResult] = {}
+        self._encoded: dict[int, np.ndarray] = {}  # each view's scan.ply records (scan frame)
         if resume is not None:
             views = self._restore(resume)
             writer = SessionWriter(resume.root, {**resume.manifest, "resumed": time.strftime(
@@ -331,9 +332,14 @@ class ScanController:
                 cloud = self.pipeline.merge(list(views.values()))
                 records = [views[k].record() for k in sorted(views)]
                 summary = self._summary(records, time.perf_counter() - t_start)
+                encoded = None
+                if not self.pipeline.scan_stages and len(cloud):  # views encoded as they came in
+                    encoded = [self._encoded.get(k) for k in sorted(views)]
+                    encoded = [e if e is not None else ply_records(views[k].in_scan_frame())
+                               for e, k in zip(encoded, sorted(views))]
                 if writer:
                     try:
-                        writer.finish(status, cloud if len(cloud) else None, summary)
+                        writer.finish(status, cloud if len(cloud) else None, summary, encoded)
                     except Exception as exc:  # noqa: BLE001 - reported after the scan's own error
                         if failure is None:
                             raise
@@ -426,6 +432,8 @@ class ScanController:
             # the manifest holds this record: the write time reaches disk with the next save
             record["timings"]["write_s"] = result.timings["write_s"] = time.perf_counter() - t1
             views[view] = result
+            if writer and not self.pipeline.scan_stages:  # its part of scan.ply, in the scan frame
+                self._encoded[view] = ply_records(result.in_scan_frame())
             if self.progress:
                 self.progress.view_done(result.record())
         finally:

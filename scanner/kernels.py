@@ -82,7 +82,7 @@ def _finish_row(code, unrel, minc, lit, contrast, sizes, robust, u, v, valid, co
         conf[x] = min(np.float32(minc[x]) / c, np.float32(1.0)) if ok else np.float32(0.0)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _gray_decode(frames, pair_frame, pair_axis, pair_bit, thr, lit, contrast, sizes, robust,
                  u, v, valid, conf):
     h, w = thr.shape
@@ -107,13 +107,13 @@ def _gray_decode(frames, pair_frame, pair_axis, pair_bit, thr, lit, contrast, si
                         v[y], valid[y], conf[y])
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _gray_accumulate(pat, inv, thr, code, unrel, minc, one):
     for y in prange(thr.shape[0]):
         _accumulate_row(pat[y], inv[y], thr[y], code[y], unrel[y], minc[y], np.uint16(one))
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _gray_finish(code, unrel, minc, lit, contrast, sizes, robust, u, v, valid, conf):
     for y in prange(lit.shape[0]):
         _finish_row(code[:, y], unrel[:, y], minc[y], lit[y], contrast[y], sizes, robust, u[y],
@@ -267,7 +267,7 @@ def _plane(d0, d1, d2, planes, u):
     return -n3 / (d0 * n0 + d1 * n1 + d2 * n2)
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
+@njit(cache=True, nogil=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def _meet(w, method, cam0, cam1, cam2, proj, proj_rays, planes, center, lens, u, v, valid,
           max_gap2, subpixel, curved, keep, dist, gap):
     """Every pixel's point; returns the kept count per row.
@@ -338,7 +338,7 @@ def _meet(w, method, cam0, cam1, cam2, proj, proj_rays, planes, center, lens, u,
     return counts
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _compact(w, offsets, keep, dist, gap, cam, texture, points, colors, pixels, gaps):
     """Kept points, in pixel order, at each row's offset."""
     for r in prange(offsets.shape[0] - 1):
@@ -530,7 +530,7 @@ def _codes_row(lo0, hi0, ulo0, uhi0, lo1, hi1, ulo1, uhi1, two_axes, size0, size
     return nvalid
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=FASTMATH, error_model="numpy")
 def _points_row(method, a, ok, cu, index, conf, cam0, cam1, cam2, proj, planes, c0, c1, c2,
                 lens, max_gap2, curved, texture, q0, q1, q2, s0, sel, sv, gv, kv,
                 l_pixel, l_points, l_colors, l_gap, l_conf, o):
@@ -602,7 +602,7 @@ def _copy(src, n, dst, at):
         b[j] = a[j]
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
+@njit(cache=True, nogil=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff, shadow_min,
                  neighbours, lit_rel, lit_exact, lit_lut, thr_rel, thr_min, thr_exact, thr_lut,
                  method, cam0, cam1, cam2, proj, planes, center, lens, max_gap2, curved, texture,
@@ -782,3 +782,59 @@ def gray_points(frames: np.ndarray, pair_frame: np.ndarray, pair_axis: np.ndarra
 def thread_count() -> int:
     """Threads the kernels run on."""
     return int(numba.get_num_threads())
+
+
+# ------------------------------------------------------------------ normals of a pixel grid
+@njit(cache=True, nogil=True, parallel=True)
+def _grid_normals(points, pixels, h, w, index, out):
+    n = points.shape[0]
+    for j in prange(n):
+        index[pixels[j]] = j
+    zero = np.float32(0.0)
+    for j in prange(n):
+        p = pixels[j]
+        y, x = p // w, p % w
+        out[j, 0] = zero
+        out[j, 1] = zero
+        out[j, 2] = zero
+        if x < 1 or x > w - 2 or y < 1 or y > h - 2:
+            continue
+        r, l, d, u = index[p + 1], index[p - 1], index[p + w], index[p - w]
+        if r < 0 or l < 0 or d < 0 or u < 0:
+            continue
+        dx0 = points[r, 0] - points[l, 0]
+        dx1 = points[r, 1] - points[l, 1]
+        dx2 = points[r, 2] - points[l, 2]
+        dy0 = points[d, 0] - points[u, 0]
+        dy1 = points[d, 1] - points[u, 1]
+        dy2 = points[d, 2] - points[u, 2]
+        c0 = dy1 * dx2 - dy2 * dx1  # dy x dx
+        c1 = dy2 * dx0 - dy0 * dx2
+        c2 = dy0 * dx1 - dy1 * dx0
+        norm = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        if not norm > zero or not np.isfinite(norm):
+            continue
+        c0, c1, c2 = c0 / norm, c1 / norm, c2 / norm
+        if c0 * points[j, 0] + c1 * points[j, 1] + c2 * points[j, 2] > zero:
+            c0, c1, c2 = -c0, -c1, -c2  # toward the camera
+        out[j, 0] = c0
+        out[j, 1] = c1
+        out[j, 2] = c2
+
+
+def grid_normals(points: np.ndarray, pixels: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(n, 3) float32 unit normals of points on a camera pixel grid (``pixels``: each
+    point's flat pixel index, each at most once), from the cross product of the
+    differences of their left/right and upper/lower neighbours, oriented toward the
+    camera (origin); zero where a neighbour is missing or at the image border."""
+    h, w = int(shape[0]), int(shape[1])
+    points = np.ascontiguousarray(points, np.float32)
+    pixels = np.ascontiguousarray(pixels, np.int64)
+    if points.ndim != 2 or points.shape[1] != 3 or pixels.shape != (points.shape[0],) or (
+            len(pixels) and (pixels.min() < 0 or pixels.max() >= h * w)):
+        raise ValueError(f"grid_normals: points {points.shape}, pixels {pixels.shape} on a {w}x{h} grid")
+    index = np.full(h * w, -1, np.int64)
+    out = np.empty(points.shape, np.float32)
+    with _LOCK:
+        _grid_normals(points, pixels, h, w, index, out)
+    return out

@@ -17,24 +17,20 @@ _PLY_TYPES = {
 }
 
 
-def write_ply(path: str | Path, cloud: PointCloud) -> None:
-    """Write ``cloud`` atomically (a partly written file never replaces a good one);
-    StorageError naming the path when the disk or folder refuses it."""
-    n = len(cloud)
+_PROPERTY_LINES = {"<f4": "float", "u1": "uchar"}
+
+
+def ply_records(cloud: PointCloud) -> np.ndarray:
+    """The cloud as PLY vertex records (a structured array in the file's layout): x y z,
+    then normals, colours and confidence where the cloud has them."""
     fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
-    header = ["ply", "format binary_little_endian 1.0", "comment scanner point cloud, mm",
-              f"element vertex {n}", "property float x", "property float y", "property float z"]
     if cloud.normals is not None:
         fields += [("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4")]
-        header += ["property float nx", "property float ny", "property float nz"]
     if cloud.colors is not None:
         fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
-        header += ["property uchar red", "property uchar green", "property uchar blue"]
     if cloud.confidence is not None:
         fields += [("confidence", "<f4")]
-        header += ["property float confidence"]
-    header.append("end_header")
-    rec = np.empty(n, dtype=fields)
+    rec = np.empty(len(cloud), dtype=fields)
     rec["x"], rec["y"], rec["z"] = cloud.points.T
     if cloud.normals is not None:
         rec["nx"], rec["ny"], rec["nz"] = cloud.normals.T
@@ -42,8 +38,30 @@ def write_ply(path: str | Path, cloud: PointCloud) -> None:
         rec["red"], rec["green"], rec["blue"] = cloud.colors.T
     if cloud.confidence is not None:
         rec["confidence"] = cloud.confidence
-    # the records' own buffer, not a copy: a copy would hold the GIL for a cloud's size
-    write_file_atomic(Path(path), ("\n".join(header) + "\n").encode("ascii"), memoryview(rec.view(np.uint8)))
+    return rec
+
+
+def write_ply(path: str | Path, cloud: PointCloud) -> None:
+    """Write ``cloud`` atomically (a partly written file never replaces a good one);
+    StorageError naming the path when the disk or folder refuses it."""
+    write_ply_records(path, [ply_records(cloud)])
+
+
+def write_ply_records(path: str | Path, parts: list[np.ndarray]) -> None:
+    """One PLY file of the records of ``parts`` one after another (``ply_records`` of
+    clouds with the same attributes), written from their buffers: a scan's views encoded
+    while the next was captured are only written at the end. Atomic, as ``write_ply``."""
+    dtype = parts[0].dtype if parts else ply_records(PointCloud(np.zeros((0, 3), np.float32))).dtype
+    if any(p.dtype != dtype for p in parts):
+        raise ValueError("PLY parts with different vertex properties")
+    header = ["ply", "format binary_little_endian 1.0", "comment scanner point cloud, mm",
+              f"element vertex {sum(len(p) for p in parts)}"]
+    header += [f"property {_PROPERTY_LINES[dtype.fields[name][0].str.replace('|', '')]} {name}"
+               for name in dtype.names]
+    header.append("end_header")
+    # the records' own buffers, not copies: a copy would hold the GIL for a cloud's size
+    write_file_atomic(Path(path), ("\n".join(header) + "\n").encode("ascii"),
+                      *(memoryview(p.view(np.uint8)) for p in parts))
 
 
 def read_ply(path: str | Path) -> PointCloud:

@@ -24,7 +24,7 @@ from .errors import SessionError, StorageError, storage_error
 from .files import discard, write_file_atomic, write_json_atomic
 from .framefile import FrameFileInfo, FrameFileWriter, read_frames, read_info
 from .frames import FrameFormat, encode_png, read_image
-from .ply import write_ply
+from .ply import write_ply, write_ply_records
 from .types import CaptureStack, PointCloud
 from .yamlio import format_validation_error
 
@@ -200,15 +200,20 @@ class SessionWriter:
             self.manifest["views"] = sorted(views + [record], key=lambda v: v["index"])
             self._save()
 
-    def finish(self, status: str, cloud: PointCloud | None = None, summary: dict | None = None) -> None:
-        """Write scan.ply (if ``cloud``) and the final status. The status is saved even
-        when scan.ply cannot be written; that error is raised after it."""
+    def finish(self, status: str, cloud: PointCloud | None = None, summary: dict | None = None,
+               records: list[np.ndarray] | None = None) -> None:
+        """Write scan.ply (if ``cloud``, or the PLY ``records`` of its parts already
+        encoded) and the final status. The status is saved even when scan.ply cannot be
+        written; that error is raised after it."""
         failure = None
         with self._lock:
             self.manifest.pop("scan_ply", None)  # an earlier run's failure to write it
-        if cloud is not None:
+        if cloud is not None or records is not None:
             try:
-                write_ply(self.root / "scan.ply", cloud)
+                if records is not None:
+                    write_ply_records(self.root / "scan.ply", records)
+                else:
+                    write_ply(self.root / "scan.ply", cloud)
             except StorageError as exc:
                 failure = exc
                 with self._lock:

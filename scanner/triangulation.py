@@ -229,19 +229,6 @@ def triangulate(
 
 def organized_normals(cloud: PointCloud, shape: tuple[int, int]) -> np.ndarray:
     """Unit normals from the cross product of neighbouring points in the pixel grid,
-    oriented toward the camera; zero where a neighbour is missing."""
-    h, w = shape
-    grid = np.full((h, w, 3), np.nan, np.float32)
-    grid.reshape(-1, 3)[cloud.pixels] = cloud.points
-    dx = np.full_like(grid, np.nan)
-    dy = np.full_like(grid, np.nan)
-    dx[:, 1:-1] = grid[:, 2:] - grid[:, :-2]
-    dy[1:-1] = grid[2:] - grid[:-2]
-    n = np.cross(dy.reshape(-1, 3)[cloud.pixels], dx.reshape(-1, 3)[cloud.pixels])
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n = n / norm
-    facing = np.einsum("ij,ij->i", n, cloud.points) > 0
-    n[facing] *= -1
-    n[~np.isfinite(n).all(axis=1)] = 0.0
-    return n.astype(np.float32)
+    oriented toward the camera; zero where a neighbour is missing (a compiled pass:
+    ``kernels.grid_normals``)."""
+    return kernels.grid_normals(cloud.points, cloud.pixels, shape)

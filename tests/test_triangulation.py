@@ -169,3 +169,42 @@ def test_ray_plane_follows_curved_columns_at_small_triangulation_angles():
     err, _ = errors(synthetic_calibration(5.0, DISTORTED), "ray-plane")
     print(f"5 mm baseline: rms {np.sqrt(np.mean(err**2)):.2e} max {err.max():.2e} mm")
     assert err.max() < 0.02
+
+
+def numpy_grid_normals(points: np.ndarray, pixels: np.ndarray, shape) -> np.ndarray:
+    """The numpy form of the pixel-grid normals (what the compiled pass replaced)."""
+    h, w = shape
+    grid = np.full((h, w, 3), np.nan, np.float32)
+    grid.reshape(-1, 3)[pixels] = points
+    dx = np.full_like(grid, np.nan)
+    dy = np.full_like(grid, np.nan)
+    dx[:, 1:-1] = grid[:, 2:] - grid[:, :-2]
+    dy[1:-1] = grid[2:] - grid[:-2]
+    n = np.cross(dy.reshape(-1, 3)[pixels], dx.reshape(-1, 3)[pixels])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    n[np.einsum("ij,ij->i", n, points) > 0] *= -1
+    n[~np.isfinite(n).all(axis=1)] = 0.0
+    return n.astype(np.float32)
+
+
+def test_grid_normals_equal_the_numpy_form_and_face_the_camera():
+    """A bumpy surface seen on a 60x80 grid with holes, in shuffled point order."""
+    from scanner.kernels import grid_normals
+
+    rng = np.random.default_rng(5)
+    h, w = 60, 80
+    ys, xs = np.mgrid[0:h, 0:w]
+    z = 500 + 20 * np.sin(xs / 9.0) * np.cos(ys / 7.0)
+    pts = np.stack([(xs - w / 2) * z / 800, (ys - h / 2) * z / 800, z], -1).reshape(-1, 3).astype(np.float32)
+    keep = rng.permutation(np.flatnonzero(rng.random(h * w) > 0.1))  # holes; any order
+    pts[keep[:5]] = pts[keep[5:10]]  # some coincident neighbours: no normal there
+    got = grid_normals(pts[keep], keep, (h, w))
+    want = numpy_grid_normals(pts[keep], keep, (h, w))
+    np.testing.assert_allclose(got, want, atol=2e-7)
+    nonzero = (got != 0).any(axis=1)
+    assert 0.5 < nonzero.mean() < 0.9
+    assert np.allclose(np.linalg.norm(got[nonzero], axis=1), 1, atol=1e-6)
+    assert (np.einsum("ij,ij->i", got[nonzero], pts[keep][nonzero]) < 0).all()
+    with pytest.raises(ValueError, match="grid_normals"):
+        grid_normals(pts[:3], np.array([0, 1, h * w]), (h, w))

@@ -28,7 +28,7 @@ def _lowest_bit_index(x):
     return n
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _refine_rows(code, diffs, contrast, nbits, out, refined):
     """``code`` (H, W) float32 integer codes along the rows' direction (NaN: none),
     ``diffs`` (nbits, H, W) int16 pattern - inverse, most significant bit first,
