@@ -72,7 +72,8 @@ CODEC_GROUP = "scanner.codecs"
 # what this package's pyproject.toml registers, for a source tree run without installing
 BUILTIN_CODECS = {"graycode": "scanner.codecs.graycode:GrayCodeCodec",
                   "linesweep": "scanner.codecs.linesweep:LineSweepCodec",
-                  "phaseshift": "scanner.codecs.phaseshift:PhaseShiftCodec"}
+                  "phaseshift": "scanner.codecs.phaseshift:PhaseShiftCodec",
+                  "salvi1998": "scanner.codecs.salvi1998:Salvi1998Codec"}
 
 
 def codec_entry_points() -> dict[str, EntryPoint]:

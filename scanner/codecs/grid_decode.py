@@ -61,8 +61,8 @@ class Crossings:
 
 
 def _family(intensity: np.ndarray, smooth: np.ndarray, frame: np.ndarray, vertical: bool,
-            d: int, half: int, threshold: float, threshold_rel: float, min_saturation: float,
-            min_pixels: int) -> Slits:
+            d: int, half: int, threshold: float, threshold_rel: float, flank_ratio: float,
+            min_saturation: float, min_pixels: int) -> Slits:
     """The slits of one family (vertical slits cross rows; horizontal ones, columns: the
     kernel runs on the transposed frame and its results are transposed back)."""
     if not vertical:
@@ -73,7 +73,7 @@ def _family(intensity: np.ndarray, smooth: np.ndarray, frame: np.ndarray, vertic
     centre = np.zeros((h, w), np.float32)
     colour = np.zeros((h, w, 3), np.float32)
     strength = np.zeros((h, w), np.float32)
-    grid_kernels.ridges(intensity, smooth, frame, d, half, threshold, threshold_rel, mask,
+    grid_kernels.ridges(intensity, smooth, frame, d, half, threshold, threshold_rel, flank_ratio, mask,
                         centre, colour, strength)
     if not vertical:
         mask, centre, strength = mask.T, centre.T, strength.T
@@ -105,13 +105,13 @@ def _family(intensity: np.ndarray, smooth: np.ndarray, frame: np.ndarray, vertic
 
 
 def detect_slits(frame: np.ndarray, line_px: int, centroid_half_px: int, threshold: float,
-                 threshold_rel: float, min_saturation: float, min_pixels: int
+                 threshold_rel: float, flank_ratio: float, min_saturation: float, min_pixels: int
                  ) -> tuple[Slits, Slits, np.ndarray]:
     """Vertical and horizontal slits of an RGB frame (float32, 8-bit scale), and its
     intensity (the sum of the channels)."""
     intensity = np.ascontiguousarray(frame.sum(axis=2, dtype=np.float32))
     smooth = cv2.GaussianBlur(intensity, (0, 0), 1.0)
-    args = (line_px, centroid_half_px, threshold, threshold_rel, min_saturation, min_pixels)
+    args = (line_px, centroid_half_px, threshold, threshold_rel, flank_ratio, min_saturation, min_pixels)
     return (_family(intensity, smooth, frame, True, *args),
             _family(intensity, smooth, frame, False, *args), intensity)
 

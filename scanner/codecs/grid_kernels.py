@@ -23,12 +23,14 @@ from numba import njit, prange
 
 @njit(cache=True, parallel=True)
 def ridges(intensity: np.ndarray, smooth: np.ndarray, frame: np.ndarray, d: int, half: int,
-           threshold: float, threshold_rel: float, is_ridge: np.ndarray, centre: np.ndarray,
+           threshold: float, threshold_rel: float, flank_ratio: float, is_ridge: np.ndarray, centre: np.ndarray,
            colour: np.ndarray, strength: np.ndarray) -> None:
     """Slit centres across each row of ``intensity`` (H, W) float32 (detected on
     ``smooth``, its slightly blurred copy, located on ``intensity`` itself). A centre is
     a local maximum of the line response that exceeds ``threshold`` and
-    ``threshold_rel`` of the pixel's own level. Writes ``is_ridge`` (H, W) bool,
+    ``threshold_rel`` of the pixel's own level, and whose darker flank is at least
+    ``flank_ratio`` of the other (a flank that sees nothing: the slit is cut by a
+    surface's edge, and its centroid would be biased). Writes ``is_ridge`` (H, W) bool,
     ``centre`` (H, W) float32 sub-pixel column, ``colour`` (H, W, 3) float32 and
     ``strength`` (H, W) float32 (the line response) at each centre."""
     h, w = intensity.shape
@@ -44,6 +46,9 @@ def ridges(intensity: np.ndarray, smooth: np.ndarray, frame: np.ndarray, d: int,
                 continue
             if r < resp[x - 1] or r <= resp[x + 1]:
                 continue
+            fl, fr = smooth[y, x - d], smooth[y, x + d]
+            if min(fl, fr) < flank_ratio * max(fl, fr):
+                continue  # one flank (nearly) black: the slit runs off a surface's edge
             # sub-pixel centre: centroid above the flanks' level over a window centred on
             # the estimate (edge pixels weighted by their overlap), three times
             base = 0.5 * (intensity[y, x - d] + intensity[y, x + d])
