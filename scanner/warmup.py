@@ -10,6 +10,7 @@ import sys
 import time
 
 TINY_CAMERA_WH = (320, 256)  # big enough for the stale-frame check (it counts changed pixels)
+COLOUR_CODECS = ("salvi1998",)  # codecs that decode colour frames only: a colour sim camera
 
 
 def codec_variants() -> list[dict]:
@@ -33,6 +34,8 @@ def tiny_rig(codec: dict):
                 cx=lens["cx"] * scale, cy=lens["cy"] * scale)
     data["scan"]["codec"] = codec
     data["scan"]["triangulation"]["method"] = "ray-plane"
+    if codec.get("kind") in COLOUR_CODECS:
+        data["cameras"]["camera"]["color"] = True
     return RigConfig.model_validate(data)
 
 
