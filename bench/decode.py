@@ -50,8 +50,9 @@ ROOT = Path(__file__).resolve().parents[1]
 REPEATS = 15  # best of: the shared machine is noisy
 
 
-def rig_at(width: int, height: int):
-    """The default sim rig with its camera at another resolution (same field of view)."""
+def rig_at(width: int, height: int, colour: bool = False):
+    """The default sim rig with its camera at another resolution (same field of view);
+    ``colour``: an RGB camera (for the codecs that decode colour frames only)."""
     import yaml
 
     data = yaml.safe_load((ROOT / "configs" / "sim-rig.yaml").read_text())
@@ -60,6 +61,7 @@ def rig_at(width: int, height: int):
     lens.update(size_wh=[width, height], fx=lens["fx"] * scale, fy=lens["fy"] * scale,
                 cx=(width - 1) / 2 + 4.7, cy=(height - 1) / 2 - 2.8)
     data["camera"]["supersampling"] = 1  # frames for timing the decoder; AA is irrelevant
+    data["camera"]["color"] = colour
     return parse_rig(data, ROOT / "configs" / "sim-rig.yaml")
 
 
@@ -96,7 +98,7 @@ def codec_variants() -> list[tuple[dict, str]]:
 
 
 def measure(width: int, height: int, params: dict, method: str) -> dict:
-    rig = rig_at(width, height)
+    rig = rig_at(width, height, params["kind"] in warmup.COLOUR_CODECS)
     codec = make_codec(params)
     stack, world = render_stack(rig, codec)
     proj = tuple(rig.projector.lens.size_wh)
