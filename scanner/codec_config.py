@@ -4,7 +4,7 @@ section finds its model: ``kind`` names a codec in the registry (entry point gro
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 from .calibration.model import StrictModel
 from .errors import ConfigError
@@ -18,6 +18,7 @@ class CodecConfig(StrictModel):
     (the codec class reads them from here; session.json stores them)."""
 
     kind: str
+    colour_only: ClassVar[bool] = False  # decodes colour frames only (a colour camera)
 
     def check_triangulation(self, method: str) -> None:
         """Raise ValueError when ``method`` cannot triangulate what this codec decodes."""

@@ -221,3 +221,10 @@ def test_validation_scene():
               f"({100 * rms / 600:.3f} % of 600 mm)")
         assert len(cloud) >= min_points
         assert rms <= 0.0005 * 600
+
+
+def test_rig_with_a_grey_camera_is_refused(tmp_path):
+    data = yaml.safe_load(RIG.read_text())
+    data["camera"]["color"] = False
+    with pytest.raises(Exception, match="decodes colour frames: the camera needs color: true"):
+        parse_rig(data, RIG)

@@ -17,7 +17,7 @@ does not have). No reference frame: the texture is the grid frame itself.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
@@ -36,6 +36,7 @@ class Salvi1998Config(CodecConfig):
     """Parameters of the single-shot grid (the scan plan's ``codec`` with ``kind: salvi1998``)."""
 
     kind: Literal["salvi1998"] = "salvi1998"
+    colour_only: ClassVar[bool] = True
     pitch_px: tuple[int, int] | None = Field(None, description="projector pixels between "
                                              "neighbouring vertical slits and between horizontal "
                                              "ones; default: the widest that fits")
