@@ -19,6 +19,7 @@ class CodecConfig(StrictModel):
 
     kind: str
     colour_only: ClassVar[bool] = False  # decodes colour frames only (a colour camera)
+    dense: ClassVar[bool] = True  # codes every lit pixel (the projector calibration needs it)
 
     def check_triangulation(self, method: str) -> None:
         """Raise ValueError when ``method`` cannot triangulate what this codec decodes."""

@@ -84,7 +84,9 @@ class CorrespondenceMap:
     """Per camera pixel: projector coordinates (u column, v row), validity and photometry.
 
     u and v are float32 projector pixel coordinates (pixel centres at integers) and NaN
-    where ``valid`` is False; ``v`` is None for codecs that code columns only.
+    where ``valid`` is False; ``v`` is None for codecs that code columns only, and may be
+    NaN at valid pixels of a code that knows only the column there (the Salvi 1998 grid
+    along its vertical slits: ray-plane triangulates them, ray-ray leaves them out).
     ``confidence`` is in [0, 1]; ``texture`` is the fully lit image and ``ambient`` the
     unlit one, at the camera's depth and channels (colour stays colour), so texture -
     ambient is the projector's contribution. ``projector_size_wh`` is the projector the

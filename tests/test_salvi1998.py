@@ -228,3 +228,20 @@ def test_rig_with_a_grey_camera_is_refused(tmp_path):
     data["camera"]["color"] = False
     with pytest.raises(Exception, match="decodes colour frames: the camera needs color: true"):
         parse_rig(data, RIG)
+
+
+def test_the_projector_step_refuses_a_code_of_slits_in_one_line(tmp_path):
+    """The grid codes slit pixels only: the wizard's projector step says to use a dense
+    code (before it shows anything)."""
+    from scanner.calibration import load_board
+    from scanner.calibration.wizard import CalibrationWizard
+    from scanner.errors import CalibrationError
+    from sim.board_mover import SimStation
+
+    rig = load_rig(CONFIGS / "sim-rig-salvi1998.yaml")
+    board = load_board(CONFIGS / "boards" / "sim-checker-9x7-30mm.yaml")
+    truth = SimWorld(rig).true_calibration()
+    wiz = CalibrationWizard(rig, board, SimStation(rig, board), tmp_path, previous=truth,
+                            say=lambda m: None)
+    with pytest.raises(CalibrationError, match="salvi1998 codec codes only some pixels"):
+        wiz.run(["projector"])

@@ -284,6 +284,11 @@ class CalibrationWizard:
     def step_camera_projector(self, camera: bool, projector: bool) -> None:
         cfg = self.station.config_for("camera")
         codec = make_codec(cfg.scan.codec)
+        if projector and not codec.config.dense:
+            raise CalibrationError(f"projector step: the {codec.name} codec codes only some pixels "
+                                   "(slits, boundaries); calibrating a projector needs a code of every "
+                                   "lit pixel: run this step with a Gray code or phase-shift rig, e.g. "
+                                   "--rig sim-rig or a copy of the rig with another scan.codec")
         if projector and getattr(codec.config, "rows", True) is False:
             raise CalibrationError(f"projector step: the {codec.name} codec codes projector columns "
                                    "only; calibrating a projector needs rows too (set scan.codec.rows: "

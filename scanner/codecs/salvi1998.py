@@ -37,6 +37,7 @@ class Salvi1998Config(CodecConfig):
 
     kind: Literal["salvi1998"] = "salvi1998"
     colour_only: ClassVar[bool] = True
+    dense: ClassVar[bool] = False  # slit pixels and cross-points only
     pitch_px: tuple[int, int] | None = Field(None, description="projector pixels between "
                                              "neighbouring vertical slits and between horizontal "
                                              "ones; default: the widest that fits")
