@@ -55,6 +55,8 @@ from scanner.resources import find_config  # noqa: E402
 from scanner.rig import Rig  # noqa: E402
 from scanner.types import Frame  # noqa: E402
 from sim.world import SimWorld  # noqa: E402
+from bench.common import cpu_name  # noqa: E402
+from bench.decode import render_stack  # noqa: E402
 
 PERIOD_S = 1 / 60  # the projector's refresh
 EXPOSURE_S = 0.008  # the camera's exposure: half a refresh
@@ -121,16 +123,9 @@ class ViewMarks:
 
 
 def render_view(config) -> tuple[np.ndarray, SimWorld]:
-    """Every pattern of the rig's codec on its scene, rendered once (view 0)."""
-    world = SimWorld(config)
-    codec = make_codec(config.scan.codec)
-    seq = codec.generate(tuple(config.projector.lens.size_wh))
-    rng = np.random.default_rng(0)
-    frames = []
-    for img in seq.images:
-        world.set_pattern(img)
-        frames.append(world.render(rng))
-    return np.stack(frames), world
+    """One view of the rig's codec, rendered by the sim once (the frames the devices replay)."""
+    stack, world = render_stack(config, make_codec(config.scan.codec))
+    return stack.frames, world
 
 
 def scan_once(config, frames, world, folder: Path | None, layout: str, views: int) -> dict:
@@ -179,14 +174,7 @@ def scan_once(config, frames, world, folder: Path | None, layout: str, views: in
 
 
 def machine() -> dict:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_name()
     return {"cpu": cpu, "cores": os.cpu_count(), "machine": platform.machine(),
             "python": platform.python_version(), "numpy": np.__version__}
 

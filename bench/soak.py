@@ -46,19 +46,13 @@ from scanner import ScanController, build_rig, kernels  # noqa: E402
 from scanner.codecs import make_codec  # noqa: E402
 from scanner.config import parse_rig  # noqa: E402
 from scanner.resources import find_config  # noqa: E402
+from bench.common import cpu_name  # noqa: E402
 
 FLAT_MB_PER_VIEW = 0.5  # under a tenth of what one 320x256 view's frames and cloud hold
 
 
 def machine() -> dict:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_name()
     return {"cpu": cpu, "cores": os.cpu_count(), "usable_cores": len(os.sched_getaffinity(0)),
             "machine": platform.machine(), "python": platform.python_version(),
             "numpy": np.__version__, "numba": numba.__version__,
