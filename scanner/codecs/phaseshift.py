@@ -46,21 +46,19 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-import cv2
 import numpy as np
 from pydantic import Field, field_validator
 
 from ..codec_config import CodecConfig
 from ..errors import ConfigError
 from ..frames import check_image
-from ..types import CorrespondenceMap, PatternSequence
+from ..types import CaptureStack, CorrespondenceMap, PatternSequence
 from . import phase_kernels
-from .base import Codec
+from .base import Codec, with_projector_size
 from .graycode import gray_bits, gray_to_binary
 
 Unwrap = Literal["graycode", "multifrequency"]
 _LUMA = np.array([0.299, 0.587, 0.114], np.float32)  # Rec. 601, as scanner.frames.to_grey8
-_KERNEL_3X3 = np.ones((3, 3), np.uint8)
 TWO_PI = 2.0 * math.pi
 
 
@@ -193,6 +191,47 @@ class PhaseShiftCodec(Codec):
                 camera_shape: tuple[int, int]) -> "PhaseShiftDecoder":
         return PhaseShiftDecoder(self, projector_size_wh, camera_shape)
 
+    def decode(self, stack: CaptureStack, projector_size_wh: tuple[int, int]) -> CorrespondenceMap:
+        """The whole stack in one compiled pass (``phase_kernels.decode``); RGB stacks go
+        frame by frame through the decoder (the same map)."""
+        self.check_stack(stack, projector_size_wh)
+        frames = stack.frames
+        if frames.ndim == 4:
+            return super().decode(stack, projector_size_wh)
+        fidx, gidx, nbits = self.frame_layout(projector_size_wh)
+        u, valid, conf = phase_kernels.decode(np.ascontiguousarray(frames), _scale(frames),
+                                              fidx, gidx, nbits, self.plan(projector_size_wh))
+        return with_projector_size(_correspondence(u, valid, conf, frames[0], frames[1]),
+                                   projector_size_wh)
+
+    def frame_layout(self, projector_size_wh: tuple[int, int]
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(fidx, gidx, nbits): the frame of each step of each fringe set (sets, steps),
+        set ``a * len(periods) + j`` being period ``j`` of axis ``a``; each axis's Gray code
+        frames (axes, most bits), most significant first; how many each axis has."""
+        axes = self.axes(projector_size_wh)
+        n, k = self.config.steps, len(self.periods())
+        nbits = np.array([self.gray_frames(extent) for _, extent in axes], np.int64)
+        fidx = np.empty((len(axes) * k, n), np.int64)
+        gidx = np.zeros((len(axes), max(1, int(nbits.max()))), np.int64)
+        i = 2  # after white and black
+        for a in range(len(axes)):
+            for j in range(k):
+                fidx[a * k + j] = np.arange(i, i + n)
+                i += n
+            gidx[a, :nbits[a]] = np.arange(i, i + nbits[a])
+            i += nbits[a]
+        return fidx, gidx, nbits
+
+    def plan(self, projector_size_wh: tuple[int, int]) -> phase_kernels.Plan:
+        """The compiled passes' view of this codec for a projector of this size."""
+        c = self.config
+        periods = self.periods()
+        return phase_kernels.Plan(c.unwrap, c.steps, periods, beat_pyramid(periods),
+                                  [extent for _, extent in self.axes(projector_size_wh)],
+                                  c.min_modulation, c.shadow_threshold, c.shadow_threshold_rel,
+                                  c.edge_px, c.unwrap_tolerance)
+
 
 def to_float_grey(image: np.ndarray) -> np.ndarray:
     """Luminance as float32 on an 8-bit scale at the frame's full depth (a 16-bit frame's
@@ -276,7 +315,7 @@ class PhaseShiftDecoder:
     Fringe frames are folded into per-set sine, cosine and sum planes as they come, in
     any order; Gray code frames are thresholded at (white + black) / 2, so those that come
     before white and black wait for them. Memory: three float32 planes per fringe set and
-    one code plane per axis."""
+    one code plane per axis. ``result`` runs the batch decoder's finishing pass on them."""
 
     def __init__(self, codec: PhaseShiftCodec, projector_size_wh: tuple[int, int],
                  camera_shape: tuple[int, int]) -> None:
@@ -284,31 +323,18 @@ class PhaseShiftDecoder:
         self.config = codec.config
         self.names = codec.pattern_names(projector_size_wh)
         self.shape = tuple(int(s) for s in camera_shape[:2])
-        self.axes = codec.axes(projector_size_wh)
-        self.periods = codec.periods()
-        self._levels = beat_pyramid(self.periods)
-        n = self.config.steps
-        delta = TWO_PI * np.arange(n) / n
-        self._sin = np.sin(delta).astype(np.float32)
-        self._cos = np.cos(delta).astype(np.float32)
-        # what each frame is: (kind, axis, set or bit position, step)
-        self._role: dict[int, tuple[str, int, int, int]] = {}
-        i = 2
-        self._nbits = []
-        for a, (_, extent) in enumerate(self.axes):
-            for j in range(len(self.periods)):
-                for s in range(n):
-                    self._role[i] = ("fringe", a, j, s)
-                    i += 1
-            nbits = codec.gray_frames(extent)
-            self._nbits.append(nbits)
-            for k in range(nbits):
-                self._role[i] = ("gray", a, nbits - 1 - k, 0)
-                i += 1
-        h, w = self.shape
-        nsets = len(self.axes) * len(self.periods)
-        self._sums = np.zeros((nsets, 3, h, w), np.float32)  # sine, cosine, plain sums
-        self._codes = np.zeros((len(self.axes), h, w), np.uint16)
+        self.plan = codec.plan(projector_size_wh)
+        fidx, gidx, nbits = codec.frame_layout(projector_size_wh)
+        # what each frame is: (kind, set or axis, step or bit position)
+        self._role: dict[int, tuple[str, int, int]] = {}
+        for j, frames in enumerate(fidx):
+            for step, i in enumerate(frames):
+                self._role[int(i)] = ("fringe", j, step)
+        for a, frames in enumerate(gidx):
+            for k in range(nbits[a]):
+                self._role[int(frames[k])] = ("gray", a, int(nbits[a]) - 1 - k)
+        self._sums = phase_kernels.new_sums(self.shape, fidx.shape[0])
+        self._codes = np.zeros((self.shape[0], len(gidx), self.shape[1]), np.uint16)
         self._white: np.ndarray | None = None
         self._black: np.ndarray | None = None
         self._thr: np.ndarray | None = None
@@ -330,10 +356,9 @@ class PhaseShiftDecoder:
         elif index == 1:
             self._black = image
         else:
-            role = self._role[index]
-            if role[0] == "fringe":
-                _, a, j, s = role
-                self._fold(a * len(self.periods) + j, s, image)
+            kind, j, step = self._role[index]
+            if kind == "fringe":
+                self._fold(j, step, image)
             else:
                 self._pending[index] = image
         self._done.add(index)
@@ -342,8 +367,8 @@ class PhaseShiftDecoder:
     def _fold(self, set_index: int, step: int, image: np.ndarray) -> None:
         if image.ndim == 3:
             image = to_float_grey(image)
-        phase_kernels.fold(np.ascontiguousarray(image), _scale(image), self._sums[set_index],
-                           float(self._sin[step]), float(self._cos[step]))
+        phase_kernels.fold(np.ascontiguousarray(image), _scale(image), self._sums, set_index,
+                           float(self.plan.sin[step]), float(self.plan.cos[step]))
 
     def _drain(self) -> None:
         if self._thr is None:
@@ -351,49 +376,22 @@ class PhaseShiftDecoder:
                 return
             self._thr = 0.5 * (to_float_grey(self._white) + to_float_grey(self._black))
         for index in sorted(self._pending):
-            _, a, pos, _ = self._role[index]
+            _, a, pos = self._role[index]
             image = self._pending.pop(index)
             if image.ndim == 3:
                 image = to_float_grey(image)
             phase_kernels.gray_bit(np.ascontiguousarray(image), _scale(image), self._thr,
-                                   self._codes[a], pos)
+                                   self._codes, a, pos)
 
     def result(self) -> CorrespondenceMap:
         missing = [self.names[i] for i in range(len(self.names)) if i not in self._done]
         if missing:
             raise ValueError(f"decoder is missing frames: {', '.join(missing)}")
-        c = self.config
-        uv: list[np.ndarray] = []
-        lit = np.ones(self.shape, bool)  # fringes seen: the pixels the edge test looks at
-        valid = np.ones(self.shape, bool)
-        conf = np.full(self.shape, np.inf, np.float32)
-        for a, (_, extent) in enumerate(self.axes):
-            phases = []
-            for j in range(len(self.periods)):
-                phase, amp, mod = phase_kernels.phase_planes(self._sums[a * len(self.periods) + j],
-                                                             c.steps)
-                lit &= (mod >= c.min_modulation) & (2 * amp >= c.shadow_threshold)
-                if c.shadow_threshold_rel > 0:
-                    brightest = cv2.dilate(amp, _KERNEL_3X3, borderType=cv2.BORDER_REPLICATE)
-                    valid &= amp >= brightest * np.float32(c.shadow_threshold_rel)
-                np.minimum(conf, mod, out=conf)
-                phases.append(phase)
-            if c.unwrap == "graycode":
-                u, ok = phase_kernels.complementary(phases[0], self._codes[a], c.period_px)
-            else:
-                u, ok = phase_kernels.heterodyne(phases, self.periods, self._levels, extent,
-                                                 c.unwrap_tolerance)
-            lit &= (u >= -0.5) & (u <= extent - 0.5)
-            valid &= ok
-            uv.append(u)
-        valid &= lit
-        if c.edge_px > 0:
-            for u in uv:  # drop both sides of a jump: such pixels mix two surfaces
-                hi = cv2.dilate(np.where(lit, u, np.float32(-1e6)), _KERNEL_3X3)
-                lo = cv2.erode(np.where(lit, u, np.float32(1e6)), _KERNEL_3X3)
-                valid &= hi - lo <= np.float32(c.edge_px)
-        for u in uv:
-            u[~valid] = np.nan
-        np.clip(conf, 0, 1, out=conf)
-        return CorrespondenceMap(uv[0], uv[1] if len(uv) > 1 else None, valid, conf,
-                                 self._white, self._black, subpixel=True)
+        u, valid, conf = phase_kernels.finish(self._sums, self._codes, self.plan)
+        return _correspondence(u, valid, conf, self._white, self._black)
+
+
+def _correspondence(u: np.ndarray, valid: np.ndarray, conf: np.ndarray, white: np.ndarray,
+                    black: np.ndarray) -> CorrespondenceMap:
+    return CorrespondenceMap(u[0], u[1] if len(u) > 1 else None, valid, conf, white, black,
+                             subpixel=True)
