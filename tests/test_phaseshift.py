@@ -226,6 +226,88 @@ def test_frame_by_frame_any_order_any_format():
         codec.decoder(size, (size[1], size[0])).feed(0, grey[0][:10])
 
 
+def reference_decode(codec: PhaseShiftCodec, frames: np.ndarray, names, size_wh):
+    """The decoder in plain numpy, float64 sums and libm's atan2 (what the compiled
+    pass replaced): (u, v, valid, confidence) of a grey stack."""
+    c = codec.config
+    f = frames.astype(np.float64)
+    delta = 2 * np.pi * np.arange(c.steps) / c.steps
+    pad = np.pad  # 3x3 neighbourhoods; outside the image does not count
+
+    def nbr(img, fill, op):
+        p = pad(img, 1, constant_values=fill)
+        h, w = img.shape
+        return op(np.stack([p[i:i + h, j:j + w] for i in range(3) for j in range(3)]), axis=0)
+
+    thr = (f[0] + f[1]) / 2
+    lit = np.ones(frames.shape[1:], bool)
+    valid = lit.copy()
+    conf = np.full(frames.shape[1:], np.inf)
+    uv = []
+    for axis, extent in codec.axes(size_wh):
+        phases = []
+        for j in range(len(codec.periods())):
+            g = f[[names.index(f"{axis}-p{j}-step{n:02d}") for n in range(c.steps)]]
+            s, co = np.tensordot(np.sin(delta), g, 1), np.tensordot(np.cos(delta), g, 1)
+            amp = 2 / c.steps * np.hypot(s, co)
+            mod = amp / np.maximum(g.mean(axis=0), 1e-6)
+            lit &= (mod >= c.min_modulation) & (2 * amp >= c.shadow_threshold)
+            valid &= amp >= nbr(amp, 0, np.max) * c.shadow_threshold_rel
+            conf = np.minimum(conf, mod)
+            phases.append((np.arctan2(s, co) % (2 * np.pi)).astype(np.float32))
+        if c.unwrap == "graycode":
+            gray = [n for n in names if n.startswith(f"{axis}-gray")]  # the half-period bit last
+            code = np.zeros(frames.shape[1:], np.uint16)
+            for n in gray:
+                code = (code << 1) | (f[names.index(n)] > thr)
+            u, ok = complementary_unwrap(phases[0], code, c.period_px)
+        else:
+            u, ok = heterodyne_unwrap(phases, codec.periods(), extent, c.unwrap_tolerance)
+        lit &= (u >= -0.5) & (u <= extent - 0.5)
+        valid &= ok
+        uv.append(u)
+    valid &= lit
+    for u in uv:
+        spread = nbr(np.where(lit, u, -np.inf), -np.inf, np.max) - nbr(np.where(lit, u, np.inf), np.inf, np.min)
+        valid &= spread <= c.edge_px
+    for u in uv:
+        u[~valid] = np.nan
+    return uv[0], uv[1], valid, np.clip(conf, 0, 1)
+
+
+@pytest.mark.parametrize("params", [{}, {"unwrap": "multifrequency", "steps": 8}, {"steps": 6},
+                                    {"unwrap": "multifrequency", "steps": 5}])
+def test_compiled_pass_matches_a_numpy_reference(params):
+    """Batch and frame-by-frame decoding against ``reference_decode`` on a noisy stack with
+    a shadow, its penumbra (a fringe too dim beside its neighbours), a weak fringe and a
+    region shifted 13 projector pixels (depth edges): the same pixels valid (a rare one
+    on a threshold may differ) and positions within float rounding."""
+    size = (96, 64)
+    codec = PhaseShiftCodec(**params)
+    ideal, names = ideal_frames(codec, size)
+    rng = np.random.default_rng(7)
+    frames = ideal.astype(np.float64)
+    frames[:, 40:52, 50:70] = ideal[:, 40:52, 63:83]  # another surface
+    frames[:, 8:18, 4:16] = 12  # shadow
+    frames[:, 8:18, 16] = 0.3 * (ideal[:, 8:18, 16] - 20.0) + 20  # penumbra: a dim fringe
+    frames[2:, 24:30, 30:44] = frames[2:, 24:30, 30:44] / 8 + 100  # weak fringe
+    frames = np.clip(frames + rng.normal(0, 1.5, frames.shape), 0, 255).astype(np.uint8)
+    u, v, valid, conf = reference_decode(codec, frames, names, size)
+    assert 0.85 < valid.mean() < 0.95
+    assert not valid[8:18, 4:17].any() and not valid[24:30, 30:44].any()  # shadow, penumbra, weak
+    assert not valid[40:52, 49:51].any() and not valid[40:52, 69:71].any()  # both sides of edges
+    batch = decode(codec, frames, names, size)
+    live = codec.decoder(size, (size[1], size[0]))
+    for i in np.random.default_rng(8).permutation(len(names)):
+        live.feed(int(i), frames[i])
+    for corr in (batch, live.result()):
+        assert (corr.valid != valid).sum() <= 2
+        both = corr.valid & valid
+        assert np.abs(corr.u - u)[both].max() < 2e-3 and np.abs(corr.v - v)[both].max() < 2e-3
+        assert np.isnan(corr.u[~corr.valid]).all() and np.isnan(corr.v[~corr.valid]).all()
+        assert np.abs(corr.confidence - conf).max() < 1e-5
+
+
 def test_config_errors():
     with pytest.raises(ValueError, match="steps"):
         make_codec({"kind": "phaseshift", "steps": 2})

@@ -100,13 +100,12 @@ def _atan2(y, x):
 
 
 @njit(cache=True, inline="always")
-def _fold_row(frames, y, idx, scale, sin, cos, s, c, m, total):
+def _fold_row(frames, y, idx, scale, sin, cos, s, c, m):
     """Sine, cosine and plain sums of row ``y`` of the frames ``idx`` (one per step of
     ``sin``, ``cos``), times ``scale``. Steps half a period apart have opposite sine and
     cosine, and with N a multiple of 4 steps mirrored about a quarter period the same
-    sine and opposite cosine: their grey levels are combined in integers first (exact),
-    so a 16-step set costs six multiplications a pixel, not 32. ``total`` is int32
-    scratch."""
+    sine and opposite cosine: their grey levels are combined first (whole numbers below
+    2^24, exact in float32), so a 16-step set costs six multiplications a pixel, not 32."""
     n = idx.shape[0]
     w = s.shape[0]
     h = n // 2
@@ -117,14 +116,14 @@ def _fold_row(frames, y, idx, scale, sin, cos, s, c, m, total):
         r2 = frames[idx[q], y]
         r3 = frames[idx[h + q], y]
         for x in range(w):  # steps 0, N/2: cosine +-1, sine 0; N/4, 3N/4: the other way
-            a = np.int32(r0[x])
-            b = np.int32(r1[x])
-            cc = np.int32(r2[x])
-            d = np.int32(r3[x])
-            c[x] = np.float32(a - b)
-            s[x] = np.float32(cc - d)
-            total[x] = a + b + cc + d
-        for j in range(1, q):
+            a = np.float32(r0[x])
+            b = np.float32(r1[x])
+            cc = np.float32(r2[x])
+            d = np.float32(r3[x])
+            c[x] = a - b
+            s[x] = cc - d
+            m[x] = (a + b) + (cc + d)
+        for j in range(1, q):  # steps j, N/2 - j, N/2 + j, N - j
             ra = frames[idx[j], y]
             rb = frames[idx[h - j], y]
             rc = frames[idx[h + j], y]
@@ -132,74 +131,76 @@ def _fold_row(frames, y, idx, scale, sin, cos, s, c, m, total):
             sj = sin[j]
             cj = cos[j]
             for x in range(w):
-                a = np.int32(ra[x])
-                b = np.int32(rb[x])
-                cc = np.int32(rc[x])
-                d = np.int32(rd[x])
-                s[x] += np.float32(a + b - cc - d) * sj
-                c[x] += np.float32(a - b - cc + d) * cj
-                total[x] += a + b + cc + d
+                a = np.float32(ra[x])
+                b = np.float32(rb[x])
+                cc = np.float32(rc[x])
+                d = np.float32(rd[x])
+                p = a - cc
+                r = b - d
+                s[x] += (p + r) * sj
+                c[x] += (p - r) * cj
+                m[x] += (a + b) + (cc + d)
     else:
         for x in range(w):
             s[x] = np.float32(0.0)
             c[x] = np.float32(0.0)
-            total[x] = np.int32(0)
+            m[x] = np.float32(0.0)
         if n % 2 == 0:
-            for j in range(h):
+            for j in range(h):  # steps j, N/2 + j
                 ra = frames[idx[j], y]
                 rb = frames[idx[j + h], y]
                 sj = sin[j]
                 cj = cos[j]
                 for x in range(w):
-                    a = np.int32(ra[x])
-                    b = np.int32(rb[x])
-                    s[x] += np.float32(a - b) * sj
-                    c[x] += np.float32(a - b) * cj
-                    total[x] += a + b
+                    a = np.float32(ra[x])
+                    b = np.float32(rb[x])
+                    s[x] += (a - b) * sj
+                    c[x] += (a - b) * cj
+                    m[x] += a + b
         else:
             for j in range(n):
                 ra = frames[idx[j], y]
                 sj = sin[j]
                 cj = cos[j]
                 for x in range(w):
-                    a = np.int32(ra[x])
-                    s[x] += np.float32(a) * sj
-                    c[x] += np.float32(a) * cj
-                    total[x] += a
-    if scale == 1:
-        for x in range(w):
-            m[x] = np.float32(total[x])
-    else:
+                    a = np.float32(ra[x])
+                    s[x] += a * sj
+                    c[x] += a * cj
+                    m[x] += a
+    if scale != 1:
         for x in range(w):
             s[x] *= scale
             c[x] *= scale
-            m[x] = np.float32(total[x]) * scale
+            m[x] *= scale
 
 
 @njit(cache=True, inline="always")
-def _code_row(frames, y, idx, nbits, thr, code):
-    """Gray code of row ``y`` from frames ``idx`` (most significant bit first): a bit is
-    set where twice the grey level is above ``thr`` (white + black, int32; exactly the
-    live decoder's test ``level > (white + black) / 2`` for 8-bit frames). Two frames a
-    pass."""
+def _binary_row(gray, out):
+    """Binary codes (float32) of a row of Gray codes (uint16)."""
+    for x in range(gray.shape[0]):
+        g = np.int64(gray[x])
+        b = g ^ (g >> 1)
+        b ^= b >> 2
+        b ^= b >> 4
+        b ^= b >> 8
+        out[x] = np.float32(b)
+
+
+@njit(cache=True, inline="always")
+def _code_row(frames, y, idx, nbits, thr, gray, code):
+    """Binary code (float32) of the Gray code in row ``y`` of frames ``idx`` (most
+    significant bit first; ``gray`` uint16 scratch): a bit is set where twice the grey
+    level is above ``thr`` (white + black; for 8-bit frames exactly the live decoder's
+    ``level > (white + black) / 2``)."""
     w = code.shape[0]
     for x in range(w):
-        code[x] = np.uint16(0)
-    k = 0
-    while k + 1 < nbits:
+        gray[x] = np.uint16(0)
+    for k in range(nbits):
         ra = frames[idx[k], y]
-        rb = frames[idx[k + 1], y]
         one = np.uint16(1 << (nbits - 1 - k))
-        two = np.uint16(1 << (nbits - 2 - k))
         for x in range(w):
-            t = thr[x]
-            code[x] |= ((one if 2 * np.int32(ra[x]) > t else np.uint16(0))
-                        | (two if 2 * np.int32(rb[x]) > t else np.uint16(0)))
-        k += 2
-    if k < nbits:
-        ra = frames[idx[k], y]
-        for x in range(w):
-            code[x] |= np.uint16(1) if 2 * np.int32(ra[x]) > thr[x] else np.uint16(0)
+            gray[x] |= one if np.float32(2.0) * np.float32(ra[x]) > thr[x] else np.uint16(0)
+    _binary_row(gray, code)
 
 
 @njit(cache=True, inline="always")
@@ -224,23 +225,31 @@ def _phase_row(s, c, m, inv_n, min_mod, shadow, phase, amp, lit, conf):
 
 
 @njit(cache=True, inline="always")
+def _unwrap_px(f, v2, period):
+    """(position, inconsistent) of a pixel from its wrapped phase in periods ``f`` and
+    the binary code ``v2`` of its half period (a whole number in float32): the period
+    code ``k1`` or, in a period's first and last quarter, that of the complementary
+    code ``k2``; inconsistent where they disagree where both are sure."""
+    k1 = np.floor(v2 * np.float32(0.5))
+    k2 = np.floor((v2 + np.float32(1.0)) * np.float32(0.5))  # period of x + P / 2
+    k = k2 if f < np.float32(0.25) else (k2 - np.float32(1.0) if f > np.float32(0.75) else k1)
+    d = k2 - k1
+    bad = (((f > np.float32(0.125)) & (f < np.float32(0.375)) & (d != np.float32(0.0)))
+           | ((f > np.float32(0.625)) & (f < np.float32(0.875)) & (d != np.float32(1.0))))
+    return (k + f) * period - np.float32(0.5), bad
+
+
+@njit(cache=True, inline="always")
 def _complementary_row(phase, code, period, u, ok):
-    """Positions from the wrapped phase and the Gray code of half periods; ``ok`` loses
-    the pixels whose period code and complementary code disagree where both are sure."""
+    """Positions from a row of wrapped phases and Gray codes of half periods (uint16)
+    into ``u`` (which holds the binary codes first); ``ok`` loses the inconsistent
+    pixels."""
     inv = np.float32(1.0 / (2.0 * math.pi))
+    _binary_row(code, u)
     for x in range(phase.shape[0]):
-        g = np.int64(code[x])
-        b = g ^ (g >> 1)
-        b ^= b >> 2
-        b ^= b >> 4
-        b ^= b >> 8
-        k1 = b >> 1
-        k2 = (b + 1) >> 1
-        f = phase[x] * inv
-        k = k2 if f < 0.25 else (k2 - 1 if f > 0.75 else k1)
-        d = k2 - k1
-        ok[x] &= not ((0.125 < f < 0.375 and d != 0) or (0.625 < f < 0.875 and d != 1))
-        u[x] = (np.float32(k) + f) * period - np.float32(0.5)
+        uu, bad = _unwrap_px(phase[x] * inv, u[x], period)
+        u[x] = uu
+        ok[x] &= not bad
 
 
 @njit(cache=True, inline="always")
@@ -292,8 +301,8 @@ def _heterodyne_row(phases, sign, ratio, down, scales, top_cut, limit, beats, fi
 
 @njit(cache=True, inline="always")
 def _graycode_row(s, c, m, code, inv_n, min_mod, shadow, period, top, amp, u, lit, ok, conf):
-    """One axis of a row, Gray-code unwrapped, in one pass: ``_phase_row`` and
-    ``_complementary_row`` fused, and positions outside [-0.5, ``top``] unlit."""
+    """One axis of a row from its sums and binary codes, Gray-code unwrapped, in one pass
+    (``_phase_row`` and ``_unwrap_px``); positions outside [-0.5, ``top``] are unlit."""
     two_pi = np.float32(2.0 * math.pi)
     inv = np.float32(1.0 / (2.0 * math.pi))
     for x in range(s.shape[0]):
@@ -307,20 +316,9 @@ def _graycode_row(s, c, m, code, inv_n, min_mod, shadow, period, top, amp, u, li
         a = np.float32(2.0) * inv_n * np.sqrt(sx * sx + cx * cx)
         amp[x] = a
         mod = a / max(m[x] * inv_n, np.float32(1e-6))
-        g = np.int32(code[x])
-        b = g ^ (g >> 1)
-        b ^= b >> 2
-        b ^= b >> 4
-        b ^= b >> 8
-        k1 = b >> 1
-        k2 = (b + 1) >> 1
-        f = p * inv
-        k = k2 if f < np.float32(0.25) else (k2 - 1 if f > np.float32(0.75) else k1)
-        d = k2 - k1
-        uu = (np.float32(k) + f) * period - np.float32(0.5)
+        uu, bad = _unwrap_px(p * inv, code[x], period)
         u[x] = uu
-        ok[x] &= ~(((f > np.float32(0.125)) & (f < np.float32(0.375)) & (d != 0))
-                   | ((f > np.float32(0.625)) & (f < np.float32(0.875)) & (d != 1)))
+        ok[x] &= not bad
         lit[x] &= ((mod >= min_mod) & (np.float32(2.0) * a >= shadow)
                    & (uu >= np.float32(-0.5)) & (uu <= top))
         conf[x] = min(conf[x], mod)
@@ -329,7 +327,8 @@ def _graycode_row(s, c, m, code, inv_n, min_mod, shadow, period, top, amp, u, li
 @njit(cache=True, inline="always")
 def _unwrap_row(sums, codes, mode, sets, prm, axis_hi, top_cut, sign, ratio, down, scales,
                 amp, u, lit, ok, conf, phases, beats, first):
-    """One row from its sums (sets, 3, W) and codes (axes, W): amplitudes (sets, W),
+    """One row from its sums (sets, 3, W) and binary codes (axes, W, float32):
+    amplitudes (sets, W),
     positions (axes, W), lit, ok and the weakest modulation."""
     naxes, k = sets.shape
     w = lit.shape[0]
@@ -433,9 +432,9 @@ def _decode(frames, scale, white, black, fidx, gidx, nbits, sin, cos, mode, sets
         y0 = band * BAND
         y1 = min(h, y0 + BAND)
         sums = np.empty((nsets, 3, w), np.float32)
-        total = np.empty(w, np.int32)
-        codes = np.zeros((naxes, w), np.uint16)
-        thr = np.empty(w, np.int32)
+        codes = np.zeros((naxes, w), np.float32)
+        gray = np.empty(w, np.uint16)
+        thr = np.empty(w, np.float32)
         amp = np.empty((3, nsets, w), np.float32)
         u = np.empty((3, naxes, w), np.float32)
         lit = np.empty((3, w), np.bool_)
@@ -448,15 +447,14 @@ def _decode(frames, scale, white, black, fidx, gidx, nbits, sin, cos, mode, sets
         small = np.empty(w, np.float32)
         for y in range(max(y0 - 1, 0), min(y1 + 1, h)):
             for j in range(nsets):
-                _fold_row(frames, y, fidx[j], scale, sin, cos, sums[j, 0], sums[j, 1], sums[j, 2],
-                          total)
+                _fold_row(frames, y, fidx[j], scale, sin, cos, sums[j, 0], sums[j, 1], sums[j, 2])
             if mode == GRAYCODE:
                 wr = white[y]
                 br = black[y]
                 for x in range(w):  # twice the bit threshold, halfway between white and black
-                    thr[x] = np.int32(wr[x]) + np.int32(br[x])
+                    thr[x] = np.float32(wr[x]) + np.float32(br[x])
                 for a in range(naxes):
-                    _code_row(frames, y, gidx[a], nbits[a], thr, codes[a])
+                    _code_row(frames, y, gidx[a], nbits[a], thr, gray, codes[a])
             s = y % 3
             _unwrap_row(sums, codes, mode, sets, prm, axis_hi, top_cut, sign, ratio, down, scales,
                         amp[s], u[s], lit[s], ok[s], conf[s], phases, beats, first)
@@ -488,9 +486,13 @@ def _finish(sums, codes, mode, sets, prm, axis_hi, top_cut, sign, ratio, down, s
         first = np.empty((k, w), np.float32)
         big = np.empty(w, np.float32)
         small = np.empty(w, np.float32)
+        binary = np.zeros((naxes, w), np.float32)
         for y in range(max(y0 - 1, 0), min(y1 + 1, h)):
             s = y % 3
-            _unwrap_row(sums[y], codes[y], mode, sets, prm, axis_hi, top_cut, sign, ratio, down,
+            if mode == GRAYCODE:
+                for a in range(naxes):
+                    _binary_row(codes[y, a], binary[a])
+            _unwrap_row(sums[y], binary, mode, sets, prm, axis_hi, top_cut, sign, ratio, down,
                         scales, amp[s], u[s], lit[s], ok[s], conf[s], phases, beats, first)
             if y - 1 >= y0:
                 _emit_row(y - 1, h, prm, amp, u, lit, ok, conf, big, small, out_u, out_valid,
