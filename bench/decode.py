@@ -7,10 +7,11 @@ Run: .venv/bin/python bench/decode.py [--quick] [--codec KIND]
 (--quick: 1280x1024 only, 5 repeats; --codec: only that codec's variants)
 Prints per codec and resolution: seconds for decode, triangulation and both, megapixels per
 second, the floor (one read pass over the whole frame stack, measured in this run),
-the ratio to the floor (``floor_ratio``) and peak extra memory as a multiple of the raw
-frame stack; then the same for phase shifting (51 frames: 16 steps of 8 pixels and a
-complementary Gray code per axis; and the multi-frequency variant, 50 frames); ends with
-one JSON line of all figures.
+decoding alone over the floor (``decode_ratio``; issue 10 asks at most 3 for phase
+shifting), decoding and triangulation over the floor (``floor_ratio``) and peak extra
+memory as a multiple of the raw frame stack; then the same for phase shifting (51
+frames: 16 steps of 8 pixels and a complementary Gray code per axis; and the
+multi-frequency variant, 50 frames); ends with one JSON line of all figures.
 """
 
 from __future__ import annotations
@@ -114,6 +115,7 @@ def measure(width: int, height: int, params: dict, method: str) -> dict:
         "triangulate_s": t_tri,
         "decode_triangulate_s": t_both,
         "megapixels_per_s": mp / t_both,
+        "decode_ratio": t_decode / t_floor,
         "floor_ratio": t_both / t_floor,
         "stack_mb": stack.frames.nbytes / 1e6,
         "peak_extra_mb": peak / 1e6,
@@ -143,7 +145,8 @@ def main() -> None:
         name = ",".join(f"{k}={v}" for k, v in params.items() if k != "kind")
         print(f"{params['kind']}{' (' + name + ')' if name else ''} {method} "
               f"{r['resolution']}: {r['frames']} frames, {r['points']:,} points | floor (one read of "
-              f"the stack) {1e3 * r['floor_s']:.1f} ms | decode {1e3 * r['decode_s']:.1f} ms | "
+              f"the stack) {1e3 * r['floor_s']:.1f} ms | decode {1e3 * r['decode_s']:.1f} ms "
+              f"(decode_ratio {r['decode_ratio']:.1f}) | "
               f"triangulate {1e3 * r['triangulate_s']:.1f} ms | both {1e3 * r['decode_triangulate_s']:.1f} ms "
               f"= {r['megapixels_per_s']:.0f} MP/s, floor_ratio {r['floor_ratio']:.1f} | peak extra memory "
               f"{r['peak_extra_mb']:.0f} MB = {r['peak_mem_ratio']:.2f}x the {r['stack_mb']:.0f} MB stack")

@@ -1,7 +1,8 @@
 """Compile every compiled kernel ahead of the first scan: a tiny sim scan with each
-built-in codec, live (frame by frame) and offline (batch decode), triangulated both
-ways. numba caches what it compiles beside the modules, so the first real scan after
-set-up does not pay for it. ``scripts/setup.sh`` runs ``python -m scanner.warmup``."""
+built-in codec, live (frame by frame) and offline (batch decode, of 8-bit frames and
+of the same frames as 16-bit: some batch kernels compile a variant per sample type),
+triangulated both ways. numba caches what it compiles beside the modules, so the first
+real scan after set-up does not pay for it. ``scripts/setup.sh`` runs ``python -m scanner.warmup``."""
 
 from __future__ import annotations
 
@@ -37,12 +38,15 @@ def tiny_rig(codec: dict):
 
 def warm_up(say=print) -> float:
     """Run the tiny scans; the seconds they took (mostly compiling, on a fresh checkout)."""
+    import numpy as np
+
     from .codecs.base import make_codec
     from .config import TriangulationConfig
     from .controller import capture_frames
     from .pipeline import ScanPipeline
     from .rig import build_rig
     from .sync import capture_sequence
+    from .types import CaptureStack
 
     t0 = time.perf_counter()
     for params in codec_variants():
@@ -58,6 +62,7 @@ def warm_up(say=print) -> float:
         for i in range(len(seq.names)):
             live.feed(i, stack.frames[i])
         maps = [live.result(), codec.decode(stack, size)]  # and batch, as 'scanner process'
+        codec.decode(CaptureStack(stack.frames.astype(np.uint16) * 257, stack.pattern_names), size)
         for method in ("ray-ray", "ray-plane"):
             try:
                 codec.config.check_triangulation(method)
