@@ -204,24 +204,79 @@ def _code_row(frames, y, idx, nbits, thr, gray, code):
 
 
 @njit(cache=True, inline="always")
-def _phase_row(s, c, m, inv_n, min_mod, shadow, phase, amp, lit, conf):
-    """Wrapped phase in [0, 2 pi) and amplitude B of one set's sums; ``lit`` loses the
-    pixels with too little modulation B / A or fringe, ``conf`` keeps the weakest B / A."""
+def _phase_px(sx, cx, m, inv_n):
+    """(wrapped phase in [0, 2 pi), amplitude B, modulation B / A) of a pixel's sine,
+    cosine and plain sums."""
     two_pi = np.float32(2.0 * math.pi)
+    p = _atan2(sx, cx)
+    if p < 0:
+        p += two_pi
+    if p >= two_pi:
+        p = np.float32(0.0)
+    a = np.float32(2.0) * inv_n * np.sqrt(sx * sx + cx * cx)
+    return p, a, a / max(m * inv_n, np.float32(1e-6))
+
+
+@njit(cache=True, inline="always")
+def _phase_row(s, c, m, inv_n, min_mod, shadow, phase, amp, lit, conf):
+    """Wrapped phase and amplitude B of one set's sums; ``lit`` loses the pixels with
+    too little modulation B / A or fringe, ``conf`` keeps the weakest B / A."""
     for x in range(s.shape[0]):
-        sx = s[x]
-        cx = c[x]
-        p = _atan2(sx, cx)
-        if p < 0:
-            p += two_pi
-        if p >= two_pi:
-            p = np.float32(0.0)
+        p, a, mod = _phase_px(s[x], c[x], m[x], inv_n)
         phase[x] = p
-        a = np.float32(2.0) * inv_n * np.sqrt(sx * sx + cx * cx)
         amp[x] = a
-        mod = a / max(m[x] * inv_n, np.float32(1e-6))
         lit[x] &= (mod >= min_mod) & (np.float32(2.0) * a >= shadow)
         conf[x] = min(conf[x], mod)
+
+
+@njit(cache=True, inline="always")
+def _beat(a, b, sign):
+    """Wrapped phase of the beat of two wrapped phases, in [0, 2 pi)."""
+    d = (a - b) * sign
+    return d + np.float32(2.0 * math.pi) if d < 0 else d
+
+
+@njit(cache=True, inline="always")
+def _nearest(est, phase):
+    """The unwrapped phase nearest ``est`` of a wrapped ``phase``. (A product with 1 / 2 pi,
+    not a division by 2 pi: they round apart only where ``est`` misses by half a turn,
+    far beyond any tolerance.)"""
+    two_pi = np.float32(2.0 * math.pi)
+    return phase + two_pi * np.float32(np.rint((est - phase) * np.float32(1.0 / (2.0 * math.pi))))
+
+
+@njit(cache=True, inline="always")
+def _heterodyne3_row(phases, sign, ratio, down, scales, top_cut, limit, u, ok):
+    """``_heterodyne_row`` for three periods (the default) in one pass, the same
+    arithmetic without per-pixel loops."""
+    p0, p1, p2 = phases[0], phases[1], phases[2]
+    g00, g01, g10 = sign[0, 0], sign[0, 1], sign[1, 0]
+    r0, r1 = ratio[0], ratio[1]
+    d1, d2 = down[1], down[2]
+    w0, w1, w2 = scales[0], scales[1], scales[2]
+    two_pi = np.float32(2.0 * math.pi)
+    for x in range(u.shape[0]):
+        e0 = _beat(p0[x], p1[x], g00)  # level 1
+        e1 = _beat(p1[x], p2[x], g01)
+        t = _beat(e0, e1, g10)  # level 2: spans the projector
+        t = t - two_pi if t > top_cut else t  # noise below 0
+        est = t * r1
+        v = _nearest(est, e0)
+        good = abs(est - v) <= limit
+        est = v * r0
+        v = _nearest(est, p0[x])
+        good &= abs(est - v) <= limit
+        acc = v * w0
+        est = v * d1
+        vi = _nearest(est, p1[x])
+        good &= abs(est - vi) <= limit
+        acc += vi * w1
+        est = v * d2
+        vi = _nearest(est, p2[x])
+        good &= abs(est - vi) <= limit
+        acc += vi * w2
+        u[x] = acc - np.float32(0.5)
+        ok[x] &= good
 
 
 @njit(cache=True, inline="always")
@@ -281,7 +336,7 @@ def _heterodyne_row(phases, sign, ratio, down, scales, top_cut, limit, beats, fi
         for x in range(w):
             est = u[x] * r
             f = first[lv, x]
-            a = f + two_pi * np.float32(np.rint((est - f) / two_pi))
+            a = _nearest(est, f)
             ok[x] &= abs(est - a) <= limit
             u[x] = a
     for x in range(w):  # beats holds the weighted sum of the periods' positions
@@ -292,7 +347,7 @@ def _heterodyne_row(phases, sign, ratio, down, scales, top_cut, limit, beats, fi
         for x in range(w):
             est = u[x] * dn
             p = phases[i, x]
-            ai = p + two_pi * np.float32(np.rint((est - p) / two_pi))
+            ai = _nearest(est, p)
             ok[x] &= abs(est - ai) <= limit
             beats[0, x] += ai * sc
     for x in range(w):
@@ -303,19 +358,10 @@ def _heterodyne_row(phases, sign, ratio, down, scales, top_cut, limit, beats, fi
 def _graycode_row(s, c, m, code, inv_n, min_mod, shadow, period, top, amp, u, lit, ok, conf):
     """One axis of a row from its sums and binary codes, Gray-code unwrapped, in one pass
     (``_phase_row`` and ``_unwrap_px``); positions outside [-0.5, ``top``] are unlit."""
-    two_pi = np.float32(2.0 * math.pi)
     inv = np.float32(1.0 / (2.0 * math.pi))
     for x in range(s.shape[0]):
-        sx = s[x]
-        cx = c[x]
-        p = _atan2(sx, cx)
-        if p < 0:
-            p += two_pi
-        if p >= two_pi:
-            p = np.float32(0.0)
-        a = np.float32(2.0) * inv_n * np.sqrt(sx * sx + cx * cx)
+        p, a, mod = _phase_px(s[x], c[x], m[x], inv_n)
         amp[x] = a
-        mod = a / max(m[x] * inv_n, np.float32(1e-6))
         uu, bad = _unwrap_px(p * inv, code[x], period)
         u[x] = uu
         ok[x] &= not bad
@@ -328,8 +374,7 @@ def _graycode_row(s, c, m, code, inv_n, min_mod, shadow, period, top, amp, u, li
 def _unwrap_row(sums, codes, mode, sets, prm, axis_hi, top_cut, sign, ratio, down, scales,
                 amp, u, lit, ok, conf, phases, beats, first):
     """One row from its sums (sets, 3, W) and binary codes (axes, W, float32):
-    amplitudes (sets, W),
-    positions (axes, W), lit, ok and the weakest modulation."""
+    amplitudes (sets, W), positions (axes, W), lit, ok and the weakest modulation."""
     naxes, k = sets.shape
     w = lit.shape[0]
     for x in range(w):
@@ -346,8 +391,11 @@ def _unwrap_row(sums, codes, mode, sets, prm, axis_hi, top_cut, sign, ratio, dow
             j = sets[a, i]
             _phase_row(sums[j, 0], sums[j, 1], sums[j, 2], prm[INV_N], prm[MIN_MOD], prm[SHADOW],
                        phases[i], amp[j], lit, conf)
-        _heterodyne_row(phases, sign, ratio, down, scales, top_cut[a], prm[LIMIT], beats,
-                        first, u[a], ok)
+        if k == 3:
+            _heterodyne3_row(phases, sign, ratio, down, scales, top_cut[a], prm[LIMIT], u[a], ok)
+        else:
+            _heterodyne_row(phases, sign, ratio, down, scales, top_cut[a], prm[LIMIT], beats,
+                            first, u[a], ok)
         ua = u[a]
         top = axis_hi[a]
         for x in range(w):
