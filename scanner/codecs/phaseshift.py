@@ -36,9 +36,13 @@ errs by 4.6 % of a period with N = 3 (the second harmonic) and 0.19 % with N = 4
 no more than the 8-bit patterns' own rounding (under 0.05 %) with N >= 5
 (tests/test_phaseshift.py measures it). The default, 16 steps of 8 pixels, is chosen for
 noise: on the sim rig it reaches 0.04 mm plane RMS where 8 steps give 0.056 mm.
-Frames are decoded at their full depth, as float32 on an 8-bit scale (a 16-bit frame
-keeps its fractions of a grey level). The per-pixel passes are compiled
-(``scanner.codecs.phase_kernels``); ``complementary_unwrap`` and ``heterodyne_unwrap`` are their numpy references.
+Frames are decoded at their full depth, on an 8-bit scale (a 16-bit frame keeps its
+fractions of a grey level). A grey stack is decoded in one compiled pass over its rows
+(``phase_kernels.decode``: each frame read once, nothing whole-image but the results);
+the frame-by-frame decoder (live scans, RGB stacks) folds frames into sums as they come
+and finishes with the same row passes. ``complementary_unwrap`` and
+``heterodyne_unwrap`` are the numpy references of the unwrapping; tests/test_phaseshift.py
+holds one of the whole decoder.
 """
 
 from __future__ import annotations
