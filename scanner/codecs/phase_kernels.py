@@ -7,9 +7,11 @@ Gray code of the periods, the unwrapped projector position (complementary Gray c
 heterodyne beats), the validity mask with its 3x3 neighbourhood tests and the
 confidence; nothing whole-image is written but the results. ``finish`` does the same
 from the sums and codes that ``fold`` and ``gray_bit`` accumulate frame by frame (the
-live decoder). The rules are ``phaseshift``'s (its module docstring); the float32
-arithmetic is the same in both paths and in the per-image passes ``complementary`` and
-``heterodyne`` (the compiled ``complementary_unwrap`` and ``heterodyne_unwrap``).
+live decoder). The rules are ``phaseshift``'s (its module docstring). Both paths
+unwrap and mask through the same row passes; their sums differ in rounding only (the
+batch pass combines symmetric steps first), and a 16-bit Gray code level exactly at the
+threshold may read differently. ``complementary`` and ``heterodyne`` are the per-image
+passes of ``phaseshift.complementary_unwrap`` and ``heterodyne_unwrap``.
 
 ``fold`` and ``gray_bit`` run on one thread: a frame is too little work for a parallel
 loop on a busy machine (measured on the 2-core machine under load: 0.6 ms a fold serial,
