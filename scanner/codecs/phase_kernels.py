@@ -101,7 +101,7 @@ def _atan2(y, x):
     return -r if y < 0 else r
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True)
 def _fold_row(frames, y, idx, scale, sin, cos, s, c, m):
     """Sine, cosine and plain sums of row ``y`` of the frames ``idx`` (one per step of
     ``sin``, ``cos``), times ``scale``. Steps half a period apart have opposite sine and
@@ -176,7 +176,7 @@ def _fold_row(frames, y, idx, scale, sin, cos, s, c, m):
             m[x] *= scale
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True)
 def _binary_row(gray, out):
     """Binary codes (float32) of a row of Gray codes (uint16)."""
     for x in range(gray.shape[0]):
@@ -188,7 +188,7 @@ def _binary_row(gray, out):
         out[x] = np.float32(b)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True)
 def _code_row(frames, y, idx, nbits, thr, gray, code):
     """Binary code (float32) of the Gray code in row ``y`` of frames ``idx`` (most
     significant bit first; ``gray`` uint16 scratch): a bit is set where twice the grey
@@ -219,7 +219,7 @@ def _phase_px(sx, cx, m, inv_n):
     return p, a, a / max(m * inv_n, np.float32(1e-6))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True)
 def _phase_row(s, c, m, inv_n, min_mod, shadow, phase, amp, lit, conf):
     """Wrapped phase and amplitude B of one set's sums; ``lit`` loses the pixels with
     too little modulation B / A or fringe, ``conf`` keeps the weakest B / A."""
@@ -247,7 +247,7 @@ def _nearest(est, phase):
     return phase + two_pi * np.float32(np.rint((est - phase) * np.float32(1.0 / (2.0 * math.pi))))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True)
 def _heterodyne3_row(phases, sign, ratio, down, scales, top_cut, limit, u, ok):
     """``_heterodyne_row`` for three periods (the default) in one pass, the same
     arithmetic without per-pixel loops."""
@@ -296,7 +296,7 @@ def _unwrap_px(f, v2, period):
     return (k + f) * period - np.float32(0.5), bad
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True)
 def _complementary_row(phase, code, period, u, ok):
     """Positions from a row of wrapped phases and Gray codes of half periods (uint16)
     into ``u`` (which holds the binary codes first); ``ok`` loses the inconsistent
@@ -309,7 +309,7 @@ def _complementary_row(phase, code, period, u, ok):
         ok[x] &= not bad
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True)
 def _heterodyne_row(phases, sign, ratio, down, scales, top_cut, limit, beats, first, u, ok):
     """Positions from the wrapped phases (K, W) of the periods sorted ascending (beats
     up the pyramid, then unwrapped down it); ``ok`` loses the pixels where a level's
@@ -356,7 +356,7 @@ def _heterodyne_row(phases, sign, ratio, down, scales, top_cut, limit, beats, fi
         u[x] = beats[0, x] - np.float32(0.5)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True)
 def _graycode_row(s, c, m, code, inv_n, min_mod, shadow, period, top, amp, u, lit, ok, conf):
     """One axis of a row from its sums and binary codes, Gray-code unwrapped, in one pass
     (``_phase_row`` and ``_unwrap_px``); positions outside [-0.5, ``top``] are unlit."""
@@ -372,7 +372,7 @@ def _graycode_row(s, c, m, code, inv_n, min_mod, shadow, period, top, amp, u, li
         conf[x] = min(conf[x], mod)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True)
 def _unwrap_row(sums, codes, mode, sets, prm, axis_hi, top_cut, sign, ratio, down, scales,
                 amp, u, lit, ok, conf, phases, beats, first):
     """One row from its sums (sets, 3, W) and binary codes (axes, W, float32):
@@ -414,7 +414,7 @@ def _min3(t, x, w):
     return min(min(t[max(x - 1, 0)], t[x]), t[min(x + 1, w - 1)])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True)
 def _emit_row(y, h, prm, amp, u, lit, ok, conf, big, small, out_u, out_valid, out_conf):
     """The results of image row ``y`` from the ring of three rows (``y % 3`` its slot):
     valid where lit and ok, as bright as ``SHADOW_REL`` of its brightest 3x3 neighbour
