@@ -18,9 +18,20 @@ from sim.world import SimWorld
 from .conftest import ROOT
 
 
+def scaled(lens, factor: float):
+    w, h = lens.size_wh
+    return lens.model_copy(update={"size_wh": (int(w * factor), int(h * factor)), "fx": lens.fx * factor,
+                                   "fy": lens.fy * factor, "cx": lens.cx * factor, "cy": lens.cy * factor})
+
+
 @pytest.fixture()
 def calibration(default_rig):
-    return SimWorld(default_rig).true_calibration()
+    """The default rig's true calibration with both lenses at a quarter of their size
+    (tables built in milliseconds)."""
+    cal = SimWorld(default_rig).true_calibration()
+    cam = cal.reference.model_copy(update={"lens": scaled(cal.camera, 0.25)})
+    return cal.model_copy(update={"cameras": {cal.reference_name: cam},
+                                  "projector": scaled(cal.projector, 0.25)})
 
 
 @pytest.fixture()
@@ -87,20 +98,17 @@ def test_only_the_newest_calibrations_are_kept(calibration, own_cache):
     assert sorted(lenses[-ray_store.KEEP:]) == kept
 
 
-def test_a_fresh_process_reads_the_tables_another_built(calibration, own_cache):
+def test_a_fresh_process_reads_the_tables_another_built(calibration, own_cache, tmp_path):
     ray_tables(calibration)
+    saved = tmp_path / "calibration.json"
+    saved.write_text(calibration.model_dump_json())
     code = ("import sys; sys.path.insert(0, {root!r}); import scanner.triangulation as T; "
-            "from scanner.config import load_rig; from scanner.resources import find_config; "
-            "from sim.world import SimWorld; "
-            "cal = SimWorld(load_rig(find_config('sim-rig'))).true_calibration(); "
+            "from scanner.calibration.model import Calibration; "
+            "cal = Calibration.model_validate_json(open({saved!r}).read()); "
             "T.RayTables.of = None; "  # building them would fail: they must come from the disk
             "print(T.ray_tables(cal).cam.shape)")
-    out = subprocess.run([sys.executable, "-c", code.format(root=str(ROOT))], capture_output=True,
-                         text=True, env={**os.environ})
+    out = subprocess.run([sys.executable, "-c", code.format(root=str(ROOT), saved=str(saved))],
+                         capture_output=True, text=True, env={**os.environ})
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == str(calibration_shape(calibration))
-
-
-def calibration_shape(cal) -> tuple[int, int]:
-    w, h = cal.camera.size_wh
-    return (3, w * h)
+    w, h = calibration.camera.size_wh
+    assert out.stdout.strip() == str((3, w * h))
