@@ -22,6 +22,10 @@ class CodecConfig(StrictModel):
     def check_triangulation(self, method: str) -> None:
         """Raise ValueError when ``method`` cannot triangulate what this codec decodes."""
 
+    def needs_color(self) -> bool:
+        """True for a codec that decodes colour frames only (the rig's camera must deliver RGB)."""
+        return False
+
 
 def codec_config(data: Any) -> CodecConfig:
     """The config model of the codec ``data['kind']`` names, validated from ``data``."""

@@ -133,6 +133,9 @@ class RigConfig(StrictModel):
             raise ValueError("scan.angles_deg lists several views but the rig has no turntable")
         if isinstance(self.calibration, Calibration):
             check_camera_names(self, self.calibration)
+        if self.scan.codec.needs_color() and getattr(self.camera, "color", True) is False:
+            raise ValueError(f"scan.codec: the {self.scan.codec.kind} codec decodes colour frames; "
+                             "the camera is grey (set camera.color: true)")
         return self
 
     @property

@@ -33,6 +33,7 @@ LAYERS = {
         "scanner.sampling", "scanner.sync", "scanner.hdr", "scanner.validation", "scanner.pipeline", "scanner.memory_budget", "scanner.calibration",
         "scanner.calibration.detection", "scanner.calibration.solve",
         "scanner.codecs.phaseshift", "scanner.codecs.phase_kernels", "scanner.codecs.sequences",
+        "scanner.codecs.bcsl", "scanner.codecs.bcsl_kernels",
         "scanner.calibration.response", "scanner.calibration.salvi1998",
         "scanner.calibration.turntable_axis", "scanner.calibration.exposure",
         "scanner.calibration.report"],

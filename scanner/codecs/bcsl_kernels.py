@@ -1,0 +1,305 @@
+"""Compiled per-row passes of the (b,s)-BCSL decoder (scanner.codecs.bcsl).
+
+Input per slide k: ``diff`` = positive - negative and ``total`` = positive + negative,
+(s, H, W, 3) float32 on an 8-bit scale. Per channel I = u + r p, so ``diff`` is
+r (2p - 1): its sign says whether the stripe's colour has that primary, whatever the
+surface colour and ambient light; ``total`` is 2u + r at every pixel, boundary or not.
+
+``boundaries``: per camera row, classify each pixel's stripe code (the sign pattern of
+each slide's three channels, a palette colour per slide), find runs of one code, and
+between two neighbouring runs whose codes form a boundary of the code (``table``) find
+where each channel that changes sign crosses zero, interpolated between the two pixels
+around the crossing; the boundary's position is their mean weighted by slope squared
+(inverse variance). The pixel nearest the boundary gets the boundary's projector column,
+moved by the local slope (projector columns per camera pixel, from the neighbouring
+boundaries along the row) to that pixel's centre.
+
+``texture``: per pixel and channel, r and u from the slides whose ``diff`` keeps its sign
+over a window around the pixel (no stripe edge blurs it there); where every slide has an
+edge in that channel, u (smooth ambient light) is interpolated along the row from the
+nearest clean pixels and r = total - 2u.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+MAX_SPREAD_PX = 1.5  # the channels' crossings of one boundary lie this close together
+SLOPE_RATIO = 1.5  # the slopes to the two neighbouring boundaries agree within this factor
+CHAIN_RATIO = 2.0  # ... and the stripes beyond them are as wide within this factor
+CLEAN_PX = 3  # a channel's sign constant over +- this many pixels: no stripe edge there
+FILL_PX = 12  # how far along the row u is interpolated from clean pixels
+
+
+@njit(cache=True, inline="always")
+def _similar(a, b, ratio):
+    return a > 0 and b > 0 and a <= ratio * b and b <= ratio * a
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _boundaries(diff, total, class_of, palette, table, n_colors, min_contrast, min_run,
+                max_gap, max_step, boundary_u, stripe_px, u_out, valid, conf):
+    s, h, w, _ = diff.shape
+    for y in prange(h):
+        code = np.empty(w, np.int64)
+        for x in range(w):
+            c_all = 0
+            ok = True
+            for k in range(s):
+                pattern = 0
+                for c in range(3):
+                    d = diff[k, y, x, c]
+                    if abs(d) < min_contrast:
+                        ok = False
+                    if d > 0:
+                        pattern |= 1 << c
+                col = class_of[pattern]
+                if col < 0:
+                    ok = False
+                c_all = c_all * n_colors + col
+            code[x] = c_all if ok else -1
+            u_out[y, x] = np.nan
+            valid[y, x] = False
+            conf[y, x] = 0.0
+        # runs of one code, at least min_run pixels long
+        rs = np.empty(w, np.int64)
+        re = np.empty(w, np.int64)
+        rc = np.empty(w, np.int64)
+        nr = 0
+        x = 0
+        while x < w:
+            if code[x] < 0:
+                x += 1
+                continue
+            x1 = x
+            while x1 + 1 < w and code[x1 + 1] == code[x]:
+                x1 += 1
+            if x1 - x + 1 >= min_run:
+                rs[nr], re[nr], rc[nr] = x, x1, code[x]
+                nr += 1
+            x = x1 + 1
+        # boundaries between neighbouring runs
+        bx = np.empty(w, np.float64)
+        bj = np.empty(w, np.int64)
+        bc = np.empty(w, np.float32)
+        br = np.empty(w, np.int64)  # the boundary's left run
+        nb = 0
+        for i in range(nr - 1):
+            xa, xb = re[i], rs[i + 1]
+            if xb - xa - 1 > max_gap:
+                continue
+            j = table[rc[i], rc[i + 1]]
+            if j < 0:
+                continue
+            xl = max(rs[i], xa - 2)  # plateau samples for the confidence
+            xr = min(re[i + 1], xb + 2)
+            sw = 0.0
+            swp = 0.0
+            pmin = 1e30
+            pmax = -1e30
+            cmin = 1.0
+            for k in range(s):
+                place = n_colors ** (s - 1 - k)
+                la = (rc[i] // place) % n_colors
+                ra = (rc[i + 1] // place) % n_colors
+                num = 0.0
+                den = 0.0
+                for c in range(3):
+                    num += abs(diff[k, y, xl, c]) + abs(diff[k, y, xr, c])
+                    den += total[k, y, xl, c] + total[k, y, xr, c]
+                    if palette[la, c] == palette[ra, c]:
+                        continue
+                    cw = 0.0
+                    cwp = 0.0
+                    for xx in range(xa, xb):
+                        d0 = diff[k, y, xx, c]
+                        d1 = diff[k, y, xx + 1, c]
+                        if (d0 > 0) != (d1 > 0) and d0 != d1:
+                            slope = abs(d0 - d1)
+                            cw += slope
+                            cwp += slope * (xx + d0 / (d0 - d1))
+                    if cw == 0.0:
+                        continue
+                    p = cwp / cw
+                    pmin = min(pmin, p)
+                    pmax = max(pmax, p)
+                    sw += cw * cw
+                    swp += cw * cw * p
+                if den > 0:
+                    cmin = min(cmin, num / den)
+                else:
+                    cmin = 0.0
+            if sw == 0.0 or pmax - pmin > MAX_SPREAD_PX:
+                continue
+            # the same surface on both sides: positive + negative (every primary lit
+            # once) has no edge at a stripe boundary, but steps at a depth edge
+            sl = 0.0
+            sr = 0.0
+            xl1 = max(rs[i], xa - 1)
+            xr1 = min(re[i + 1], xb + 1)
+            for k in range(s):
+                for c in range(3):
+                    sl += total[k, y, xl1, c]
+                    sr += total[k, y, xr1, c]
+            if abs(sl - sr) > max_step * 0.5 * (sl + sr):
+                continue
+            bx[nb] = swp / sw
+            bj[nb] = j
+            bc[nb] = max(0.0, min(1.0, cmin))
+            br[nb] = i
+            nb += 1
+        # each boundary's projector column at the nearest pixel centre; its neighbours
+        # across the stripes either side (sharing a run with it) must be the next
+        # boundaries of the code, and one of them gives the local slope
+        for i in range(nb):
+            j = bj[i]
+            s1 = 0.0
+            s2 = 0.0
+            have1 = False
+            have2 = False
+            if i > 0 and br[i - 1] == br[i] - 1:
+                if abs(bj[i - 1] - j) != 1 or bx[i] <= bx[i - 1]:
+                    continue  # one stripe between two boundaries that are not neighbours
+                s1 = (boundary_u[j] - boundary_u[bj[i - 1]]) / (bx[i] - bx[i - 1])
+                have1 = True
+            if i + 1 < nb and br[i + 1] == br[i] + 1:
+                if abs(bj[i + 1] - j) != 1 or bx[i + 1] <= bx[i]:
+                    continue
+                s2 = (boundary_u[bj[i + 1]] - boundary_u[j]) / (bx[i + 1] - bx[i])
+                have2 = True
+            # the stripe beyond each neighbour as wide as the one next to this boundary
+            # (within a factor of 2): a stripe cut short by a depth edge, on a surface
+            # whose far part shows the next stripe of the code, fails it
+            if have1 and i > 1 and br[i - 2] == br[i] - 2 and not _similar(
+                    bx[i - 1] - bx[i - 2], bx[i] - bx[i - 1], CHAIN_RATIO):
+                continue
+            if have2 and i + 2 < nb and br[i + 2] == br[i] + 2 and not _similar(
+                    bx[i + 2] - bx[i + 1], bx[i + 1] - bx[i], CHAIN_RATIO):
+                continue
+            if have1 and have2:
+                ratio = s1 / s2
+                if not (1.0 / SLOPE_RATIO <= ratio <= SLOPE_RATIO):
+                    continue  # a depth edge beside it: no one slope
+                slope = 0.5 * (s1 + s2)
+            elif have1:
+                slope = s1
+            elif have2:
+                slope = s2
+            else:
+                continue
+            # both stripes beside the boundary at least half as wide as the slope says
+            # (a stripe cut short by a depth edge: the crossing may be that edge)
+            r = br[i]
+            half = 0.5 * stripe_px / abs(slope)
+            if re[r] - rs[r] + 1 + max_gap < half or re[r + 1] - rs[r + 1] + 1 + max_gap < half:
+                continue
+            x0 = int(np.floor(bx[i] + 0.5))
+            if x0 < 0 or x0 >= w:
+                continue
+            u_out[y, x0] = np.float32(boundary_u[j] + (x0 - bx[i]) * slope)
+            valid[y, x0] = True
+            conf[y, x0] = bc[i]
+
+
+def boundaries(diff: np.ndarray, total: np.ndarray, class_of: np.ndarray, palette: np.ndarray,
+               table: np.ndarray, min_contrast: float, min_run: int, max_gap: int, max_step: float,
+               boundary_u: np.ndarray, stripe_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u, valid, confidence) per camera pixel: sub-pixel projector columns at the pixel
+    nearest each identified boundary (NaN elsewhere). ``class_of`` (8,): palette colour of
+    each sign pattern (bit c set where channel c is positive; -1: none), ``palette``
+    (b, 3) 0/1, ``table`` the code's boundary table, ``boundary_u`` (boundaries,) the
+    projector column of each boundary, ``stripe_px`` the stripes' width in projector
+    columns. A boundary is kept when positive + negative steps by at most ``max_step``
+    (a fraction of its mean) across it (more: a depth edge), when the runs beside it are each at least half a
+    stripe wide (by the local slope) and any boundary across either run is its
+    neighbour in the code. Confidence: the weakest slide's |diff| over total
+    on both sides of the boundary (1 without ambient light)."""
+    _, h, w, _ = diff.shape
+    u = np.empty((h, w), np.float32)
+    ok = np.empty((h, w), bool)
+    conf = np.empty((h, w), np.float32)
+    _boundaries(diff, total, class_of.astype(np.int64), palette.astype(np.int64),
+                table.astype(np.int64), np.int64(palette.shape[0]), np.float32(min_contrast),
+                np.int64(min_run), np.int64(max_gap), np.float64(max_step), boundary_u.astype(np.float64),
+                np.float64(stripe_px), u, ok, conf)
+    return u, ok, conf
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _texture(diff, total, factor, r_out, u_out):
+    s, h, w, _ = diff.shape
+    for y in prange(h):
+        clean = np.zeros((w, 3), np.bool_)
+        for x in range(w):
+            x0 = max(0, x - CLEAN_PX)
+            x1 = min(w - 1, x + CLEAN_PX)
+            for c in range(3):
+                rsum = 0.0
+                usum = 0.0
+                n = 0
+                for k in range(s):
+                    pos = diff[k, y, x, c] > 0
+                    same = True
+                    for xx in range(x0, x1 + 1):
+                        if (diff[k, y, xx, c] > 0) != pos:
+                            same = False
+                            break
+                    if not same:
+                        continue
+                    pattern = 0
+                    for cc in range(3):
+                        if diff[k, y, x, cc] > 0:
+                            pattern |= 1 << cc
+                    r = abs(diff[k, y, x, c]) * factor[pattern, c]
+                    rsum += r
+                    usum += 0.5 * (total[k, y, x, c] - r)
+                    n += 1
+                if n > 0:
+                    r_out[y, x, c] = rsum / n
+                    u_out[y, x, c] = usum / n
+                    clean[x, c] = True
+        for c in range(3):
+            for x in range(w):
+                if clean[x, c]:
+                    continue
+                tsum = 0.0
+                for k in range(s):
+                    tsum += total[k, y, x, c]
+                tmean = tsum / s
+                xl = -1
+                for xx in range(x - 1, max(-1, x - FILL_PX - 1), -1):
+                    if clean[xx, c]:
+                        xl = xx
+                        break
+                xr = -1
+                for xx in range(x + 1, min(w, x + FILL_PX + 1)):
+                    if clean[xx, c]:
+                        xr = xx
+                        break
+                if xl >= 0 and xr >= 0:
+                    t = (x - xl) / (xr - xl)
+                    amb = (1 - t) * u_out[y, xl, c] + t * u_out[y, xr, c]
+                elif xl >= 0:
+                    amb = u_out[y, xl, c]
+                elif xr >= 0:
+                    amb = u_out[y, xr, c]
+                else:  # no clean pixel near: the slides' own |diff| (edge-blurred)
+                    rsum = 0.0
+                    for k in range(s):
+                        rsum += abs(diff[k, y, x, c])
+                    amb = 0.5 * (tmean - rsum / s)
+                u_out[y, x, c] = amb
+                r_out[y, x, c] = max(0.0, tmean - 2 * amb)
+
+
+def texture(diff: np.ndarray, total: np.ndarray, factor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(r, u) per pixel and channel, (H, W, 3) float32 on the frames' 8-bit scale: the
+    light a full-white projection adds (white minus black) and the unlit level (ambient
+    and the projector's black). ``factor`` (8, 3): r = |diff| * factor[sign pattern, c]
+    (the colour mixing's correction; ones for pure primaries)."""
+    _, h, w, _ = diff.shape
+    r = np.empty((h, w, 3), np.float32)
+    u = np.empty((h, w, 3), np.float32)
+    _texture(diff, total, factor.astype(np.float64), r, u)
+    return r, u
