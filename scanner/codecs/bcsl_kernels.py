@@ -8,9 +8,11 @@ surface colour and ambient light; ``total`` is 2u + r at every pixel, boundary o
 ``boundaries``: per camera row, classify each pixel's stripe code (the sign pattern of
 each slide's three channels, a palette colour per slide), find runs of one code, and
 between two neighbouring runs whose codes form a boundary of the code (``table``) find
-where each channel that changes sign crosses zero, interpolated between the two pixels
-around the crossing; the boundary's position is their mean weighted by slope squared
-(inverse variance). The pixel nearest the boundary gets the boundary's projector column,
+where each channel that changes sign crosses zero, interpolated linearly between the two
+pixels around the crossing; the boundary's position is their mean weighted by slope
+squared (inverse variance). (The centroid of the edge's pixel differences, exact for
+any symmetric blur, was tried: on the sim rig it doubled the noise, 0.034 px RMS on the
+plane against 0.018.) The pixel nearest the boundary gets the boundary's projector column,
 moved by the local slope (projector columns per camera pixel, from the neighbouring
 boundaries along the row) to that pixel's centre.
 
@@ -39,7 +41,7 @@ def _similar(a, b, ratio):
 
 @njit(cache=True, nogil=True, parallel=True)
 def _boundaries(diff, total, class_of, palette, table, n_colors, min_contrast, min_run,
-                max_gap, max_step, boundary_u, stripe_px, u_out, valid, conf):
+                max_gap, max_step, boundary_u, stripe_px, u_out, valid, conf, index):
     s, h, w, _ = diff.shape
     for y in prange(h):
         code = np.empty(w, np.int64)
@@ -62,6 +64,7 @@ def _boundaries(diff, total, class_of, palette, table, n_colors, min_contrast, m
             u_out[y, x] = np.nan
             valid[y, x] = False
             conf[y, x] = 0.0
+            index[y, x] = -1
         # runs of one code, at least min_run pixels long
         rs = np.empty(w, np.int64)
         re = np.empty(w, np.int64)
@@ -181,7 +184,9 @@ def _boundaries(diff, total, class_of, palette, table, n_colors, min_contrast, m
                 ratio = s1 / s2
                 if not (1.0 / SLOPE_RATIO <= ratio <= SLOPE_RATIO):
                     continue  # a depth edge beside it: no one slope
-                slope = 0.5 * (s1 + s2)
+                d1 = bx[i] - bx[i - 1]
+                d2 = bx[i + 1] - bx[i]
+                slope = (s1 * d2 + s2 * d1) / (d1 + d2)  # the parabola's through all three
             elif have1:
                 slope = s1
             elif have2:
@@ -200,6 +205,7 @@ def _boundaries(diff, total, class_of, palette, table, n_colors, min_contrast, m
             u_out[y, x0] = np.float32(boundary_u[j] + (x0 - bx[i]) * slope)
             valid[y, x0] = True
             conf[y, x0] = bc[i]
+            index[y, x0] = j
 
 
 def boundaries(diff: np.ndarray, total: np.ndarray, class_of: np.ndarray, palette: np.ndarray,
@@ -213,17 +219,37 @@ def boundaries(diff: np.ndarray, total: np.ndarray, class_of: np.ndarray, palett
     columns. A boundary is kept when positive + negative steps by at most ``max_step``
     (a fraction of its mean) across it (more: a depth edge), when the runs beside it are each at least half a
     stripe wide (by the local slope) and any boundary across either run is its
-    neighbour in the code. Confidence: the weakest slide's |diff| over total
+    neighbour in the code, and when the same boundary is found within two pixels in the
+    row above or below. Confidence: the weakest slide's |diff| over total
     on both sides of the boundary (1 without ambient light)."""
     _, h, w, _ = diff.shape
     u = np.empty((h, w), np.float32)
     ok = np.empty((h, w), bool)
     conf = np.empty((h, w), np.float32)
+    index = np.empty((h, w), np.int32)
     _boundaries(diff, total, class_of.astype(np.int64), palette.astype(np.int64),
                 table.astype(np.int64), np.int64(palette.shape[0]), np.float32(min_contrast),
                 np.int64(min_run), np.int64(max_gap), np.float64(max_step), boundary_u.astype(np.float64),
-                np.float64(stripe_px), u, ok, conf)
+                np.float64(stripe_px), u, ok, conf, index)
+    lone = ok & ~_continued(index)
+    u[lone] = np.nan
+    ok &= ~lone
+    conf[lone] = 0.0
     return u, ok, conf
+
+
+def _continued(index: np.ndarray) -> np.ndarray:
+    """Where the boundary found at a pixel is found again in the row above or below,
+    within two pixels: a stripe boundary is a curve across rows; a coincidence of codes at
+    a depth edge seldom lasts."""
+    h, w = index.shape
+    pad = np.full((h + 2, w + 4), -1, np.int32)
+    pad[1:-1, 2:-2] = index
+    hit = np.zeros((h, w), bool)
+    for dy in (0, 2):
+        for dx in range(5):
+            hit |= pad[dy:dy + h, dx:dx + w] == index
+    return hit & (index >= 0)
 
 
 @njit(cache=True, nogil=True, parallel=True)
