@@ -84,7 +84,7 @@ class BCSLConfig(CodecConfig):
                          "side of a boundary")
     max_gap: int = Field(3, ge=0, le=16, description="unclassified camera pixels allowed "
                          "between the two stripes of a boundary")
-    max_step: float = Field(0.15, gt=0, le=2, description="positive + negative may change by "
+    max_step: float = Field(0.3, gt=0, le=2, description="positive + negative may change by "
                             "this fraction across a boundary (more: a depth edge, dropped)")
     color_mixing: tuple[Mix3, Mix3, Mix3] = Field(
         IDENTITY3, description="the projector's primaries as the camera sees them (row = camera "

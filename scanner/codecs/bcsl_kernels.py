@@ -39,6 +39,15 @@ def _similar(a, b, ratio):
     return a > 0 and b > 0 and a <= ratio * b and b <= ratio * a
 
 
+@njit(cache=True, inline="always")
+def _sum_total(total, y, x):
+    out = 0.0
+    for k in range(total.shape[0]):
+        for c in range(3):
+            out += total[k, y, x, c]
+    return out
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def _boundaries(diff, total, class_of, palette, table, n_colors, min_contrast, min_run,
                 max_gap, max_step, boundary_u, stripe_px, u_out, valid, conf, index):
@@ -136,16 +145,22 @@ def _boundaries(diff, total, class_of, palette, table, n_colors, min_contrast, m
             if sw == 0.0 or pmax - pmin > MAX_SPREAD_PX:
                 continue
             # the same surface on both sides: positive + negative (every primary lit
-            # once) has no edge at a stripe boundary, but steps at a depth edge
-            sl = 0.0
-            sr = 0.0
-            xl1 = max(rs[i], xa - 1)
-            xr1 = min(re[i + 1], xb + 1)
-            for k in range(s):
-                for c in range(3):
-                    sl += total[k, y, xl1, c]
-                    sr += total[k, y, xr1, c]
-            if abs(sl - sr) > max_step * 0.5 * (sl + sr):
+            # once) has no edge at a stripe boundary but steps at a depth edge; each
+            # side's trend (an albedo gradient) is extrapolated to the middle
+            p1 = max(rs[i], xa - 1)
+            p2 = max(rs[i], xa - 3)
+            q1 = min(re[i + 1], xb + 1)
+            q2 = min(re[i + 1], xb + 3)
+            mid = 0.5 * (xa + xb + 1)
+            sp1 = _sum_total(total, y, p1)
+            sq1 = _sum_total(total, y, q1)
+            left = sp1
+            right = sq1
+            if p2 < p1:
+                left += (sp1 - _sum_total(total, y, p2)) / (p1 - p2) * (mid - p1)
+            if q2 > q1:
+                right += (_sum_total(total, y, q2) - sq1) / (q2 - q1) * (mid - q1)
+            if abs(left - right) > max_step * 0.5 * (sp1 + sq1):
                 continue
             bx[nb] = swp / sw
             bj[nb] = j
