@@ -42,11 +42,13 @@ ROOT = Path(__file__).resolve().parents[1]
 REPEATS = 15  # best of: the shared machine is noisy
 
 
-def rig_at(width: int, height: int):
-    """The default sim rig with its camera at another resolution (same field of view)."""
+def rig_at(width: int, height: int, color: bool = False):
+    """The default sim rig with its camera at another resolution (same field of view);
+    ``color``: a colour camera (for a code in colours)."""
     import yaml
 
     data = yaml.safe_load((ROOT / "configs" / "sim-rig.yaml").read_text())
+    data["camera"]["color"] = color
     lens = data["camera"]["lens"]
     scale = width / lens["size_wh"][0]
     lens.update(size_wh=[width, height], fx=lens["fx"] * scale, fy=lens["fy"] * scale,
@@ -88,8 +90,8 @@ def codec_variants() -> list[tuple[dict, str]]:
 
 
 def measure(width: int, height: int, params: dict, method: str) -> dict:
-    rig = rig_at(width, height)
     codec = make_codec(params)
+    rig = rig_at(width, height, codec.config.needs_color())
     stack, world = render_stack(rig, codec)
     proj = tuple(rig.projector.lens.size_wh)
     tri = Triangulator(world.true_calibration(), method, 1.5)

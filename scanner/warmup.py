@@ -21,7 +21,9 @@ def codec_variants() -> list[dict]:
 
 def tiny_rig(codec: dict):
     """The shipped sim rig with a tiny camera and the given codec (ray-plane: every codec
-    takes it; the warm-up triangulates both ways itself)."""
+    takes it; the warm-up triangulates both ways itself), a colour camera for a code in
+    colours."""
+    from .codec_config import codec_config
     from .config import RigConfig, load_rig
     from .resources import find_config
 
@@ -32,6 +34,8 @@ def tiny_rig(codec: dict):
                 cx=lens["cx"] * scale, cy=lens["cy"] * scale)
     data["scan"]["codec"] = codec
     data["scan"]["triangulation"]["method"] = "ray-plane"
+    if codec_config(codec).needs_color():  # a colour code: a colour camera
+        data["cameras"]["camera"]["color"] = True
     return RigConfig.model_validate(data)
 
 

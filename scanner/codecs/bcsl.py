@@ -227,12 +227,9 @@ class BCSLDecoder:
         if self._dtype is not None and image.dtype != self._dtype:
             raise ValueError(f"frame {index}: {image.dtype}, the earlier frames are {self._dtype}")
         self._dtype = image.dtype
-        scale = np.float32(255.0 / 65535.0) if image.dtype == np.uint16 else np.float32(1.0)
-        level = image.astype(np.float32) * scale
+        scale = 255.0 / 65535.0 if image.dtype == np.uint16 else 1.0
         k = index // 2
-        sign = np.float32(1.0 if index % 2 == 0 else -1.0)
-        self._diff[k] += sign * level
-        self._total[k] += level
+        bcsl_kernels.accumulate(image, scale, index % 2 == 0, self._diff[k], self._total[k])
         self._done.add(index)
 
     def result(self) -> CorrespondenceMap:

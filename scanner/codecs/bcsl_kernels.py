@@ -39,6 +39,25 @@ def _similar(a, b, ratio):
     return a > 0 and b > 0 and a <= ratio * b and b <= ratio * a
 
 
+@njit(cache=True, nogil=True, parallel=True)
+def _accumulate(image, scale, sign, diff, total):
+    h, w, _ = image.shape
+    for y in prange(h):
+        for x in range(w):
+            for c in range(3):
+                v = np.float32(image[y, x, c]) * scale
+                diff[y, x, c] += sign * v
+                total[y, x, c] += v
+
+
+def accumulate(image: np.ndarray, scale: float, positive: bool, diff: np.ndarray,
+               total: np.ndarray) -> None:
+    """Add an (H, W, 3) frame (levels times ``scale``) to one slide's ``diff`` (with the
+    sign of a positive or negative slide) and ``total`` planes, (H, W, 3) float32."""
+    _accumulate(np.ascontiguousarray(image), np.float32(scale), np.float32(1.0 if positive else -1.0),
+                diff, total)
+
+
 @njit(cache=True, inline="always")
 def _sum_total(total, y, x):
     out = 0.0
@@ -272,6 +291,14 @@ def _texture(diff, total, factor, r_out, u_out):
     s, h, w, _ = diff.shape
     for y in prange(h):
         clean = np.zeros((w, 3), np.bool_)
+        # per slide and channel: sign changes to the left of each pixel (prefix counts)
+        cum = np.zeros((s, 3, w + 1), np.int32)
+        for k in range(s):
+            for c in range(3):
+                for x in range(w - 1):
+                    flip = (diff[k, y, x, c] > 0) != (diff[k, y, x + 1, c] > 0)
+                    cum[k, c, x + 1] = cum[k, c, x] + (1 if flip else 0)
+                cum[k, c, w] = cum[k, c, w - 1]
         for x in range(w):
             x0 = max(0, x - CLEAN_PX)
             x1 = min(w - 1, x + CLEAN_PX)
@@ -280,14 +307,8 @@ def _texture(diff, total, factor, r_out, u_out):
                 usum = 0.0
                 n = 0
                 for k in range(s):
-                    pos = diff[k, y, x, c] > 0
-                    same = True
-                    for xx in range(x0, x1 + 1):
-                        if (diff[k, y, xx, c] > 0) != pos:
-                            same = False
-                            break
-                    if not same:
-                        continue
+                    if cum[k, c, x1] - cum[k, c, x0] != 0:
+                        continue  # an edge in this channel within CLEAN_PX
                     pattern = 0
                     for cc in range(3):
                         if diff[k, y, x, cc] > 0:
@@ -300,7 +321,19 @@ def _texture(diff, total, factor, r_out, u_out):
                     r_out[y, x, c] = rsum / n
                     u_out[y, x, c] = usum / n
                     clean[x, c] = True
+        left = np.empty(w, np.int64)  # nearest clean pixel to the left (-1: none)
+        right = np.empty(w, np.int64)
         for c in range(3):
+            last = -1
+            for x in range(w):
+                left[x] = last
+                if clean[x, c]:
+                    last = x
+            last = -1
+            for x in range(w - 1, -1, -1):
+                right[x] = last
+                if clean[x, c]:
+                    last = x
             for x in range(w):
                 if clean[x, c]:
                     continue
@@ -308,16 +341,8 @@ def _texture(diff, total, factor, r_out, u_out):
                 for k in range(s):
                     tsum += total[k, y, x, c]
                 tmean = tsum / s
-                xl = -1
-                for xx in range(x - 1, max(-1, x - FILL_PX - 1), -1):
-                    if clean[xx, c]:
-                        xl = xx
-                        break
-                xr = -1
-                for xx in range(x + 1, min(w, x + FILL_PX + 1)):
-                    if clean[xx, c]:
-                        xr = xx
-                        break
+                xl = left[x] if left[x] >= 0 and x - left[x] <= FILL_PX else -1
+                xr = right[x] if right[x] >= 0 and right[x] - x <= FILL_PX else -1
                 if xl >= 0 and xr >= 0:
                     t = (x - xl) / (xr - xl)
                     amb = (1 - t) * u_out[y, xl, c] + t * u_out[y, xr, c]
