@@ -240,12 +240,6 @@ class BCSLDecoder:
         u, valid, conf = bcsl_kernels.boundaries(
             self._diff, self._total, self.codec.sign_classes(), palette(c.colors), code.table,
             c.min_contrast, c.min_run, c.max_gap, c.max_step, self.boundary_u, self.codec.layout(self.size_wh)[0])
-        r, amb = bcsl_kernels.texture(self._diff, self._total, self.codec.mixing_factors())
-        return CorrespondenceMap(u, None, valid, conf, self._as_frames(r), self._as_frames(amb),
-                                 subpixel=True, projector_size_wh=self.size_wh)
-
-    def _as_frames(self, plane: np.ndarray) -> np.ndarray:
-        """An 8-bit-scale float plane at the frames' depth."""
-        if self._dtype == np.uint16:
-            return np.clip(np.rint(plane * (65535.0 / 255.0)), 0, 65535).astype(np.uint16)
-        return np.clip(np.rint(plane), 0, 255).astype(np.uint8)
+        r, amb = bcsl_kernels.texture(self._diff, self._total, self.codec.mixing_factors(), self._dtype)
+        return CorrespondenceMap(u, None, valid, conf, r, amb, subpixel=True,
+                                 projector_size_wh=self.size_wh)

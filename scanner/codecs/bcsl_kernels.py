@@ -287,9 +287,11 @@ def _continued(index: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _texture(diff, total, factor, r_out, u_out):
+def _texture(diff, total, factor, out_scale, full, r_img, u_img):
     s, h, w, _ = diff.shape
     for y in prange(h):
+        r_out = np.zeros((w, 3), np.float64)
+        u_out = np.zeros((w, 3), np.float64)
         clean = np.zeros((w, 3), np.bool_)
         # per slide and channel: sign changes to the left of each pixel (prefix counts)
         cum = np.zeros((s, 3, w + 1), np.int32)
@@ -318,8 +320,8 @@ def _texture(diff, total, factor, r_out, u_out):
                     usum += 0.5 * (total[k, y, x, c] - r)
                     n += 1
                 if n > 0:
-                    r_out[y, x, c] = rsum / n
-                    u_out[y, x, c] = usum / n
+                    r_out[x, c] = rsum / n
+                    u_out[x, c] = usum / n
                     clean[x, c] = True
         left = np.empty(w, np.int64)  # nearest clean pixel to the left (-1: none)
         right = np.empty(w, np.int64)
@@ -345,27 +347,35 @@ def _texture(diff, total, factor, r_out, u_out):
                 xr = right[x] if right[x] >= 0 and right[x] - x <= FILL_PX else -1
                 if xl >= 0 and xr >= 0:
                     t = (x - xl) / (xr - xl)
-                    amb = (1 - t) * u_out[y, xl, c] + t * u_out[y, xr, c]
+                    amb = (1 - t) * u_out[xl, c] + t * u_out[xr, c]
                 elif xl >= 0:
-                    amb = u_out[y, xl, c]
+                    amb = u_out[xl, c]
                 elif xr >= 0:
-                    amb = u_out[y, xr, c]
+                    amb = u_out[xr, c]
                 else:  # no clean pixel near: the slides' own |diff| (edge-blurred)
                     rsum = 0.0
                     for k in range(s):
                         rsum += abs(diff[k, y, x, c])
                     amb = 0.5 * (tmean - rsum / s)
-                u_out[y, x, c] = amb
-                r_out[y, x, c] = max(0.0, tmean - 2 * amb)
+                u_out[x, c] = amb
+                r_out[x, c] = max(0.0, tmean - 2 * amb)
+        for x in range(w):  # at the frames' depth, rounded
+            for c in range(3):
+                r_img[y, x, c] = min(full, max(0.0, np.floor(r_out[x, c] * out_scale + 0.5)))
+                u_img[y, x, c] = min(full, max(0.0, np.floor(u_out[x, c] * out_scale + 0.5)))
 
 
-def texture(diff: np.ndarray, total: np.ndarray, factor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(r, u) per pixel and channel, (H, W, 3) float32 on the frames' 8-bit scale: the
-    light a full-white projection adds (white minus black) and the unlit level (ambient
-    and the projector's black). ``factor`` (8, 3): r = |diff| * factor[sign pattern, c]
-    (the colour mixing's correction; ones for pure primaries)."""
+def texture(diff: np.ndarray, total: np.ndarray, factor: np.ndarray, dtype: np.dtype
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """(r, u) per pixel and channel, (H, W, 3) images of ``dtype`` (uint8 or uint16, the
+    frames'; ``diff`` and ``total`` are on an 8-bit scale): the light a full-white
+    projection adds (white minus black) and the unlit level (ambient and the projector's
+    black). ``factor`` (8, 3): r = |diff| * factor[sign pattern, c] (the colour mixing's
+    correction; ones for pure primaries)."""
     _, h, w, _ = diff.shape
-    r = np.empty((h, w, 3), np.float32)
-    u = np.empty((h, w, 3), np.float32)
-    _texture(diff, total, factor.astype(np.float64), r, u)
+    dtype = np.dtype(dtype)
+    full = float(np.iinfo(dtype).max)
+    r = np.empty((h, w, 3), dtype)
+    u = np.empty((h, w, 3), dtype)
+    _texture(diff, total, factor.astype(np.float64), full / 255.0, full, r, u)
     return r, u
