@@ -87,7 +87,8 @@ class CorrespondenceMap:
     where ``valid`` is False; ``v`` is None for codecs that code columns only.
     ``confidence`` is in [0, 1]; ``texture`` is the fully lit image and ``ambient`` the
     unlit one, at the camera's depth and channels (colour stays colour), so texture -
-    ambient is the projector's contribution. ``projector_size_wh`` is the projector the
+    ambient is the projector's contribution (codecs without a white and a black frame,
+    as the colour stripe code, give that contribution itself as ``texture``). ``projector_size_wh`` is the projector the
     codes were decoded for (the codec sets it; None: unknown), so triangulation can refuse
     a calibration of another projector instead of reading its ray tables out of range.
     """

@@ -359,10 +359,10 @@ def _texture(diff, total, factor, out_scale, full, r_img, u_img):
                     amb = 0.5 * (tmean - rsum / s)
                 u_out[x, c] = amb
                 r_out[x, c] = max(0.0, tmean - 2 * amb)
-        for x in range(w):  # at the frames' depth, rounded
+        for x in range(w):  # at the frames' depth, rounded half to even (halves are common)
             for c in range(3):
-                r_img[y, x, c] = min(full, max(0.0, np.floor(r_out[x, c] * out_scale + 0.5)))
-                u_img[y, x, c] = min(full, max(0.0, np.floor(u_out[x, c] * out_scale + 0.5)))
+                r_img[y, x, c] = min(full, max(0.0, np.rint(r_out[x, c] * out_scale)))
+                u_img[y, x, c] = min(full, max(0.0, np.rint(u_out[x, c] * out_scale)))
 
 
 def texture(diff: np.ndarray, total: np.ndarray, factor: np.ndarray, dtype: np.dtype
