@@ -384,3 +384,47 @@ def test_the_validation_scene_meets_the_bcsl_targets(scene_scan):
     assert tex_rms.max() <= 0.05 and np.abs(tex_bias).max() <= 0.01
     colors = cloud.colors.astype(float)
     assert np.abs(colors[:, 0] - colors[:, 2]).mean() < 5  # grey bodies: grey points
+
+
+@pytest.mark.slow
+def test_capture_command_scans_with_the_colour_code(tmp_path):
+    """``scanner capture`` with the shipped BCSL settings (at a quarter of the resolution,
+    the validation scene's bodies, the left sphere orange): a session whose codec is
+    bcsl, 4 frames per view, and a point cloud in the bodies' colours."""
+    import json
+    import subprocess
+    import sys
+
+    data = yaml.safe_load((CONFIGS / "sim-rig-bcsl.yaml").read_text())
+    for lens in (data["camera"]["lens"], data["projector"]["lens"]):
+        lens["size_wh"] = [n // 4 for n in lens["size_wh"]]
+        for k in ("fx", "fy", "cx", "cy"):
+            lens[k] = lens[k] / 4 if k in ("fx", "fy") else (lens[k] + 0.5) / 4 - 0.5
+    data["scene"] = COLOURED_BODIES
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(data))
+    res = subprocess.run([sys.executable, "-m", "scanner", "capture", "--rig", str(path), "--out",
+                          str(tmp_path / "scan"), "--quiet"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    session = json.loads((tmp_path / "scan" / "session.json").read_text())
+    assert session["rig"]["scan"]["codec"]["kind"] == "bcsl"
+    assert len(list((tmp_path / "scan" / "view-000" / "frames").iterdir())) == 4
+    from scanner.ply import read_ply
+
+    cloud = read_ply(tmp_path / "scan" / "scan.ply")
+    assert len(cloud) > 3000 and cloud.colors is not None
+    # the orange sphere's points are orange (red well above blue), the grey plane's grey
+    orange = (cloud.points[:, 0] < -40) & (cloud.points[:, 2] < 640)
+    grey = cloud.points[:, 2] > 660
+    assert orange.sum() > 50 and grey.sum() > 2000
+    assert np.median(np.abs(cloud.colors[grey, 0].astype(int) - cloud.colors[grey, 2])) <= 3
+    assert np.median(cloud.colors[orange, 0].astype(int) - cloud.colors[orange, 2]) > 30
+
+
+COLOURED_BODIES = {"ambient": 0.03, "objects": [
+    {"name": "sphere-left", "kind": "sphere", "radius_mm": 25.0, "albedo": 0.8, "color": [0.9, 0.5, 0.3],
+     "pose": {"translation_mm": [-90.0, 0.0, 600.0]}},
+    {"name": "sphere-right", "kind": "sphere", "radius_mm": 25.0, "albedo": 0.8,
+     "pose": {"translation_mm": [90.0, 0.0, 600.0]}},
+    {"name": "plane", "kind": "plane", "size_mm": [500.0, 400.0],
+     "pose": {"translation_mm": [0.0, 0.0, 700.0], "rotvec_deg": [0.0, 20.0, 0.0]}}]}
