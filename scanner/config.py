@@ -134,8 +134,8 @@ class RigConfig(StrictModel):
         if isinstance(self.calibration, Calibration):
             check_camera_names(self, self.calibration)
         if self.scan.codec.colour_only and getattr(self.camera, "color", True) is False:
-            raise ValueError(f"scan.codec.kind {self.scan.codec.kind} decodes colour frames: "
-                             "the camera needs color: true")
+            raise ValueError(f"scan.codec: the {self.scan.codec.kind} codec decodes colour frames; "
+                             "the camera is grey (set camera.color: true)")
         return self
 
     @property

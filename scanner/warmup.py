@@ -12,7 +12,6 @@ from pathlib import Path
 import time
 
 TINY_CAMERA_WH = (320, 256)  # big enough for the stale-frame check (it counts changed pixels)
-COLOUR_CODECS = ("salvi1998",)  # codecs that decode colour frames only: a colour sim camera
 
 
 def codec_variants() -> list[dict]:
@@ -25,7 +24,9 @@ def codec_variants() -> list[dict]:
 
 def tiny_rig(codec: dict):
     """The shipped sim rig with a tiny camera and the given codec (ray-plane: every codec
-    takes it; the warm-up triangulates both ways itself)."""
+    takes it; the warm-up triangulates both ways itself), a colour camera for a code in
+    colours."""
+    from .codec_config import codec_config
     from .config import RigConfig, load_rig
     from .resources import find_config
 
@@ -36,7 +37,7 @@ def tiny_rig(codec: dict):
                 cx=lens["cx"] * scale, cy=lens["cy"] * scale)
     data["scan"]["codec"] = codec
     data["scan"]["triangulation"]["method"] = "ray-plane"
-    if codec.get("kind") in COLOUR_CODECS:
+    if codec_config(codec).colour_only:  # a colour code: a colour camera
         data["cameras"]["camera"]["color"] = True
     return RigConfig.model_validate(data)
 
