@@ -63,7 +63,6 @@ def rig_at(width: int, height: int, color: bool = False):
     lens.update(size_wh=[width, height], fx=lens["fx"] * scale, fy=lens["fy"] * scale,
                 cx=(width - 1) / 2 + 4.7, cy=(height - 1) / 2 - 2.8)
     data["camera"]["supersampling"] = 1  # frames for timing the decoder; AA is irrelevant
-    data["camera"]["color"] = colour
     return parse_rig(data, ROOT / "configs" / "sim-rig.yaml")
 
 
