@@ -408,7 +408,7 @@ def test_capture_command_scans_with_the_colour_code(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     session = json.loads((tmp_path / "scan" / "session.json").read_text())
     assert session["rig"]["scan"]["codec"]["kind"] == "bcsl"
-    assert len(list((tmp_path / "scan" / "view-000" / "frames").iterdir())) == 4
+    assert np.load(tmp_path / "scan" / "view-000" / "frames.npy", mmap_mode="r").shape[0] == 4
     from scanner.ply import read_ply
 
     cloud = read_ply(tmp_path / "scan" / "scan.ply")
