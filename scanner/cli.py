@@ -435,8 +435,18 @@ def cmd_devices(args: argparse.Namespace) -> int:
     return 0
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """argparse's help, with lines broken at spaces only (names such as sim-rig-phase stay whole)."""
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        import textwrap
+
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="scanner", description="Structured-light 3D scanner.")
+    p = argparse.ArgumentParser(prog="scanner", description="Structured-light 3D scanner.",
+                                formatter_class=_HelpFormatter)
     p.add_argument("--version", action="version", version=f"scanner {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -501,6 +511,8 @@ def build_parser() -> argparse.ArgumentParser:
     k = sub.add_parser("check", help="validate a rig file and open and close each device")
     k.add_argument("--rig", required=True, help=_shipped_help("rig file", default=False))
     k.set_defaults(func=cmd_check)
+    for command in sub.choices.values():
+        command.formatter_class = _HelpFormatter
     return p
 
 

@@ -226,7 +226,7 @@ def test_validation_scene():
 def test_rig_with_a_grey_camera_is_refused(tmp_path):
     data = yaml.safe_load(RIG.read_text())
     data["camera"]["color"] = False
-    with pytest.raises(Exception, match="decodes colour frames: the camera needs color: true"):
+    with pytest.raises(Exception, match=r"the salvi1998 codec decodes colour frames; the camera is grey \(set camera.color: true\)"):
         parse_rig(data, RIG)
 
 
