@@ -15,6 +15,7 @@ import pytest
 from scanner import build_rig, load_rig
 from scanner.codecs import GrayCodeCodec
 from scanner.controller import capture_frames
+from scanner.sync import capture_sequence
 from scanner.types import CaptureStack
 from sim.world import SimWorld
 
@@ -58,20 +59,23 @@ def default_rig():
     return load_rig(CONFIGS / "sim-rig.yaml")
 
 
-@pytest.fixture(scope="session")
-def sim_capture(default_rig) -> SimCapture:
-    """Capture the default rig's 44 frames through the sim devices (as a scan does)."""
-    cfg = default_rig
-    codec = GrayCodeCodec(cfg.scan.codec)
+def capture_sim(cfg, codec) -> SimCapture:
+    """One view of ``codec``'s patterns through the sim devices of ``cfg`` (as a scan
+    captures it, sync flashes included), with the view's truth."""
     with build_rig(cfg) as rig:
         seq = codec.generate(rig.projector.size_wh)
-        rig.projector.load(seq)
+        rig.projector.load(capture_sequence(seq))
         stack = capture_frames(rig, seq, cfg.scan.timeouts)
         world = rig.backend(SimWorld)
         truth = world.ground_truth()
         cal = rig.calibration()
-    return SimCapture(cfg, stack, codec,
-                      tuple(cfg.projector.lens.size_wh), truth, world, cal)
+    return SimCapture(cfg, stack, codec, tuple(cfg.projector.lens.size_wh), truth, world, cal)
+
+
+@pytest.fixture(scope="session")
+def sim_capture(default_rig) -> SimCapture:
+    """Capture the default rig's 44 frames through the sim devices (as a scan does)."""
+    return capture_sim(default_rig, GrayCodeCodec(default_rig.scan.codec))
 
 
 def install_plugin(site: Path, monkeypatch, package: str, source: str, group: str,

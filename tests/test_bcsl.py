@@ -13,18 +13,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.ndimage import gaussian_filter1d
 
-from scanner import build_rig
 from scanner.codecs.base import make_codec
 from scanner.codecs.bcsl import BCSLCodec, BCSLConfig, palette
 from scanner.config import load_rig, parse_rig
-from scanner.controller import capture_frames
 from scanner.errors import ConfigError
-from scanner.sync import capture_sequence
 from scanner.triangulation import Triangulator
 from scanner.types import CaptureStack
 from sim.world import SimWorld
 
-from .conftest import CONFIGS, SimCapture
+from .conftest import CONFIGS, SimCapture, capture_sim
 
 MIX = [[1.0, 0.10, 0.0], [0.08, 1.0, 0.10], [0.0, 0.12, 1.0]]  # crosstalk, as docs/sim.md's
 
@@ -248,15 +245,7 @@ def _small_rig(scene: dict, mixing=None, codec_mixing: bool = False, div: int = 
 def _capture(cfg, reference: bool = False) -> tuple[SimCapture, np.ndarray | None]:
     """A scan's frames and truth; with ``reference``, also white - black rendered without
     sensor noise (what the texture should be) and that black frame."""
-    codec = make_codec(cfg.scan.codec)
-    with build_rig(cfg) as rig:
-        seq = codec.generate(rig.projector.size_wh)
-        rig.projector.load(capture_sequence(seq))
-        stack = capture_frames(rig, seq, cfg.scan.timeouts)
-        world = rig.backend(SimWorld)
-        truth = world.ground_truth()
-        cal = rig.calibration()
-    cap = SimCapture(cfg, stack, codec, tuple(cfg.projector.lens.size_wh), truth, world, cal)
+    cap = capture_sim(cfg, make_codec(cfg.scan.codec))
     if not reference:
         return cap, None
     quiet = cfg.model_copy(update={"cameras": {cfg.camera_name: cfg.camera.model_copy(

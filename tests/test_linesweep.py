@@ -10,17 +10,13 @@ import numpy as np
 import pytest
 import yaml
 
-from scanner import build_rig
 from scanner.codecs.base import make_codec
 from scanner.codecs.linesweep import LineSweepCodec, LineSweepConfig
 from scanner.config import load_rig, parse_rig
-from scanner.controller import capture_frames
 from scanner.errors import ConfigError
-from scanner.sync import capture_sequence
 from scanner.triangulation import Triangulator
-from sim.world import SimWorld
 
-from .conftest import CONFIGS, SimCapture
+from .conftest import CONFIGS, SimCapture, capture_sim
 from .test_sim_accuracy import check_3d
 
 PROJ = (160, 100)  # small synthetic projector
@@ -219,22 +215,13 @@ def test_config_checks_and_registry():
 
 
 # ------------------------------------------------------------------ the sim rig, end to end
-def _capture(cfg, codec) -> SimCapture:
-    with build_rig(cfg) as rig:
-        seq = codec.generate(rig.projector.size_wh)
-        rig.projector.load(capture_sequence(seq))
-        stack = capture_frames(rig, seq, cfg.scan.timeouts)
-        world = rig.backend(SimWorld)
-        truth = world.ground_truth()
-        cal = rig.calibration()
-    return SimCapture(cfg, stack, codec, tuple(cfg.projector.lens.size_wh), truth, world, cal)
 
 
 @pytest.fixture(scope="module")
 def sweep_capture() -> SimCapture:
     """The default sim rig scanned with configs/sim-rig-sweep.yaml (coarse-to-fine)."""
     cfg = load_rig(CONFIGS / "sim-rig-sweep.yaml")
-    return _capture(cfg, make_codec(cfg.scan.codec))
+    return capture_sim(cfg, make_codec(cfg.scan.codec))
 
 
 @pytest.fixture(scope="module")
@@ -304,10 +291,10 @@ def test_full_sweep_on_a_small_rig_agrees_with_coarse_to_fine():
     """One frame per projector column (160 + 2) on a small rig: sub-pixel columns against
     the truth, and the same columns as the coarse-to-fine sweep of the same rig."""
     full_cfg = _small_rig({"kind": "linesweep", "mode": "full"})
-    full = _capture(full_cfg, make_codec(full_cfg.scan.codec))
+    full = capture_sim(full_cfg, make_codec(full_cfg.scan.codec))
     assert len(full.stack.pattern_names) == 162
     c2f_cfg = _small_rig({"kind": "linesweep"})
-    c2f = _capture(c2f_cfg, make_codec(c2f_cfg.scan.codec))
+    c2f = capture_sim(c2f_cfg, make_codec(c2f_cfg.scan.codec))
     gt = full.truth
     lit = gt.seen & (gt.lit_fraction == 1) & gt.pure & (gt.u > 1) & (gt.u < 158)
     a = full.codec.decode(full.stack, full.projector_size)
