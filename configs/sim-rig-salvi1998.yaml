@@ -49,6 +49,11 @@ calibration: sim-truth
 scan:
   codec:
     kind: salvi1998
+    gamma: 2.2                  # the projector's (the wizard measures it): for the surface colour
+    color_mixing:               # the projector's crosstalk as above, for the surface colour
+      - [1.0, 0.06, 0.0]
+      - [0.05, 1.0, 0.07]
+      - [0.0, 0.08, 1.0]
   triangulation:
     method: ray-plane           # along the vertical slits (ray-ray: the cross-points only)
     max_gap_mm: 1.5

@@ -35,7 +35,7 @@ LAYERS = {
         "scanner.calibration.detection", "scanner.calibration.solve",
         "scanner.codecs.phaseshift", "scanner.codecs.phase_kernels", "scanner.codecs.sequences",
         "scanner.codecs.salvi1998", "scanner.codecs.grid_pattern", "scanner.codecs.grid_decode",
-        "scanner.codecs.grid_kernels",
+        "scanner.codecs.grid_kernels", "scanner.codecs.grid_colour",
         "scanner.codecs.bcsl", "scanner.codecs.bcsl_kernels",
         "scanner.calibration.response", "scanner.calibration.salvi1998",
         "scanner.calibration.turntable_axis", "scanner.calibration.exposure",

@@ -245,3 +245,69 @@ def test_the_projector_step_refuses_a_code_of_slits_in_one_line(tmp_path):
                             say=lambda m: None)
     with pytest.raises(CalibrationError, match="salvi1998 codec codes only some pixels"):
         wiz.run(["projector"])
+
+
+# ------------------------------------------------------------------ surface colour
+def _white_minus_black(config) -> np.ndarray:
+    """What the texture should be: white - black rendered without sensor noise."""
+    quiet = config.model_copy(update={"cameras": {config.camera_name: config.camera.model_copy(
+        update={"read_noise_dn": 0.0, "full_well_e": 1e12})}})
+    world = SimWorld(quiet)
+    w, h = config.projector.lens.size_wh
+    levels = []
+    for level in (255, 0):
+        world.set_pattern(np.full((h, w, 3), level, np.uint8))
+        levels.append(world.render(np.random.default_rng(0)).astype(np.float64))
+    return levels[0] - levels[1]
+
+
+def _colour_error(corr, truth, true_r, margin: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """On the slit pixels (the points' pixels) of whole lit bodies, ``margin`` px inside
+    the frame, per channel: RMS of texture - (white - black) over the RMS of the latter,
+    the mean difference over the mean (a bias), and the pixels' mask."""
+    m = corr.valid & truth.pure & truth.lit
+    m[:margin] = m[-margin:] = False
+    m[:, :margin] = m[:, -margin:] = False
+    diff = corr.texture.astype(np.float64)[m] - true_r[m]
+    rms = np.sqrt(np.mean(diff ** 2, axis=0)) / np.sqrt(np.mean(true_r[m] ** 2, axis=0))
+    return rms, diff.mean(axis=0) / true_r[m].mean(axis=0), m
+
+
+def test_surface_colour_on_a_grey_plane(plane_scan):
+    """The colour recovered from the one grid frame against white - black, and the unlit
+    level against the black frame's."""
+    codec, dec, corr, truth, world, cal = plane_scan
+    data = yaml.safe_load(RIG.read_text())
+    data["scene"] = {"ambient": 0.03, "objects": [{"kind": "plane", "size_mm": [2000, 2000],
+                                                   "albedo": 0.8, "pose": {"translation_mm": [0, 0, 650]}}]}
+    true_r = _white_minus_black(parse_rig(data, RIG))
+    rms, bias, m = _colour_error(corr, truth, true_r)
+    print(f"grey plane: texture RMS {rms.round(4)}, bias {bias.round(4)} of white - black "
+          f"on {m.sum()} slit pixels")
+    assert m.sum() > 15_000
+    assert rms.max() <= 0.05 and np.abs(bias).max() <= 0.01
+    assert corr.texture.dtype == np.uint8 and corr.ambient.shape == corr.texture.shape
+
+
+@pytest.mark.slow
+def test_surface_colour_on_a_coloured_plane_under_crosstalk():
+    """Smoothly coloured albedo (blue to yellow), a warm ambient light and the projector's
+    crosstalk (told to the codec): each slit measures two channels; the third comes from
+    the slits beside it, so the error is larger than on grey."""
+    data = yaml.safe_load(RIG.read_text())
+    data["scene"] = {"ambient": 0.03, "ambient_color": [1.0, 0.9, 0.7], "objects": [{
+        "kind": "plane", "size_mm": [2000, 2000],
+        "pose": {"translation_mm": [0, 0, 650], "rotvec_deg": [0, 10, 0]},
+        "texture": {"kind": "noise", "low": 0.4, "high": 0.9, "scale_mm": 300, "seed": 7,
+                    "colors": [[0.3, 0.5, 0.9], [0.9, 0.8, 0.3]]}}]}
+    config = parse_rig(data, RIG)
+    codec, dec, corr, truth, world, cal = _scan(config)
+    true_r = _white_minus_black(config)
+    rms, bias, m = _colour_error(corr, truth, true_r)
+    rb = corr.texture[..., 0][m].astype(float) / np.maximum(corr.texture[..., 2][m], 1)
+    true_rb = true_r[..., 0][m] / true_r[..., 2][m]
+    corr_rb = np.corrcoef(rb, true_rb)[0, 1]
+    print(f"coloured plane: texture RMS {rms.round(4)}, bias {bias.round(4)} on {m.sum()} slit "
+          f"pixels; R / B correlation {corr_rb:.4f} over {np.percentile(true_rb, [1, 99]).round(2)}")
+    assert rms.max() <= 0.15 and np.abs(bias).max() <= 0.02
+    assert np.percentile(true_rb, 1) < 0.7 and np.percentile(true_rb, 99) > 1.5 and corr_rb > 0.9

@@ -189,3 +189,40 @@ def column_codes(is_ridge: np.ndarray, centre: np.ndarray, column: np.ndarray,
                 continue
             pix_x[y, x] = xr
             u[y, x] = np.float32(col_u[c] + (xr - xc) * slope)
+
+
+@njit(cache=True, parallel=True)
+def fill_rows(values: np.ndarray, have: np.ndarray, max_gap: float, out: np.ndarray,
+              got: np.ndarray) -> None:
+    """Each pixel of ``values`` (H, W) float32 where ``have`` (H, W) bool is False gets,
+    from the nearest pixels on its row that have a value (at most ``max_gap`` pixels
+    away), their linear interpolation (or the one there is, where only one side has
+    one); ``got`` says which have a value after, ``out`` holds it (0 where none)."""
+    h, w = values.shape
+    for y in prange(h):
+        left = np.empty(w, np.int64)
+        last = -1
+        for x in range(w):
+            if have[y, x]:
+                last = x
+            left[x] = last
+        nxt = -1
+        for x in range(w - 1, -1, -1):
+            if have[y, x]:
+                nxt = x
+                out[y, x] = values[y, x]
+                got[y, x] = True
+                continue
+            a, b = left[x], nxt
+            use_a = a >= 0 and x - a <= max_gap
+            use_b = b >= 0 and b - x <= max_gap
+            got[y, x] = use_a or use_b
+            if use_a and use_b:
+                f = (x - a) / (b - a)
+                out[y, x] = values[y, a] * (1.0 - f) + values[y, b] * f
+            elif use_a:
+                out[y, x] = values[y, a]
+            elif use_b:
+                out[y, x] = values[y, b]
+            else:
+                out[y, x] = 0.0

@@ -12,7 +12,10 @@ centroid, moved to the pixel likewise) and NaN elsewhere on the slits: ray-plane
 triangulates every slit pixel on its column's plane, ray-ray the cross-points alone (the
 triangulator drops a pixel whose v is NaN). Horizontal slits identify rows; their
 pixels give no point (a point along one needs its row's plane, which the triangulator
-does not have). No reference frame: the texture is the grid frame itself.
+does not have). No reference frame: the map's ``texture`` is the surface's colour
+recovered from the slits against the projected colours (``grid_colour``: the light a
+full-white projection would add, as white minus black; ``gamma`` and ``color_mixing``
+say how the projector's slits reach the camera), its ``ambient`` the unlit level.
 """
 
 from __future__ import annotations
@@ -23,9 +26,10 @@ import numpy as np
 from pydantic import Field
 
 from ..codec_config import CodecConfig
+from ..device_config import IDENTITY3, Mix3
 from ..frames import check_image
 from ..types import CorrespondenceMap, PatternSequence
-from . import grid_decode, grid_kernels
+from . import grid_colour, grid_decode, grid_kernels
 from .base import Codec
 from .grid_pattern import GridLayout, layout, render
 
@@ -60,6 +64,12 @@ class Salvi1998Config(CodecConfig):
                              "needs (one window of three slits: 1; one in a run of four: 3)")
     min_share: float = Field(0.6, gt=0, le=1, description="share of its votes its slit "
                              "index needs")
+    gamma: float = Field(1.0, gt=0.2, le=5.0, description="the projector's response "
+                         "exponent (the wizard's measured gamma; 1: linear or pre-compensated), "
+                         "for the surface colour")
+    color_mixing: tuple[Mix3, Mix3, Mix3] = Field(
+        IDENTITY3, description="the projector's primaries as the camera sees them (row = camera "
+        "channel, column = primary), for the surface colour")
 
     def check_triangulation(self, method: str) -> None:
         """Both methods take its map: ray-plane the slit pixels, ray-ray the cross-points."""
@@ -90,6 +100,12 @@ class Salvi1998Codec(Codec):
 def _as_float_rgb(image: np.ndarray) -> np.ndarray:
     scale = 255.0 / 65535.0 if image.dtype == np.uint16 else 1.0
     return np.ascontiguousarray(image, np.float32) * np.float32(scale)
+
+
+def _as_frame_dtype(image: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """An 8-bit-scale float image as the frames' dtype (uint8 or uint16), rounded."""
+    full = 65535.0 if np.dtype(dtype) == np.uint16 else 255.0
+    return np.clip(np.rint(image * (full / 255.0)), 0, full).astype(dtype)
 
 
 class Salvi1998Decoder:
@@ -148,8 +164,12 @@ class Salvi1998Decoder:
         valid[ys, px] = True
         conf[ys, px] = col_share[vert.labels[ys, xs]]
         self._cross_rows(cross, vert, pix_x, column, v, conf, row_share, col_share)
-        return CorrespondenceMap(u, v, valid, conf, self._frame, np.zeros_like(self._frame),
-                                 subpixel=True, projector_size_wh=self.size_wh)
+        r, amb, _ = grid_colour.surface_colour(frame, vert, horz, column, slopes, grid, c.level,
+                                               c.gamma, np.asarray(c.color_mixing), c.line_px)
+        r[ys, px] = r[ys, xs]  # a slit pixel's colour from its slit's centre on the row
+        return CorrespondenceMap(u, v, valid, conf, _as_frame_dtype(r, self._frame.dtype),
+                                 _as_frame_dtype(amb, self._frame.dtype), subpixel=True,
+                                 projector_size_wh=self.size_wh)
 
     def _cross_rows(self, cross: grid_decode.Crossings, vert: grid_decode.Slits, pix_x: np.ndarray,
                     column: np.ndarray, v: np.ndarray, conf: np.ndarray, row_share: np.ndarray,
