@@ -24,7 +24,8 @@ from .version import __version__
 from .calibration.model import Calibration
 from .codecs.base import make_codec
 from .config import ScanPlan, TimeoutConfig
-from .errors import ConfigError, DeviceError, ScanAborted, SessionError, Terminated, add_note, storage_error
+from .errors import (ConfigError, DeviceError, ScanAborted, SceneMotionError, SessionError, Terminated,
+                     add_note, storage_error)
 from .frames import FrameFormat, to_grey8
 from .hdr import FusedStack, fuse_exposures
 from .memory_budget import STACKS_IN_FLIGHT  # one view captured while the last is decoded
@@ -420,7 +421,14 @@ class ScanController:
         """Decode and triangulate a captured view, then record it once its frames are on
         disk too (a view the manifest lists is whole); its stack goes back to the pool."""
         try:
-            result = self.pipeline.decode_view(view, angle, self.codec, stack, self.projector_size, timings)
+            try:
+                result = self.pipeline.decode_view(view, angle, self.codec, stack, self.projector_size,
+                                                   timings)
+            except SceneMotionError as exc:  # no cloud for the view; its frames stay on disk
+                if writer is not None and frames_out is not None:
+                    add_note(exc, f"frames kept in {view_dir(writer.root, view)}; "
+                                  "'scanner capture --resume' scans the view again")
+                raise
             t1 = time.perf_counter()
             if frames_out is not None:
                 frames_out.wait(view)

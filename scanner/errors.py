@@ -77,6 +77,13 @@ class ScanAborted(ScannerError):
     exit_code = 130
 
 
+class SceneMotionError(ScannerError):
+    """A view's frames show the scene moving during a multi-frame code: its cloud would
+    be wrong, so none is made (the frames are kept)."""
+
+    exit_code = 5
+
+
 class CalibrationError(ScannerError):
     """Calibration data is missing, inconsistent or does not converge."""
 

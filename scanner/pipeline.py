@@ -18,6 +18,7 @@ import numpy as np
 from .calibration.model import Calibration
 from .codecs.base import Codec, with_projector_size
 from .config import TriangulationConfig
+from .errors import SceneMotionError
 from .geometry import invert_transform, make_transform, rotation_about_axis
 from .triangulation import Triangulator, organized_normals, triangulate
 from .types import CaptureStack, CorrespondenceMap, PointCloud
@@ -189,9 +190,20 @@ class ScanPipeline:
         either method), that replaces decoding and the triangulate stage; the timings then
         hold its seconds as ``fused_s``, and as ``decode_s`` (decoding and triangulation
         together) with ``triangulate_s`` 0, so decode_s + triangulate_s is the same sum
-        either way. Otherwise the codec decodes and every stage runs on the map."""
+        either way. Otherwise the codec decodes and every stage runs on the map.
+
+        First the codec's still-scene test (``Codec.stillness``, its seconds as
+        ``stillness_s``): a view whose frames show the scene moving is refused with
+        SceneMotionError, before anything is decoded."""
         timings = dict(timings or {})
         timings.pop("fused_s", None)  # a record of an earlier run's path
+        timings.pop("stillness_s", None)
+        t0 = time.perf_counter()
+        still = codec.stillness(stack, projector_size_wh)
+        if still is not None:
+            timings["stillness_s"] = time.perf_counter() - t0
+            if still.moved:
+                raise SceneMotionError(still.message(index, codec.name))
         t0 = time.perf_counter()
         triangulator = self.fused_triangulator()
         done = None if triangulator is None else codec.decode_points(stack, projector_size_wh,

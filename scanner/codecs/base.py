@@ -19,6 +19,7 @@ from ..types import CaptureStack, CorrespondenceMap, DecodedCloud, PatternSequen
 
 if TYPE_CHECKING:
     from ..triangulation import Triangulator
+    from .motion import StillnessReport
 
 
 class Decoder(Protocol):
@@ -97,6 +98,13 @@ class Codec(ABC):
         this codec with these parameters and that method has such a pass; None where it has
         not (the caller then runs ``decode`` and triangulates the map). The cloud must be
         the one those two give: the same points, colours, pixels, gaps and confidences."""
+        return None
+
+    def stillness(self, stack: CaptureStack, projector_size_wh: tuple[int, int]
+                  ) -> "StillnessReport | None":
+        """Whether ``stack`` can be from a still scene (scanner.codecs.motion), for a
+        codec whose frames allow the test; None where they do not (one frame) or the
+        check is off. ``ScanPipeline.decode_view`` refuses a view that moved."""
         return None
 
     def check_stack(self, stack: CaptureStack, projector_size_wh: tuple[int, int]) -> None:

@@ -26,7 +26,7 @@ from .. import kernels
 from ..codec_config import CodecConfig
 from ..frames import check_image, color_rows, to_grey8
 from ..types import CaptureStack, CorrespondenceMap, DecodedCloud, PatternSequence, PointCloud
-from . import gray_edges
+from . import gray_edges, motion
 from .base import Codec
 
 if TYPE_CHECKING:
@@ -67,6 +67,10 @@ class GrayCodeConfig(CodecConfig):
     rows: bool = Field(True, description="code projector rows too (ray-ray needs them)")
     edges: bool = Field(False, description="sub-pixel codes from the stripe edges, where each "
                         "pattern and its inverse cross (scanner.codecs.gray_edges)")
+    motion_limit: float = Field(0.005, ge=0, le=1, description="a view whose lit pixels are "
+                                "more than this fraction inconsistent with any still scene "
+                                "(pattern + inverse != white + black) is refused: the scene "
+                                "moved (scanner.codecs.motion); 1 turns the check off")
 
     def check_triangulation(self, method: str) -> None:
         if method == "ray-ray" and not self.rows:
@@ -145,6 +149,18 @@ class GrayCodeCodec(Codec):
         triangulator.check_view(stack.shape, projector_size_wh, self.config.rows)
         dec = GrayCodeDecoder(self, projector_size_wh, stack.shape)
         return dec.decode_points(stack.grey8().frames, stack.frames[0], triangulator)
+
+
+    def stillness(self, stack: CaptureStack, projector_size_wh: tuple[int, int]
+                  ) -> motion.StillnessReport | None:
+        """The still-scene test over every bit pair against white and black (frames 0
+        and 1), on the luminance; None with ``motion_limit`` 1 (the check off)."""
+        if self.config.motion_limit >= 1:
+            return None
+        self.check_stack(stack, projector_size_wh)
+        n = len(stack.pattern_names)
+        return motion.pair_test(stack.grey8().frames, 0, 1, [(i, i + 1) for i in range(2, n, 2)],
+                                self.config.shadow_threshold, self.config.motion_limit)
 
 
 class GrayCodeDecoder:
