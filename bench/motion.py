@@ -4,7 +4,7 @@ interleaved so that load on a shared machine hits every figure alike.
 
 Run: .venv/bin/python bench/motion.py
 Prints the machine, the floor (one read pass over the frame stack), the test at row steps
-1, 2 (the default) and 4, the fused decode and triangulation (``kernels.gray_points``
+1, 2 (the default) and 4 (the kernel alone) and as the codec runs it, the fused decode and triangulation (``kernels.gray_points``
 through ``GrayCodeCodec.decode_points``) and ``ScanPipeline.decode_view`` with the test on
 and off (``motion_limit`` 1), each as ms and as a ratio to the floor; then one JSON line.
 """
@@ -48,6 +48,7 @@ def main() -> None:
         "floor": lambda: flat.max(),
         **{f"test_step{s}": (lambda s=s: motion.pair_test(frames, 0, 1, pairs, 15.0, 0.005, step=s))
            for s in (1, 2, 4)},
+        "codec_stillness": lambda: codec.stillness(stack, proj),
         "gray_points": lambda: codec.decode_points(stack, proj, tri),
         "decode_view_test_on": lambda: pipeline.decode_view(0, 0.0, codec, stack, proj),
         "decode_view_test_off": lambda: pipeline.decode_view(0, 0.0, off, stack, proj),
