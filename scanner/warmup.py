@@ -3,7 +3,8 @@ built-in codec, live (frame by frame) and offline (batch decode, of 8-bit frames
 of the same frames as 16-bit: some batch kernels compile a variant per sample type),
 triangulated both ways, and decoded and triangulated in one pass where the codec has one
 (grey and colour frames). numba caches what it compiles beside the modules, so the first
-real scan after set-up does not pay for it. ``scripts/setup.sh`` runs ``python -m scanner.warmup``."""
+real scan after set-up does not pay for it. ``decode_view`` runs Gray code's still-scene
+test first (scanner.codecs.motion_kernels), so that kernel compiles here too. ``scripts/setup.sh`` runs ``python -m scanner.warmup``."""
 
 from __future__ import annotations
 
