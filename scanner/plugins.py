@@ -74,7 +74,8 @@ BUILTIN_CODECS = {"bcsl": "scanner.codecs.bcsl:BCSLCodec",
                   "graycode": "scanner.codecs.graycode:GrayCodeCodec",
                   "linesweep": "scanner.codecs.linesweep:LineSweepCodec",
                   "phaseshift": "scanner.codecs.phaseshift:PhaseShiftCodec",
-                  "salvi1998": "scanner.codecs.salvi1998:Salvi1998Codec"}
+                  "salvi1998": "scanner.codecs.salvi1998:Salvi1998Codec",
+                  "stripe-boundary": "scanner.codecs.stripe_boundary:StripeBoundaryCodec"}
 
 
 def codec_entry_points() -> dict[str, EntryPoint]:

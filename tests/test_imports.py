@@ -37,6 +37,7 @@ LAYERS = {
         "scanner.codecs.salvi1998", "scanner.codecs.grid_pattern", "scanner.codecs.grid_decode",
         "scanner.codecs.grid_kernels",
         "scanner.codecs.bcsl", "scanner.codecs.bcsl_kernels",
+        "scanner.codecs.stripe_boundary", "scanner.codecs.stripe_kernels",
         "scanner.calibration.response", "scanner.calibration.salvi1998",
         "scanner.calibration.turntable_axis", "scanner.calibration.exposure",
         "scanner.calibration.report"],

@@ -1,0 +1,377 @@
+"""Compiled per-row passes of the 4-frame stripe boundary decoder
+(scanner.codecs.stripe_boundary).
+
+``find_edges``: per camera row of one frame, the edges of the projected black and white
+stripes. A candidate sits between pixels x and x + 1 where the step
+S = I(x+1) + I(x+2) - I(x-1) - I(x) is a local extreme (over +-2 pixels); it is kept when
+the plateaus 2.5 pixels either side (I(x-2), I(x+3)) differ by at least ``min_step`` grey
+levels and ``min_contrast`` of their sum (albedo scales both sides alike, so the ratio
+does not depend on it), in the direction of S. Its sub-pixel position is where the row
+crosses the plateaus' mid level, interpolated linearly between the two pixels around it
+(camera and projector blur are symmetric, so the blurred step crosses its mid level at
+the edge). Polarity +1: dark to bright along the row.
+
+``identify``: per row, the boundaries of a window of frames (oldest first). Each edge of
+an anchor frame starts a track; in each other frame, walking away from the anchor in
+time, the track takes the nearest edge within ``radius`` pixels (times the frames since
+its last edge: the object moves a little between frames); no edge there is a ghost (the
+same colour on both sides), whose colour is that of the run of the frame around the
+track's position, told by the polarity of the edges bounding that run. The colours on
+both sides in every frame (by pattern) are the boundary's left and right stripe codes,
+and the code's table names the boundary (-1: no boundary of the code: two ghosts in a
+row, or a false edge). Along the row, boundaries found from several anchors merge; a
+boundary is kept when a neighbour along the row is the next boundary of the code (and,
+with neighbours both sides, both give the same local slope within ``SLOPE_RATIO``). Its
+pixel is the one nearest its position, and its projector column is moved to that
+pixel's centre by the local slope, as the (b,s)-BCSL decoder does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+GAP_RATIO = 3.0  # a neighbour at most this many times as far as the one on the other side
+SLOPE_RATIO = 2.0  # the slopes to the two neighbouring boundaries agree within this factor
+CONFLICT_PX = 2.0  # two different boundaries this close on a row: both dropped
+GHOST_OFFSET_PX = 3.0  # a ghost's colour is read this far to either side (at most)
+GHOST_MARGIN = 0.15  # ... where both sides are this fraction of the edges' step off their mid level
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _find_edges(image, scale, min_step, min_contrast, pos, pol, con, lev, cnt):
+    h, w = image.shape
+    cap = pos.shape[1]
+    for y in prange(h):
+        row = np.empty(w, np.float32)
+        for x in range(w):
+            row[x] = np.float32(image[y, x]) * scale
+        s = np.zeros(w, np.float32)
+        for x in range(1, w - 2):
+            s[x] = row[x + 1] + row[x + 2] - row[x - 1] - row[x]
+        n = 0
+        last = -1e9
+        for x in range(2, w - 3):
+            v = s[x]
+            av = abs(v)
+            if av < min_step:
+                continue
+            peak = True
+            for d in range(-2, 3):
+                if d == 0:
+                    continue
+                xx = x + d
+                if xx < 1 or xx >= w - 2:
+                    continue
+                other = abs(s[xx])
+                if other > av or (other == av and d < 0):
+                    peak = False
+                    break
+            if not peak:
+                continue
+            a = row[x - 2]
+            b = row[x + 3]
+            step = b - a
+            if step * v <= 0 or abs(step) < min_step or abs(step) < min_contrast * (a + b):
+                continue
+            mid = 0.5 * (a + b)
+            best = -1.0
+            bestd = 1e9
+            for xx in range(x - 1, x + 2):
+                d0 = row[xx] - mid
+                d1 = row[xx + 1] - mid
+                if d0 != d1 and (d0 <= 0) != (d1 <= 0):
+                    p = xx + d0 / (d0 - d1)
+                    dist = abs(p - (x + 0.5))
+                    if dist < bestd:
+                        bestd = dist
+                        best = p
+            if bestd > 2.0 or best <= last + 1.0 or n >= cap:
+                continue
+            pos[y, n] = best
+            pol[y, n] = 1 if v > 0 else -1
+            con[y, n] = min(1.0, abs(step) / (a + b))
+            lev[y, n] = mid
+            last = best
+            n += 1
+        cnt[y] = n
+
+
+def find_edges(image: np.ndarray, scale: float, min_step: float, min_contrast: float,
+               pos: np.ndarray, pol: np.ndarray, con: np.ndarray, lev: np.ndarray,
+               cnt: np.ndarray) -> None:
+    """Fill one frame's edge lists: ``pos`` (H, M) float32 sub-pixel x, ``pol`` (H, M) int8
+    polarity, ``con`` (H, M) float32 step over the plateaus' sum, ``lev`` (H, M) float32
+    the plateaus' mid level, ``cnt`` (H,) int32 edges per row (sorted by x, at most M).
+    ``image`` (H, W) uint8 or uint16, its levels times ``scale`` in 8-bit grey levels."""
+    _find_edges(np.ascontiguousarray(image), np.float32(scale), np.float32(min_step),
+                np.float32(min_contrast), pos, pol, con, lev, cnt)
+
+
+@njit(cache=True, inline="always")
+def _nearest(pos, n, x, radius):
+    """(index of the edge nearest x within radius or -1, whether two are within it)."""
+    lo = 0
+    hi = n
+    while lo < hi:  # first edge at or right of x
+        mid = (lo + hi) // 2
+        if pos[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    best = -1
+    bestd = radius
+    hits = 0
+    for k in (lo - 2, lo - 1, lo, lo + 1):
+        if 0 <= k < n:
+            d = abs(pos[k] - x)
+            if d <= radius:
+                hits += 1
+                if d <= bestd:
+                    bestd = d
+                    best = k
+    return best, hits > 1
+
+
+@njit(cache=True, inline="always")
+def _sample(frame, y, x, scale):
+    w = frame.shape[1]
+    xi = int(np.floor(x + 0.5))
+    xi = min(max(xi, 0), w - 1)
+    return np.float32(frame[y, xi]) * scale
+
+
+@njit(cache=True, inline="always")
+def _ghost_colour(frame, y, x, offset, mid, margin, scale):
+    """Colour (1 bright, 0 dark) of a ghost at x in a frame: both sides, ``offset`` pixels
+    away, on the same side of the mid level of the boundary's edges in the other frames
+    by ``margin``; -1 where they are not."""
+    a = _sample(frame, y, x - offset, scale)
+    b = _sample(frame, y, x + offset, scale)
+    if a > mid + margin and b > mid + margin:
+        return 1
+    if a < mid - margin and b < mid - margin:
+        return 0
+    return -1
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _identify(pos, pol, con, lev, cnt, frames, scale, weight, anchors, table, radius, max_step,
+              average, emit_last, boundary_u, u_out, valid, conf, index):
+    nf, h, _ = pos.shape
+    w = valid.shape[1]
+    for y in prange(h):
+        for x in range(w):
+            u_out[y, x] = np.nan
+            valid[y, x] = False
+            conf[y, x] = 0.0
+            index[y, x] = -1
+        cap = 0
+        for ai in range(anchors.shape[0]):
+            cap += cnt[anchors[ai], y]
+        cj = np.empty(cap, np.int64)
+        cx = np.empty(cap, np.float64)
+        cc = np.empty(cap, np.float32)
+        cl = np.empty(cap, np.bool_)  # visible in the newest frame
+        gf = np.empty(nf, np.int64)  # a track's ghost frames and positions there
+        gx = np.empty(nf, np.float64)
+        nc = 0
+        for ai in range(anchors.shape[0]):
+            a = anchors[ai]
+            for e in range(cnt[a, y]):
+                x0 = pos[a, y, e]
+                left = 0
+                right = 0
+                if pol[a, y, e] > 0:
+                    right |= weight[a]
+                else:
+                    left |= weight[a]
+                xsum = np.float64(x0)
+                nvis = 1
+                xlast = np.float64(x0)
+                flast = a
+                cmin = con[a, y, e]
+                mids = lev[a, y, e]
+                steps = 2.0 * con[a, y, e] * lev[a, y, e]
+                # the bright level on each side (where that side is lit): one surface
+                # across a stripe boundary, two at a depth edge
+                bright_l = 0.0
+                bright_r = 0.0
+                n_l = 0
+                n_r = 0
+                if pol[a, y, e] > 0:
+                    bright_r += lev[a, y, e] * (1.0 + con[a, y, e])
+                    n_r += 1
+                else:
+                    bright_l += lev[a, y, e] * (1.0 + con[a, y, e])
+                    n_l += 1
+                ng = 0
+                ok = True
+                for direction in (-1, 1):
+                    guess = np.float64(x0)
+                    gap = 1
+                    f = a + direction
+                    while 0 <= f < nf:
+                        k, twice = _nearest(pos[f, y], cnt[f, y], guess, radius * gap)
+                        if twice:
+                            ok = False
+                            break
+                        if k >= 0:
+                            p = pos[f, y, k]
+                            hi = lev[f, y, k] * (1.0 + con[f, y, k])
+                            if pol[f, y, k] > 0:
+                                right |= weight[f]
+                                bright_r += hi
+                                n_r += 1
+                            else:
+                                left |= weight[f]
+                                bright_l += hi
+                                n_l += 1
+                            guess = p
+                            gap = 1
+                            xsum += p
+                            nvis += 1
+                            cmin = min(cmin, con[f, y, k])
+                            mids += lev[f, y, k]
+                            steps += 2.0 * con[f, y, k] * lev[f, y, k]
+                            if f > flast:
+                                flast = f
+                                xlast = p
+                        else:  # a ghost here: its colour once the edges' levels are known
+                            gf[ng] = f
+                            gx[ng] = guess
+                            ng += 1
+                            gap += 1
+                        f += direction
+                    if not ok:
+                        break
+                if not ok:
+                    continue
+                # a ghost's colour: both sides against the mid level of its edges, half
+                # a stripe away at most (the nearest other edge of the anchor frame)
+                spacing = 1e9
+                if e > 0:
+                    spacing = x0 - pos[a, y, e - 1]
+                if e + 1 < cnt[a, y]:
+                    spacing = min(spacing, pos[a, y, e + 1] - x0)
+                offset = min(GHOST_OFFSET_PX, max(1.5, 0.3 * spacing))
+                mid = mids / nvis
+                margin = GHOST_MARGIN * steps / nvis
+                for g in range(ng):
+                    colour = _ghost_colour(frames[gf[g]], y, gx[g], offset, mid, margin, scale)
+                    if colour < 0:
+                        ok = False
+                        break
+                    if colour == 1:
+                        left |= weight[gf[g]]
+                        right |= weight[gf[g]]
+                        bright_l += _sample(frames[gf[g]], y, gx[g] - offset, scale)
+                        bright_r += _sample(frames[gf[g]], y, gx[g] + offset, scale)
+                        n_l += 1
+                        n_r += 1
+                if not ok:
+                    continue
+                if n_l > 0 and n_r > 0:
+                    bl_mean = bright_l / n_l
+                    br_mean = bright_r / n_r
+                    if abs(bl_mean - br_mean) > max_step * 0.5 * (bl_mean + br_mean):
+                        continue
+                j = table[left, right]
+                if j < 0:
+                    continue
+                cj[nc] = j
+                cx[nc] = xsum / nvis if average else xlast
+                cc[nc] = cmin
+                cl[nc] = flast == nf - 1
+                nc += 1
+        if nc == 0:
+            continue
+        order = np.argsort(cx[:nc])
+        # merge one boundary found from several anchors; drop two different ones too close
+        bj = np.empty(nc, np.int64)
+        bx = np.empty(nc, np.float64)
+        bc = np.empty(nc, np.float32)
+        bl = np.empty(nc, np.bool_)
+        nb = 0
+        for oi in range(nc):
+            i = order[oi]
+            if nb > 0 and bj[nb - 1] == cj[i] and cx[i] - bx[nb - 1] <= radius:
+                bl[nb - 1] = bl[nb - 1] or cl[i]
+                continue
+            bj[nb] = cj[i]
+            bx[nb] = cx[i]
+            bc[nb] = cc[i]
+            bl[nb] = cl[i]
+            nb += 1
+        bad = np.zeros(nb, np.bool_)
+        for i in range(nb - 1):
+            if bx[i + 1] - bx[i] < CONFLICT_PX:
+                bad[i] = True
+                bad[i + 1] = True
+        for i in range(nb):
+            if bad[i] or (emit_last and not bl[i]):
+                continue
+            j = bj[i]
+            s1 = 0.0
+            s2 = 0.0
+            # a neighbour counts where it is the next boundary of the code, and no more
+            # than GAP_RATIO times as far as the nearest boundary on the other side (two
+            # false boundaries far apart, at shadow edges, may happen to be neighbours)
+            gap1 = bx[i] - bx[i - 1] if i > 0 else 1e30
+            gap2 = bx[i + 1] - bx[i] if i + 1 < nb else 1e30
+            have1 = i > 0 and not bad[i - 1] and abs(bj[i - 1] - j) == 1 and gap1 <= GAP_RATIO * gap2
+            have2 = i + 1 < nb and not bad[i + 1] and abs(bj[i + 1] - j) == 1 and gap2 <= GAP_RATIO * gap1
+            if have1:
+                s1 = (boundary_u[j] - boundary_u[bj[i - 1]]) / (bx[i] - bx[i - 1])
+            if have2:
+                s2 = (boundary_u[bj[i + 1]] - boundary_u[j]) / (bx[i + 1] - bx[i])
+            if have1 and have2:
+                ratio = s1 / s2
+                if not (1.0 / SLOPE_RATIO <= ratio <= SLOPE_RATIO):
+                    continue  # a depth edge beside it: no one slope
+                d1 = bx[i] - bx[i - 1]
+                d2 = bx[i + 1] - bx[i]
+                slope = (s1 * d2 + s2 * d1) / (d1 + d2)
+            elif have1:
+                slope = s1
+            elif have2:
+                slope = s2
+            else:
+                continue
+            x0 = int(np.floor(bx[i] + 0.5))
+            if x0 < 0 or x0 >= w:
+                continue
+            u_out[y, x0] = np.float32(boundary_u[j] + (x0 - bx[i]) * slope)
+            valid[y, x0] = True
+            conf[y, x0] = bc[i]
+            index[y, x0] = j
+
+
+def identify(pos: np.ndarray, pol: np.ndarray, con: np.ndarray, lev: np.ndarray,
+             cnt: np.ndarray, frames: np.ndarray, scale: float, patterns: np.ndarray,
+             anchors: np.ndarray, table: np.ndarray, radius: float, max_step: float,
+             average: bool, emit_last: bool, boundary_u: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(u, valid, confidence, boundary index) per camera pixel from the edge lists of a
+    window of frames, (F, H, M) oldest first, and those frames (F, H, W) grey, levels
+    times ``scale`` in 8-bit grey levels; ``patterns`` (F,) the pattern each frame showed
+    (a code's bit: pattern 0 most significant), ``anchors`` the frames whose edges start
+    tracks, ``table`` the code's (2^F, 2^F) boundary table, ``radius`` how far (camera
+    pixels) a boundary may move from one frame to the next, ``max_step`` how much the
+    bright level may differ either side of it (a fraction of their mean; more: a depth
+    edge), ``boundary_u`` each boundary's projector column. ``average``: a boundary's
+    position is the mean over the frames it is seen in (a static scene), else the newest
+    of them; ``emit_last``: only boundaries seen in the newest frame (the real-time mode).
+    Confidence: the smallest step over the sum of an edge's two sides among its frames."""
+    nf, h, _ = pos.shape
+    width = frames.shape[2]
+    weight = (1 << (nf - 1 - np.asarray(patterns, np.int64))).astype(np.int64)
+    u = np.empty((h, width), np.float32)
+    ok = np.empty((h, width), bool)
+    conf = np.empty((h, width), np.float32)
+    index = np.empty((h, width), np.int32)
+    _identify(pos, pol, con, lev, cnt, frames, np.float32(scale), weight,
+              np.asarray(anchors, np.int64), table.astype(np.int64), np.float64(radius),
+              np.float64(max_step), bool(average), bool(emit_last), boundary_u.astype(np.float64),
+              u, ok, conf, index)
+    return u, ok, conf, index
