@@ -69,6 +69,10 @@ class StripeBoundaryConfig(CodecConfig):
     average_frames: bool = Field(True, description="a boundary's position: the mean over the "
                                  "frames it is seen in (static scenes), else its newest")
 
+    realtime_ghosts: bool = Field(True, description="real-time mode: also the boundaries that "
+                                  "are ghosts in the newest frame, moved on from their edges "
+                                  "before it (else only those seen in it)")
+
     @model_validator(mode="after")
     def _code_exists(self) -> "StripeBoundaryConfig":
         try:
@@ -200,12 +204,11 @@ class _Base:
         return to_grey8(image) if image.ndim == 3 else image
 
     def _map(self, order: np.ndarray, patterns: np.ndarray, anchors: list[int], average: bool,
-             emit_last: bool, texture: np.ndarray, ambient: np.ndarray) -> CorrespondenceMap:
+             ghosts: bool, texture: np.ndarray, ambient: np.ndarray) -> CorrespondenceMap:
         e = self.edges
-        u, valid, conf, _ = stripe_kernels.identify(
-            e.pos[order], e.pol[order], e.con[order], e.lev[order], e.cnt[order], e.grey[order],
-            e.scale, patterns, np.asarray(anchors), self.table, self.config.max_shift_px,
-            self.config.max_step, average, emit_last, self.boundary_u)
+        u, valid, conf = stripe_kernels.identify(
+            e.pos, e.pol, e.con, e.lev, e.cnt, e.grey, order, e.scale, patterns, np.asarray(anchors), self.table, self.config.max_shift_px,
+            self.config.max_step, average, ghosts, self.boundary_u)
         return CorrespondenceMap(u, None, valid, conf, texture, ambient, subpixel=True,
                                  projector_size_wh=self.size_wh)
 
@@ -239,7 +242,7 @@ class StripeBoundaryDecoder(_Base):
         if missing:
             raise ValueError(f"decoder is missing frames: {', '.join(missing)}")
         order = np.arange(self.n)
-        return self._map(order, order, list(range(self.n)), self.config.average_frames, False,
+        return self._map(order, order, list(range(self.n)), self.config.average_frames, True,
                          self._max, self._min)
 
 
@@ -275,4 +278,5 @@ class RealtimeStripeDecoder(_Base):
         ambient = self.edges.grey.min(axis=0)
         # tracks start in the newest frame, and in the one before for the boundaries that
         # are ghosts in the newest (they are its neighbours along the row)
-        return self._map(order, patterns, [self.n - 1, self.n - 2], False, True, texture, ambient)
+        return self._map(order, patterns, [self.n - 1, self.n - 2], False,
+                         self.config.realtime_ghosts, texture, ambient)

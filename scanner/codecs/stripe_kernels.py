@@ -155,55 +155,86 @@ def _ghost_colour(frame, y, x, offset, mid, margin, scale):
     return -1
 
 
+@njit(cache=True, inline="always")
+def _newest(vx):
+    """A track's position at the newest frame: its edge there, else extrapolated from its
+    two newest edges (a ghost between edges moves on at their speed)."""
+    n = vx.shape[0]
+    f1 = -1
+    f2 = -1
+    for f in range(n - 1, -1, -1):
+        if not np.isnan(vx[f]):
+            if f1 < 0:
+                f1 = f
+            else:
+                f2 = f
+                break
+    if f1 == n - 1 or f2 < 0:
+        return vx[f1]
+    return vx[f1] + (vx[f1] - vx[f2]) * (n - 1 - f1) / (f1 - f2)
+
+
 @njit(cache=True, nogil=True, parallel=True)
-def _identify(pos, pol, con, lev, cnt, frames, scale, weight, anchors, table, radius, max_step,
-              average, emit_last, boundary_u, u_out, valid, conf, index):
-    nf, h, _ = pos.shape
+def _identify(pos, pol, con, lev, cnt, frames, slot, scale, weight, anchors, table, radius, max_step,
+              average, ghosts, boundary_u, u_out, valid, conf):
+    nf = slot.shape[0]
+    h = pos.shape[1]
     w = valid.shape[1]
     for y in prange(h):
         for x in range(w):
             u_out[y, x] = np.nan
             valid[y, x] = False
             conf[y, x] = 0.0
-            index[y, x] = -1
         cap = 0
         for ai in range(anchors.shape[0]):
-            cap += cnt[anchors[ai], y]
+            cap += cnt[slot[anchors[ai]], y]
         cj = np.empty(cap, np.int64)
         cx = np.empty(cap, np.float64)
         cc = np.empty(cap, np.float32)
         cl = np.empty(cap, np.bool_)  # visible in the newest frame
         gf = np.empty(nf, np.int64)  # a track's ghost frames and positions there
         gx = np.empty(nf, np.float64)
+        vx = np.empty(nf, np.float64)  # a track's edge position in each frame (NaN: ghost)
         nc = 0
         for ai in range(anchors.shape[0]):
             a = anchors[ai]
-            for e in range(cnt[a, y]):
-                x0 = pos[a, y, e]
+            sa = slot[a]
+            for e in range(cnt[sa, y]):
+                x0 = pos[sa, y, e]
+                seen = False  # tracked already from an earlier anchor
+                for pi in range(ai):
+                    pa = anchors[pi]
+                    k, _ = _nearest(pos[slot[pa], y], cnt[slot[pa], y], x0, radius * abs(a - pa))
+                    if k >= 0:
+                        seen = True
+                        break
+                if seen:
+                    continue
                 left = 0
                 right = 0
-                if pol[a, y, e] > 0:
+                if pol[sa, y, e] > 0:
                     right |= weight[a]
                 else:
                     left |= weight[a]
                 xsum = np.float64(x0)
                 nvis = 1
-                xlast = np.float64(x0)
-                flast = a
-                cmin = con[a, y, e]
-                mids = lev[a, y, e]
-                steps = 2.0 * con[a, y, e] * lev[a, y, e]
+                for f in range(nf):
+                    vx[f] = np.nan
+                vx[a] = x0
+                cmin = con[sa, y, e]
+                mids = lev[sa, y, e]
+                steps = 2.0 * con[sa, y, e] * lev[sa, y, e]
                 # the bright level on each side (where that side is lit): one surface
                 # across a stripe boundary, two at a depth edge
                 bright_l = 0.0
                 bright_r = 0.0
                 n_l = 0
                 n_r = 0
-                if pol[a, y, e] > 0:
-                    bright_r += lev[a, y, e] * (1.0 + con[a, y, e])
+                if pol[sa, y, e] > 0:
+                    bright_r += lev[sa, y, e] * (1.0 + con[sa, y, e])
                     n_r += 1
                 else:
-                    bright_l += lev[a, y, e] * (1.0 + con[a, y, e])
+                    bright_l += lev[sa, y, e] * (1.0 + con[sa, y, e])
                     n_l += 1
                 ng = 0
                 ok = True
@@ -212,14 +243,15 @@ def _identify(pos, pol, con, lev, cnt, frames, scale, weight, anchors, table, ra
                     gap = 1
                     f = a + direction
                     while 0 <= f < nf:
-                        k, twice = _nearest(pos[f, y], cnt[f, y], guess, radius * gap)
+                        sf = slot[f]
+                        k, twice = _nearest(pos[sf, y], cnt[sf, y], guess, radius * gap)
                         if twice:
                             ok = False
                             break
                         if k >= 0:
-                            p = pos[f, y, k]
-                            hi = lev[f, y, k] * (1.0 + con[f, y, k])
-                            if pol[f, y, k] > 0:
+                            p = pos[sf, y, k]
+                            hi = lev[sf, y, k] * (1.0 + con[sf, y, k])
+                            if pol[sf, y, k] > 0:
                                 right |= weight[f]
                                 bright_r += hi
                                 n_r += 1
@@ -231,12 +263,10 @@ def _identify(pos, pol, con, lev, cnt, frames, scale, weight, anchors, table, ra
                             gap = 1
                             xsum += p
                             nvis += 1
-                            cmin = min(cmin, con[f, y, k])
-                            mids += lev[f, y, k]
-                            steps += 2.0 * con[f, y, k] * lev[f, y, k]
-                            if f > flast:
-                                flast = f
-                                xlast = p
+                            cmin = min(cmin, con[sf, y, k])
+                            mids += lev[sf, y, k]
+                            steps += 2.0 * con[sf, y, k] * lev[sf, y, k]
+                            vx[f] = p
                         else:  # a ghost here: its colour once the edges' levels are known
                             gf[ng] = f
                             gx[ng] = guess
@@ -251,22 +281,22 @@ def _identify(pos, pol, con, lev, cnt, frames, scale, weight, anchors, table, ra
                 # a stripe away at most (the nearest other edge of the anchor frame)
                 spacing = 1e9
                 if e > 0:
-                    spacing = x0 - pos[a, y, e - 1]
-                if e + 1 < cnt[a, y]:
-                    spacing = min(spacing, pos[a, y, e + 1] - x0)
+                    spacing = x0 - pos[sa, y, e - 1]
+                if e + 1 < cnt[sa, y]:
+                    spacing = min(spacing, pos[sa, y, e + 1] - x0)
                 offset = min(GHOST_OFFSET_PX, max(1.5, 0.3 * spacing))
                 mid = mids / nvis
                 margin = GHOST_MARGIN * steps / nvis
                 for g in range(ng):
-                    colour = _ghost_colour(frames[gf[g]], y, gx[g], offset, mid, margin, scale)
+                    colour = _ghost_colour(frames[slot[gf[g]]], y, gx[g], offset, mid, margin, scale)
                     if colour < 0:
                         ok = False
                         break
                     if colour == 1:
                         left |= weight[gf[g]]
                         right |= weight[gf[g]]
-                        bright_l += _sample(frames[gf[g]], y, gx[g] - offset, scale)
-                        bright_r += _sample(frames[gf[g]], y, gx[g] + offset, scale)
+                        bright_l += _sample(frames[slot[gf[g]]], y, gx[g] - offset, scale)
+                        bright_r += _sample(frames[slot[gf[g]]], y, gx[g] + offset, scale)
                         n_l += 1
                         n_r += 1
                 if not ok:
@@ -280,9 +310,9 @@ def _identify(pos, pol, con, lev, cnt, frames, scale, weight, anchors, table, ra
                 if j < 0:
                     continue
                 cj[nc] = j
-                cx[nc] = xsum / nvis if average else xlast
+                cx[nc] = xsum / nvis if average else _newest(vx)
                 cc[nc] = cmin
-                cl[nc] = flast == nf - 1
+                cl[nc] = not np.isnan(vx[nf - 1])
                 nc += 1
         if nc == 0:
             continue
@@ -309,7 +339,7 @@ def _identify(pos, pol, con, lev, cnt, frames, scale, weight, anchors, table, ra
                 bad[i] = True
                 bad[i + 1] = True
         for i in range(nb):
-            if bad[i] or (emit_last and not bl[i]):
+            if bad[i] or (not ghosts and not bl[i]):
                 continue
             j = bj[i]
             s1 = 0.0
@@ -344,34 +374,36 @@ def _identify(pos, pol, con, lev, cnt, frames, scale, weight, anchors, table, ra
             u_out[y, x0] = np.float32(boundary_u[j] + (x0 - bx[i]) * slope)
             valid[y, x0] = True
             conf[y, x0] = bc[i]
-            index[y, x0] = j
 
 
 def identify(pos: np.ndarray, pol: np.ndarray, con: np.ndarray, lev: np.ndarray,
-             cnt: np.ndarray, frames: np.ndarray, scale: float, patterns: np.ndarray,
-             anchors: np.ndarray, table: np.ndarray, radius: float, max_step: float,
-             average: bool, emit_last: bool, boundary_u: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(u, valid, confidence, boundary index) per camera pixel from the edge lists of a
-    window of frames, (F, H, M) oldest first, and those frames (F, H, W) grey, levels
-    times ``scale`` in 8-bit grey levels; ``patterns`` (F,) the pattern each frame showed
-    (a code's bit: pattern 0 most significant), ``anchors`` the frames whose edges start
-    tracks, ``table`` the code's (2^F, 2^F) boundary table, ``radius`` how far (camera
-    pixels) a boundary may move from one frame to the next, ``max_step`` how much the
-    bright level may differ either side of it (a fraction of their mean; more: a depth
-    edge), ``boundary_u`` each boundary's projector column. ``average``: a boundary's
-    position is the mean over the frames it is seen in (a static scene), else the newest
-    of them; ``emit_last``: only boundaries seen in the newest frame (the real-time mode).
-    Confidence: the smallest step over the sum of an edge's two sides among its frames."""
-    nf, h, _ = pos.shape
+             cnt: np.ndarray, frames: np.ndarray, slots: np.ndarray, scale: float,
+             patterns: np.ndarray, anchors: np.ndarray, table: np.ndarray, radius: float, max_step: float,
+             average: bool, ghosts: bool, boundary_u: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u, valid, confidence) per camera pixel from the edge lists of a
+    window of frames, (F, H, M), and those frames (F, H, W) grey, levels times ``scale``
+    in 8-bit grey levels, held in the ring slots ``slots`` (F,), oldest frame first (the
+    window's frames are numbered in that order); ``patterns`` (F,) the pattern each frame
+    showed (a code's bit: pattern 0 most significant), ``anchors`` the window frames whose
+    edges start tracks, ``table`` the code's (2^F, 2^F) boundary table, ``radius`` how far
+    (camera pixels) a boundary may move from one frame to the next, ``max_step`` how much
+    the bright level may differ either side of it (a fraction of their mean; more: a
+    depth edge), ``boundary_u`` each boundary's projector column. ``average``: a
+    boundary's position is the mean over the frames it is seen in (a static scene), else
+    its position at the newest frame's time (seen there: its edge; a ghost there: moved
+    on from its two newest edges at their speed); ``ghosts``: also the boundaries that
+    are ghosts in the newest frame (else only those seen in it). Confidence: the smallest
+    step over the sum of an edge's two sides among its frames."""
+    nf = len(slots)
+    h = pos.shape[1]
     width = frames.shape[2]
     weight = (1 << (nf - 1 - np.asarray(patterns, np.int64))).astype(np.int64)
     u = np.empty((h, width), np.float32)
     ok = np.empty((h, width), bool)
     conf = np.empty((h, width), np.float32)
-    index = np.empty((h, width), np.int32)
-    _identify(pos, pol, con, lev, cnt, frames, np.float32(scale), weight,
+    _identify(pos, pol, con, lev, cnt, frames, np.asarray(slots, np.int64), np.float32(scale), weight,
               np.asarray(anchors, np.int64), table.astype(np.int64), np.float64(radius),
-              np.float64(max_step), bool(average), bool(emit_last), boundary_u.astype(np.float64),
-              u, ok, conf, index)
-    return u, ok, conf, index
+              np.float64(max_step), bool(average), bool(ghosts), boundary_u.astype(np.float64),
+              u, ok, conf)
+    return u, ok, conf
