@@ -110,7 +110,9 @@ def find_edges(image: np.ndarray, scale: float, min_step: float, min_contrast: f
 
 @njit(cache=True, inline="always")
 def _nearest(pos, n, x, radius):
-    """(index of the edge nearest x within radius or -1, whether two are within it)."""
+    """(index of the edge nearest x within ``radius`` or -1, whether that is ambiguous: a
+    second edge within the radius and not clearly farther, under twice as far plus a
+    pixel)."""
     lo = 0
     hi = n
     while lo < hi:  # first edge at or right of x
@@ -120,17 +122,20 @@ def _nearest(pos, n, x, radius):
         else:
             hi = mid
     best = -1
-    bestd = radius
-    hits = 0
+    d1 = 1e30
+    d2 = 1e30
     for k in (lo - 2, lo - 1, lo, lo + 1):
         if 0 <= k < n:
             d = abs(pos[k] - x)
-            if d <= radius:
-                hits += 1
-                if d <= bestd:
-                    bestd = d
-                    best = k
-    return best, hits > 1
+            if d < d1:
+                d2 = d1
+                d1 = d
+                best = k
+            elif d < d2:
+                d2 = d
+    if d1 > radius:
+        return -1, False
+    return best, d2 <= radius and d2 < 2.0 * d1 + 1.0
 
 
 @njit(cache=True, inline="always")
