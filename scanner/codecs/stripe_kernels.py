@@ -12,18 +12,21 @@ crosses the plateaus' mid level, interpolated linearly between the two pixels ar
 the edge). Polarity +1: dark to bright along the row.
 
 ``identify``: per row, the boundaries of a window of frames (oldest first). Each edge of
-an anchor frame starts a track; in each other frame, walking away from the anchor in
-time, the track takes the nearest edge within ``radius`` pixels (times the frames since
-its last edge: the object moves a little between frames); no edge there is a ghost (the
-same colour on both sides), whose colour is that of the run of the frame around the
-track's position, told by the polarity of the edges bounding that run. The colours on
-both sides in every frame (by pattern) are the boundary's left and right stripe codes,
-and the code's table names the boundary (-1: no boundary of the code: two ghosts in a
-row, or a false edge). Along the row, boundaries found from several anchors merge; a
-boundary is kept when a neighbour along the row is the next boundary of the code (and,
-with neighbours both sides, both give the same local slope within ``SLOPE_RATIO``). Its
-pixel is the one nearest its position, and its projector column is moved to that
-pixel's centre by the local slope, as the (b,s)-BCSL decoder does.
+an anchor frame (not already tracked from an earlier anchor) starts a track; in each
+other frame, walking away from the anchor in time, the track takes the nearest edge
+within ``radius`` pixels (times the frames since its last edge: the object moves a
+little between frames). No edge there is a ghost (the same colour on both sides), whose
+colour is read a few pixels either side of the track's position against the mid level of
+its own edges. The colours on both sides in every frame (by pattern) are the boundary's
+left and right stripe codes, and the code's table names the boundary (-1: no boundary of
+the code: two ghosts in a row, or a false edge); a boundary whose bright level differs
+by more than ``max_step`` across it joins two surfaces (a depth edge) and is dropped.
+Along the row, boundaries found from several anchors merge; a boundary is kept when a
+neighbour along the row (no more than ``GAP_RATIO`` times as far as the one on its other
+side) is the next boundary of the code, and, with neighbours both sides, both give the
+same local slope within ``SLOPE_RATIO``. Its pixel is the one nearest its position, and
+its projector column is moved to that pixel's centre by the local slope, as the (b,s)-BCSL
+decoder does.
 """
 
 from __future__ import annotations
