@@ -6,7 +6,9 @@ measured in the same run: one read pass over one frame.
 
 Run: .venv/bin/python bench/realtime.py [--pushes N] [--size WxH ...]
 Prints per resolution: the machine, frames per second (median and best push), points
-per frame, the floor and each push over the floor; ends with one JSON line of all figures.
+per frame, the floor, one frame's edge pass alone (the part each frame needs once; the
+rest tracks and identifies the window's boundaries) and each push over the floor; ends
+with one JSON line of all figures.
 """
 
 from __future__ import annotations
@@ -59,13 +61,16 @@ def measure(width: int, height: int, pushes: int) -> dict:
     tri = Triangulator(world.true_calibration(), "ray-plane", 1.5)
     flat = frames[0].reshape(-1)
     floor = min(_time(lambda: flat.max()) for _ in range(60))
-    codec.realtime(proj, stack.shape).push(0, frames[0])  # compile outside the timing
+    warm = codec.realtime(proj, stack.shape)
+    warm.push(0, frames[0])  # compile outside the timing
+    edges = min(_time(lambda: warm.edges.detect(0, frames[0], codec.config)) for _ in range(30))
     t_dec, boundaries = timed_pushes(codec.realtime(proj, stack.shape), frames, pushes)
     t_tri, points = timed_pushes(codec.realtime(proj, stack.shape), frames, pushes, tri)
     floor_after = min(_time(lambda: flat.max()) for _ in range(60))
     med, med_tri = float(np.median(t_dec)), float(np.median(t_tri))
     return {"resolution": f"{width}x{height}", "pushes": pushes, "boundary_pixels": boundaries,
             "points": points, "floor_s": floor, "floor_after_s": floor_after,
+            "edges_best_s": edges,
             "decode_median_s": med, "decode_best_s": min(t_dec), "fps": 1 / med,
             "fps_best": 1 / min(t_dec), "decode_floor_ratio": med / floor,
             "with_points_median_s": med_tri, "fps_with_points": 1 / med_tri,
@@ -94,7 +99,8 @@ def main() -> None:
         print(f"{r['resolution']}: {r['fps']:.1f} frames/s decoded (median {r['decode_median_s'] * 1e3:.1f} ms, "
               f"best {r['decode_best_s'] * 1e3:.1f} ms; {r['boundary_pixels']} boundary pixels), "
               f"{r['fps_with_points']:.1f} frames/s with ray-plane points ({r['points']}); floor "
-              f"{r['floor_s'] * 1e3:.2f} ms (after: {r['floor_after_s'] * 1e3:.2f}), decode "
+              f"{r['floor_s'] * 1e3:.2f} ms (after: {r['floor_after_s'] * 1e3:.2f}), one frame's edges "
+              f"alone {r['edges_best_s'] * 1e3:.1f} ms (best), decode "
               f"{r['decode_floor_ratio']:.1f}x the floor; target {TARGET_FPS:.0f} frames/s: "
               f"{'met' if r['fps'] >= TARGET_FPS else 'NOT met'}")
     print(json.dumps({"machine": machine, "results": results}))
