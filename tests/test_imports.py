@@ -38,6 +38,7 @@ LAYERS = {
         "scanner.codecs.grid_kernels", "scanner.codecs.grid_colour",
         "scanner.codecs.bcsl", "scanner.codecs.bcsl_kernels",
         "scanner.codecs.motion", "scanner.codecs.motion_kernels",
+        "scanner.codecs.stripe_boundary", "scanner.codecs.stripe_kernels",
         "scanner.calibration.response", "scanner.calibration.salvi1998",
         "scanner.calibration.turntable_axis", "scanner.calibration.exposure",
         "scanner.calibration.report"],
