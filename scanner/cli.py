@@ -197,10 +197,111 @@ def cmd_process(args: argparse.Namespace) -> int:
     codec.update(_codec_settings(args.set or []))
     tri = {k: v for k, v in {"method": args.method, "max_gap_mm": args.max_gap_mm}.items()
            if v is not None}
+    if args.captures is not None:
+        if args.session is not None:
+            raise ConfigError("give a session folder or --captures DIR, not both")
+        return _process_captures(args, codec, tri)
+    if args.session is None:
+        raise ConfigError("give a session folder to process, or --captures DIR --calibration CAL")
+    for option in ("calibration", "rig", "out", "order", "projector_size"):
+        if getattr(args, option) is not None:
+            raise ConfigError(f"--{option.replace('_', '-')} is for --captures; a session keeps its own")
     t0 = time.perf_counter()
     result = process_session(args.session, codec, tri, allow_empty=args.allow_empty)
     out.print(_summary_table(f"processed {args.session}", result.views, time.perf_counter() - t0))
     out.print(f"wrote {Path(args.session) / 'scan.ply'}")
+    return 0
+
+
+def parse_size_wh(text: str, option: str) -> tuple[int, int]:
+    """``WxH`` in pixels (e.g. 1024x768); ConfigError naming ``option`` otherwise."""
+    import re
+
+    from .calibration.model import MAX_SIZE_PX
+
+    m = re.fullmatch(r"\s*(\d+)\s*[xX×]\s*(\d+)\s*", text or "")
+    if not m or not all(0 < int(g) <= MAX_SIZE_PX for g in m.groups()):
+        raise ConfigError(f"{option} {text}: expected WIDTHxHEIGHT in pixels, each 1 to {MAX_SIZE_PX}, "
+                          "e.g. 1024x768")
+    return int(m.group(1)), int(m.group(2))
+
+
+def _say_names(used: dict[str, str]) -> None:
+    """Which names of a foreign calibration file gave what."""
+    if not used:
+        return
+    layout = used.get("layout")
+    pairs = [f"{what} <- {name}" for what, name in used.items() if what != "layout"]
+    out.print(f"read as {layout}: " + "; ".join(pairs), soft_wrap=True, markup=False, highlight=False)
+
+
+def _process_captures(args: argparse.Namespace, codec_overrides: dict, tri_overrides: dict) -> int:
+    from pydantic import ValidationError
+
+    from .calibration.calibration_files import import_calibration
+    from .capture_processing import first_frame_size, process_captures
+    from .codecs.base import make_codec
+    from .config import TriangulationConfig, default_codec_config, load_rig
+    from .resources import find_config
+    from .yamlio import format_validation_error
+
+    if args.calibration is None:
+        raise ConfigError("--captures needs --calibration CAL (ours, OpenCV FileStorage or JSON)")
+    psize = parse_size_wh(args.projector_size, "--projector-size") if args.projector_size else None
+    size = first_frame_size(args.captures)
+    cal, used = import_calibration([Path(args.calibration)], size, psize)
+    _say_names(used)
+    if args.rig is not None:
+        rig = load_rig(find_config(args.rig))
+        codec_saved, tri_saved = rig.scan.codec.model_dump(), rig.scan.triangulation.model_dump()
+    else:
+        codec_saved, tri_saved = default_codec_config().model_dump(), {}
+    try:
+        codec = make_codec({**codec_saved, **codec_overrides})
+        tri = TriangulationConfig.model_validate({**tri_saved, **tri_overrides})
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(Path("decode setting"), exc,
+                                                  {**codec_overrides, **tri_overrides})) from None
+    except ValueError as exc:
+        raise ConfigError(f"decode setting: {exc}") from None
+    t0 = time.perf_counter()
+    result, written = process_captures(args.captures, cal, codec, tri, args.out, args.order or "scanner",
+                                       allow_empty=args.allow_empty)
+    out.print(_summary_table(f"processed {args.captures}", result.views, time.perf_counter() - t0))
+    out.print(f"wrote {written}", soft_wrap=True)
+    return 0
+
+
+def cmd_import_calibration(args: argparse.Namespace) -> int:
+    from .calibration.calibration_files import export_calibration, import_calibration
+
+    csize = parse_size_wh(args.camera_size, "--camera-size") if args.camera_size else None
+    psize = parse_size_wh(args.projector_size, "--projector-size") if args.projector_size else None
+    cal, used = import_calibration([Path(f) for f in args.files], csize, psize)
+    _say_names(used)
+    target = Path(args.out)
+    if target.suffix.lower() != ".yaml":
+        raise ConfigError(f"--out {target}: expected a .yaml file (our calibration file; "
+                          "export-calibration writes the other formats)")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    export_calibration(cal, target)
+    cams = ", ".join(f"{n} {c.lens.size_wh[0]}x{c.lens.size_wh[1]}" for n, c in cal.cameras.items())
+    proj = (f", projector {cal.projector.size_wh[0]}x{cal.projector.size_wh[1]}" if cal.projector
+            else ", no projector")
+    out.print(f"wrote {target}: cameras {cams}{proj}", soft_wrap=True)
+    return 0
+
+
+def cmd_export_calibration(args: argparse.Namespace) -> int:
+    from .calibration.calibration_files import export_calibration, import_calibration
+
+    cal, used = import_calibration([Path(args.calibration)])
+    _say_names(used)
+    target = Path(args.out)
+    if target.parent != Path("") and not target.parent.exists():
+        target.parent.mkdir(parents=True)
+    kind = export_calibration(cal, target)
+    out.print(f"wrote {target} ({kind} format)", soft_wrap=True)
     return 0
 
 
@@ -276,6 +377,12 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from .config import load_calibration, load_rig
     from .resources import find_config
 
+    if args.images is not None or args.captures is not None:
+        return _calibrate_offline(args)
+    for option in ("projector_size", "order", "set"):
+        if getattr(args, option):
+            raise ConfigError(f"--{option.replace('_', '-')} is for --captures (calibration from "
+                              "captured folders)")
     config = load_rig(find_config(args.rig))
     board_path = find_config(args.board, "board")
     board = load_board(board_path)
@@ -364,6 +471,73 @@ def _run_wizard(args: argparse.Namespace, wizard, out_dir: Path, board_path: Pat
     written = [p.name for p in sorted(out_dir.iterdir()) if p.is_file()]
     out.print(f"wrote {', '.join(written)} in {out_dir}; use it with "
               f"'calibration: {out_dir / 'calibration.yaml'}' in the rig file", soft_wrap=True)
+    return 0
+
+
+def _calibrate_offline(args: argparse.Namespace) -> int:
+    """``calibrate --images DIR`` (camera) or ``--captures DIR`` (camera and projector)."""
+    from .calibration.boards import load_board
+    from .calibration.offline import calibrate_captures, calibrate_images
+    from .codecs.base import make_codec
+    from .config import default_codec_config
+    from .resources import find_config
+
+    which = "--images" if args.images is not None else "--captures"
+    if args.images is not None and args.captures is not None:
+        raise ConfigError("give --images DIR (camera) or --captures DIR (camera and projector), not both")
+    for option, given in (("--rig", args.rig), ("--step", args.step), ("--from", args.from_file),
+                          ("--auto", args.auto), ("--artefact", args.artefact)):
+        if given:
+            raise ConfigError(f"{option} drives the live wizard; {which} calibrates from the images alone")
+    if args.model != "opencv":
+        raise ConfigError(f"--model {args.model} needs the live wizard; {which} uses OpenCV's model")
+    if args.board is None:
+        raise ConfigError(f"{which} needs --board BOARD.yaml: the board in the images")
+    board = load_board(find_config(args.board, "board"))
+    out_dir = Path(args.out)
+    _check_out_dir(out_dir, "--out")
+
+    def say(message: str) -> None:
+        out.print(message, soft_wrap=True, markup=False, highlight=False)
+
+    if args.images is not None:
+        for option in ("projector_size", "order", "set"):
+            if getattr(args, option):
+                raise ConfigError(f"--{option.replace('_', '-')} is for --captures; --images holds "
+                                  "board images only")
+        result = calibrate_images(args.images, board, out_dir, say)
+    else:
+        if args.projector_size is None:
+            raise ConfigError("--captures needs --projector-size WxH: the projector's resolution")
+        psize = parse_size_wh(args.projector_size, "--projector-size")
+        try:
+            codec = make_codec({**default_codec_config().model_dump(), **_codec_settings(args.set or [])})
+        except ValueError as exc:
+            raise ConfigError(f"--set: {' '.join(str(exc).split())}") from None
+        result = calibrate_captures(args.captures, board, psize, codec, out_dir, args.order or "scanner", say)
+    table = Table(title=f"{which} {args.images or args.captures}")
+    for col, just in (("image" if args.images else "pose", "left"), ("corners", "right"),
+                      ("view error", "right"), ("corners left out", "right"), ("status", "left")):
+        table.add_column(col, justify=just)
+    for r in result.images:
+        table.add_row(r.name, str(r.corners) if r.corners else "-",
+                      f"{r.view_error_px:.3f} px" if r.view_error_px is not None else "-",
+                      str(r.dropped_corners) if r.view_error_px is not None else "-", r.status)
+    out.print(table)
+    cal = result.calibration
+    steps = Table(title=f"calibration {out_dir}")
+    steps.add_column("step")
+    steps.add_column("images", justify="right")
+    steps.add_column("errors")
+    for name, rec in cal.steps.items():
+        steps.add_row(name, str(rec.images), ", ".join(f"{k} {v:.3f}" for k, v in rec.errors.items()))
+    out.print(steps)
+    written = [p.name for p in sorted(out_dir.iterdir()) if p.is_file()]
+    use = ("camera only: use it with scanner calibrate --captures or as the camera of a rig's "
+           "calibration" if not cal.has_projector else
+           f"use it with 'calibration: {out_dir / 'calibration.yaml'}' in a rig file, or "
+           f"scanner process --captures DIR --calibration {out_dir / 'calibration.yaml'}")
+    out.print(f"wrote {', '.join(written)} in {out_dir}; {use}", soft_wrap=True)
     return 0
 
 
@@ -459,8 +633,21 @@ def build_parser() -> argparse.ArgumentParser:
                    "its first unfinished view, with its own rig and calibration")
     c.set_defaults(func=cmd_capture)
 
-    r = sub.add_parser("process", help="recompute every cloud of a session from its frames")
-    r.add_argument("session", help="session folder written by 'scanner capture'")
+    r = sub.add_parser("process", help="recompute every cloud of a session from its frames, or "
+                       "decode and triangulate a folder of frames captured by any tool (--captures)")
+    r.add_argument("session", nargs="?", help="session folder written by 'scanner capture'")
+    r.add_argument("--captures", metavar="DIR", help="a folder of captured frames instead of a "
+                   "session: one sub-folder per view, frames in --order (see README)")
+    r.add_argument("--calibration", metavar="CAL", help="with --captures: calibration file (ours, "
+                   "OpenCV FileStorage .yml/.xml, or JSON)")
+    r.add_argument("--order", metavar="NAME", help="with --captures: the frames' order, scanner "
+                   "(default: the codec's pattern order) or procam-calibration")
+    r.add_argument("--rig", help="with --captures: rig file whose scan.codec and scan.triangulation "
+                   "to use (default: Gray code, ray-ray)")
+    r.add_argument("--projector-size", metavar="WxH", help="with --captures: the projector's "
+                   "resolution, for a calibration file that does not hold it")
+    r.add_argument("--out", help="with --captures: a .ply file for the cloud, or a folder for it "
+                   "and each view's (default: DIR/scan.ply)")
     r.add_argument("--shadow-threshold", type=float, help="min white - black, grey levels")
     r.add_argument("--bit-threshold", type=float, help="min |pattern - inverse|, grey levels")
     r.add_argument("--rule", choices=["robust", "opencv"], help="bit reliability rule")
@@ -479,7 +666,18 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", help="folder for view-NNN/NNN-NAME.png (default: SESSION/png)")
     e.set_defaults(func=cmd_export_frames)
 
-    b = sub.add_parser("calibrate", help="calibrate the rig step by step (wizard)")
+    b = sub.add_parser("calibrate", help="calibrate the rig step by step (wizard), or from images "
+                       "already captured (--images, --captures)")
+    b.add_argument("--images", metavar="DIR", help="calibrate the camera from the board images in "
+                   "DIR (PNG, JPEG, TIFF, BMP; grey or colour, 8 or 16 bit); no devices")
+    b.add_argument("--captures", metavar="DIR", help="calibrate camera and projector from Gray-code "
+                   "captures of the board, one sub-folder of DIR per pose; no devices")
+    b.add_argument("--projector-size", metavar="WxH", help="with --captures: the projector's "
+                   "resolution, e.g. 1024x768")
+    b.add_argument("--order", metavar="NAME", help="with --captures: the frames' order, scanner "
+                   "(default) or procam-calibration")
+    b.add_argument("--set", action="append", metavar="NAME=VALUE", help="with --captures: a Gray "
+                   "code decode setting (repeatable), e.g. --set shadow_threshold=40")
     b.add_argument("--rig", help=_shipped_help("rig file"))
     b.add_argument("--board", help=_shipped_help("board file", "board"))
     b.add_argument("--out", default="calibration", help="calibration folder (default: calibration)")
@@ -504,6 +702,22 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--dpi", type=float, default=300.0, help="printer resolution (default 300)")
     pb.add_argument("--margin-mm", type=float, default=10.0, help="white margin around the squares")
     pb.set_defaults(func=cmd_board)
+
+    ic = sub.add_parser("import-calibration", help="read a calibration of another tool (OpenCV "
+                        "FileStorage .yml/.xml, JSON) into our calibration file, saying which names it used")
+    ic.add_argument("files", nargs="+", metavar="FILE", help="the file, or several whose entries "
+                    "go together (e.g. OpenCV's intrinsics.yml extrinsics.yml)")
+    ic.add_argument("--out", required=True, help="our calibration file to write (.yaml)")
+    ic.add_argument("--camera-size", metavar="WxH", help="the camera's resolution, where the file lacks it")
+    ic.add_argument("--projector-size", metavar="WxH", help="the projector's resolution, where the "
+                    "file lacks it")
+    ic.set_defaults(func=cmd_import_calibration)
+
+    ec = sub.add_parser("export-calibration", help="write a calibration for other tools: OpenCV "
+                        "FileStorage (.yml, .xml) or JSON (.json)")
+    ec.add_argument("calibration", help="calibration file (ours, or any format import-calibration reads)")
+    ec.add_argument("--out", required=True, help="file to write; its suffix picks the format")
+    ec.set_defaults(func=cmd_export_calibration)
 
     d = sub.add_parser("devices", help="list cameras, serial ports and monitors, with rig-file lines")
     d.set_defaults(func=cmd_devices)

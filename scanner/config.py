@@ -182,6 +182,9 @@ def parse_rig(data: dict, source: Path = Path("<rig>")) -> RigConfig:
         calibration = load_calibration(cal_path)
         try:
             check_camera_names(rig, calibration)
+            if not calibration.has_projector:
+                raise ValueError("it holds no projector (a camera-only calibration); a rig "
+                                 "needs camera and projector calibrated")
         except ValueError as exc:
             raise ConfigError(f"{cal_path}: {exc}") from None
         rig = rig.model_copy(update={"calibration": calibration})

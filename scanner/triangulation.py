@@ -150,6 +150,7 @@ class Triangulator:
     tables: RayTables = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        self.calibration.require_projector("triangulation")
         self.tables = ray_tables(self.calibration)
 
     @property

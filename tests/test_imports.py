@@ -27,6 +27,8 @@ LAYERS = {
         "scanner.optics", "scanner.ply", "scanner.files", "scanner.frames", "scanner.resources", "scanner.yamlio",
         "scanner.plugins", "scanner.calibration.model",
         "scanner.calibration.boards", "scanner.calibration.opencv_io", "scanner.config",
+        "scanner.calibration.calibration_names", "scanner.calibration.calibration_files",
+        "scanner.capture_folder",
         "scanner.device_config", "scanner.scene_config", "scanner.codec_config", "scanner.session",
         "scanner.framefile", "scanner.frame_writer"],
     2: ["scanner.kernels", "scanner.codecs", "scanner.codecs.linesweep", "scanner.codecs.sweep_kernels",
@@ -39,10 +41,11 @@ LAYERS = {
         "scanner.codecs.bcsl", "scanner.codecs.bcsl_kernels",
         "scanner.calibration.response", "scanner.calibration.salvi1998",
         "scanner.calibration.turntable_axis", "scanner.calibration.exposure",
-        "scanner.calibration.report"],
+        "scanner.calibration.report", "scanner.calibration.pose_solver"],
     3: ["scanner.protocols", "scanner.device", "scanner.rig", "scanner.controller", "scanner.display",
         "scanner.calibration.latency", "scanner.calibration.station", "drivers", "sim"],
-    4: ["scanner.calibration.wizard", "scanner.processing", "scanner.warmup", "scanner.frame_export"],
+    4: ["scanner.calibration.wizard", "scanner.calibration.offline", "scanner.capture_processing",
+        "scanner.processing", "scanner.warmup", "scanner.frame_export"],
     5: ["scanner.cli", "scanner.__main__", "scanner"],
 }
 

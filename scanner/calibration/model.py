@@ -127,11 +127,14 @@ class StepRecord(StrictModel):
 
 
 class CameraCalibration(StrictModel):
-    """One camera of the rig: its lens, where the projector is from it, and the exposure
-    and gain the wizard chose for it."""
+    """One camera of the rig: its lens, where the projector is from it (None: a camera
+    calibrated alone, or a stereo pair's camera with no projector), where it is from the
+    reference camera (``cam_from_reference``: a stereo pair's R, T; None for the
+    reference itself), and the exposure and gain the wizard chose for it."""
 
     lens: LensParams
-    proj_from_cam: RigidTransform
+    proj_from_cam: RigidTransform | None = None
+    cam_from_reference: RigidTransform | None = None
     exposure_us: float | None = Field(None, gt=0, description="chosen by the exposure step")
     gain: float | None = Field(None, ge=1.0, description="chosen by the exposure step "
                                "(1: the lowest; raised only at the longest exposure)")
@@ -153,7 +156,8 @@ class Calibration(StrictModel):
 
     schema_version: Literal[2] = SCHEMA_VERSION
     cameras: dict[str, CameraCalibration] = Field(min_length=1)
-    projector: LensParams
+    projector: LensParams | None = Field(None, description="None: cameras only (calibrated "
+                                         "from board images, or imported without a projector)")
     turntable: TurntableAxis | None = Field(None, description="in the reference camera's frame")
     projector_gamma: float | None = Field(None, gt=0, description="measured projector response")
     display_latency_s: float = Field(0.0, ge=0, description="safe wait from show() to exposure")
@@ -190,8 +194,23 @@ class Calibration(StrictModel):
         return self.reference.lens
 
     @property
-    def proj_from_cam(self) -> RigidTransform:
+    def proj_from_cam(self) -> RigidTransform | None:
         return self.reference.proj_from_cam
+
+    @property
+    def has_projector(self) -> bool:
+        """Whether projector-camera triangulation can use it: a projector lens and the
+        reference camera's pose of it."""
+        return self.projector is not None and self.proj_from_cam is not None
+
+    def require_projector(self, what: str) -> None:
+        """CalibrationError naming ``what`` when the calibration holds no projector."""
+        from ..errors import CalibrationError
+
+        if not self.has_projector:
+            raise CalibrationError(f"{what}: the calibration holds no projector ({self.source}): "
+                             "calibrate camera and projector (scanner calibrate, or "
+                             "scanner calibrate --captures), or import a file that has one")
 
     @property
     def camera_exposure_us(self) -> float | None:

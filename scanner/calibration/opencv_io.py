@@ -1,5 +1,5 @@
 """Calibration to and from OpenCV FileStorage (YAML or XML), so users can take it to
-other tools and bring results from them."""
+other tools and bring results from them (the names understood: calibration_names)."""
 
 from __future__ import annotations
 
@@ -9,37 +9,67 @@ import cv2
 import numpy as np
 
 from ..errors import ConfigError
-from ..geometry import make_transform
-from .model import Calibration, LensParams, RigidTransform
+from .calibration_names import Entries, calibration_from_entries, entries_of
+from .model import Calibration
 
-# names we write, and the other spellings we accept when reading (procam-calibration's)
-_NAMES = {
-    "camera_matrix": ("camera_matrix", "cam_int"),
-    "camera_dist": ("camera_distortion", "cam_dist"),
-    "projector_matrix": ("projector_matrix", "proj_int"),
-    "projector_dist": ("projector_distortion", "proj_dist"),
-    "R": ("R", "rotation"),
-    "T": ("T", "translation"),
-}
+
+def read_filestorage(path: str | Path) -> Entries:
+    """The top-level entries of a FileStorage file: matrices and number lists as arrays,
+    numbers as floats, text as str; ConfigError for a missing or unreadable file, or a
+    nested mapping (no layout understood has one)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: file not found")
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except cv2.error:
+        fs = None
+    if fs is None or not fs.isOpened():
+        raise ConfigError(f"{path}: not an OpenCV FileStorage file (YAML beginning %YAML, or XML "
+                          "with <opencv_storage>)")
+    try:
+        out: Entries = {}
+        for name in fs.root().keys():
+            node = fs.getNode(name)
+            if node.isMap():
+                m = node.mat()
+                if m is None:
+                    raise ConfigError(f"{path}: {name}: a nested mapping; expected a matrix, a list of "
+                                      "numbers, a number or text")
+                out[name] = np.asarray(m, np.float64)
+            elif node.isSeq():
+                items = [node.at(i) for i in range(node.size())]
+                if not all(i.isReal() or i.isInt() for i in items):
+                    raise ConfigError(f"{path}: {name}: a list of other than numbers")
+                out[name] = np.array([i.real() for i in items], np.float64)
+            elif node.isReal() or node.isInt():
+                out[name] = float(node.real())
+            elif node.isString():
+                out[name] = node.string()
+            else:
+                m = node.mat()
+                if m is None:
+                    raise ConfigError(f"{path}: {name}: not a matrix, number or text")
+                out[name] = np.asarray(m, np.float64)
+        return out
+    finally:
+        fs.release()
+
+
+def write_filestorage(entries: Entries, path: str | Path) -> None:
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    try:
+        for name, value in entries.items():
+            fs.write(name, np.asarray(value, np.float64) if not isinstance(value, str) else value)
+    finally:
+        fs.release()
 
 
 def export_opencv(calibration: Calibration, path: str | Path) -> None:
-    """Write K, distortion, image sizes and the camera-to-projector R, T (mm)."""
-    cal = calibration
-    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
-    try:
-        cam, proj = cal.camera.lens(), cal.projector.lens()
-        m = cal.proj_from_cam.matrix()
-        fs.write("camera_size_wh", np.array(cal.camera.size_wh, np.float64))
-        fs.write("camera_matrix", cam.K)
-        fs.write("camera_distortion", cam.dist.reshape(1, -1))
-        fs.write("projector_size_wh", np.array(cal.projector.size_wh, np.float64))
-        fs.write("projector_matrix", proj.K)
-        fs.write("projector_distortion", proj.dist.reshape(1, -1))
-        fs.write("R", m[:3, :3])
-        fs.write("T", m[:3, 3].reshape(3, 1))
-    finally:
-        fs.release()
+    """Write K, distortion, image sizes and the camera-to-projector R, T (mm); a
+    camera-only calibration, the camera's; two cameras, each as camN_... with camN_R,
+    camN_T from the first."""
+    write_filestorage(entries_of(calibration), path)
 
 
 def import_opencv(
@@ -47,34 +77,7 @@ def import_opencv(
     camera_size_wh: tuple[int, int] | None = None,
     projector_size_wh: tuple[int, int] | None = None,
 ) -> Calibration:
-    """Read a FileStorage calibration (ours, or procam-calibration's names). Sizes come
-    from the file when it has them, else from the arguments."""
+    """Read a FileStorage calibration in any layout calibration_names understands.
+    Sizes come from the file when it has them, else from the arguments."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: file not found")
-    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    try:
-        def get(key: str) -> np.ndarray:
-            for name in _NAMES[key]:
-                node = fs.getNode(name)
-                if not node.empty():
-                    return node.mat()
-            raise ConfigError(f"{path}: no {' or '.join(_NAMES[key])} entry")
-
-        def size(name: str, given) -> tuple[int, int]:
-            node = fs.getNode(name)
-            if not node.empty():
-                return tuple(int(x) for x in node.mat().ravel())
-            if given is None:
-                raise ConfigError(f"{path}: no {name}; give the image size")
-            return tuple(given)
-
-        lens = LensParams.from_matrix
-        cam = lens(size("camera_size_wh", camera_size_wh), get("camera_matrix"), get("camera_dist"))
-        proj = lens(size("projector_size_wh", projector_size_wh), get("projector_matrix"),
-                    get("projector_dist"))
-        transform = make_transform(get("R"), get("T").ravel())
-    finally:
-        fs.release()
-    return Calibration(camera=cam, projector=proj, proj_from_cam=RigidTransform.from_matrix(transform),
-                       source=f"imported from {path.name}")
+    return calibration_from_entries(read_filestorage(path), str(path), camera_size_wh, projector_size_wh)[0]

@@ -9,7 +9,6 @@ file (schema version, provenance) that a rig file refers to.
 from __future__ import annotations
 
 import math
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
@@ -30,7 +29,8 @@ from .detection import BoardDetection, detect_board
 from .model import Calibration, CameraCalibration, LensParams, RigidTransform, StepRecord, TurntableAxis
 from .opencv_io import export_opencv
 from .response import DEFAULT_LEVELS, fit_response, grey_patterns
-from .solve import CAMERA_GATE, PROJECTOR_GATE, LensCalibration, calibrate_lens, calibrate_stereo, projector_samples
+from .pose_solver import PoseSolver, moved_beyond_uncertainty, now as _now  # noqa: F401 (re-exported)
+from .solve import calibrate_lens, projector_samples
 from .station import STEPS, PoseAdvice, Station
 from .turntable_axis import fit_axis
 
@@ -45,30 +45,10 @@ def _no_advice() -> PoseAdvice:
     return PoseAdvice("")
 
 
-def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
-
-
 def _no_pose(step: str) -> CalibrationError:
     """A station that ended a step without placing anything: nothing to compute from."""
     return CalibrationError(f"{step}: the station gave no pose, so nothing was captured: place the "
                             "board (or card, or artefact) when asked and confirm")
-
-
-def _intrinsics(lens: LensParams) -> str:
-    return (f"fx {lens.fx:.1f} fy {lens.fy:.1f} cx {lens.cx:.1f} cy {lens.cy:.1f} px, "
-            f"dist {np.round(lens.dist, 4).tolist()}")
-
-
-def moved_beyond_uncertainty(before: LensCalibration, after: LensParams) -> list[str]:
-    """The intrinsics (fx fy cx cy) that the joint refinement moved by more than their
-    standard deviation in the lens-only fit, each as "cx 589.6 -> 598.8 (+9.2, +-3.1)"."""
-    out = []
-    for name in ("fx", "fy", "cx", "cy"):
-        a, b, sd = getattr(before.lens, name), getattr(after, name), before.std.get(name)
-        if sd is not None and abs(b - a) > sd:
-            out.append(f"{name} {a:.1f} -> {b:.1f} ({b - a:+.1f}, +-{sd:.1f})")
-    return out
 
 
 class CalibrationWizard:
@@ -355,72 +335,28 @@ class CalibrationWizard:
         both = PatternSequence(np.concatenate([white.images, seq.images]), white.names + seq.names)
         return both, 0, slice(1, len(both))
 
+    def _solver(self) -> PoseSolver:
+        return PoseSolver(self.config_size(), self.out, self.say, camera=self.camera)
+
+    def _take(self, solver: PoseSolver) -> None:
+        """What a solve found, into the wizard's calibration."""
+        self.camera = solver.camera
+        if solver.projector is not None:
+            self.projector, self.proj_from_cam = solver.projector, solver.proj_from_cam
+        self.errors.update(solver.errors)
+        self.records.update(solver.records)
+
     def _solve_camera(self, detections: list[BoardDetection], then_projector: bool = False) -> None:
-        cam = calibrate_lens([d.object_points for d in detections], [d.image_points for d in detections],
-                             self.config_size(), gate=CAMERA_GATE, what="camera")
-        if cam.dropped_corners:
-            self.say("camera: left out corners found far from where the fit puts them: " + ", ".join(
-                f"{n} in pose {v}" for v, n in cam.dropped_corners.items()))
-        dropped = sorted(set(range(len(detections))) - set(cam.used_views))
-        if dropped:
-            self.say(f"camera: left out pose(s) {dropped}: their error is far above the others'")
-        self.camera = cam.lens
-        self._camera_result = cam
-        self._detections = detections
-        self.errors["camera_rms_px"] = cam.rms_px
-        self.records["camera"] = StepRecord(date=_now(), images=len(detections),
-                                            errors={"rms_px": cam.rms_px,
-                                                    "max_view_px": max(cam.view_errors_px)})
-        cov = report.coverage(self.out / "coverage.png", self.config_size(),
-                              [detections[i].image_points for i in cam.used_views])
-        found = f"RMS {cam.rms_px:.3f} px, coverage {100 * cov:.0f} %"
-        if then_projector:  # what is saved comes after the joint refinement: said there
-            self.say(f"camera: {len(cam.used_views)} poses, {found}")
-        else:
-            self.say(f"camera: {_intrinsics(cam.lens)}, {found}")
+        solver = self._solver()
+        self._camera_result = solver.solve_camera(detections, then_projector)
+        self._pose_solver = solver
+        self._take(solver)
 
     def _solve_projector(self, detections, corrs, psize) -> None:
-        cam = getattr(self, "_camera_result", None)
-        if cam is None:  # camera from an earlier calibration: find each board pose
-            lens = self.camera.lens()
-            poses = [cv2.solvePnP(d.object_points, d.image_points, lens.K, lens.dist)[1:] for d in detections]
-            views = list(range(len(detections)))
-        else:
-            poses = list(zip(cam.rvecs, cam.tvecs))
-            views = cam.used_views
-        samples = [projector_samples(corrs[v], detections[v], self.camera, poses[k][0], poses[k][1], psize)
-                   for k, v in enumerate(views)]
-        proj = calibrate_lens([s.board_points for s in samples], [s.projector_pixels for s in samples],
-                              psize, fix_k3=True, gate=PROJECTOR_GATE, what="projector")
-        self._projector_result = proj
-        used = [samples[i] for i in proj.used_views]
-        stereo = calibrate_stereo(used, self.camera, proj.lens)
-        self.camera, self.projector, self.proj_from_cam = stereo.camera, stereo.projector, stereo.proj_from_cam
-        self.errors.update(projector_rms_px=proj.rms_px, stereo_rms_px=stereo.rms_px)
-        self.records["projector"] = StepRecord(date=_now(), images=len(used),
-                                               errors={"rms_px": proj.rms_px, "stereo_rms_px": stereo.rms_px})
-        series = {"projector": proj.view_errors_px}
-        if cam is not None:
-            series = {"camera": cam.view_errors_px, **series}
-        report.residual_bars(self.out / "residuals.png", series)
-        if cam is not None:
-            lens = cam.lens.lens()  # the camera-only fit, with its own board poses
-            projected = [cv2.projectPoints(self._detections[v].object_points, cam.rvecs[k], cam.tvecs[k],
-                                           lens.K, lens.dist)[0] for k, v in enumerate(cam.used_views)]
-            report.residual_vectors(self.out / "residual-vectors.png", self.config_size(),
-                                    [self._detections[v].image_points for v in cam.used_views], projected)
-        t = stereo.proj_from_cam.translation_mm
-        # what is saved: both lenses as the joint refinement left them
-        self.say(f"camera: {_intrinsics(stereo.camera)} (saved, refined jointly with the projector)")
-        self.say(f"projector: {_intrinsics(stereo.projector)} (saved), RMS {proj.rms_px:.3f} px alone; "
-                 f"camera to projector T ({t[0]:.1f}, {t[1]:.1f}, {t[2]:.1f}) mm, stereo RMS "
-                 f"{stereo.rms_px:.3f} px")
-        for who, alone, refined in (("camera", cam, stereo.camera), ("projector", proj, stereo.projector)):
-            moved = moved_beyond_uncertainty(alone, refined) if alone is not None else []
-            if moved:
-                self.say(f"{who}: the joint refinement moved {', '.join(moved)}: more than the "
-                         "lens-only fit's uncertainty (1 sigma); add poses that tilt the board and "
-                         "cover the image to pin them down")
+        solver = getattr(self, "_pose_solver", None) or self._solver()
+        solver.solve_projector(detections, corrs, psize)
+        self._projector_result = solver.projector_result
+        self._take(solver)
 
     def step_validate(self) -> None:
         """Scan the known artefact with the new calibration and measure it."""
