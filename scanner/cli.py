@@ -533,8 +533,8 @@ def _calibrate_offline(args: argparse.Namespace) -> int:
         steps.add_row(name, str(rec.images), ", ".join(f"{k} {v:.3f}" for k, v in rec.errors.items()))
     out.print(steps)
     written = [p.name for p in sorted(out_dir.iterdir()) if p.is_file()]
-    use = ("camera only: use it with scanner calibrate --captures or as the camera of a rig's "
-           "calibration" if not cal.has_projector else
+    use = ("the camera only (no projector): scanner export-calibration takes it to other tools"
+           if not cal.has_projector else
            f"use it with 'calibration: {out_dir / 'calibration.yaml'}' in a rig file, or "
            f"scanner process --captures DIR --calibration {out_dir / 'calibration.yaml'}")
     out.print(f"wrote {', '.join(written)} in {out_dir}; {use}", soft_wrap=True)
