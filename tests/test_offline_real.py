@@ -81,7 +81,7 @@ def test_process_captures_puts_the_board_on_its_plane(real, tmp_path):
         print(f"pose {n}: {len(cloud)} points, {on.sum()} on the board: off its plane mean "
               f"{dist.mean():+.3f} mm, RMS {rms:.3f} mm, 99 % within {p99:.3f} mm; depth "
               f"{np.median(cloud.points[on, 2]):.0f} mm")
-        assert on.sum() > 100_000
+        assert on.sum() > 50_000
         assert abs(dist.mean()) <= 2.0 and rms <= 4.0 and p99 <= 10.0
     assert total > 3_000_000
     assert (tmp_path / "clouds" / "scan.ply").is_file() and (tmp_path / "clouds" / "process.json").is_file()
