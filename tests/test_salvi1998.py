@@ -207,7 +207,7 @@ def test_validation_scene():
     print(f"validation scene: {visible} visible cross-points, {correct} correct ({100 * share:.2f} %), "
           f"{ident} identified, {wrong} wrong, {far} by more than one slit")
     assert wrong == 0 and far == 0
-    assert share >= 0.965  # the target is 0.98: cross-points on the spheres are missed
+    assert share >= 0.98
     m = corr.valid
     err = corr.u[m] - truth.u[m]
     err = err[np.isfinite(err)]

@@ -177,6 +177,12 @@ def _runs_votes(line: np.ndarray, other: np.ndarray, pos: np.ndarray, symbols: n
     return pieces, slits, weights
 
 
+PROPAGATION_PASSES = 3  # slits named from a neighbour named from a neighbour ...
+NEAR_PITCH = 3.0  # a short run's place: within this many pitches of where its row puts it
+APART_PITCH = 3.0  # ... and every other place this many pitches farther (parallax: a body
+#                    in front of the others shifts by up to about two pitches)
+
+
 def _elect(pieces: np.ndarray, slits: np.ndarray, weights: np.ndarray, n_pieces: int,
            n_slits: int, min_weight: float, min_share: float) -> tuple[np.ndarray, np.ndarray]:
     """Each piece's slit index (-1 where its votes are too few or split) and the share
@@ -198,6 +204,126 @@ def _elect(pieces: np.ndarray, slits: np.ndarray, weights: np.ndarray, n_pieces:
     return out, share
 
 
+def _propagate(line: np.ndarray, other: np.ndarray, pos: np.ndarray, ident: np.ndarray,
+               share: np.ndarray, symbols: np.ndarray, seq: np.ndarray, max_step_ratio: float,
+               min_share: float) -> bool:
+    """Slit indices (in place in ``ident``, ``share``) for pieces of ``other`` that no
+    window of three named: next to an identified piece along a ``line`` piece, one slit
+    on, where the step between their cross-points is within ``max_step_ratio`` of the
+    step between that neighbour and the identified piece beyond it (so no slit was
+    skipped), and the piece's colour is that slit's. Each cross-point votes; a piece
+    takes the slit ``min_share`` of its votes name. Returns whether any piece was named."""
+    order = np.lexsort((pos, line))
+    ln, ot, ps = line[order], other[order], pos[order]
+    if len(ln) < 3:
+        return False
+    known = ident[ot]
+    step = np.diff(ps)
+    same = (ln[1:] == ln[:-1]) & (step > 0)
+    # a pair of identified neighbours one slit apart: its step is a reference
+    ref = np.where(same & (known[:-1] >= 0) & (known[1:] == known[:-1] + 1), step, np.nan)
+    pieces, slits = [], []
+    for d in (1, -1):  # from the left neighbour (slit + 1), from the right one (slit - 1)
+        if d == 1:  # pair (j, j + 1): j known, j + 1 not; the reference is pair (j - 1, j)
+            src, dst = np.arange(len(step)), np.arange(1, len(step) + 1)
+            r = np.concatenate([[np.nan], ref[:-1]])
+            link = np.concatenate([[False], same[:-1]])
+        else:  # pair (j, j + 1): j + 1 known, j not; the reference is pair (j + 1, j + 2)
+            src, dst = np.arange(1, len(step) + 1), np.arange(len(step))
+            r = np.concatenate([ref[1:], [np.nan]])
+            link = np.concatenate([same[1:], [False]])
+        with np.errstate(invalid="ignore"):
+            ok = same & link & (known[src] >= 0) & (known[dst] < 0) & np.isfinite(r) \
+                & (step <= max_step_ratio * r) & (step * max_step_ratio >= r)
+        slit = known[src] + d
+        ok &= (slit >= 0) & (slit < len(seq))
+        ok &= seq[np.clip(slit, 0, len(seq) - 1)] == symbols[ot[dst]]
+        pieces.append(ot[dst][ok])
+        slits.append(slit[ok])
+    pieces, slits = np.concatenate(pieces), np.concatenate(slits)
+    if len(pieces) == 0:
+        return False
+    named, frac = _elect(pieces, slits, np.ones(len(pieces)), len(ident) - 1, len(seq), 1.0, min_share)
+    new = (named >= 0) & (ident < 0)
+    ident[new] = named[new]
+    share[new] = frac[new]
+    return bool(new.any())
+
+
+def _locate_short_runs(cross: Crossings, col: np.ndarray, col_share: np.ndarray, row: np.ndarray,
+                       symbols: np.ndarray, seq: np.ndarray, min_share: float) -> None:
+    """Columns (in place) for vertical pieces on a horizontal piece of a known row whose
+    unidentified cross-points run too short for a window of three (a small body, cut off
+    by its edges): where the run's colours occur along the sequence, the place whose
+    columns lie nearest where that row's identified cross-points put them (interpolated
+    along the row, extrapolated beyond them), if it is within ``NEAR_PITCH`` slit pitches
+    there and every other place is at least ``APART_PITCH`` pitches farther. Parallax
+    moves a body nearer than the rest off that line by up to a few pitches; the places a
+    run's colours allow are many slits apart, or the run is left unnamed."""
+    cur, cur_row = col[cross.vert], row[cross.horz]
+    known = (cur >= 0) & (cur_row >= 0)
+    pieces, slits = [], []
+    for hp in np.unique(cross.horz[(cur < 0) & (row[cross.horz] >= 0)]):
+        r = row[hp]
+        ref = known & (cur_row == r)
+        if ref.sum() < 2:
+            continue
+        rc, rx = cur[ref], cross.xy[ref, 0]
+        o = np.argsort(rc)
+        rc, rx = rc[o], rx[o]
+        pitch = float(np.median(np.diff(rx) / np.maximum(np.diff(rc), 1)))
+        if not pitch > 0:
+            continue
+        on = np.nonzero(cross.horz == hp)[0]
+        on = on[np.argsort(cross.xy[on, 0])]
+        unknown = col[cross.vert[on]] < 0
+        # runs of consecutive unidentified cross-points one pitch apart
+        start = 0
+        while start < len(on):
+            if not unknown[start]:
+                start += 1
+                continue
+            end = start + 1
+            while end < len(on) and unknown[end] and \
+                    0.5 * pitch < cross.xy[on[end], 0] - cross.xy[on[end - 1], 0] < 1.6 * pitch:
+                end += 1
+            run = on[start:end]
+            sym = symbols[cross.vert[run]]
+            n = len(run)
+            places = [p for p in range(len(seq) - n + 1) if np.array_equal(seq[p:p + n], sym)]
+            x = cross.xy[run, 0]
+            err = []
+            for p in places:
+                c = np.arange(p, p + n)
+                err.append(np.mean(np.abs(_along_row(c, rc, rx) - x)) / pitch)
+            err = np.array(err)
+            if len(err) and np.isfinite(err.min()):
+                best = int(np.argmin(err))
+                rest = np.delete(err, best)
+                if err[best] <= NEAR_PITCH and (len(rest) == 0 or rest.min() >= err[best] + APART_PITCH):
+                    pieces.append(cross.vert[run])
+                    slits.append(np.arange(places[best], places[best] + n))
+            start = end
+    if not pieces:
+        return
+    named, frac = _elect(np.concatenate(pieces), np.concatenate(slits),
+                         np.ones(sum(len(p) for p in pieces)), len(col) - 1, len(seq), 1.0, min_share)
+    new = (named >= 0) & (col < 0)
+    col[new] = named[new]
+    col_share[new] = frac[new]
+
+
+def _along_row(c: np.ndarray, rc: np.ndarray, rx: np.ndarray) -> np.ndarray:
+    """Camera x of columns ``c`` on a row whose identified columns ``rc`` (ascending, two
+    or more) lie at ``rx``: interpolated, and beyond them extrapolated from the two
+    nearest."""
+    out = np.interp(c, rc, rx)
+    lo, hi = c < rc[0], c > rc[-1]
+    out[lo] = rx[0] + (c[lo] - rc[0]) * (rx[1] - rx[0]) / max(rc[1] - rc[0], 1)
+    out[hi] = rx[-1] + (c[hi] - rc[-1]) * (rx[-1] - rx[-2]) / max(rc[-1] - rc[-2], 1)
+    return out
+
+
 def identify(vert: Slits, horz: Slits, cross: Crossings, max_step_ratio: float,
              min_weight: float, min_share: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Projector column of every vertical piece and row of every horizontal piece (-1:
@@ -212,6 +338,14 @@ def identify(vert: Slits, horz: Slits, cross: Crossings, max_step_ratio: float,
     # a piece's colour must be its slit's
     col[(col >= 0) & (seq[np.maximum(col, 0)] != vert.symbol)] = -1
     row[(row >= 0) & (seq[np.maximum(row, 0)] != horz.symbol)] = -1
+    for _ in range(PROPAGATION_PASSES):  # pieces in no window of three: from identified neighbours
+        grown = _propagate(cross.horz, cross.vert, cross.xy[:, 0], col, col_share, vert.symbol, seq,
+                           max_step_ratio, min_share)
+        grown |= _propagate(cross.vert, cross.horz, cross.xy[:, 1], row, row_share, horz.symbol, seq,
+                            max_step_ratio, min_share)
+        if not grown:
+            break
+    _locate_short_runs(cross, col, col_share, row, vert.symbol, seq, min_share)
     cross.col[:] = col[cross.vert]
     cross.row[:] = row[cross.horz]
     return col, col_share, row, row_share
