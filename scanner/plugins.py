@@ -74,6 +74,7 @@ BUILTIN_CODECS = {"bcsl": "scanner.codecs.bcsl:BCSLCodec",
                   "graycode": "scanner.codecs.graycode:GrayCodeCodec",
                   "linesweep": "scanner.codecs.linesweep:LineSweepCodec",
                   "phaseshift": "scanner.codecs.phaseshift:PhaseShiftCodec",
+                  "rainbow": "scanner.codecs.rainbow:RainbowCodec",
                   "salvi1998": "scanner.codecs.salvi1998:Salvi1998Codec"}
 
 
