@@ -71,6 +71,7 @@ def driver_class(role: str, kind: str) -> type:
 CODEC_GROUP = "scanner.codecs"
 # what this package's pyproject.toml registers, for a source tree run without installing
 BUILTIN_CODECS = {"bcsl": "scanner.codecs.bcsl:BCSLCodec",
+                  "colorgray": "scanner.codecs.colorgray:ColorGrayCodec",
                   "graycode": "scanner.codecs.graycode:GrayCodeCodec",
                   "linesweep": "scanner.codecs.linesweep:LineSweepCodec",
                   "phaseshift": "scanner.codecs.phaseshift:PhaseShiftCodec",
