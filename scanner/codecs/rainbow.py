@@ -80,6 +80,9 @@ class RainbowConfig(CodecConfig):
         "channel, column = primary), undone before the hue is taken")
     min_contrast: float = Field(10.0, ge=0, le=255, description="white - black (grey levels) "
                                 "every channel needs")
+    shadow_threshold_rel: float = Field(0.5, ge=0, le=1, description="white - black (all "
+                                        "channels) at least this fraction of the brightest 3x3 "
+                                        "neighbour's (camera blur spills light into shadows)")
     tolerance: float = Field(0.25, gt=0, le=1, description="the unmixed colour's brightest "
                              "primary may miss 1, and its darkest 0, by this much together")
     smooth_px: float = Field(3.0, ge=0, le=20, description="Gaussian sigma (camera pixels) "
@@ -190,6 +193,8 @@ class RainbowDecoder:
         scale = 255.0 / 65535.0 if frames.dtype == np.uint16 else 1.0
         table_h, table_x = self.codec.table(self.size_wh[0])
         n, mask = rainbow_kernels.normalise(np.ascontiguousarray(frames), scale, c.min_contrast)
+        if c.shadow_threshold_rel > 0:
+            drop_spill(mask, frames, c.shadow_threshold_rel)
         if c.smooth_px > 0:
             n, mask = smooth_ratios(n, mask, c.smooth_px)
         u, valid, conf = rainbow_kernels.decode(n, mask, unmixing(c.color_mixing), table_h,
@@ -198,6 +203,14 @@ class RainbowDecoder:
             drop_depth_edges(u, valid, conf, c.edge_px)
         return CorrespondenceMap(u, None, valid, conf, frames[0], frames[1], subpixel=True,
                                  projector_size_wh=self.size_wh)
+
+
+def drop_spill(mask: np.ndarray, frames: np.ndarray, rel: float) -> None:
+    """In place: clear ``mask`` where white - black (summed over the channels) is under
+    ``rel`` of its brightest 3x3 neighbour's: a shadowed pixel lit only by blur."""
+    contrast = frames[0].astype(np.float32).sum(axis=2) - frames[1].astype(np.float32).sum(axis=2)
+    brightest = cv2.dilate(contrast, _KERNEL_3X3, borderType=cv2.BORDER_REPLICATE)
+    mask[contrast < rel * brightest] = 0.0
 
 
 def smooth_ratios(n: np.ndarray, mask: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
