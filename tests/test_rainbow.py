@@ -112,7 +112,8 @@ def test_round_trip_cancels_albedo_ambient_crosstalk_and_gamma(dtype):
     from 8-bit ones (their levels quantise the ratios: white - black is 50 to 200 levels
     here); crosstalk not told costs many columns."""
     proj_w = 1280
-    codec = RainbowCodec(color_mixing=MIX, smooth_px=0, edge_px=0)
+    # per-pixel random albedo: neither smoothing, nor depth-edge or shadow-spill tests
+    codec = RainbowCodec(color_mixing=MIX, smooth_px=0, edge_px=0, shadow_threshold_rel=0)
     frames = _render(codec, proj_w, MIX, 2.2, dtype)
     dec = codec.decoder((proj_w, 4), frames.shape[1:3])
     for i in (2, 0, 1):  # any order
@@ -129,7 +130,7 @@ def test_round_trip_cancels_albedo_ambient_crosstalk_and_gamma(dtype):
         assert rms < 0.45 and np.abs(err).max() < 1.5  # measured 0.39
     else:
         assert rms < 1.6 and np.abs(err).max() < 8  # measured 1.42, 6.6
-    wrong = RainbowCodec(smooth_px=0, edge_px=0).decoder((proj_w, 4), frames.shape[1:3])
+    wrong = RainbowCodec(smooth_px=0, edge_px=0, shadow_threshold_rel=0).decoder((proj_w, 4), frames.shape[1:3])
     for i in range(3):
         wrong.feed(i, frames[i])
     bad = wrong.result()
