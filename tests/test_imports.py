@@ -37,6 +37,8 @@ LAYERS = {
         "scanner.codecs.salvi1998", "scanner.codecs.grid_pattern", "scanner.codecs.grid_decode",
         "scanner.codecs.grid_kernels",
         "scanner.codecs.bcsl", "scanner.codecs.bcsl_kernels",
+        "scanner.codecs.colour_mix", "scanner.codecs.rainbow", "scanner.codecs.rainbow_kernels",
+        "scanner.codecs.colorgray", "scanner.codecs.colorgray_kernels",
         "scanner.calibration.response", "scanner.calibration.salvi1998",
         "scanner.calibration.turntable_axis", "scanner.calibration.exposure",
         "scanner.calibration.report"],

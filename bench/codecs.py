@@ -1,0 +1,170 @@
+"""The codec comparison table (issue 11): every registered built-in codec (and Gray
+code's and phase shifting's variants, as bench/decode.py) scans the same sim scene, the
+VDI/VDE 2634 validation scene, through its shipped rig file (the default sim rig's
+devices and calibration, a colour camera for a colour code), triangulated as that rig
+does, true calibration; and is timed decoding a 1280x1024 view (bench/decode.py's
+``measure``: best of 15, with the floor of its own stack, one read pass, in the same run).
+
+Prints per codec: frames, colour assumptions, moving-object tolerance (from the frame
+count and design: main has no moving-sphere scene to measure it on), 3D error (plane
+residual RMS, sphere radius errors, RMS distance of all points to the true surface,
+points) and decode speed (ms, decode_ratio to its floor); then the table as Markdown, and
+one JSON line of all figures.
+
+Run: .venv/bin/python bench/codecs.py [--quick] [--codec KIND]
+(--quick: 5 timing repeats instead of 15; --codec: only that kind's variants)
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench import decode as decode_bench  # noqa: E402
+from bench.common import cpu_name  # noqa: E402
+from scanner import build_rig  # noqa: E402
+from scanner.codecs.base import make_codec  # noqa: E402
+from scanner.config import parse_rig  # noqa: E402
+from scanner.controller import capture_frames  # noqa: E402
+from scanner.fitting import fit_plane, fit_sphere  # noqa: E402
+from scanner.sync import capture_sequence  # noqa: E402
+from scanner.triangulation import Triangulator  # noqa: E402
+from sim.world import SimWorld  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "configs"
+# the shipped rig that scans each kind (others: the first configs/sim-rig-*.yaml of that kind)
+RIGS = {"graycode": "sim-rig", "linesweep": "sim-rig-sweep", "phaseshift": "sim-rig-phase",
+        "bcsl": "sim-rig-bcsl", "salvi1998": "sim-rig-salvi1998", "rainbow": "sim-rig-rainbow",
+        "colorgray": "sim-rig-colorgray"}
+# what each codec assumes of colour, and how it takes motion (design, not measured)
+COLOUR = {
+    "graycode": "none (grey or colour camera; decoded on the luminance)",
+    "linesweep": "none",
+    "phaseshift": "none",
+    "bcsl": "colour camera; each channel must reflect its primary; crosstalk told for the texture",
+    "salvi1998": "colour camera; slit hues must survive the surface colour (no reference frame)",
+    "rainbow": "colour camera; every channel reflects some light; gamma and crosstalk told",
+    "colorgray": "colour camera; every channel reflects some light; crosstalk told",
+}
+MOTION = {
+    "graycode": "static: 44 frames (0.73 s at 60 Hz) must see one pose",
+    "linesweep": "static: 28 frames",
+    "phaseshift": "static: 50-51 frames; motion shifts the phase",
+    "bcsl": "4 frames (67 ms): slow motion only",
+    "salvi1998": "single shot: any motion slower than one exposure",
+    "rainbow": "3 frames (50 ms); the ramp frame alone with the previous references: slow motion",
+    "colorgray": "18 frames (0.3 s): static",
+}
+
+
+def rig_for(params: dict):
+    """The shipped rig that scans ``params``' kind, its codec section set to ``params`` over
+    the rig's own settings."""
+    kind = params["kind"]
+    name = RIGS.get(kind)
+    if name is None:
+        for path in sorted(CONFIGS.glob("sim-rig-*.yaml")):
+            if yaml.safe_load(path.read_text())["scan"]["codec"].get("kind") == kind:
+                name = path.stem
+                break
+    if name is None:
+        return None
+    data = yaml.safe_load((CONFIGS / f"{name}.yaml").read_text())
+    data["scan"]["codec"].update(params)
+    return name, parse_rig(data, CONFIGS / f"{name}.yaml")
+
+
+def accuracy(cfg) -> dict:
+    """One view of the validation scene with ``cfg``'s codec and triangulation, against
+    the sim's truth: plane residual, sphere radii, distance to the true surface."""
+    codec = make_codec(cfg.scan.codec)
+    t0 = time.perf_counter()
+    with build_rig(cfg) as rig:
+        seq = codec.generate(rig.projector.size_wh)
+        rig.projector.load(capture_sequence(seq))
+        stack = capture_frames(rig, seq, cfg.scan.timeouts)
+        world = rig.backend(SimWorld)
+        truth = world.ground_truth()
+        calibration = rig.calibration()
+    render_s = time.perf_counter() - t0
+    size = tuple(cfg.projector.lens.size_wh)
+    corr = codec.decode(stack, size)
+    cloud = Triangulator(calibration, cfg.scan.triangulation.method,
+                         cfg.scan.triangulation.max_gap_mm)(corr)
+    ids = truth.object_id.ravel()[cloud.pixels]
+    pure = truth.pure.ravel()[cloud.pixels]
+    names = [b.name for b in world.bodies]
+
+    def body(name: str) -> np.ndarray:
+        return cloud.points[(ids == names.index(name)) & pure]
+
+    spheres = [fit_sphere(body(n), trim_sigma=4.0) for n in ("sphere-left", "sphere-right")]
+    plane = fit_plane(body("plane"))
+    dist = world.distance_to_surface(cloud.points)
+    return {"frames": len(stack.pattern_names), "method": cfg.scan.triangulation.method,
+            "points": len(cloud), "plane_rms_mm": float(plane.rms),
+            "radius_error_mm": [float(s.radius - 25.0) for s in spheres],
+            "sphere_form_mm": [float(s.rms) for s in spheres],
+            "surface_rms_mm": float(np.sqrt(np.mean(dist**2))), "render_s": render_s}
+
+
+def label(params: dict) -> str:
+    extra = ",".join(f"{k}={v}" for k, v in params.items() if k != "kind")
+    return params["kind"] + (f" ({extra})" if extra else "")
+
+
+def main() -> None:
+    quick = "--quick" in sys.argv[1:]
+    if quick:
+        decode_bench.REPEATS = 5
+    only = sys.argv[sys.argv.index("--codec") + 1] if "--codec" in sys.argv[1:-1] else None
+    machine = {"machine": platform.machine(), "processor": cpu_name(), "python": platform.python_version(),
+               "numpy": np.__version__}
+    print("machine: " + ", ".join(f"{k} {v}" for k, v in machine.items()))
+    rows = []
+    for params, method in decode_bench.codec_variants():
+        if only is not None and params["kind"] != only:
+            continue
+        found = rig_for(params)
+        if found is None:
+            print(f"{label(params)}: no shipped sim rig scans this kind; left out")
+            continue
+        rig_name, cfg = found
+        acc = accuracy(cfg)
+        speed = decode_bench.measure(1280, 1024, params, acc["method"])
+        row = {"codec": params, "rig": rig_name, **acc,
+               "colour": COLOUR.get(params["kind"], "colour camera" if cfg.scan.codec.colour_only else "none"),
+               "motion": MOTION.get(params["kind"], f"{acc['frames']} frames: static"),
+               "decode_ms": 1e3 * speed["decode_s"], "floor_ms": 1e3 * speed["floor_s"],
+               "decode_ratio": speed["decode_ratio"],
+               "decode_triangulate_ms": 1e3 * speed["decode_triangulate_s"]}
+        rows.append(row)
+        r = row["radius_error_mm"]
+        print(f"{label(params)} [{rig_name}, {acc['method']}]: {acc['frames']} frames | plane "
+              f"{acc['plane_rms_mm']:.3f} mm RMS | radii {r[0]:+.3f} {r[1]:+.3f} mm | surface "
+              f"{acc['surface_rms_mm']:.3f} mm, {acc['points']:,} points | decode "
+              f"{row['decode_ms']:.1f} ms (decode_ratio {row['decode_ratio']:.1f} to the "
+              f"{row['floor_ms']:.1f} ms floor), with triangulation {row['decode_triangulate_ms']:.1f} ms")
+    print()
+    print("| codec | frames | colour assumptions | moving objects | plane RMS | radius errors | "
+          "surface RMS | decode 1280x1024 (decode_ratio) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for row in rows:
+        r = row["radius_error_mm"]
+        print(f"| {label(row['codec'])} ({row['method']}) | {row['frames']} | {row['colour']} | "
+              f"{row['motion']} | {row['plane_rms_mm']:.3f} mm | {r[0]:+.3f} / {r[1]:+.3f} mm | "
+              f"{row['surface_rms_mm']:.3f} mm | {row['decode_ms']:.1f} ms ({row['decode_ratio']:.1f}) |")
+    print(json.dumps({"bench": "codecs", **machine, "results": rows}))
+
+
+if __name__ == "__main__":
+    main()
