@@ -189,3 +189,31 @@ def test_validation_scene_close_to_gray_code(scene):
     # coloured: 91 % (the darker channels' noise blurs more stripe edges)
     assert share > 0.997 and exact > (0.935 if scene == "grey" else 0.9)
     assert plane.rms < 0.42 and all(abs(s.radius - 25) < 0.03 for s in spheres)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rig,frames", [("sim-rig-colorgray", 14), ("sim-rig-rainbow", 3)])
+def test_capture_command_scans_with_the_colour_codes(tmp_path, rig, frames):
+    """``scanner capture`` with each shipped rig at a quarter of the resolution: a session
+    whose codec is that rig's, its frames per view, and a cloud on the true surfaces."""
+    import json
+    import subprocess
+    import sys
+
+    from scanner.ply import read_ply
+    from sim.world import SimWorld
+
+    cfg = small_rig(rig)
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
+    res = subprocess.run([sys.executable, "-m", "scanner", "capture", "--rig", str(path), "--out",
+                          str(tmp_path / "scan"), "--quiet"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    session = json.loads((tmp_path / "scan" / "session.json").read_text())
+    assert session["rig"]["scan"]["codec"]["kind"] == cfg.scan.codec.kind
+    assert np.load(tmp_path / "scan" / "view-000" / "frames.npy", mmap_mode="r").shape[0] == frames
+    cloud = read_ply(tmp_path / "scan" / "scan.ply")
+    dist = SimWorld(cfg).distance_to_surface(cloud.points)
+    rms = float(np.sqrt(np.mean(dist**2)))
+    print(f"{rig} capture: {len(cloud)} points, {rms:.3f} mm RMS to the true surface")
+    assert len(cloud) > 50_000 and rms < (2.0 if rig == "sim-rig-colorgray" else 4.5)  # 1.55, 3.37

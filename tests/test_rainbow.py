@@ -74,6 +74,7 @@ def test_three_patterns_a_saturated_hue_ramp_and_its_table():
 def test_config_errors_and_rig_refusals():
     with pytest.raises(ValueError, match="ray-plane"):
         RainbowConfig().check_triangulation("ray-ray")
+    assert RainbowConfig().rows is False  # what the wizard's projector step asks
     with pytest.raises(ValueError, match="too alike"):
         RainbowConfig(color_mixing=((1, 1, 0), (1, 1, 0), (0, 0, 1)))
     codec = make_codec({"kind": "rainbow", "gamma": 1.0})

@@ -72,6 +72,7 @@ class RainbowConfig(CodecConfig):
 
     kind: Literal["rainbow"] = "rainbow"
     colour_only: ClassVar[bool] = True
+    rows: ClassVar[bool] = False  # columns only (the wizard's projector step refuses it)
     gamma: float = Field(2.2, gt=0.1, le=5.0, description="the projector's response exponent "
                          "as the camera sees it (the sim projector's gamma; 1: patterns gamma "
                          "compensated)")
