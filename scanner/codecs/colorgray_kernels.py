@@ -19,38 +19,51 @@ from numba import njit, prange
 from ..kernels import PARALLEL_LOCK
 
 
+@njit(cache=True, nogil=True, fastmath=True, inline="always")
+def _write_pair(out_a, out_b, mid, c0, c1, c2, d0, d1, d2):
+    """One bit's grey pattern and inverse along a row: mid +- (c0 d0 + c1 d1 + c2 d2)."""
+    for x in range(mid.shape[0]):
+        h = c0[x] * d0[x] + c1[x] * d1[x] + c2[x] * d2[x]
+        out_a[x] = np.uint8(min(np.float32(255.0), max(np.float32(0.0), mid[x] + h)))
+        out_b[x] = np.uint8(min(np.float32(255.0), max(np.float32(0.0), mid[x] - h)))
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def _unmix(frames, white, black, scale, grey_white, grey_black, unmix, min_contrast, pos, neg,
            slot, out):
     n_rows, n_cols = white.shape[0], white.shape[1]
     n_pairs = pos.shape[0]
-    for y in prange(n_rows):
-        inv_d = np.empty(3, np.float64)
-        d = np.empty(3, np.float64)
+    for y in prange(n_rows):  # a row at a time, pair by pair: a few sequential streams
+        # per pixel: half-contrast x unmixing / (white - black), so that each bit's grey
+        # pair is mid +- coef[p] @ (positive - negative)
+        coef = np.zeros((3, 3, n_cols), np.float32)
+        mid = np.empty(n_cols, np.float32)
+        d = np.empty((3, n_cols), np.float32)
+        inv = np.zeros(3, np.float64)
         for x in range(n_cols):
-            ok = True
+            good = True
             for c in range(3):
                 con = (np.float64(white[y, x, c]) - np.float64(black[y, x, c])) * scale
                 if con < min_contrast:
-                    ok = False
-                inv_d[c] = 1.0 / con if con > 0 else 0.0
-            mid = 0.5 * (np.float64(grey_white[y, x]) + np.float64(grey_black[y, x]))
-            half = 0.5 * (np.float64(grey_white[y, x]) - np.float64(grey_black[y, x]))
-            for i in range(n_pairs):
-                for c in range(3):
-                    d[c] = (np.float64(frames[pos[i], y, x, c]) - np.float64(frames[neg[i], y, x, c])) \
-                        * scale * inv_d[c]
+                    good = False
+                inv[c] = scale / con if con > 0 else 0.0
+            gw, gb = np.float64(grey_white[y, x]), np.float64(grey_black[y, x])
+            mid[x] = np.float32(0.5 * (gw + gb) + 0.5)  # + 0.5: the conversion rounds down
+            if good:
+                half = 0.5 * (gw - gb)
                 for p in range(3):
-                    k = slot[i, p]
-                    if k < 0:
-                        continue
-                    s = 0.0
-                    if ok:
-                        s = unmix[p, 0] * d[0] + unmix[p, 1] * d[1] + unmix[p, 2] * d[2]
-                    a = mid + half * s
-                    b = mid - half * s
-                    out[k, y, x] = np.uint8(min(255.0, max(0.0, a + 0.5)))
-                    out[k + 1, y, x] = np.uint8(min(255.0, max(0.0, b + 0.5)))
+                    for c in range(3):
+                        coef[p, c, x] = np.float32(half * unmix[p, c] * inv[c])
+        for i in range(n_pairs):
+            pi, ni = pos[i], neg[i]
+            for x in range(n_cols):
+                for c in range(3):
+                    d[c, x] = np.float32(np.int32(frames[pi, y, x, c]) - np.int32(frames[ni, y, x, c]))
+            for p in range(3):
+                k = slot[i, p]
+                if k >= 0:
+                    _write_pair(out[k, y], out[k + 1, y], mid, coef[p, 0], coef[p, 1], coef[p, 2],
+                                d[0], d[1], d[2])
 
 
 def unmix_pairs(frames: np.ndarray, white: np.ndarray, black: np.ndarray, scale: float,

@@ -193,9 +193,10 @@ class RainbowDecoder:
         c = self.config
         scale = 255.0 / 65535.0 if frames.dtype == np.uint16 else 1.0
         table_h, table_x = self.codec.table(self.size_wh[0])
-        n, mask = rainbow_kernels.normalise(np.ascontiguousarray(frames), scale, c.min_contrast)
+        n, mask, contrast = rainbow_kernels.normalise(np.ascontiguousarray(frames), scale,
+                                                      c.min_contrast)
         if c.shadow_threshold_rel > 0:
-            drop_spill(mask, frames, c.shadow_threshold_rel)
+            drop_spill(mask, contrast, c.shadow_threshold_rel)
         if c.smooth_px > 0:
             n, mask = smooth_ratios(n, mask, c.smooth_px)
         u, valid, conf = rainbow_kernels.decode(n, mask, unmixing(c.color_mixing), table_h,
@@ -206,10 +207,9 @@ class RainbowDecoder:
                                  projector_size_wh=self.size_wh)
 
 
-def drop_spill(mask: np.ndarray, frames: np.ndarray, rel: float) -> None:
-    """In place: clear ``mask`` where white - black (summed over the channels) is under
-    ``rel`` of its brightest 3x3 neighbour's: a shadowed pixel lit only by blur."""
-    contrast = frames[0].astype(np.float32).sum(axis=2) - frames[1].astype(np.float32).sum(axis=2)
+def drop_spill(mask: np.ndarray, contrast: np.ndarray, rel: float) -> None:
+    """In place: clear ``mask`` where ``contrast`` (white - black summed over the channels)
+    is under ``rel`` of its brightest 3x3 neighbour's: a shadowed pixel lit only by blur."""
     brightest = cv2.dilate(contrast, _KERNEL_3X3, borderType=cv2.BORDER_REPLICATE)
     mask[contrast < rel * brightest] = 0.0
 

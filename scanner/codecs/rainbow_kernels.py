@@ -37,46 +37,43 @@ def hue(r, g, b):
 
 
 @njit(cache=True, inline="always")
-def _column(h, table_h, table_x):
-    """Linear interpolation of x at h in the increasing table (clamped to its ends)."""
-    n = table_h.shape[0]
-    if h <= table_h[0]:
-        return table_x[0]
-    if h >= table_h[n - 1]:
-        return table_x[n - 1]
-    lo, hi = 0, n - 1
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if table_h[mid] <= h:
-            lo = mid
-        else:
-            hi = mid
-    f = (h - table_h[lo]) / (table_h[hi] - table_h[lo])
-    return table_x[lo] + f * (table_x[hi] - table_x[lo])
+def _column(h, lut, h0, step):
+    """Linear interpolation of the column at hue h in the uniform table ``lut`` (hues h0,
+    h0 + step, ...; clamped to its ends)."""
+    t = (h - h0) / step
+    n = lut.shape[0]
+    if t <= 0:
+        return lut[0]
+    if t >= n - 1:
+        return lut[n - 1]
+    i = int(t)
+    f = t - i
+    return lut[i] + f * (lut[i + 1] - lut[i])
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _normalise(frames, scale, min_contrast, n, mask):
+def _normalise(frames, scale, min_contrast, n, mask, contrast):
     n_rows, n_cols = frames.shape[1], frames.shape[2]
     for y in prange(n_rows):
         for x in range(n_cols):
             ok = True
+            total = 0.0
             for c in range(3):
                 k = frames[1, y, x, c] * scale
                 d = frames[0, y, x, c] * scale - k
+                total += d
                 if d < min_contrast:
                     ok = False
                 n[y, x, c] = np.float32((frames[2, y, x, c] * scale - k) / d) if d > 0 else 0.0
+            contrast[y, x] = np.float32(total)
             mask[y, x] = 1.0 if ok else 0.0
             if not ok:
                 n[y, x, 0] = n[y, x, 1] = n[y, x, 2] = 0.0
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _decode(n, mask, unmix, table_h, table_x, tolerance, wrap, u, valid, conf):
+def _decode(n, mask, unmix, lut, h0, step, h_lo, h_hi, tolerance, wrap, u, valid, conf):
     n_rows, n_cols = n.shape[0], n.shape[1]
-    h_lo = table_h[0] - tolerance
-    h_hi = table_h[table_h.shape[0] - 1] + tolerance
     for y in prange(n_rows):
         for x in range(n_cols):
             ok = mask[y, x] > 0.5
@@ -91,7 +88,7 @@ def _decode(n, mask, unmix, table_h, table_x, tolerance, wrap, u, valid, conf):
                 off = abs(mx - 1.0) + abs(mn)
                 ok = h >= h_lo and h <= h_hi and off <= tolerance
             if ok:
-                u[y, x] = np.float32(_column(h, table_h, table_x))
+                u[y, x] = np.float32(_column(h, lut, h0, step))
                 valid[y, x] = True
                 conf[y, x] = np.float32(1.0 - off / tolerance)
             else:
@@ -101,17 +98,29 @@ def _decode(n, mask, unmix, table_h, table_x, tolerance, wrap, u, valid, conf):
 
 
 def normalise(frames: np.ndarray, scale: float, min_contrast: float
-              ) -> tuple[np.ndarray, np.ndarray]:
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per channel (ramp - black) / (white - black) of a (3, H, W, 3) white, black, ramp
-    stack (levels times ``scale`` on an 8-bit scale), (H, W, 3) float32, and (H, W)
-    float32 1 where every channel's white - black is at least ``min_contrast``, else 0
-    (the ratios 0 there)."""
+    stack (levels times ``scale`` on an 8-bit scale), (H, W, 3) float32; (H, W) float32 1
+    where every channel's white - black is at least ``min_contrast``, else 0 (the ratios
+    0 there); and white - black summed over the channels, (H, W) float32."""
     h, w = frames.shape[1:3]
     n = np.empty((h, w, 3), np.float32)
     mask = np.empty((h, w), np.float32)
+    contrast = np.empty((h, w), np.float32)
     with PARALLEL_LOCK:
-        _normalise(frames, np.float64(scale), np.float64(min_contrast), n, mask)
-    return n, mask
+        _normalise(frames, np.float64(scale), np.float64(min_contrast), n, mask, contrast)
+    return n, mask, contrast
+
+
+LUT_PER_STEP = 16  # the uniform hue table's samples per step of the pattern's own table
+
+
+def uniform_table(table_h: np.ndarray, table_x: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """The table of column by hue resampled on a uniform grid of hues (a lookup instead of
+    a search per pixel): (columns, first hue, hue step)."""
+    n = LUT_PER_STEP * len(table_h)
+    grid = np.linspace(table_h[0], table_h[-1], n)
+    return np.interp(grid, table_h, table_x), float(table_h[0]), float(grid[1] - grid[0])
 
 
 def decode(n: np.ndarray, mask: np.ndarray, unmix: np.ndarray, table_h: np.ndarray,
@@ -123,7 +132,9 @@ def decode(n: np.ndarray, mask: np.ndarray, unmix: np.ndarray, table_h: np.ndarr
     u = np.empty((h, w), np.float32)
     valid = np.empty((h, w), np.bool_)
     conf = np.empty((h, w), np.float32)
+    lut, h0, step = uniform_table(table_h, table_x)
     with PARALLEL_LOCK:
-        _decode(n, mask, unmix, table_h, table_x, np.float64(tolerance), np.float64(wrap),
-                u, valid, conf)
+        _decode(n, mask, unmix, lut, np.float64(h0), np.float64(step),
+                np.float64(table_h[0] - tolerance), np.float64(table_h[-1] + tolerance),
+                np.float64(tolerance), np.float64(wrap), u, valid, conf)
     return u, valid, conf
