@@ -45,6 +45,8 @@ CONFIGS = ROOT / "configs"
 RIGS = {"graycode": "sim-rig", "linesweep": "sim-rig-sweep", "phaseshift": "sim-rig-phase",
         "bcsl": "sim-rig-bcsl", "salvi1998": "sim-rig-salvi1998", "rainbow": "sim-rig-rainbow",
         "colorgray": "sim-rig-colorgray"}
+MIN_SPHERE_POINTS = 50  # fewer on a sphere (a code of a few slits): no radius
+FEW_POINTS = 1000  # a radius from fewer (a few slits or boundaries) says how many
 # what each codec assumes of colour, and how it takes motion (design, not measured)
 COLOUR = {
     "graycode": "none (grey or colour camera; decoded on the luminance)",
@@ -107,14 +109,24 @@ def accuracy(cfg) -> dict:
     def body(name: str) -> np.ndarray:
         return cloud.points[(ids == names.index(name)) & pure]
 
-    spheres = [fit_sphere(body(n), trim_sigma=4.0) for n in ("sphere-left", "sphere-right")]
+    sphere_points = [body(n) for n in ("sphere-left", "sphere-right")]
+    spheres = [fit_sphere(p, trim_sigma=4.0) if len(p) >= MIN_SPHERE_POINTS else None
+               for p in sphere_points]
     plane = fit_plane(body("plane"))
     dist = world.distance_to_surface(cloud.points)
     return {"frames": len(stack.pattern_names), "method": cfg.scan.triangulation.method,
             "points": len(cloud), "plane_rms_mm": float(plane.rms),
-            "radius_error_mm": [float(s.radius - 25.0) for s in spheres],
-            "sphere_form_mm": [float(s.rms) for s in spheres],
+            "sphere_points": [len(p) for p in sphere_points],
+            "radius_error_mm": [None if s is None else float(s.radius - 25.0) for s in spheres],
+            "sphere_form_mm": [None if s is None else float(s.rms) for s in spheres],
             "surface_rms_mm": float(np.sqrt(np.mean(dist**2))), "render_s": render_s}
+
+
+def radii(row: dict) -> str:
+    """The two radius errors, or how many points the spheres had where too few to fit."""
+    return " / ".join(f"{n} points" if e is None else
+                      f"{e:+.3f} mm" + (f" ({n} points)" if n < FEW_POINTS else "")
+                      for e, n in zip(row["radius_error_mm"], row["sphere_points"]))
 
 
 def label(params: dict) -> str:
@@ -148,9 +160,8 @@ def main() -> None:
                "decode_ratio": speed["decode_ratio"],
                "decode_triangulate_ms": 1e3 * speed["decode_triangulate_s"]}
         rows.append(row)
-        r = row["radius_error_mm"]
         print(f"{label(params)} [{rig_name}, {acc['method']}]: {acc['frames']} frames | plane "
-              f"{acc['plane_rms_mm']:.3f} mm RMS | radii {r[0]:+.3f} {r[1]:+.3f} mm | surface "
+              f"{acc['plane_rms_mm']:.3f} mm RMS | radius errors {radii(row)} | surface "
               f"{acc['surface_rms_mm']:.3f} mm, {acc['points']:,} points | decode "
               f"{row['decode_ms']:.1f} ms (decode_ratio {row['decode_ratio']:.1f} to the "
               f"{row['floor_ms']:.1f} ms floor), with triangulation {row['decode_triangulate_ms']:.1f} ms")
@@ -159,9 +170,8 @@ def main() -> None:
           "surface RMS | decode 1280x1024 (decode_ratio) |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for row in rows:
-        r = row["radius_error_mm"]
         print(f"| {label(row['codec'])} ({row['method']}) | {row['frames']} | {row['colour']} | "
-              f"{row['motion']} | {row['plane_rms_mm']:.3f} mm | {r[0]:+.3f} / {r[1]:+.3f} mm | "
+              f"{row['motion']} | {row['plane_rms_mm']:.3f} mm | {radii(row)} | "
               f"{row['surface_rms_mm']:.3f} mm | {row['decode_ms']:.1f} ms ({row['decode_ratio']:.1f}) |")
     print(json.dumps({"bench": "codecs", **machine, "results": rows}))
 
