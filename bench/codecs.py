@@ -62,8 +62,8 @@ MOTION = {
     "linesweep": "static: 28 frames",
     "phaseshift": "static: 50-51 frames; motion shifts the phase",
     "bcsl": "4 frames (67 ms): slow motion only",
-    "salvi1998": "single shot: any motion slower than one exposure",
-    "rainbow": "3 frames (50 ms); the ramp frame alone with the previous references: slow motion",
+    "salvi1998": "single shot: motion within one exposure",
+    "rainbow": "3 frames (50 ms): slow motion only",
     "colorgray": "18 frames (0.3 s): static",
 }
 
