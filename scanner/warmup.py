@@ -19,7 +19,8 @@ def codec_variants() -> list[dict]:
     from .plugins import BUILTIN_CODECS
 
     return [{"kind": kind} for kind in BUILTIN_CODECS] + [
-        {"kind": "graycode", "edges": True}, {"kind": "phaseshift", "unwrap": "multifrequency", "steps": 8}]
+        {"kind": "graycode", "edges": True}, {"kind": "phaseshift", "unwrap": "multifrequency", "steps": 8},
+        {"kind": "colorgray", "edges": True}]
 
 
 def tiny_rig(codec: dict):

@@ -167,17 +167,21 @@ def test_frame_by_frame_and_one_pass_match_batch(quarter):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scene", ["grey", "coloured"])
+@pytest.mark.parametrize("scene", ["grey", "coloured", "edges"])
 def test_validation_scene_close_to_gray_code(scene):
     """configs/sim-rig-colorgray.yaml (18 frames, ray-ray, true calibration) on the
     validation scene and on coloured bodies: exact columns and rows on 94.3 % of the
     decoded pixels (plain Gray code 94.6 %; coloured 91 %), plane residual 0.39-0.40 mm
-    (Gray code 0.389), radii within 0.02 mm."""
+    (Gray code 0.389), radii within 0.02 mm. With ``edges: true`` (the unmixed bits'
+    zero crossings) as Gray code with edges: codes 0.04 px RMS, plane 0.049 mm (0.048),
+    radii +0.027 mm (+0.025 / +0.027)."""
     from .test_rainbow import _scene_figures
 
     data = yaml.safe_load((CONFIGS / "sim-rig-colorgray.yaml").read_text())
     if scene == "coloured":
         data["scene"] = COLOURED
+    if scene == "edges":
+        data["scan"]["codec"]["edges"] = True
     cfg = parse_rig(data, CONFIGS / "sim-rig-colorgray.yaml")
     cap = capture_sim(cfg, make_codec(cfg.scan.codec))
     corr = cap.codec.decode(cap.stack, cap.projector_size)
@@ -186,8 +190,18 @@ def test_validation_scene_close_to_gray_code(scene):
     spheres, plane = _scene_figures(cap, corr, cloud)
     print(f"{scene}: {len(cloud)} points, {share:.4f} of lit decoded, {exact:.4f} exact; radii "
           f"{spheres[0].radius:.4f} {spheres[1].radius:.4f}, plane rms {plane.rms:.4f} mm")
+    assert share > 0.997
+    if scene == "edges":
+        gt = cap.truth
+        ok = corr.valid & gt.seen & (gt.lit_fraction == 1)
+        err = np.concatenate([(corr.u - gt.u)[ok], (corr.v - gt.v)[ok]])
+        rms = float(np.sqrt(np.mean(err[np.abs(err) < 1] ** 2)))
+        print(f"edges: codes {rms:.4f} px RMS")
+        assert rms < 0.05 and plane.rms < 0.06
+        assert all(abs(s.radius - 25) < 0.04 for s in spheres)
+        return
     # coloured: 91 % (the darker channels' noise blurs more stripe edges)
-    assert share > 0.997 and exact > (0.935 if scene == "grey" else 0.9)
+    assert exact > (0.935 if scene == "grey" else 0.9)
     assert plane.rms < 0.42 and all(abs(s.radius - 25) < 0.03 for s in spheres)
 
 
