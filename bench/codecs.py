@@ -5,14 +5,17 @@ devices and calibration, a colour camera for a colour code), triangulated as tha
 does, true calibration; and is timed decoding a 1280x1024 view (bench/decode.py's
 ``measure``: best of 15, with the floor of its own stack, one read pass, in the same run).
 
-Prints per codec: frames, colour assumptions, moving-object tolerance (from the frame
-count and design: main has no moving-sphere scene to measure it on), 3D error (plane
-residual RMS, sphere radius errors, RMS distance of all points to the true surface,
-points) and decode speed (ms, decode_ratio to its floor); then the table as Markdown, and
-one JSON line of all figures.
+Prints per codec: frames, colour assumptions, moving-object tolerance (measured where a
+scene with a moving body is there, ``configs/scenes/vdi2634-moving.yaml`` or
+``--moving-scene PATH``: the RMS distance to the true surface, at the middle frame's
+time, of the points on the moving body's pixels; else what the frame count and design
+imply), 3D error (plane residual RMS, sphere radius errors, RMS distance of all points
+to the true surface, points) and decode speed (ms, decode_ratio to its floor); then the
+table as Markdown, and one JSON line of all figures.
 
-Run: .venv/bin/python bench/codecs.py [--quick] [--codec KIND]
-(--quick: 5 timing repeats instead of 15; --codec: only that kind's variants)
+Run: .venv/bin/python bench/codecs.py [--quick] [--codec KIND] [--no-speed] [--moving-scene PATH]
+(--quick: 5 timing repeats instead of 15; --codec: only that kind's variants; --no-speed:
+the 3D figures only)
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ from sim.world import SimWorld  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
+MOVING_SCENE = CONFIGS / "scenes" / "vdi2634-moving.yaml"  # the validation scene, a sphere moving
 # the shipped rig that scans each kind (others: the first configs/sim-rig-*.yaml of that kind)
 RIGS = {"graycode": "sim-rig", "linesweep": "sim-rig-sweep", "phaseshift": "sim-rig-phase",
         "bcsl": "sim-rig-bcsl", "salvi1998": "sim-rig-salvi1998", "rainbow": "sim-rig-rainbow",
@@ -68,9 +72,9 @@ MOTION = {
 }
 
 
-def rig_for(params: dict):
+def rig_for(params: dict, scene: dict | None = None):
     """The shipped rig that scans ``params``' kind, its codec section set to ``params`` over
-    the rig's own settings."""
+    the rig's own settings (and its scene to ``scene`` where given)."""
     kind = params["kind"]
     name = RIGS.get(kind)
     if name is None:
@@ -82,6 +86,8 @@ def rig_for(params: dict):
         return None
     data = yaml.safe_load((CONFIGS / f"{name}.yaml").read_text())
     data["scan"]["codec"].update(params)
+    if scene is not None:
+        data["scene"] = scene
     return name, parse_rig(data, CONFIGS / f"{name}.yaml")
 
 
@@ -114,7 +120,12 @@ def accuracy(cfg) -> dict:
                for p in sphere_points]
     plane = fit_plane(body("plane"))
     dist = world.distance_to_surface(cloud.points)
+    body_rms = {}
+    for name in names:
+        d = dist[(ids == names.index(name)) & pure]
+        body_rms[name] = float(np.sqrt(np.mean(d**2))) if len(d) else None
     return {"frames": len(stack.pattern_names), "method": cfg.scan.triangulation.method,
+            "body_rms_mm": body_rms,
             "points": len(cloud), "plane_rms_mm": float(plane.rms),
             "sphere_points": [len(p) for p in sphere_points],
             "radius_error_mm": [None if s is None else float(s.radius - 25.0) for s in spheres],
@@ -122,11 +133,62 @@ def accuracy(cfg) -> dict:
             "surface_rms_mm": float(np.sqrt(np.mean(dist**2))), "render_s": render_s}
 
 
+def on_the_move(cfg) -> dict:
+    """One view of a scene with moving bodies: the points on a moving body's pixels at the
+    view's middle frame's time (its exposure's start), their RMS distance to the true
+    surface then, and the frames' time span. A single frame sees the bodies where they
+    are; a stack sees them move (the codec's still-scene test, where it has one, is not
+    run: ``decode`` is called directly)."""
+    codec = make_codec(cfg.scan.codec)
+    with build_rig(cfg) as rig:
+        seq = codec.generate(rig.projector.size_wh)
+        rig.projector.load(capture_sequence(seq))
+        world = rig.backend(SimWorld)
+        times: list[float] = []
+        stack = capture_frames(rig, seq, cfg.scan.timeouts,
+                               on_frame=lambda i, name, image: times.append(world.time))
+        calibration = rig.calibration()
+    corr = codec.decode(stack, tuple(cfg.projector.lens.size_wh))
+    cloud = Triangulator(calibration, cfg.scan.triangulation.method,
+                         cfg.scan.triangulation.max_gap_mm)(corr)
+    mid = float(times[len(times) // 2])
+    truth = world.ground_truth(mid)  # the bodies at that time
+    movers = [i for i, o in enumerate(cfg.scene.objects) if o.motion is not None]
+    ids = truth.object_id.ravel()[cloud.pixels]
+    on = np.isin(ids, movers) & truth.pure.ravel()[cloud.pixels]
+    dist = world.distance_to_surface(cloud.points[on])
+    return {"moving_points": int(on.sum()), "moving_rms_mm": float(np.sqrt(np.mean(dist**2)))
+            if on.any() else None, "span_s": float(times[-1] - times[0]), "mid_s": mid,
+            "movers": [cfg.scene.objects[i].name for i in movers]}
+
+
+def moving(row: dict) -> str:
+    """The moving-object column: measured where a moving scene was scanned, else design."""
+    m = row.get("moving")
+    if m is None:
+        return row["motion"]
+    if m["moving_rms_mm"] is None:
+        return f"no points on the moving sphere ({m['span_s']:.2f} s of frames)"
+    still = [row["body_rms_mm"].get(n) for n in m["movers"]]
+    still_text = (f"; still {still[0]:.2f} mm" if len(still) == 1 and still[0] is not None else "")
+    return (f"{m['moving_rms_mm']:.2f} mm RMS{still_text}, {m['moving_points']} points on the "
+            f"moving sphere ({m['span_s']:.2f} s of frames)")
+
+
 def radii(row: dict) -> str:
     """The two radius errors, or how many points the spheres had where too few to fit."""
     return " / ".join(f"{n} points" if e is None else
                       f"{e:+.3f} mm" + (f" ({n} points)" if n < FEW_POINTS else "")
                       for e, n in zip(row["radius_error_mm"], row["sphere_points"]))
+
+
+def speed_text(row: dict, short: bool = False) -> str:
+    if row["decode_ms"] is None:
+        return "not timed"
+    if short:
+        return f"{row['decode_ms']:.1f} ms ({row['decode_ratio']:.1f})"
+    return (f"{row['decode_ms']:.1f} ms (decode_ratio {row['decode_ratio']:.1f} to the "
+            f"{row['floor_ms']:.1f} ms floor), with triangulation {row['decode_triangulate_ms']:.1f} ms")
 
 
 def label(params: dict) -> str:
@@ -139,6 +201,11 @@ def main() -> None:
     if quick:
         decode_bench.REPEATS = 5
     only = sys.argv[sys.argv.index("--codec") + 1] if "--codec" in sys.argv[1:-1] else None
+    speed_too = "--no-speed" not in sys.argv[1:]
+    scene_path = (Path(sys.argv[sys.argv.index("--moving-scene") + 1])
+                  if "--moving-scene" in sys.argv[1:-1] else MOVING_SCENE)
+    moving_scene = yaml.safe_load(scene_path.read_text()) if scene_path.is_file() else None
+    print(f"moving scene: {scene_path if moving_scene is not None else 'none (design text)'}")
     machine = {"machine": platform.machine(), "processor": cpu_name(), "python": platform.python_version(),
                "numpy": np.__version__}
     print("machine: " + ", ".join(f"{k} {v}" for k, v in machine.items()))
@@ -152,27 +219,29 @@ def main() -> None:
             continue
         rig_name, cfg = found
         acc = accuracy(cfg)
-        speed = decode_bench.measure(1280, 1024, params, acc["method"])
         row = {"codec": params, "rig": rig_name, **acc,
                "colour": COLOUR.get(params["kind"], "colour camera" if cfg.scan.codec.colour_only else "none"),
                "motion": MOTION.get(params["kind"], f"{acc['frames']} frames: static"),
-               "decode_ms": 1e3 * speed["decode_s"], "floor_ms": 1e3 * speed["floor_s"],
-               "decode_ratio": speed["decode_ratio"],
-               "decode_triangulate_ms": 1e3 * speed["decode_triangulate_s"]}
+               "moving": None if moving_scene is None else on_the_move(rig_for(params, moving_scene)[1]),
+               "decode_ms": None, "floor_ms": None, "decode_ratio": None, "decode_triangulate_ms": None}
+        if speed_too:
+            speed = decode_bench.measure(1280, 1024, params, acc["method"])
+            row.update(decode_ms=1e3 * speed["decode_s"], floor_ms=1e3 * speed["floor_s"],
+                       decode_ratio=speed["decode_ratio"],
+                       decode_triangulate_ms=1e3 * speed["decode_triangulate_s"])
         rows.append(row)
         print(f"{label(params)} [{rig_name}, {acc['method']}]: {acc['frames']} frames | plane "
               f"{acc['plane_rms_mm']:.3f} mm RMS | radius errors {radii(row)} | surface "
-              f"{acc['surface_rms_mm']:.3f} mm, {acc['points']:,} points | decode "
-              f"{row['decode_ms']:.1f} ms (decode_ratio {row['decode_ratio']:.1f} to the "
-              f"{row['floor_ms']:.1f} ms floor), with triangulation {row['decode_triangulate_ms']:.1f} ms")
+              f"{acc['surface_rms_mm']:.3f} mm, {acc['points']:,} points | moving: {moving(row)} | "
+              f"decode {speed_text(row)}")
     print()
     print("| codec | frames | colour assumptions | moving objects | plane RMS | radius errors | "
           "surface RMS | decode 1280x1024 (decode_ratio) |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for row in rows:
         print(f"| {label(row['codec'])} ({row['method']}) | {row['frames']} | {row['colour']} | "
-              f"{row['motion']} | {row['plane_rms_mm']:.3f} mm | {radii(row)} | "
-              f"{row['surface_rms_mm']:.3f} mm | {row['decode_ms']:.1f} ms ({row['decode_ratio']:.1f}) |")
+              f"{moving(row)} | {row['plane_rms_mm']:.3f} mm | {radii(row)} | "
+              f"{row['surface_rms_mm']:.3f} mm | {speed_text(row, short=True)} |")
     print(json.dumps({"bench": "codecs", **machine, "results": rows}))
 
 
