@@ -68,7 +68,7 @@ MOTION = {
     "bcsl": "4 frames (67 ms): slow motion only",
     "salvi1998": "single shot: motion within one exposure",
     "rainbow": "3 frames (50 ms): slow motion only",
-    "colorgray": "18 frames (0.3 s): static",
+    "colorgray": "18 frames (0.3 s): slow motion at most",
 }
 
 
