@@ -71,9 +71,11 @@ def driver_class(role: str, kind: str) -> type:
 CODEC_GROUP = "scanner.codecs"
 # what this package's pyproject.toml registers, for a source tree run without installing
 BUILTIN_CODECS = {"bcsl": "scanner.codecs.bcsl:BCSLCodec",
+                  "colorgray": "scanner.codecs.colorgray:ColorGrayCodec",
                   "graycode": "scanner.codecs.graycode:GrayCodeCodec",
                   "linesweep": "scanner.codecs.linesweep:LineSweepCodec",
                   "phaseshift": "scanner.codecs.phaseshift:PhaseShiftCodec",
+                  "rainbow": "scanner.codecs.rainbow:RainbowCodec",
                   "salvi1998": "scanner.codecs.salvi1998:Salvi1998Codec",
                   "stripe-boundary": "scanner.codecs.stripe_boundary:StripeBoundaryCodec"}
 

@@ -41,6 +41,8 @@ LAYERS = {
         "scanner.codecs.bcsl", "scanner.codecs.bcsl_kernels",
         "scanner.codecs.motion", "scanner.codecs.motion_kernels",
         "scanner.codecs.stripe_boundary", "scanner.codecs.stripe_kernels",
+        "scanner.codecs.colour_mix", "scanner.codecs.rainbow", "scanner.codecs.rainbow_kernels",
+        "scanner.codecs.colorgray", "scanner.codecs.colorgray_kernels",
         "scanner.calibration.response", "scanner.calibration.salvi1998",
         "scanner.calibration.turntable_axis", "scanner.calibration.exposure",
         "scanner.calibration.report", "scanner.calibration.pose_solver"],
