@@ -53,6 +53,15 @@ scan:
     method: ray-ray
     max_gap_mm: 1.5
   angles_deg: [0, 45, 90, 135, 180, 225, 270, 315]
+  stages: [mesh]                # after the views: merge, mesh, export (scanner mesh)
+  mesh:
+    voxel_mm: 0.5
+    crop:                       # turntable frame: z along the axis, 0 at the table top
+      min_mm: [-100, -100, 1.0]   # cuts the table away from the object
+      max_mm: [100, 100, 200]
+    method: poisson
+    depth: 8
+    formats: [ply, obj, stl]
 
 scene:
   ambient: 0.03

@@ -12,8 +12,9 @@ import numpy as np
 
 from scanner.config import RigConfig
 from scanner.device_config import OffscreenProjectorConfig
-from scanner.errors import DeviceError, DeviceTimeoutError
+from scanner.errors import DeviceTimeoutError
 
+from .gl_context import standalone_context
 from .gl_renderer import PatternRenderer, RendererProjector, compensation_gamma, response_lut
 
 
@@ -36,13 +37,7 @@ class OffscreenProjector(RendererProjector):
         return f"off-screen projector {self.size_wh[0]}x{self.size_wh[1]} ({self.config.backend})"
 
     def _do_open(self) -> None:
-        kwargs = {"backend": "egl"} if self.config.backend == "egl" else {}
-        try:
-            self._ctx = ctx = moderngl.create_standalone_context(require=330, **kwargs)
-        except Exception as exc:  # noqa: BLE001 - glcontext raises plain Exceptions
-            raise DeviceError(f"projector: no off-screen OpenGL 3.3 context ({exc}); on Linux "
-                              "install Mesa's EGL and drivers (libegl1 libegl-mesa0 "
-                              "libgl1-mesa-dri), or set backend: default") from None
+        self._ctx = ctx = standalone_context(self.config.backend)
         with ctx:  # current only while in use: a thread may hold one GL context at a
             # time across EGL and GLX, and a window projector may come next
             self._fbo = ctx.framebuffer(color_attachments=[ctx.renderbuffer(self.size_wh, 4)])

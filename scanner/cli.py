@@ -1,4 +1,4 @@
-"""Command line: ``scanner capture``, ``scanner process``, ``scanner export-frames``,
+"""Command line: ``scanner capture``, ``scanner process``, ``scanner mesh``, ``scanner export-frames``,
 ``scanner check`` and the calibration commands.
 
 User errors print one line and exit non-zero (2 for bad input, 3 for devices); there
@@ -127,6 +127,10 @@ def _scan(args: argparse.Namespace, config, out_dir: Path, rig_path: Path | None
                       highlight=False, soft_wrap=True)
     out.print(_summary_table(f"scan {result.session_dir}", result.views, result.timings.get("total_s")))
     out.print(f"wrote {result.session_dir / 'scan.ply'}")
+    if "mesh" in config.scan.stages and result.status == "complete":
+        from .mesh_session import mesh_session
+
+        _report_mesh(mesh_session(result.session_dir))
     return 0
 
 
@@ -164,7 +168,8 @@ def _resume(args: argparse.Namespace) -> int:
                  rig_path=Path(rig_file) if rig_file else None)
 
 
-IGNORED_RIG_CHANGES = (("name",), ("scan", "timeouts"))  # these do not change a scan's data
+# these do not change a scan's data (the stages after the views run on the session as it is)
+IGNORED_RIG_CHANGES = (("name",), ("scan", "timeouts"), ("scan", "stages"), ("scan", "mesh"))
 
 
 def rig_change(before, after) -> str | None:
@@ -201,6 +206,52 @@ def cmd_process(args: argparse.Namespace) -> int:
     result = process_session(args.session, codec, tri, allow_empty=args.allow_empty)
     out.print(_summary_table(f"processed {args.session}", result.views, time.perf_counter() - t0))
     out.print(f"wrote {Path(args.session) / 'scan.ply'}")
+    return 0
+
+
+def _mesh_overrides(args: argparse.Namespace) -> dict:
+    """The mesh settings given on the command line (the rest: the session's scan plan)."""
+    overrides = {k: v for k, v in {"depth": args.depth, "trim": args.trim, "method": args.method,
+                                   "voxel_mm": args.voxel_mm, "support_voxels": args.support_voxels,
+                                   "outlier_neighbours": args.outlier_neighbours}.items()
+                 if v is not None}
+    if args.format is not None:
+        from .mesh_config import MESH_FORMATS
+
+        names = [f.strip().lower() for f in args.format.split(",") if f.strip()]
+        bad = [f for f in names if f not in MESH_FORMATS]
+        if bad or not names:
+            raise ConfigError(f"--format {args.format}: expected a comma-separated list of "
+                              f"{', '.join(MESH_FORMATS)} (got {bad[0] if bad else 'nothing'!r})")
+        overrides["formats"] = list(dict.fromkeys(names))
+    if args.no_preview:
+        overrides["preview"] = False
+    return overrides
+
+
+def _report_mesh(result) -> None:
+    """What the mesh stage did and wrote, a few lines."""
+    mg, sf = result.merge, result.surface
+    say = lambda text: out.print(text, soft_wrap=True, markup=False, highlight=False)  # noqa: E731
+    say(f"merged {mg.input_points:,} points into {mg.points:,} ({mg.cropped_points:,} inside the "
+        f"crop, {mg.voxels:,} voxels, {mg.outliers:,} outliers removed)")
+    say(f"mesh ({sf.method}): {sf.vertices:,} vertices, {sf.triangles:,} triangles, "
+        f"{sf.trimmed_vertices:,} unsupported vertices trimmed, {sf.boundary_edges:,} boundary "
+        f"edges ({'closed' if sf.closed else 'open'}); "
+        + ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in result.record["timings"].items()))
+    for fmt, paths in result.files.items():
+        say(f"wrote {fmt}: {', '.join(str(p) for p in paths)}")
+    if result.preview is not None:
+        say(f"wrote preview: {result.preview}")
+    elif result.warning is not None:
+        console.print(f"scanner: warning: no preview image ({result.warning})", markup=False,
+                      highlight=False, soft_wrap=True)
+
+
+def cmd_mesh(args: argparse.Namespace) -> int:
+    from .mesh_session import mesh_session
+
+    _report_mesh(mesh_session(args.session, _mesh_overrides(args), args.out))
     return 0
 
 
@@ -473,6 +524,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the result even when it has no point (refused by default: it "
                         "would replace good clouds by empty ones)")
     r.set_defaults(func=cmd_process)
+
+    me = sub.add_parser("mesh", help="merge a session's views into one mesh and write it as "
+                        "PLY, OBJ (textured), STL and glTF, with a preview image")
+    me.add_argument("session", help="session folder written by 'scanner capture'")
+    me.add_argument("--method", choices=["poisson", "ball-pivoting"],
+                    help="surface reconstruction (default: the scan plan's, else poisson)")
+    me.add_argument("--depth", type=int, help="Poisson octree depth, 5-12 (default 8)")
+    me.add_argument("--trim", type=float, help="Poisson: drop vertices of this lowest quantile "
+                    "of density, 0 to <1 (default 0)")
+    me.add_argument("--support-voxels", type=float, help="Poisson: drop vertices farther than "
+                    "this many voxels from every point (default 2; 0: off)")
+    me.add_argument("--voxel-mm", type=float, help="merge grid size in mm (default 0.5)")
+    me.add_argument("--outlier-neighbours", type=int, help="statistical outlier removal's "
+                    "neighbours (default 0: off)")
+    me.add_argument("--format", help="comma-separated: ply,obj,stl,glb (default: all four)")
+    me.add_argument("--out", help="folder for the files (default: the session folder)")
+    me.add_argument("--no-preview", action="store_true", help="no preview.png")
+    me.set_defaults(func=cmd_mesh)
 
     e = sub.add_parser("export-frames", help="write a session's frames as PNG files, one a frame")
     e.add_argument("session", help="session folder written by 'scanner capture'")

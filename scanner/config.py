@@ -40,6 +40,7 @@ from .scene_config import (  # noqa: F401
     resolve_meshes,
 )
 from .errors import ConfigError
+from .mesh_config import MeshConfig
 from .yamlio import load_model, read_yaml_mapping, validate_model
 
 
@@ -82,6 +83,9 @@ class ScanPlan(StrictModel):
     save_frames: bool = True
     hdr: HdrConfig | None = Field(None, description="capture each view at several exposures "
                                   "and fuse them (dark and bright surfaces in one scan)")
+    stages: list[Literal["mesh"]] = Field(default_factory=list, description="what runs on the "
+                                          "session after the views: mesh (scanner.mesh_session)")
+    mesh: MeshConfig = MeshConfig()
 
     @field_validator("codec", mode="wrap")
     @classmethod
@@ -91,6 +95,8 @@ class ScanPlan(StrictModel):
     @model_validator(mode="after")
     def _codec_fits(self) -> "ScanPlan":
         self.codec.check_triangulation(self.triangulation.method)
+        if len(set(self.stages)) != len(self.stages):
+            raise ValueError(f"stages: each stage once (got {self.stages})")
         return self
 
 

@@ -159,3 +159,25 @@ class DecodedCloud:
     cloud: PointCloud
     shape: tuple[int, int]
     coverage: float
+
+
+@dataclass
+class TriangleMesh:
+    """A triangle mesh in mm: vertices, triangles (indices into them, counter-clockwise
+    seen from outside), unit vertex normals and uint8 vertex colours where known."""
+
+    vertices: np.ndarray  # (V, 3) float32
+    triangles: np.ndarray  # (T, 3) int32
+    normals: np.ndarray | None = None  # (V, 3) float32
+    colors: np.ndarray | None = None  # (V, 3) uint8
+
+    def __len__(self) -> int:
+        return int(self.triangles.shape[0])
+
+    def face_normals(self) -> np.ndarray:
+        """Unit normals of the triangles (T, 3) float32, by the right-hand rule."""
+        v = self.vertices.astype(np.float64)
+        a, b, c = (v[self.triangles[:, k]] for k in range(3))
+        n = np.cross(b - a, c - a)
+        length = np.linalg.norm(n, axis=1, keepdims=True)
+        return (n / np.where(length > 0, length, 1.0)).astype(np.float32)

@@ -66,6 +66,7 @@ def small_rig(tmp_path: Path, angles=(0.0,), base: str = "sim-turntable.yaml", n
         if obj.get("kind") == "mesh":
             obj["path"] = str((CONFIGS / obj["path"]).resolve())
     data["scan"]["angles_deg"] = list(angles)
+    data["scan"].pop("stages", None)  # the faults of the scan itself (tests/test_mesh.py: the mesh stage)
     if edit is not None:
         edit(data)
     path = tmp_path / name
