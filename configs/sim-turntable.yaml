@@ -56,11 +56,11 @@ scan:
   stages: [mesh]                # after the views: merge, mesh, export (scanner mesh)
   mesh:
     voxel_mm: 0.5
-    crop:                       # turntable frame: z along the axis, 0 at the table top
-      min_mm: [-100, -100, 1.0]   # cuts the table away from the object
-      max_mm: [100, 100, 200]
+    crop:                       # turntable frame: z along the axis, 0 on the axis at the
+      min_mm: [-80, -80, 5.0]   # table top (within 5 mm: the table sits square to the
+      max_mm: [80, 80, 200]     # tilted axis' camera, not to the axis); cuts the table away
     method: poisson
-    depth: 8
+    depth: 7                    # octree depth over the object alone: 0.95 mm cells
     formats: [ply, obj, stl]
 
 scene:

@@ -209,8 +209,8 @@ def test_capture_ends_with_the_mesh_and_reports_it(meshed):
     assert not (root / "mesh.glb").exists()  # not in the plan's formats
     m = json.loads((root / "session.json").read_text())
     rec = m["mesh"]
-    assert rec["config"]["method"] == "poisson" and rec["config"]["depth"] == 8
-    assert rec["config"]["crop"]["min_mm"][2] == 1.0
+    assert rec["config"]["method"] == "poisson" and rec["config"]["depth"] == 7
+    assert rec["config"]["crop"]["min_mm"][2] == 5.0
     assert rec["surface"]["triangles"] > 50_000 and rec["merge"]["points"] > 30_000
     assert set(rec["timings"]) >= {"merge_s", "surface_s", "export_s", "preview_s"}
     assert "triangles" in proc.stdout and "merged" in proc.stdout
@@ -231,7 +231,7 @@ def test_mesh_lies_on_the_true_surface(meshed, truth):
     assert seen.p99 <= 1.0 and seen.mean < 0.15
     assert whole.mean < 2.0  # the unseen underside is trimmed away: open there
     # the table is cropped away: nothing of the mesh below the table top
-    assert mesh.vertices[:, 2].min() > 1.0
+    assert mesh.vertices[:, 2].min() > 4.0
     # triangles face outward (away from the axis, roughly)
     fn = mesh.face_normals()
     centre = mesh.vertices[mesh.triangles].mean(axis=1) - [0, 0, 55]
@@ -289,8 +289,8 @@ def test_each_format_reads_back_plainly_and_in_open3d(meshed, tmp_path):
     for name in ("mesh.ply", "mesh.obj", "mesh.stl", "mesh.glb"):
         o3 = o3d.io.read_triangle_mesh(str(tmp_path / name))
         assert len(o3.triangles) == len(faces), name
-    o3 = o3d.io.read_triangle_mesh(str(tmp_path / "mesh.obj"))
-    assert o3.has_textures() and o3.has_triangle_uvs()
+    o3 = o3d.io.read_triangle_mesh(str(tmp_path / "mesh.obj"), enable_post_processing=True)
+    assert o3.has_textures() and o3.has_triangle_uvs()  # the texture loaded too
     m = json.loads((root / "session.json").read_text())
     assert m["mesh"]["config"]["formats"] == ["ply", "obj", "stl", "glb"]  # written there
 
@@ -371,3 +371,11 @@ def test_no_gl_context_is_one_warning_and_the_mesh_is_still_written(meshed, tmp_
     assert "Traceback" not in proc.stderr and (session / "mesh.ply").is_file()
     assert not (session / "preview.png").exists()
     assert json.loads((session / "session.json").read_text())["mesh"]["preview_warning"]
+
+
+def test_merge_of_a_crop_that_holds_nothing_is_empty():
+    cloud = PointCloud(np.zeros((10, 3), np.float32), normals=np.tile([0, 0, 1.0], (10, 1)).astype(np.float32))
+    box = {"min_mm": [5, 5, 5], "max_mm": [6, 6, 6]}
+    merged, stats = merge_views(cloud, np.zeros(10, np.int32), np.array([[0, 0, 100.0]]),
+                                MeshConfig(crop=box))
+    assert len(merged) == 0 and stats.cropped_points == 0 and stats.input_points == 10

@@ -137,11 +137,10 @@ def merge_views(cloud: PointCloud, view: np.ndarray, centres: np.ndarray,
     if cloud.colors is not None:
         attrs["colors"] = cloud.colors[sel]
     weights = np.maximum(conf.astype(np.float64), MIN_WEIGHT)
-    if len(sel):
-        means, _, avg = voxel_average(points, weights, config.voxel_mm, **attrs)
-    else:
-        means, avg = np.zeros((0, 3)), {k: np.zeros((0, np.asarray(a).reshape(0, -1).shape[1]))
-                                        for k, a in attrs.items()}
+    if len(sel) == 0:  # nothing inside the crop box
+        return PointCloud(np.zeros((0, 3), np.float32)), MergeStats(
+            len(cloud), 0, 0, 0, 0, estimated, timings)
+    means, _, avg = voxel_average(points, weights, config.voxel_mm, **attrs)
     nrm = avg["normals"]
     length = np.linalg.norm(nrm, axis=1, keepdims=True)
     good = length[:, 0] > 1e-6  # opposite normals in one voxel (a thin wall) cancel
