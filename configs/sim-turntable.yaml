@@ -53,6 +53,15 @@ scan:
     method: ray-ray
     max_gap_mm: 1.5
   angles_deg: [0, 45, 90, 135, 180, 225, 270, 315]
+  stages: [mesh]                # after the views: merge, mesh, export (scanner mesh)
+  mesh:
+    voxel_mm: 0.5
+    crop:                       # turntable frame: z along the axis, 0 on the axis at the
+      min_mm: [-80, -80, 5.0]   # table top (within 5 mm: the table sits square to the
+      max_mm: [80, 80, 200]     # tilted axis' camera, not to the axis); cuts the table away
+    method: poisson
+    depth: 7                    # octree depth over the object alone: 0.95 mm cells
+    formats: [ply, obj, stl]
 
 scene:
   ambient: 0.03
