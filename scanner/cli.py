@@ -1,4 +1,4 @@
-"""Command line: ``scanner capture``, ``scanner process``, ``scanner export-frames``,
+"""Command line: ``scanner capture``, ``scanner process``, ``scanner register``, ``scanner export-frames``,
 ``scanner check`` and the calibration commands.
 
 User errors print one line and exit non-zero (2 for bad input, 3 for devices); there
@@ -201,6 +201,35 @@ def cmd_process(args: argparse.Namespace) -> int:
     result = process_session(args.session, codec, tri, allow_empty=args.allow_empty)
     out.print(_summary_table(f"processed {args.session}", result.views, time.perf_counter() - t0))
     out.print(f"wrote {Path(args.session) / 'scan.ply'}")
+    return 0
+
+
+def cmd_register(args: argparse.Namespace) -> int:
+    from .register_session import register_session
+
+    overrides = {k: v for k, v in {"method": args.method, "prior": args.prior,
+                                   "min_overlap": args.min_overlap, "seed": args.seed,
+                                   "table_clearance_mm": args.table_clearance_mm}.items()
+                 if v is not None}
+    result = register_session(args.session, overrides)
+    r = result.report
+    table = Table(title=f"registered {args.session} ({r['method']}, prior: {r['prior']}, "
+                        f"anchor view {r['anchor']:03d})")
+    for col in ("pair", "overlap", "ICP RMS mm", "residual before mm", "after mm"):
+        table.add_column(col, justify="right", no_wrap=True)
+    for p in r["pairs"]:
+        res = p["residual_mm"]
+        table.add_row(f"{p['target']:03d}-{p['source']:03d}", f"{100 * p['overlap']:.0f} %",
+                      f"{p['rmse_mm']:.3f}", f"{res['prior']:.3f}", f"{res['registered']:.3f}")
+    out.print(table)
+    loop = r["loop_closure"]
+    out.print(f"loop closure ({loop['edges']} closing pair(s)): chained pairwise "
+              f"{loop['chained']['deg']:.3f} deg / {loop['chained']['mm']:.3f} mm, registered "
+              f"{loop['registered']['deg']:.3f} deg / {loop['registered']['mm']:.3f} mm", soft_wrap=True)
+    changes = ", ".join(f"{v['index']:03d} {v['change_deg']:.3f} deg {v['change_mm']:.2f} mm" for v in r["views"])
+    out.print(f"pose change from the prior: {changes}", soft_wrap=True)
+    out.print(f"wrote {Path(args.session) / 'session.json'} (transforms, registration report) "
+              f"and {Path(args.session) / 'scan.ply'} ({len(result.cloud):,} points)", soft_wrap=True)
     return 0
 
 
@@ -473,6 +502,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the result even when it has no point (refused by default: it "
                         "would replace good clouds by empty ones)")
     r.set_defaults(func=cmd_process)
+
+    g = sub.add_parser("register", help="register a session's views into one frame (ICP, then "
+                       "Pulli's global registration or a pose graph); writes session.json and scan.ply")
+    g.add_argument("session", help="session folder written by 'scanner capture'")
+    g.add_argument("--method", choices=["pulli", "posegraph"], help="global step (default: the "
+                   "session's scan.registration.method, else pulli)")
+    g.add_argument("--prior", choices=["auto", "none"], help="auto: start from the turntable; "
+                   "none: free-hand, coarse alignment by features")
+    g.add_argument("--min-overlap", type=float, help="least overlap of a pair that is registered (0-1)")
+    g.add_argument("--table-clearance-mm", type=float, help="points lower than this above the "
+                   "turntable's axis point are the table (left out)")
+    g.add_argument("--seed", type=int, help="seed of the sampling and the coarse alignment")
+    g.set_defaults(func=cmd_register)
 
     e = sub.add_parser("export-frames", help="write a session's frames as PNG files, one a frame")
     e.add_argument("session", help="session folder written by 'scanner capture'")

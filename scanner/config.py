@@ -40,6 +40,7 @@ from .scene_config import (  # noqa: F401
     resolve_meshes,
 )
 from .errors import ConfigError
+from .stage_config import RegistrationConfig, ScanSet, StageName
 from .yamlio import load_model, read_yaml_mapping, validate_model
 
 
@@ -73,10 +74,19 @@ class HdrConfig(StrictModel):
 
 
 class ScanPlan(StrictModel):
-    """What one scan does: codec, views (turntable angles), triangulation, storage."""
+    """What one scan does: codec, views (turntable angles, optionally in sets),
+    triangulation, storage, and the scan stages after the views (``stages``, each with
+    its own section: ``registration``)."""
 
     codec: SerializeAsAny[CodecConfig] = Field(default_factory=default_codec_config)
-    angles_deg: list[float] = Field(default_factory=lambda: [0.0], min_length=1)
+    angles_deg: list[float] = Field(default_factory=lambda: [0.0], min_length=1,
+                                    description="the views' turntable angles (with sets: "
+                                    "filled in from them, every set's angles in turn)")
+    sets: list[ScanSet] | None = Field(None, min_length=1, description="views grouped by how "
+                                       "the object lies (upright, turned over), in order")
+    stages: list[StageName] = Field(default_factory=list, description="scan stages run after "
+                                    "all views, in order, before the merge (register)")
+    registration: RegistrationConfig = RegistrationConfig()
     triangulation: TriangulationConfig = TriangulationConfig()
     timeouts: TimeoutConfig = TimeoutConfig()
     save_frames: bool = True
@@ -92,6 +102,30 @@ class ScanPlan(StrictModel):
     def _codec_fits(self) -> "ScanPlan":
         self.codec.check_triangulation(self.triangulation.method)
         return self
+
+    @model_validator(mode="after")
+    def _angles_of_sets(self) -> "ScanPlan":
+        if self.sets is None:
+            return self
+        names = [s.name for s in self.sets]
+        if len(set(names)) != len(names):
+            raise ValueError(f"sets: a name appears twice ({', '.join(names)})")
+        angles = [a for s in self.sets for a in s.angles_deg]
+        if "angles_deg" in self.model_fields_set and list(self.angles_deg) != angles:
+            raise ValueError("give the views' angles in sets or in angles_deg, not both")
+        object.__setattr__(self, "angles_deg", angles)  # the views, every set's in turn
+        return self
+
+    def set_of_view(self, view: int) -> int:
+        """Index of the set view ``view`` belongs to (0 without sets)."""
+        if self.sets is None:
+            return 0
+        end = 0
+        for k, s in enumerate(self.sets):
+            end += len(s.angles_deg)
+            if view < end:
+                return k
+        raise IndexError(f"view {view}: the plan has {end} views")
 
 
 # ------------------------------------------------------------------ the rig

@@ -24,12 +24,14 @@ from .version import __version__
 from .calibration.model import Calibration
 from .codecs.base import make_codec
 from .config import ScanPlan, TimeoutConfig
-from .errors import ConfigError, DeviceError, ScanAborted, SessionError, Terminated, add_note, storage_error
+from .errors import (ConfigError, DeviceError, ScanAborted, ScannerError, SessionError, Terminated, add_note,
+                     storage_error)
 from .frames import FrameFormat, to_grey8
 from .hdr import FusedStack, fuse_exposures
 from .memory_budget import STACKS_IN_FLIGHT  # one view captured while the last is decoded
 from .pipeline import ScanPipeline, ViewResult
-from .protocols import ExposureControl, GainControl
+from .scan_stages import build_scan_stages
+from .protocols import ExposureControl, GainControl, ObjectPlacer
 from .rig import Rig
 from .ply import ply_records, read_ply
 from .frame_writer import FrameWriter
@@ -169,6 +171,9 @@ class ScanProgress(Protocol):
 
     def view_done(self, record: dict) -> None: ...
 
+    # optional: ``set_started(name, prompt)`` before each scan set when no device places
+    # the object (the user turns it over); it returns once the object is in place
+
 
 @dataclass
 class ScanResult:
@@ -178,6 +183,7 @@ class ScanResult:
     status: str
     timings: dict[str, float] = field(default_factory=dict)
     view_clouds: dict[int, PointCloud] = field(default_factory=dict)  # camera frame, with pixels
+    stage_reports: dict[str, dict] = field(default_factory=dict)  # e.g. "register": its report
 
 
 class ScanController:
@@ -205,7 +211,8 @@ class ScanController:
         self.save_frames = self.plan.save_frames if save_frames is None else save_frames
         self.progress = progress
         self.codec = make_codec(self.plan.codec)
-        self.pipeline = ScanPipeline.for_scan(self.calibration, self.plan.triangulation)
+        self.pipeline = ScanPipeline.for_scan(self.calibration, self.plan.triangulation,
+                                              build_scan_stages(self.plan, self.calibration))
         self.projector_size = tuple(self.rig.projector.size_wh)
         self.sequence = self.codec.generate(self.projector_size)
 
@@ -261,11 +268,15 @@ class ScanController:
                     pool = StackPool(STACKS_IN_FLIGHT, self._stack_shape(), camera_format(rig.camera).dtype)
                 # the ray tables are built while the first view is captured, not after it
                 pending.append(worker.submit(ray_tables, self.calibration))
+                placed = None  # the set the object lies for
                 for view, angle_deg in enumerate(plan.angles_deg):
                     if view in views:
                         continue  # finished before the scan was resumed
                     angle = float(np.radians(angle_deg))
                     buffer = pool.take(check) if pool is not None else None
+                    if plan.sets is not None and plan.set_of_view(view) != placed:
+                        placed = plan.set_of_view(view)
+                        self._begin_set(placed)
                     t0 = time.perf_counter()
                     if rig.turntable is not None:
                         angle = rig.turntable.move_to(angle, plan.timeouts.move_s)
@@ -306,7 +317,8 @@ class ScanController:
                     t_capture = time.perf_counter() - t1
                     timings = {"move_s": t_move, "capture_s": t_capture}
                     pending.append(worker.submit(self._process_view, writer, view, angle, stack,
-                                                 timings, views, frames_out, pool, buffer))
+                                                 timings, views, frames_out, pool, buffer,
+                                                 plan.set_of_view(view)))
                     check()
                 for fut in pending:
                     fut.result()
@@ -329,9 +341,19 @@ class ScanController:
                             fut.result()
                         except Exception:  # noqa: BLE001 - the first error is already raised
                             pass
-                cloud = self.pipeline.merge(list(views.values()))
-                records = [views[k].record() for k in sorted(views)]
+                stage_failure = None
+                try:  # the scan stages run on a complete scan only
+                    cloud = self.pipeline.merge(list(views.values()), stages=status == "complete")
+                except ScannerError as exc:  # e.g. views too far apart to register: kept unregistered
+                    stage_failure = exc
+                    cloud = self.pipeline.merge(list(views.values()), stages=False)
+                merged = {v.index: v for v in self.pipeline.merged_views}
+                records = [merged[k].record() for k in sorted(views)]
                 summary = self._summary(records, time.perf_counter() - t_start)
+                summary.update(self.pipeline.stage_timings)
+                if writer and self.pipeline.scan_stages:
+                    writer.update_views(records, {**self.pipeline.reports, **(
+                        {"stages_failed": str(stage_failure)} if stage_failure else {})})
                 encoded = None
                 if not self.pipeline.scan_stages and len(cloud):  # views encoded as they came in
                     encoded = [self._encoded.get(k) for k in sorted(views)]
@@ -344,8 +366,20 @@ class ScanController:
                         if failure is None:
                             raise
                         add_note(failure, f"then {exc}")
+        if stage_failure is not None:
+            raise stage_failure
         return ScanResult(writer.root if writer else None, records, cloud, status, summary,
-                          {k: views[k].cloud for k in sorted(views)})
+                          {k: views[k].cloud for k in sorted(views)}, dict(self.pipeline.reports))
+
+    def _begin_set(self, index: int) -> None:
+        """Have the object placed for scan set ``index``: by a device that can (the sim),
+        else by the user, told through the progress interface."""
+        scan_set = self.plan.sets[index]
+        placer = self.rig.turntable
+        if isinstance(placer, ObjectPlacer):
+            placer.begin_set(scan_set.name, scan_set.prompt)
+        elif self.progress is not None and hasattr(self.progress, "set_started"):
+            self.progress.set_started(scan_set.name, scan_set.prompt)
 
     def _stack_shape(self) -> tuple[int, ...]:
         w, h = self.rig.camera.size_wh
@@ -369,7 +403,8 @@ class ScanController:
                                    "run 'scanner process' on the session first") from None
             done[rec["index"]] = self.pipeline.restore(
                 rec["index"], float(np.radians(rec["angle_deg"])), cloud,
-                float(rec.get("coverage", 0.0)), rec.get("timings", {}))
+                float(rec.get("coverage", 0.0)), rec.get("timings", {}),
+                self.plan.set_of_view(rec["index"]) if rec["index"] < len(self.plan.angles_deg) else 0)
         for view in range(len(self.plan.angles_deg)):
             if view not in done and view_dir(session.root, view).exists():
                 try:
@@ -416,11 +451,12 @@ class ScanController:
 
     def _process_view(self, writer: SessionWriter | None, view: int, angle: float, stack: CaptureStack,
                       timings: dict, views: dict, frames_out: FrameWriter | None,
-                      pool: StackPool | None, buffer: np.ndarray | None) -> None:
+                      pool: StackPool | None, buffer: np.ndarray | None, set_index: int = 0) -> None:
         """Decode and triangulate a captured view, then record it once its frames are on
         disk too (a view the manifest lists is whole); its stack goes back to the pool."""
         try:
-            result = self.pipeline.decode_view(view, angle, self.codec, stack, self.projector_size, timings)
+            result = self.pipeline.decode_view(view, angle, self.codec, stack, self.projector_size,
+                                               timings, set_index=set_index)
             t1 = time.perf_counter()
             if frames_out is not None:
                 frames_out.wait(view)

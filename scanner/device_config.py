@@ -233,12 +233,25 @@ ProjectorConfig = Annotated[
 
 
 # ------------------------------------------------------------------ turntables
+class TableAngleError(StrictModel):
+    """How far a sim turntable's true angle strays from the commanded one (it reports the
+    commanded angle, as a real table does): backlash (the table lags the motor by half
+    of it, behind the direction of the last move) and a seeded random error per move."""
+
+    backlash_deg: float = Field(0.0, ge=0, le=10.0)
+    random_deg: float = Field(0.0, ge=0, le=10.0, description="standard deviation of a "
+                              "normal error added at every move")
+    seed: Seed = 0
+
+
 class SimTurntableConfig(StrictModel):
     """A simulated turntable: objects with ``on_turntable`` turn about its true axis."""
 
     kind: Literal["sim"]
     axis: TurntableAxis
     speed_deg_s: float = Field(90.0, gt=0)
+    angle_error: TableAngleError | None = Field(None, description="true angle off the "
+                                                "commanded one (none: exact)")
 
 
 class SerialTurntableConfig(StrictModel):

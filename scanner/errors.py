@@ -81,3 +81,9 @@ class CalibrationError(ScannerError):
     """Calibration data is missing, inconsistent or does not converge."""
 
     exit_code = 4
+
+
+class RegistrationError(ScannerError):
+    """Views that cannot be registered (too few points, too little overlap)."""
+
+    exit_code = 2

@@ -56,6 +56,7 @@ class ViewResult:
     scan_from_view: np.ndarray = field(default_factory=lambda: np.eye(4))
     timings: dict[str, float] = field(default_factory=dict)
     camera_shape: tuple[int, int] | None = None  # the pixel grid cloud.pixels index (rows, cols)
+    set_index: int = 0  # the scan set (how the object lay: upright, turned over)
 
     def in_scan_frame(self) -> PointCloud:
         if np.array_equal(self.scan_from_view, np.eye(4)):
@@ -65,7 +66,9 @@ class ViewResult:
     def record(self) -> dict:
         """What session.json keeps of the view."""
         return {"index": self.index, "angle_deg": float(np.degrees(self.angle_rad)),
-                "points": len(self.cloud), "coverage": self.coverage, "timings": dict(self.timings)}
+                "points": len(self.cloud), "coverage": self.coverage, "timings": dict(self.timings),
+                "set": self.set_index,
+                "scan_from_view": [[float(x) for x in row] for row in self.scan_from_view]}
 
 
 class ViewStage(Protocol):
@@ -146,19 +149,21 @@ class ScanPipeline:
         self.scan_stages = list(scan_stages or [])
 
     @classmethod
-    def for_scan(cls, calibration: Calibration, triangulation: TriangulationConfig) -> "ScanPipeline":
-        """The chain a scan plan asks for."""
+    def for_scan(cls, calibration: Calibration, triangulation: TriangulationConfig,
+                 scan_stages: list[ScanStage] | None = None) -> "ScanPipeline":
+        """The chain a scan plan asks for (its scan stages: scanner.scan_stages)."""
         stages: list[ViewStage] = [Triangulate(calibration, triangulation)]
         if triangulation.normals:
             stages.append(Normals())
         stages.append(TurntableFrame(calibration))
-        return cls(stages)
+        return cls(stages, scan_stages)
 
     def view(self, index: int, angle_rad: float, corr: CorrespondenceMap,
-             timings: dict[str, float] | None = None) -> ViewResult:
+             timings: dict[str, float] | None = None, set_index: int = 0) -> ViewResult:
         """Run every view stage on one decoded view."""
         result = ViewResult(index, float(angle_rad), PointCloud(np.zeros((0, 3), np.float32)),
-                            corr.coverage, timings=dict(timings or {}), camera_shape=corr.shape)
+                            corr.coverage, timings=dict(timings or {}), camera_shape=corr.shape,
+                            set_index=set_index)
         return self._run(result, corr, self.view_stages)
 
     def _run(self, result: ViewResult, corr: CorrespondenceMap | None,
@@ -182,7 +187,7 @@ class ScanPipeline:
 
     def decode_view(self, index: int, angle_rad: float, codec: Codec, stack: CaptureStack,
                     projector_size_wh: tuple[int, int],
-                    timings: dict[str, float] | None = None) -> ViewResult:
+                    timings: dict[str, float] | None = None, set_index: int = 0) -> ViewResult:
         """Decode one view's frame stack with ``codec`` and run every view stage on it:
         what ``scanner process`` calls. Where the codec has a one-pass decode and
         triangulation for this chain's method (``Codec.decode_points``: plain Gray code,
@@ -201,24 +206,38 @@ class ScanPipeline:
             result = ViewResult(index, float(angle_rad), done.cloud, done.coverage,
                                 camera_shape=done.shape, timings={
                                     **timings, "fused_s": seconds, "decode_s": seconds,
-                                    "triangulate_s": 0.0})
+                                    "triangulate_s": 0.0}, set_index=set_index)
             return self._run(result, None, self.view_stages[1:])
         corr = with_projector_size(codec.decode(stack, projector_size_wh), projector_size_wh)
-        return self.view(index, angle_rad, corr, {**timings, "decode_s": time.perf_counter() - t0})
+        return self.view(index, angle_rad, corr, {**timings, "decode_s": time.perf_counter() - t0},
+                         set_index)
 
     def restore(self, index: int, angle_rad: float, cloud: PointCloud, coverage: float,
-                timings: dict[str, float] | None = None) -> ViewResult:
+                timings: dict[str, float] | None = None, set_index: int = 0) -> ViewResult:
         """A view finished earlier (a resumed scan), from its saved camera-frame cloud,
         with this chain's transform into the scan frame."""
-        result = ViewResult(index, float(angle_rad), cloud, coverage, timings=dict(timings or {}))
+        result = ViewResult(index, float(angle_rad), cloud, coverage, timings=dict(timings or {}),
+                            set_index=set_index)
         for stage in self.view_stages:
             if isinstance(stage, TurntableFrame):
                 result = stage(result, None)
         return result
 
-    def merge(self, views: list[ViewResult]) -> PointCloud:
-        """Run the scan stages, then put every view's cloud into the scan frame, in view order."""
+    def merge(self, views: list[ViewResult], stages: bool = True) -> PointCloud:
+        """Run the scan stages (unless ``stages`` is False: a scan that stopped early),
+        then put every view's cloud into the scan frame, in view order. The views as the
+        stages left them are kept in ``merged_views``, each stage's report (a stage's
+        ``report`` attribute, a JSON-ready dict) in ``reports`` by stage name, and each
+        stage's time in ``stage_timings``."""
         views = sorted(views, key=lambda v: v.index)
-        for stage in self.scan_stages:
+        self.reports: dict[str, dict] = {}
+        self.stage_timings: dict[str, float] = {}
+        for stage in self.scan_stages if stages else []:
+            t0 = time.perf_counter()
             views = stage(views)
+            self.stage_timings[f"{stage.name}_s"] = time.perf_counter() - t0
+            report = getattr(stage, "report", None)
+            if report is not None:
+                self.reports[stage.name] = report
+        self.merged_views = views
         return PointCloud.concatenate([v.in_scan_frame() for v in views])

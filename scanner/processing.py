@@ -13,9 +13,10 @@ from pydantic import ValidationError
 
 from .calibration.model import Calibration
 from .codecs.base import make_codec
-from .config import TriangulationConfig
+from .config import ScanPlan, TriangulationConfig
 from .errors import ConfigError, ScannerError, SessionError, storage_error
 from .pipeline import ScanPipeline
+from .scan_stages import build_scan_stages
 from .ply import write_ply
 from .yamlio import format_validation_error
 from .files import discard, write_json_atomic
@@ -83,19 +84,21 @@ def process_session(
         stacks = {}
     else:  # PNG frames are checked by reading them
         stacks = {v: session.load_frames(v, (h, w)) for v in session.view_indices}
-    pipeline = ScanPipeline.for_scan(calibration, tri)
+    plan = saved_plan(m, where)
+    pipeline = ScanPipeline.for_scan(calibration, tri, build_scan_stages(plan, calibration))
     views = []
     for rec in m["views"]:
         view = rec["index"]
         stack = stacks.pop(view) if stacks else session.load_frames(view, (h, w))
         views.append(pipeline.decode_view(view, float(np.radians(rec["angle_deg"])), codec,
-                                          stack, proj, rec.get("timings", {})))
+                                          stack, proj, rec.get("timings", {}), int(rec.get("set", 0))))
     cloud = pipeline.merge(views)
+    merged = {v.index: v for v in pipeline.merged_views}
     if len(cloud) == 0 and not allow_empty:
         raise SessionError(f"{root}: these settings leave no point in any view; nothing was "
                            "overwritten (loosen the thresholds, or --allow-empty to write it anyway)")
-    records = [{**rec, **result.record()} for rec, result in zip(m["views"], views)]
-    m = {**m, "views": records, "codec": codec.params(), "processed": {
+    records = [{**rec, **merged[result.index].record()} for rec, result in zip(m["views"], views)]
+    m = {**m, "views": records, "codec": codec.params(), **pipeline.reports, "processed": {
         "at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "triangulation": tri.model_dump()}}
     planned = _section(m, where, "rig", "scan").get("angles_deg")
     if isinstance(planned, list) and len(records) == len(planned) and m.get("status") != "complete":
@@ -104,6 +107,14 @@ def process_session(
     _swap_in(session.root, [(view_dir(session.root, r.index) / "cloud.ply", r.cloud) for r in views]
              + [(session.root / "scan.ply", cloud)], m)
     return ProcessResult(records, cloud)
+
+
+def saved_plan(manifest: dict, where: Path) -> ScanPlan:
+    """The scan plan a session was captured with (its stages and their sections)."""
+    try:
+        return ScanPlan.model_validate(_section(manifest, where, "rig", "scan"))
+    except ValidationError as exc:
+        raise SessionError(format_validation_error(where, exc, manifest.get("rig", {}).get("scan", {}))) from None
 
 
 def _section(manifest: dict, where: Path, *path: str) -> dict:

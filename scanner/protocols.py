@@ -99,6 +99,14 @@ class Turntable(Protocol):
 
 
 @runtime_checkable
+class ObjectPlacer(Protocol):
+    """A device that places the object for a scan set itself (the sim turntable plays the
+    hand that turns it over); without one, the user is asked (``ScanProgress``)."""
+
+    def begin_set(self, name: str, prompt: str = "") -> None: ...
+
+
+@runtime_checkable
 class CalibrationTruth(Protocol):
     """A rig backend that knows the rig's true calibration (the sim's SimWorld); the rig
     asks it for ``calibration: sim-truth``."""

@@ -151,6 +151,20 @@ class SceneConfig(StrictModel):
                                "``ambient`` in each camera channel (red, green, blue); a grey "
                                "camera sees its luminance (Rec. 601 weights)")
     objects: list[SceneObject] = Field(min_length=1)
+    set_poses: dict[str, dict[str, RigidTransform]] = Field(
+        default_factory=dict, description="the sim's hand between scan sets: for a set's "
+        "name, bodies (by name) placed at a new pose (camera coordinates at table angle 0) "
+        "before its first view; a set not named here has the configured poses")
+
+    @model_validator(mode="after")
+    def _set_bodies_exist(self) -> "SceneConfig":
+        names = {o.name for o in self.objects}
+        for set_name, poses in self.set_poses.items():
+            for body in poses:
+                if body not in names:
+                    raise FieldValueError(f"set_poses.{set_name}.{body}", "no scene object of "
+                                          f"that name ({', '.join(sorted(n for n in names if n))})")
+        return self
 
 
 def load_scene(path: Path) -> SceneConfig:

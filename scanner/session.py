@@ -200,6 +200,14 @@ class SessionWriter:
             self.manifest["views"] = sorted(views + [record], key=lambda v: v["index"])
             self._save()
 
+    def update_views(self, records: list[dict], fields: dict) -> None:
+        """Replace the view records (their transforms refined by the scan stages) and add
+        top-level ``fields`` (the stages' reports); saved with the next save."""
+        with self._lock:
+            by_index = {r["index"]: r for r in records}
+            self.manifest["views"] = [{**v, **by_index.get(v["index"], {})} for v in self.manifest["views"]]
+            self.manifest.update(fields)
+
     def finish(self, status: str, cloud: PointCloud | None = None, summary: dict | None = None,
                records: list[np.ndarray] | None = None) -> None:
         """Write scan.ply (if ``cloud``, or the PLY ``records`` of its parts already

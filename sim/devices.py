@@ -20,7 +20,7 @@ from scanner.errors import DeviceTimeoutError
 from scanner.frames import FrameFormat
 from scanner.types import Frame, PatternSequence
 
-from .world import SimWorld
+from .world import SimWorld, TableMove
 
 
 class _InWorld:
@@ -121,17 +121,45 @@ class SimCamera(_InWorld, CameraBase):
 
 
 class SimTurntable(_InWorld, TurntableBase):
-    """Turns the world's objects on the table at ``speed_deg_s``, on the sim clock."""
+    """Turns the world's objects on the table at ``speed_deg_s``, on the sim clock. With
+    ``angle_error`` the table reaches the commanded angle only up to backlash and a seeded
+    random error per move, and reports the commanded angle; every move is logged in the
+    world (``SimWorld.moves``) with the truth. It also plays the hand that turns the
+    object over between scan sets (``begin_set``)."""
 
     def __init__(self, config: SimTurntableConfig, rig: RigConfig | None = None,
                  world: SimWorld | None = None) -> None:
         super().__init__(rig, world)
         self.config = config
+        self._motor = 0.0  # where the motor is (commanded); the table lags it by backlash
+        self._direction = 0.0  # sign of the last move that went somewhere
+        self._count = 0
+
+    def begin_set(self, name: str, prompt: str = "") -> None:
+        """Place the object for scan set ``name`` (the scene's ``set_poses``)."""
+        self._require_open()
+        self.world.place_set(name)
+
+    def _true_angle(self, angle_rad: float) -> float:
+        """The angle the table reaches when the motor goes to ``angle_rad``."""
+        err = self.config.angle_error
+        if err is None:
+            return angle_rad
+        if angle_rad != self._motor:
+            self._direction = float(np.sign(angle_rad - self._motor))
+        self._motor = angle_rad
+        rng = np.random.default_rng([err.seed, self._count])
+        self._count += 1
+        lag = -0.5 * err.backlash_deg * self._direction
+        return angle_rad + float(np.radians(lag + err.random_deg * rng.standard_normal()))
 
     def _do_move_to(self, angle_rad: float, timeout_s: float) -> float:
         travel_s = abs(angle_rad - self.world.turntable_angle) / np.radians(self.config.speed_deg_s)
         if travel_s > timeout_s:
             raise DeviceTimeoutError(f"sim turntable: move needs {travel_s:.1f} s, timeout is {timeout_s} s")
         self.clock.sleep(travel_s)
-        self.world.set_turntable_angle(angle_rad)
+        true = self._true_angle(float(angle_rad))
+        self.world.set_turntable_angle(true)
+        self.world.moves.append(TableMove(float(angle_rad), true, self.world.scan_set,
+                                          self.world.body_poses()))
         return float(angle_rad)

@@ -67,6 +67,18 @@ class GroundTruth:
 
 
 @dataclass(frozen=True)
+class TableMove:
+    """One move of the sim turntable: the angle asked for and reported, the angle the
+    table really reached, the scan set, and every body's pose after the move (so a test
+    knows each view's true pose)."""
+
+    commanded_rad: float
+    true_rad: float
+    scan_set: str | None
+    poses: dict[str, np.ndarray]
+
+
+@dataclass(frozen=True)
 class _Cast:
     """Per sample: where the projector lights it and how strongly (fixed within a view)."""
 
@@ -100,6 +112,10 @@ class SimWorld:
         self.world_from_projector = self.proj_cfg.world_from_projector.matrix()
         self.projector_from_world = invert_transform(self.world_from_projector)
         self.bodies: list[SceneBody] = [build_body(o) for o in rig.scene.objects]
+        self._configured = [b.world_from_local.copy() for b in self.bodies]
+        self.set_poses = rig.scene.set_poses
+        self.scan_set: str | None = None  # the set the sim's hand last placed the object for
+        self.moves: list[TableMove] = []  # the sim turntable's log: the truth of each view
         self.ambient = rig.scene.ambient
         self.ambient_color = np.asarray(rig.scene.ambient_color, np.float32)
         white_ambient = tuple(rig.scene.ambient_color) == (1.0, 1.0, 1.0)
@@ -171,6 +187,23 @@ class SimWorld:
             else:
                 raise KeyError(f"no scene body named {name!r}")
             self.set_turntable_angle(self.turntable_angle)  # re-applies the table, clears caches
+
+    def place_set(self, name: str) -> None:
+        """The sim's hand before scan set ``name``: bodies the scene's ``set_poses`` names
+        for it go to those poses (at table angle 0), the others to their configured ones."""
+        with self.lock:
+            poses = self.set_poses.get(name, {})
+            for body, configured in zip(self.bodies, self._configured):
+                pose = poses[body.name].matrix() if body.name in poses else configured
+                body.world_from_local = np.asarray(pose, np.float64).copy()
+                body.pose = body.world_from_local.copy()
+            self.scan_set = name
+            self.set_turntable_angle(self.turntable_angle)
+
+    def body_poses(self) -> dict[str, np.ndarray]:
+        """Every body's current pose (world_from_local, table and motion applied)."""
+        with self.lock:
+            return {b.name: b.pose.copy() for b in self.bodies}
 
     def set_pattern(self, pattern: np.ndarray | None, visible_at: float | None = None) -> None:
         """Show a uint8 pattern (None: projector dark) from time ``visible_at`` on (on

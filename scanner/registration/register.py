@@ -1,0 +1,221 @@
+"""Registration of a scan's views: coarse alignment where there is no prior (free-hand
+views, or scan sets with the object turned over by hand), pairwise ICP between every
+overlapping pair, then the global step (Pulli's, or Open3D's pose graph), with a report
+of overlaps, residuals, loop closure and pose changes. Deterministic for a given seed."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+from scipy.spatial import cKDTree
+
+from ..errors import RegistrationError
+from ..geometry import rotation_angle_deg
+from ..stage_config import RegistrationConfig
+from .clouds import RegView, downsampled, o3d_cloud, transform_points
+from .coarse import coarse_align, fpfh
+from .graph import anchor_view, chained_poses, components, spanning_tree
+from .pairwise import PairResult, icp, overlap, register_pair
+from .posegraph import posegraph
+from .pulli import Samples, pulli, sample_rms
+
+MIN_POINTS = 100  # a view with fewer (after downsampling) cannot be registered
+
+
+@dataclass
+class RegistrationResult:
+    """The registered scan_from_view of every view, the pairs, and the report."""
+
+    poses: dict[int, np.ndarray]
+    pairs: list[PairResult]
+    report: dict
+
+
+@dataclass
+class _Prepared:
+    view: RegView
+    small: o3d.geometry.PointCloud  # downsampled: ICP source, overlap
+    target: o3d.geometry.PointCloud  # every point: ICP target
+    tree: cKDTree  # of the downsampled points
+
+    @property
+    def small_points(self) -> np.ndarray:
+        return np.asarray(self.small.points)
+
+
+def _prepare(view: RegView, voxel_mm: float) -> _Prepared:
+    small = downsampled(view.points, view.normals, voxel_mm)
+    if len(small.points) < MIN_POINTS:
+        raise RegistrationError(f"view {view.index:03d}: too few points to register "
+                                f"({len(view.points)}; at least {MIN_POINTS} voxels of {voxel_mm:g} mm)")
+    return _Prepared(view, small, o3d_cloud(view.points, view.normals), cKDTree(np.asarray(small.points)))
+
+
+def _group_cloud(members: list[_Prepared], poses: dict[int, np.ndarray], voxel_mm: float) -> o3d.geometry.PointCloud:
+    """A set's views in the scan frame (their current poses), downsampled."""
+    pts = [transform_points(poses[m.view.index], m.small_points) for m in members]
+    nrm = [np.asarray(m.small.normals) @ poses[m.view.index][:3, :3].T for m in members]
+    return downsampled(np.concatenate(pts), np.concatenate(nrm), voxel_mm)
+
+
+def _align_groups(prepared: dict[int, _Prepared], poses: dict[int, np.ndarray], groups: list[list[int]],
+                  cfg: RegistrationConfig) -> list[dict]:
+    """Coarse-align the groups (scan sets, or single free-hand views) to each other by
+    features, refined by ICP; joins them along a maximum spanning tree of their overlaps
+    from the largest group and moves every view's pose with its group. The pairs tried."""
+    fv = cfg.feature_voxel_mm
+    clouds = [_group_cloud([prepared[v] for v in g], poses, fv) for g in groups]
+    feats = [fpfh(c, fv) for c in clouds]
+    fine = [_group_cloud([prepared[v] for v in g], poses, cfg.voxel_mm) for g in groups]
+    links: dict[tuple[int, int], tuple[np.ndarray, float]] = {}
+    tried = []
+    for a in range(len(groups)):
+        for b in range(a + 1, len(groups)):
+            t, _ = coarse_align(clouds[b], clouds[a], fv, cfg.coarse, cfg.seed + 7919 * a + b,
+                                (feats[b], feats[a]))
+            t, rmse = icp(fine[b], fine[a], t, 3 * fv, cfg.fine_distance_mm)
+            ov = overlap(np.asarray(fine[a].points), np.asarray(fine[b].points), t, cfg.overlap_distance_mm)
+            links[(a, b)] = (t, ov)
+            tried.append({"groups": [groups[a], groups[b]], "overlap": round(ov, 4), "rmse_mm": round(rmse, 4)})
+    root = max(range(len(groups)), key=lambda g: (len(groups[g]), -g))
+    correction = {root: np.eye(4)}
+    while len(correction) < len(groups):
+        edges = [(ov, a, b) for (a, b), (_, ov) in links.items() if (a in correction) != (b in correction)]
+        ov, a, b = max(edges)
+        if ov < cfg.min_overlap:
+            left = sorted(v for g in range(len(groups)) if g not in correction for v in groups[g])
+            raise RegistrationError(
+                f"views {', '.join(f'{v:03d}' for v in left)}: too little overlap with the other "
+                f"views to align them without a prior (best {ov:.2f}, needs min_overlap "
+                f"{cfg.min_overlap:g})")
+        t = links[(a, b)][0]  # a_from_b
+        if a in correction:
+            correction[b] = correction[a] @ t
+        else:
+            correction[a] = correction[b] @ np.linalg.inv(t)
+    for g, members in enumerate(groups):
+        for v in members:
+            poses[v] = correction[g] @ poses[v]
+    return tried
+
+
+def _edge_error(p: PairResult, poses: dict[int, np.ndarray]) -> tuple[float, float]:
+    """How far the poses' relative transform of a pair is from its ICP result: the
+    rotation (deg) and the displacement of the source's sample points (RMS, mm)."""
+    rel = np.linalg.inv(poses[p.target]) @ poses[p.source]
+    e = np.linalg.inv(p.target_from_source) @ rel
+    d = transform_points(e, p.samples_source) - p.samples_source
+    return rotation_angle_deg(e[:3, :3]), float(np.sqrt(np.mean((d**2).sum(axis=1)))) if len(d) else 0.0
+
+
+def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: bool) -> RegistrationResult:
+    """Register ``views``: from their priors (``use_prior``: the turntable's, exact up to
+    its errors within a scan set; sets aligned to each other by features), else each
+    view coarse-aligned by features; then pairwise ICP and the global step."""
+    t0 = time.perf_counter()
+    if len(views) < 2:
+        raise RegistrationError(f"registration needs at least two views (got {len(views)})")
+    prepared = {v.index: _prepare(v, cfg.voxel_mm) for v in views}
+    ids = sorted(prepared)
+    prior = {v.index: (v.prior if use_prior else np.eye(4)) for v in views}
+    poses = {k: m.copy() for k, m in prior.items()}
+    if use_prior:
+        sets = sorted({v.set_index for v in views})
+        groups = [[v.index for v in views if v.set_index == s] for s in sets]
+    else:
+        groups = [[v] for v in ids]
+    coarse = _align_groups(prepared, poses, groups, cfg) if len(groups) > 1 else []
+    t_coarse = time.perf_counter() - t0
+
+    rng = np.random.default_rng(cfg.seed)
+    pairs: list[PairResult] = []
+    candidates = []
+    for a_i, i in enumerate(ids):
+        for j in ids[a_i + 1:]:
+            a, b = prepared[i], prepared[j]
+            init = np.linalg.inv(poses[i]) @ poses[j]
+            ov = overlap(a.small_points, b.small_points, init, cfg.max_distance_mm / 2, (a.tree, b.tree))
+            candidates.append({"target": i, "source": j, "overlap_before": round(ov, 4)})
+            if ov < cfg.min_overlap:
+                continue
+            p = _pair(prepared, i, j, init, cfg, cfg.max_distance_mm, rng)
+            candidates[-1]["overlap"] = round(p.overlap, 4)
+            if p.overlap >= cfg.min_overlap and len(p.samples_source) >= 3:
+                pairs.append(p)
+    t_pairs = time.perf_counter() - t0 - t_coarse
+    parts = components(ids, pairs)
+    if len(parts) > 1:
+        apart = [f"{', '.join(f'{v:03d}' for v in g)}" for g in parts[1:]]
+        raise RegistrationError(
+            f"view(s) {'; '.join(apart)}: too little overlap with the other views to register "
+            f"(every pair shares less than min_overlap {cfg.min_overlap:g} of its points)")
+    anchor = anchor_view(ids, pairs)
+    tree = spanning_tree(anchor, pairs)
+    chained = chained_poses(poses[anchor], anchor, tree)
+    first_pairs = pairs
+    final, extra = _global(chained, pairs, anchor, tree, cfg)
+    for _ in range(cfg.refine_rounds):  # pairwise ICP again from the global poses, then global
+        pairs = [_pair(prepared, p.target, p.source, np.linalg.inv(final[p.target]) @ final[p.source],
+                       cfg, 2 * cfg.fine_distance_mm, rng) for p in pairs]
+        tree = spanning_tree(anchor, pairs)
+        final, extra = _global(final, pairs, anchor, tree, cfg)
+    samples = [_s(p) for p in pairs]
+    tree_keys = {(p.target, p.source) for p in tree}
+    loops = [p for p in pairs if (p.target, p.source) not in tree_keys]
+
+    def worst(which: dict[int, np.ndarray], edges: list[PairResult]) -> dict:
+        errs = [_edge_error(p, which) for p in edges]
+        return {"deg": round(max((e[0] for e in errs), default=0.0), 5),
+                "mm": round(max((e[1] for e in errs), default=0.0), 5)}
+
+    pair_records = []
+    for p in pairs:
+        rec = p.record()
+        rec["residual_mm"] = {"prior": round(sample_rms(prior, [_s(p)]), 5),
+                              "chained": round(sample_rms(chained, [_s(p)]), 5),
+                              "registered": round(sample_rms(final, [_s(p)]), 5)}
+        pair_records.append(rec)
+    view_records = []
+    for v in views:
+        d = final[v.index] @ np.linalg.inv(prior[v.index])
+        c = transform_points(prior[v.index], v.centroid[None])[0]
+        view_records.append({"index": v.index, "set": v.set_index,
+                             "change_deg": round(rotation_angle_deg(d[:3, :3]), 5),
+                             "change_mm": round(float(np.linalg.norm(transform_points(d, c[None])[0] - c)), 5)})
+    report = {
+        "method": cfg.method, "prior": "turntable" if use_prior else "none", "anchor": anchor,
+        "pairs": pair_records, "candidates": candidates, "coarse": coarse,
+        "loop_closure": {"edges": len(loops), "chained": worst(chained, loops),
+                         "registered": worst(final, loops)},
+        "sample_rms_mm": {"prior": round(sample_rms(prior, samples), 5),
+                          "chained": round(sample_rms(chained, samples), 5),
+                          "registered": round(sample_rms(final, samples), 5)},
+        "views": view_records, **extra, "pairs_first_round": [p.record() for p in first_pairs],
+        "timings": {"coarse_s": round(t_coarse, 3), "pairs_s": round(t_pairs, 3),
+                    "total_s": round(time.perf_counter() - t0, 3)},
+    }
+    return RegistrationResult(final, pairs, report)
+
+
+def _pair(prepared: dict[int, _Prepared], i: int, j: int, init: np.ndarray, cfg: RegistrationConfig,
+          first_mm: float, rng: np.random.Generator) -> PairResult:
+    a, b = prepared[i], prepared[j]
+    return register_pair(i, j, a.target, b.small, a.small_points, init, first_mm, cfg.fine_distance_mm,
+                         cfg.overlap_distance_mm, cfg.samples_per_pair, rng, (a.tree, b.tree))
+
+
+def _global(poses: dict[int, np.ndarray], pairs: list[PairResult], anchor: int, tree: list[PairResult],
+            cfg: RegistrationConfig) -> tuple[dict[int, np.ndarray], dict]:
+    """The global step the config asks for, from ``poses`` (the anchor's is kept)."""
+    if cfg.method == "pulli":
+        res = pulli(poses, [_s(p) for p in pairs], anchor, cfg.tolerance_mm, cfg.max_iterations)
+        return res.poses, {"order": res.order, "sweeps": res.sweeps}
+    return posegraph(poses, pairs, anchor, {(p.target, p.source) for p in tree}, cfg.fine_distance_mm,
+                     cfg.max_iterations), {}
+
+
+def _s(p: PairResult) -> Samples:
+    return Samples(p.target, p.source, p.samples_target, p.samples_source)

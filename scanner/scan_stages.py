@@ -1,0 +1,18 @@
+"""The scan stages a scan plan's ``stages`` list names, built for a calibration: what
+``scanner capture`` and ``scanner process`` run after the views, before the merge."""
+
+from __future__ import annotations
+
+from .calibration.model import Calibration
+from .config import ScanPlan
+from .pipeline import ScanStage
+from .registration.stage import Register
+
+
+def build_scan_stages(plan: ScanPlan, calibration: Calibration) -> list[ScanStage]:
+    """One stage per name in ``plan.stages``, in order, with its section's parameters."""
+    stages: list[ScanStage] = []
+    for name in plan.stages:
+        if name == "register":
+            stages.append(Register(plan.registration, calibration))
+    return stages

@@ -1,0 +1,65 @@
+"""Rig-file sections of the scan stages that run after every view is in (the scan
+plan's ``stages`` list), and of scan sets: views grouped by how the object lies."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field
+
+from .calibration.model import Seed, StrictModel
+
+Positive = Annotated[float, Field(gt=0, le=1e4)]
+
+
+class RegistrationConfig(StrictModel):
+    """Parameters of the ``register`` scan stage (scanner.registration): pairwise
+    point-to-plane ICP, then a global step over all views."""
+
+    method: Literal["pulli", "posegraph"] = Field(
+        "pulli", description="global step: pulli (Pulli 1999: align each view to the growing "
+        "set by ~200 sample pairs per overlapping pair) or posegraph (Open3D's pose graph)")
+    prior: Literal["auto", "none"] = Field(
+        "auto", description="auto: start each set from the turntable's axis and angles where "
+        "the calibration has an axis; none: free-hand, every view coarse-aligned by features")
+    voxel_mm: Positive = Field(2.0, description="ICP source points: one per voxel of this size")
+    max_distance_mm: Positive = Field(10.0, description="first ICP correspondence distance; "
+                                      "halved down to fine_distance_mm")
+    fine_distance_mm: Positive = Field(1.0, description="last ICP correspondence distance, "
+                                       "also the Tukey kernel's width")
+    overlap_distance_mm: Positive = Field(2.0, description="a point overlaps the other view "
+                                          "when it has a point within this distance")
+    min_overlap: float = Field(0.15, gt=0, le=1, description="pairs that share less (a fraction "
+                               "of the smaller view's points) are not registered")
+    samples_per_pair: int = Field(200, ge=10, le=100_000, description="sample point pairs "
+                                  "recorded per pair for the global step")
+    tolerance_mm: Positive = Field(1e-4, description="the global step stops when the RMS of "
+                                   "the sample pairs changes by less than this")
+    max_iterations: int = Field(500, ge=1, le=100_000)
+    refine_rounds: int = Field(0, ge=0, le=10, description="pairwise ICP again from the "
+                               "global poses, then the global step again, this many times")
+    feature_voxel_mm: Positive = Field(3.0, description="coarse alignment (no prior): FPFH "
+                                       "features on a cloud downsampled to this voxel")
+    coarse: Literal["ransac", "fgr"] = Field("ransac", description="coarse alignment: RANSAC "
+                                             "on FPFH matches, or Fast Global Registration")
+    table_clearance_mm: float | None = Field(
+        None, ge=-1e4, le=1e4, description="with a turntable: points less than this high "
+        "above the calibrated axis point (along the axis, toward the object) are the table: "
+        "left out of registration, and out of the merged cloud when the scan has several "
+        "sets; none: every point is the object's")
+    seed: Seed = 0
+
+
+class ScanSet(StrictModel):
+    """Views taken with the object lying one way (e.g. upright, then turned over): the
+    turntable's angles hold within a set, and sets are registered to each other."""
+
+    name: str = Field(min_length=1, max_length=64)
+    angles_deg: list[float] = Field(min_length=1)
+    prompt: str = Field("", max_length=400, description="what to do before the set (shown to "
+                        "the user; a sim turntable places the object as the scene's "
+                        "set_poses says)")
+
+
+STAGE_NAMES = ("register",)
+StageName = Literal["register"]
