@@ -43,6 +43,16 @@ class RichProgress:
     def view_done(self, record: dict) -> None:
         self.p.advance(self.views)
 
+    def set_started(self, name: str, prompt: str) -> None:
+        """A scan set whose object nobody else places: the user does (Enter when ready,
+        where there is a terminal)."""
+        self.p.console.print(f"scan set {name}: {prompt or 'place the object'}", markup=False,
+                             highlight=False)
+        if sys.stdin is not None and sys.stdin.isatty():
+            self.p.stop()
+            input("press Enter when the object is in place ")
+            self.p.start()
+
 
 def _summary_table(title: str, views: list[dict], total_s: float | None = None) -> Table:
     table = Table(title=title)

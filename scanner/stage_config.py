@@ -23,13 +23,13 @@ class RegistrationConfig(StrictModel):
         "auto", description="auto: start each set from the turntable's axis and angles where "
         "the calibration has an axis; none: free-hand, every view coarse-aligned by features")
     voxel_mm: Positive = Field(2.0, description="ICP source points: one per voxel of this size")
-    max_distance_mm: Positive = Field(10.0, description="first ICP correspondence distance; "
+    max_distance_mm: Positive = Field(6.0, description="first ICP correspondence distance; "
                                       "halved down to fine_distance_mm")
     fine_distance_mm: Positive = Field(1.0, description="last ICP correspondence distance, "
                                        "also the Tukey kernel's width")
     overlap_distance_mm: Positive = Field(2.0, description="a point overlaps the other view "
                                           "when it has a point within this distance")
-    min_overlap: float = Field(0.15, gt=0, le=1, description="pairs that share less (a fraction "
+    min_overlap: float = Field(0.4, gt=0, le=1, description="pairs that share less (a fraction "
                                "of the smaller view's points) are not registered")
     samples_per_pair: int = Field(200, ge=10, le=100_000, description="sample point pairs "
                                   "recorded per pair for the global step")

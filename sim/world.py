@@ -200,6 +200,14 @@ class SimWorld:
             self.scan_set = name
             self.set_turntable_angle(self.turntable_angle)
 
+    def restore(self, move: "TableMove") -> None:
+        """Put the world back as it was after a logged move (a view's state: its set's
+        placement and the table's true angle), e.g. to compare a view with the truth."""
+        with self.lock:
+            if move.scan_set is not None:
+                self.place_set(move.scan_set)
+            self.set_turntable_angle(move.true_rad)
+
     def body_poses(self) -> dict[str, np.ndarray]:
         """Every body's current pose (world_from_local, table and motion applied)."""
         with self.lock:

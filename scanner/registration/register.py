@@ -137,7 +137,7 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
         for j in ids[a_i + 1:]:
             a, b = prepared[i], prepared[j]
             init = np.linalg.inv(poses[i]) @ poses[j]
-            ov = overlap(a.small_points, b.small_points, init, cfg.max_distance_mm / 2, (a.tree, b.tree))
+            ov = overlap(a.small_points, b.small_points, init, cfg.max_distance_mm, (a.tree, b.tree))
             candidates.append({"target": i, "source": j, "overlap_before": round(ov, 4)})
             if ov < cfg.min_overlap:
                 continue
