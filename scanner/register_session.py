@@ -33,7 +33,8 @@ class RegisterResult:
 def register_session(root: str | Path, overrides: dict | None = None) -> RegisterResult:
     """Register the views of the session at ``root`` with its plan's ``registration``
     section, changed by ``overrides`` (e.g. ``{"method": "posegraph"}``); writes the new
-    transforms (each view record's ``scan_from_view``), the report (``registration``) and
+    transforms (each view record's ``scan_from_view``), the report (``register``, as a
+    capture's stage writes it) and
     the merged scan.ply, all or nothing."""
     session = SavedSession.open(root)
     m = session.manifest
@@ -71,5 +72,5 @@ def register_session(root: str | Path, overrides: dict | None = None) -> Registe
         pose = merged[rec["index"]].scan_from_view
         records.append({**rec, "scan_from_view": [[float(x) for x in row] for row in pose]})
     _swap_in(session.root, [(session.root / "scan.ply", cloud)],
-             {**m, "views": records, "registration": report})
+             {**m, "views": records, "register": report})
     return RegisterResult(report, cloud, records)

@@ -1,12 +1,13 @@
 """The scan stages a scan plan's ``stages`` list names, built for a calibration: what
-``scanner capture`` and ``scanner process`` run after the views, before the merge."""
+``scanner capture`` and ``scanner process`` run after the views, before the merge.
+Each stage's module is imported only when a plan names it (registration pulls in
+Open3D, which ``import scanner`` must not)."""
 
 from __future__ import annotations
 
 from .calibration.model import Calibration
 from .config import ScanPlan
 from .pipeline import ScanStage
-from .registration.stage import Register
 
 
 def build_scan_stages(plan: ScanPlan, calibration: Calibration) -> list[ScanStage]:
@@ -14,5 +15,7 @@ def build_scan_stages(plan: ScanPlan, calibration: Calibration) -> list[ScanStag
     stages: list[ScanStage] = []
     for name in plan.stages:
         if name == "register":
+            from .registration.stage import Register
+
             stages.append(Register(plan.registration, calibration))
     return stages
