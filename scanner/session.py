@@ -248,6 +248,7 @@ class ViewRecordFields(_Loose):
     timings: dict[str, float] = Field(default_factory=dict)
     points: int = Field(0, ge=0)
     coverage: float = Field(0.0, ge=0, le=1)
+    set: int = Field(0, ge=0, le=9999, description="the scan set (sessions before sets: 0)")
 
 
 class FrameStoreFields(_Loose):

@@ -29,13 +29,20 @@ class RegistrationConfig(StrictModel):
                                        "also the Tukey kernel's width")
     overlap_distance_mm: Positive = Field(2.0, description="a point overlaps the other view "
                                           "when it has a point within this distance")
-    min_overlap: float = Field(0.4, gt=0, le=1, description="pairs that share less (a fraction "
+    min_overlap: float = Field(0.5, gt=0, le=1, description="pairs that share less (a fraction "
                                "of the smaller view's points) are not registered")
+    both_ways: bool = Field(False, description="register each pair in both directions and "
+                            "average the two (each direction's bias halves; twice the ICP time)")
     samples_per_pair: int = Field(200, ge=10, le=100_000, description="sample point pairs "
                                   "recorded per pair for the global step")
     tolerance_mm: Positive = Field(1e-4, description="the global step stops when the RMS of "
                                    "the sample pairs changes by less than this")
     max_iterations: int = Field(500, ge=1, le=100_000)
+    outlier_factor: float | None = Field(3.0, gt=1, le=100, description="after the global "
+                                         "step, pairs whose sample pairs' RMS exceeds this "
+                                         "times the median pair's are left out, one at a time "
+                                         "(while the views stay connected), and the step rerun; "
+                                         "none: keep every pair")
     refine_rounds: int = Field(0, ge=0, le=10, description="pairwise ICP again from the "
                                "global poses, then the global step again, this many times")
     feature_voxel_mm: Positive = Field(3.0, description="coarse alignment (no prior): FPFH "

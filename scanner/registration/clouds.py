@@ -64,8 +64,3 @@ def downsampled(points: np.ndarray, normals: np.ndarray, voxel_mm: float) -> o3d
 
 def transform_points(m: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ m[:3, :3].T + m[:3, 3]
-
-
-def heights(view: RegView, up: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    """Each point's height along ``up`` above ``origin`` (scan frame, by the prior)."""
-    return (transform_points(view.prior, view.points) - origin) @ up

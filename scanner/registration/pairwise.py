@@ -11,6 +11,7 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
+from ..geometry import make_transform, rotation_from_rotvec, rotvec_from_rotation
 from .clouds import transform_points
 
 reg = o3d.pipelines.registration
@@ -62,6 +63,12 @@ def icp(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, init: 
     return t, rmse
 
 
+def mean_transform(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The rigid transform halfway between two close ones (rotation on the geodesic)."""
+    half = rotation_from_rotvec(0.5 * rotvec_from_rotation(a[:3, :3].T @ b[:3, :3]))
+    return make_transform(a[:3, :3] @ half, 0.5 * (a[:3, 3] + b[:3, 3]))
+
+
 def near_fraction(points: np.ndarray, tree: cKDTree, distance_mm: float) -> tuple[float, np.ndarray]:
     """The fraction of ``points`` with a point of ``tree`` within ``distance_mm``, and
     which they are."""
@@ -85,12 +92,18 @@ def overlap(a: np.ndarray, b: np.ndarray, a_from_b: np.ndarray, distance_mm: flo
 def register_pair(target_id: int, source_id: int, target: o3d.geometry.PointCloud,
                   source: o3d.geometry.PointCloud, target_small: np.ndarray, init: np.ndarray,
                   first_mm: float, last_mm: float, overlap_mm: float, samples: int,
-                  rng: np.random.Generator, trees: tuple[cKDTree, cKDTree] | None = None) -> PairResult:
-    """ICP of the downsampled ``source`` onto the full ``target`` from ``init``; the
+                  rng: np.random.Generator, trees: tuple[cKDTree, cKDTree] | None = None,
+                  reverse: tuple[o3d.geometry.PointCloud, o3d.geometry.PointCloud] | None = None) -> PairResult:
+    """ICP of the downsampled ``source`` onto the full ``target`` from ``init`` (and, with
+    ``reverse`` = (downsampled target, full source), back the other way, the two results
+    averaged: each direction's bias from its own sampling and normals halves); the
     overlap between the downsampled clouds (``target_small``, source) afterwards, and
     ``samples`` source points of the overlap (seeded by ``rng``) with their target-frame
     positions."""
     t, rmse = icp(source, target, init, first_mm, last_mm)
+    if reverse is not None:  # and the other way round, from there: the two averaged
+        back, _ = icp(reverse[0], reverse[1], np.linalg.inv(t), 2 * last_mm, last_mm)
+        t = mean_transform(t, np.linalg.inv(back))
     src = np.asarray(source.points)
     tt, ts = trees if trees is not None else (cKDTree(target_small), cKDTree(src))
     f_s, near = near_fraction(transform_points(t, src), tt, overlap_mm)

@@ -157,6 +157,9 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
     chained = chained_poses(poses[anchor], anchor, tree)
     first_pairs = pairs
     final, extra = _global(chained, pairs, anchor, tree, cfg)
+    pairs, final, extra, dropped = _drop_inconsistent(ids, pairs, final, extra, anchor, cfg)
+    tree = spanning_tree(anchor, pairs)
+    chained = chained_poses(poses[anchor], anchor, tree)
     for _ in range(cfg.refine_rounds):  # pairwise ICP again from the global poses, then global
         pairs = [_pair(prepared, p.target, p.source, np.linalg.inv(final[p.target]) @ final[p.source],
                        cfg, 2 * cfg.fine_distance_mm, rng) for p in pairs]
@@ -194,6 +197,7 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
                           "chained": round(sample_rms(chained, samples), 5),
                           "registered": round(sample_rms(final, samples), 5)},
         "views": view_records, **extra, "pairs_first_round": [p.record() for p in first_pairs],
+        "dropped": dropped,
         "timings": {"coarse_s": round(t_coarse, 3), "pairs_s": round(t_pairs, 3),
                     "total_s": round(time.perf_counter() - t0, 3)},
     }
@@ -204,7 +208,30 @@ def _pair(prepared: dict[int, _Prepared], i: int, j: int, init: np.ndarray, cfg:
           first_mm: float, rng: np.random.Generator) -> PairResult:
     a, b = prepared[i], prepared[j]
     return register_pair(i, j, a.target, b.small, a.small_points, init, first_mm, cfg.fine_distance_mm,
-                         cfg.overlap_distance_mm, cfg.samples_per_pair, rng, (a.tree, b.tree))
+                         cfg.overlap_distance_mm, cfg.samples_per_pair, rng, (a.tree, b.tree),
+                         (a.small, b.target) if cfg.both_ways else None)
+
+
+def _drop_inconsistent(ids: list[int], pairs: list[PairResult], final: dict[int, np.ndarray], extra: dict,
+                       anchor: int, cfg: RegistrationConfig):
+    """Leave out the pairs the global result disagrees with most (their sample pairs' RMS
+    over ``outlier_factor`` times the median of all pairs': a pairwise ICP that slid,
+    typically between views far apart), one at a time while the views stay connected, and
+    redo the global step; the pairs kept, the poses, and what was dropped."""
+    dropped: list[dict] = []
+    while cfg.outlier_factor is not None and len(pairs) > len(ids) - 1:
+        res = {id(p): sample_rms(final, [_s(p)]) for p in pairs}
+        limit = cfg.outlier_factor * float(np.median(list(res.values())))
+        worst = [p for p in sorted(pairs, key=lambda p: -res[id(p)]) if res[id(p)] > limit]
+        worst = [p for p in worst if len(components(ids, [q for q in pairs if q is not p])) == 1]
+        if not worst:
+            break
+        p = worst[0]
+        dropped.append({"target": p.target, "source": p.source, "residual_mm": round(res[id(p)], 5),
+                        "limit_mm": round(limit, 5)})
+        pairs = [q for q in pairs if q is not p]
+        final, extra = _global(final, pairs, anchor, spanning_tree(anchor, pairs), cfg)
+    return pairs, final, extra, dropped
 
 
 def _global(poses: dict[int, np.ndarray], pairs: list[PairResult], anchor: int, tree: list[PairResult],
