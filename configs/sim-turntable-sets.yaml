@@ -52,7 +52,7 @@ calibration: sim-truth
 scan:
   codec:
     kind: graycode
-    edges: true                 # sub-pixel stripe edges: views 0.07 mm RMS off the truth, not 0.22
+    edges: true                 # sub-pixel stripe edges: views about 0.055 mm RMS off the true surface, not 0.23
   triangulation:
     method: ray-ray
     max_gap_mm: 1.5
