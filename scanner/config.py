@@ -41,6 +41,7 @@ from .scene_config import (  # noqa: F401
 )
 from .errors import ConfigError
 from .mesh_config import MeshConfig
+from .stage_config import RegistrationConfig, ScanSet, StageName
 from .yamlio import load_model, read_yaml_mapping, validate_model
 
 
@@ -74,17 +75,25 @@ class HdrConfig(StrictModel):
 
 
 class ScanPlan(StrictModel):
-    """What one scan does: codec, views (turntable angles), triangulation, storage."""
+    """What one scan does: codec, views (turntable angles, optionally in sets),
+    triangulation, storage, and the scan stages after the views (``stages``, each with
+    its own section: ``registration``)."""
 
     codec: SerializeAsAny[CodecConfig] = Field(default_factory=default_codec_config)
-    angles_deg: list[float] = Field(default_factory=lambda: [0.0], min_length=1)
+    angles_deg: list[float] = Field(default_factory=lambda: [0.0], min_length=1,
+                                    description="the views' turntable angles (with sets: "
+                                    "filled in from them, every set's angles in turn)")
+    sets: list[ScanSet] | None = Field(None, min_length=1, description="views grouped by how "
+                                       "the object lies (upright, turned over), in order")
+    stages: list[StageName] = Field(default_factory=list, description="what runs after all "
+                                    "views: register (before the merge, scanner.registration), "
+                                    "then mesh (on the session, scanner.mesh_session)")
+    registration: RegistrationConfig = RegistrationConfig()
     triangulation: TriangulationConfig = TriangulationConfig()
     timeouts: TimeoutConfig = TimeoutConfig()
     save_frames: bool = True
     hdr: HdrConfig | None = Field(None, description="capture each view at several exposures "
                                   "and fuse them (dark and bright surfaces in one scan)")
-    stages: list[Literal["mesh"]] = Field(default_factory=list, description="what runs on the "
-                                          "session after the views: mesh (scanner.mesh_session)")
     mesh: MeshConfig = MeshConfig()
 
     @field_validator("codec", mode="wrap")
@@ -97,7 +106,33 @@ class ScanPlan(StrictModel):
         self.codec.check_triangulation(self.triangulation.method)
         if len(set(self.stages)) != len(self.stages):
             raise ValueError(f"stages: each stage once (got {self.stages})")
+        if "mesh" in self.stages and self.stages[-1] != "mesh":
+            raise ValueError(f"stages: mesh runs on the merged session, so it comes last (got {self.stages})")
         return self
+
+    @model_validator(mode="after")
+    def _angles_of_sets(self) -> "ScanPlan":
+        if self.sets is None:
+            return self
+        names = [s.name for s in self.sets]
+        if len(set(names)) != len(names):
+            raise ValueError(f"sets: a name appears twice ({', '.join(names)})")
+        angles = [a for s in self.sets for a in s.angles_deg]
+        if "angles_deg" in self.model_fields_set and list(self.angles_deg) != angles:
+            raise ValueError("give the views' angles in sets or in angles_deg, not both")
+        object.__setattr__(self, "angles_deg", angles)  # the views, every set's in turn
+        return self
+
+    def set_of_view(self, view: int) -> int:
+        """Index of the set view ``view`` belongs to (0 without sets)."""
+        if self.sets is None:
+            return 0
+        end = 0
+        for k, s in enumerate(self.sets):
+            end += len(s.angles_deg)
+            if view < end:
+                return k
+        raise IndexError(f"view {view}: the plan has {end} views")
 
 
 # ------------------------------------------------------------------ the rig
