@@ -26,6 +26,9 @@ def shorten(text: str, limit: int = MAX_ECHO) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
+VALIDATOR_BRANCHES = ("function-after[", "function-before[", "function-wrap[", "function-plain[")
+
+
 def _node_at(loc: tuple, data: object) -> object:
     node = data
     for item in loc:
@@ -55,8 +58,9 @@ def _data_loc(loc: tuple, data: object) -> tuple:
     for item in loc:
         if isinstance(node, dict) and item not in node and item in (node.get("kind"), PLUGIN_TAG):
             continue  # a union tag, not a field
-        if isinstance(node, dict) and item not in node and isinstance(item, str) and item[:1].isupper():
-            continue  # a union branch (a model name)
+        if isinstance(node, dict) and item not in node and isinstance(item, str) and (
+                item[:1].isupper() or item.startswith(VALIDATOR_BRANCHES)):
+            continue  # a union branch (a model name, or a model with a validator)
         parts.append(item)
         if isinstance(node, dict):
             node = node.get(item)
