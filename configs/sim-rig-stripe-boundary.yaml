@@ -3,7 +3,8 @@
 # Rusinkiewicz, Hall-Holt and Levoy (2002): 113 black and white stripes of 11 projector
 # columns, 112 boundaries each told by its on/off history over 4 frames (ghosts allowed,
 # never in two frames running), tracked from frame to frame; sub-pixel projector columns
-# at the boundaries only, ray-plane triangulation. Binary patterns: a grey camera does.
+# at the boundaries only, ray-plane triangulation. A colour camera, as the other codes of
+# issue 11 (the binary patterns are decoded on its luminance).
 # Camera coordinates, mm.
 name: sim-desk-stripe-boundary
 
@@ -24,6 +25,7 @@ camera:
   reference_distance_mm: 650
   supersampling: 2              # 2x2 sub-samples per pixel (anti-aliasing)
   seed: 1
+  color: true                   # RGB frames
 
 projector:
   kind: sim

@@ -395,7 +395,7 @@ def test_capture_and_process_commands_with_the_shipped_rig(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     session = json.loads((out / "session.json").read_text())
     assert session["codec"]["kind"] == "stripe-boundary"
-    assert np.load(out / "view-000" / "frames.npy", mmap_mode="r").shape == (4, 1024, 1280)
+    assert np.load(out / "view-000" / "frames.npy", mmap_mode="r").shape == (4, 1024, 1280, 3)  # RGB
     first = read_ply(out / "scan.ply")
     assert len(first) > 60_000
     # mm, camera frame; the few boundaries taken for another (0.07 %) land elsewhere
