@@ -39,7 +39,7 @@ LAYERS = {
         "scanner.codecs.phaseshift", "scanner.codecs.phase_kernels", "scanner.codecs.sequences",
         "scanner.codecs.salvi1998", "scanner.codecs.grid_pattern", "scanner.codecs.grid_decode",
         "scanner.codecs.grid_kernels", "scanner.codecs.grid_colour",
-        "scanner.codecs.bcsl", "scanner.codecs.bcsl_kernels",
+        "scanner.codecs.bcsl", "scanner.codecs.bcsl_kernels", "scanner.codecs.stripe_layout",
         "scanner.codecs.motion", "scanner.codecs.motion_kernels",
         "scanner.codecs.stripe_boundary", "scanner.codecs.stripe_kernels",
         "scanner.codecs.colour_mix", "scanner.codecs.rainbow", "scanner.codecs.rainbow_kernels",

@@ -42,17 +42,17 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from ..codec_config import CodecConfig
-from ..errors import ConfigError
 from ..frames import check_image
 from ..types import CaptureStack, CorrespondenceMap, PatternSequence
 from . import bcsl_kernels
+from . import stripe_layout
 from .base import Codec
 from .sequences import BoundaryCode, boundary_code
 
 # palette: bit c set where primary c (R, G, B) is on
 PALETTE_BITS = (0b001, 0b010, 0b100, 0b111, 0b011, 0b110, 0b101, 0b000)
 PALETTE_NAMES = ("red", "green", "blue", "white", "yellow", "cyan", "magenta", "black")
-MIN_STRIPE_PX = 4
+MIN_STRIPE_PX = stripe_layout.MIN_STRIPE_PX
 IDENTITY3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 Mix3 = tuple[float, float, float]
 
@@ -123,30 +123,18 @@ class BCSLCodec(Codec):
     def layout(self, projector_size_wh: tuple[int, int]) -> tuple[int, int]:
         """(stripe width, offset of the first stripe's left edge) in projector columns.
         ConfigError when the stripes do not fit the projector."""
-        w = int(projector_size_wh[0])
-        n = len(self.code.stripes)
         c = self.config
-        width = c.stripe_width if c.stripe_width is not None else w // n
-        if width < MIN_STRIPE_PX:
-            raise ConfigError(f"scan.codec: ({c.colors},{c.slides})-BCSL has {n} stripes; a "
-                              f"{w}-column projector gives them {w / n:.1f} columns each, under "
-                              f"{MIN_STRIPE_PX}: use fewer colours or slides")
-        if width * n > w:
-            raise ConfigError(f"scan.codec.stripe_width: {n} stripes of {width} columns need "
-                              f"{width * n}, the projector has {w} (at most {w // n})")
-        return width, (w - width * n) // 2
+        return stripe_layout.layout(projector_size_wh[0], len(self.code.stripes), c.stripe_width,
+                                    f"({c.colors},{c.slides})-BCSL", "use fewer colours or slides")
 
     def boundary_columns(self, projector_size_wh: tuple[int, int]) -> np.ndarray:
-        """(boundaries,) float64: projector column of each boundary (between the pixel
-        centres on either side of it)."""
-        width, offset = self.layout(projector_size_wh)
-        return offset + width * np.arange(1, self.code.boundaries + 1, dtype=np.float64) - 0.5
+        """(boundaries,) float64: projector column of each boundary."""
+        return stripe_layout.boundary_columns(*self.layout(projector_size_wh), self.code.boundaries)
 
     def stripe_of_column(self, projector_size_wh: tuple[int, int]) -> np.ndarray:
         """(Wp,) the stripe each projector column shows."""
-        width, offset = self.layout(projector_size_wh)
-        cols = np.arange(int(projector_size_wh[0]))
-        return np.clip((cols - offset) // width, 0, len(self.code.stripes) - 1)
+        return stripe_layout.stripe_of_column(*self.layout(projector_size_wh), len(self.code.stripes),
+                                              projector_size_wh[0])
 
     def pattern_names(self, projector_size_wh: tuple[int, int]) -> tuple[str, ...]:
         return tuple(f"slide{k}-{sign}" for k in range(self.config.slides) for sign in ("pos", "neg"))

@@ -31,14 +31,14 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from ..codec_config import CodecConfig
-from ..errors import ConfigError
 from ..frames import check_image, to_grey8
 from ..types import CaptureStack, CorrespondenceMap, PatternSequence
 from . import stripe_kernels
+from . import stripe_layout
 from .base import Codec
 from .sequences import BoundaryCode, stripe_boundary_code
 
-MIN_STRIPE_PX = 4
+MIN_STRIPE_PX = stripe_layout.MIN_STRIPE_PX
 
 
 @functools.lru_cache(maxsize=8)
@@ -100,30 +100,18 @@ class StripeBoundaryCodec(Codec):
     def layout(self, projector_size_wh: tuple[int, int]) -> tuple[int, int]:
         """(stripe width, offset of the first stripe's left edge) in projector columns.
         ConfigError when the stripes do not fit the projector."""
-        w = int(projector_size_wh[0])
-        n = len(self.code.stripes)
         c = self.config
-        width = c.stripe_width if c.stripe_width is not None else w // n
-        if width < MIN_STRIPE_PX:
-            raise ConfigError(f"scan.codec: the {c.frames}-frame stripe boundary code has {n} "
-                              f"stripes; a {w}-column projector gives them {w / n:.1f} columns "
-                              f"each, under {MIN_STRIPE_PX}: use fewer frames")
-        if width * n > w:
-            raise ConfigError(f"scan.codec.stripe_width: {n} stripes of {width} columns need "
-                              f"{width * n}, the projector has {w} (at most {w // n})")
-        return width, (w - width * n) // 2
+        return stripe_layout.layout(projector_size_wh[0], len(self.code.stripes), c.stripe_width,
+                                    f"the {c.frames}-frame stripe boundary code", "use fewer frames")
 
     def boundary_columns(self, projector_size_wh: tuple[int, int]) -> np.ndarray:
-        """(boundaries,) float64: projector column of each boundary (between the pixel
-        centres on either side of it)."""
-        width, offset = self.layout(projector_size_wh)
-        return offset + width * np.arange(1, self.code.boundaries + 1, dtype=np.float64) - 0.5
+        """(boundaries,) float64: projector column of each boundary."""
+        return stripe_layout.boundary_columns(*self.layout(projector_size_wh), self.code.boundaries)
 
     def stripe_of_column(self, projector_size_wh: tuple[int, int]) -> np.ndarray:
         """(Wp,) the stripe each projector column shows."""
-        width, offset = self.layout(projector_size_wh)
-        cols = np.arange(int(projector_size_wh[0]))
-        return np.clip((cols - offset) // width, 0, len(self.code.stripes) - 1)
+        return stripe_layout.stripe_of_column(*self.layout(projector_size_wh), len(self.code.stripes),
+                                              projector_size_wh[0])
 
     def pattern_names(self, projector_size_wh: tuple[int, int]) -> tuple[str, ...]:
         return tuple(f"stripes{k}" for k in range(self.config.frames))
