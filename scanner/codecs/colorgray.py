@@ -30,11 +30,11 @@ from typing import TYPE_CHECKING, ClassVar, Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from ..frames import check_image, to_grey8
+from ..frames import to_grey8
 from ..types import CaptureStack, CorrespondenceMap, DecodedCloud, PatternSequence
 from . import colorgray_kernels
 from .base import Codec
-from .colour_mix import IDENTITY3, Mix3, unmixing
+from .colour_mix import IDENTITY3, Mix3, check_colour_frame, unmixing
 from .graycode import GrayCodeCodec, GrayCodeConfig, GrayCodeDecoder, gray_bits
 
 if TYPE_CHECKING:
@@ -190,18 +190,8 @@ class ColorGrayDecoder:
 
     def check(self, index: int, image: np.ndarray) -> None:
         """ValueError unless ``image`` can be frame ``index`` of this view."""
-        check_image(image, f"frame {index}")
-        if image.ndim != 3:
-            raise ValueError(f"frame {index}: the colorgray codec decodes colour frames (H, W, 3); "
-                             "this one is grey (set the camera's color: true)")
-        if image.shape[:2] != self.shape:
-            raise ValueError(f"frame {index}: expected {self.shape[1]}x{self.shape[0]}, got "
-                             f"{image.shape[1]}x{image.shape[0]}")
-        if not 0 <= index < len(self.names):
-            raise ValueError(f"frame {index}: the colorgray codec has {len(self.names)} patterns")
-        if self._dtype is not None and image.dtype != self._dtype:
-            raise ValueError(f"frame {index}: {image.dtype}, the earlier frames are {self._dtype}")
-        self._dtype = image.dtype
+        self._dtype = check_colour_frame(index, image, "colorgray", self.shape, len(self.names),
+                                         self._dtype)
 
     def feed(self, index: int, image: np.ndarray) -> None:
         """Take the RGB frame of pattern ``index`` (8 or 16 bit; any order)."""

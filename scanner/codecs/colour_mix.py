@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..frames import check_image
+
 Mix3 = tuple[float, float, float]
 IDENTITY3: tuple[Mix3, Mix3, Mix3] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 MAX_CONDITION = 100.0  # a mixing matrix worse conditioned than this cannot be unmixed
@@ -35,3 +37,22 @@ def unmixing(color_mixing: tuple[Mix3, Mix3, Mix3] | np.ndarray) -> np.ndarray:
         raise ValueError(f"color_mixing: the primaries are too alike to be told apart "
                          f"(condition number {np.linalg.cond(m):.0f}, at most {MAX_CONDITION:.0f})")
     return np.linalg.inv(m) @ np.diag(rowsum)
+
+
+def check_colour_frame(index: int, image: np.ndarray, codec_name: str, shape: tuple[int, int],
+                       patterns: int, dtype: np.dtype | None) -> np.dtype:
+    """ValueError unless ``image`` can be frame ``index`` of a colour code's view of
+    ``shape`` (rows, columns) with ``patterns`` frames, all of one dtype (``dtype``: the
+    earlier frames', None for the first); returns the view's dtype."""
+    check_image(image, f"frame {index}")
+    if image.ndim != 3:
+        raise ValueError(f"frame {index}: the {codec_name} codec decodes colour frames (H, W, 3); "
+                         "this one is grey (set the camera's color: true)")
+    if image.shape[:2] != tuple(shape):
+        raise ValueError(f"frame {index}: expected {shape[1]}x{shape[0]}, got "
+                         f"{image.shape[1]}x{image.shape[0]}")
+    if not 0 <= index < patterns:
+        raise ValueError(f"frame {index}: the {codec_name} codec has {patterns} patterns")
+    if dtype is not None and image.dtype != dtype:
+        raise ValueError(f"frame {index}: {image.dtype}, the earlier frames are {dtype}")
+    return image.dtype
