@@ -37,7 +37,7 @@ from scanner import build_rig  # noqa: E402
 from scanner.codecs.base import make_codec  # noqa: E402
 from scanner.config import parse_rig  # noqa: E402
 from scanner.controller import capture_frames  # noqa: E402
-from scanner.fitting import fit_plane, fit_sphere  # noqa: E402
+from scanner.fitting import fit_plane, fit_sphere_robust  # noqa: E402
 from scanner.sync import capture_sequence  # noqa: E402
 from scanner.triangulation import Triangulator  # noqa: E402
 from sim.world import SimWorld  # noqa: E402
@@ -116,7 +116,7 @@ def accuracy(cfg) -> dict:
         return cloud.points[(ids == names.index(name)) & pure]
 
     sphere_points = [body(n) for n in ("sphere-left", "sphere-right")]
-    spheres = [fit_sphere(p, trim_sigma=4.0) if len(p) >= MIN_SPHERE_POINTS else None
+    spheres = [fit_sphere_robust(p) if len(p) >= MIN_SPHERE_POINTS else None
                for p in sphere_points]
     plane = fit_plane(body("plane"))
     dist = world.distance_to_surface(cloud.points)

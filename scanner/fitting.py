@@ -35,6 +35,21 @@ def fit_sphere(points: np.ndarray, trim_sigma: float | None = None) -> SphereFit
     return _fit_sphere(p[r <= trim_sigma * fit.rms])
 
 
+def fit_sphere_robust(points: np.ndarray, rounds: int = 5) -> SphereFit:
+    """Sphere fit that survives far outliers (a stripe or code taken for another lands
+    tens of mm away, and one such point drags a least-squares fit): points farther than
+    five median distances from the median point go first, then ``rounds`` refits keep
+    the points within four robust sigmas (1.4826 median absolute residual)."""
+    p = np.asarray(points, np.float64)
+    dist = np.linalg.norm(p - np.median(p, axis=0), axis=1)
+    p = p[dist <= 5 * np.median(dist)]
+    fit = _fit_sphere(p)
+    for _ in range(rounds):
+        r = np.abs(np.linalg.norm(p - fit.center, axis=1) - fit.radius)
+        fit = _fit_sphere(p[r <= 4 * 1.4826 * np.median(r) + 1e-6])
+    return fit
+
+
 def fit_plane(points: np.ndarray, trim_sigma: float | None = None) -> PlaneFit:
     """Total least-squares plane, optionally refit once without outliers."""
     fit = _fit_plane(np.asarray(points, np.float64))

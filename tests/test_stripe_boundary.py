@@ -22,7 +22,7 @@ from scanner.codecs.base import make_codec
 from scanner.codecs.stripe_boundary import StripeBoundaryCodec, StripeBoundaryConfig
 from scanner.config import load_rig, parse_rig
 from scanner.errors import ConfigError
-from scanner.fitting import fit_plane, fit_sphere
+from scanner.fitting import fit_plane, fit_sphere_robust
 from scanner.rig import build_rig
 from scanner.triangulation import Triangulator
 from scanner.types import CaptureStack, PatternSequence
@@ -281,19 +281,6 @@ def boundary_scores(corr, gt, codec, size, body: int | None = None) -> dict:
             "visible": len(ys), "found": int(found.sum())}
 
 
-def robust_sphere(points: np.ndarray):
-    """Sphere fit without outliers: points far from the median point out first (a
-    boundary taken for another lands tens of mm away), then trimmed refits at four
-    robust sigmas (1.4826 median absolute residuals)."""
-    dist = np.linalg.norm(points - np.median(points, axis=0), axis=1)
-    points = points[dist <= 5 * np.median(dist)]
-    fit = fit_sphere(points)
-    for _ in range(5):
-        r = np.abs(np.linalg.norm(points - fit.center, axis=1) - fit.radius)
-        fit = fit_sphere(points[r <= 4 * 1.4826 * np.median(r) + 1e-6])
-    return fit
-
-
 @pytest.fixture(scope="module")
 def scene_scan():
     cfg = load_rig(CONFIGS / "sim-rig-stripe-boundary.yaml")
@@ -314,7 +301,7 @@ def test_the_validation_scene_meets_the_stripe_boundary_targets(scene_scan):
     good = err[np.abs(err) < 0.5]
     cloud = Triangulator(cap.calibration, "ray-plane", 1.5)(corr)
     names = [b.name for b in cap.world.bodies]
-    spheres = [robust_sphere(_segment(cap, cloud, names.index(n))) for n in ("sphere-left", "sphere-right")]
+    spheres = [fit_sphere_robust(_segment(cap, cloud, names.index(n))) for n in ("sphere-left", "sphere-right")]
     plane_pts = _segment(cap, cloud, names.index("plane"))
     plane, trimmed = fit_plane(plane_pts), fit_plane(plane_pts, trim_sigma=4.0)
     spacing = float(np.linalg.norm(spheres[0].center - spheres[1].center))
