@@ -9,8 +9,9 @@ Prints per codec: frames, colour assumptions, moving-object tolerance (measured 
 scene with a moving body is there, ``configs/scenes/vdi2634-moving.yaml`` or
 ``--moving-scene PATH``: the RMS distance to the true surface, at the middle frame's
 time, of the points on the moving body's pixels; else what the frame count and design
-imply), 3D error (plane residual RMS, sphere radius errors, RMS distance of all points
-to the true surface, points) and decode speed (ms, decode_ratio to its floor); then the
+imply), 3D error (plane residual RMS after one 4-sigma trim, sphere radius errors of the
+robust fit (scanner.fitting.fit_sphere_robust: a misidentified stripe's points do not
+drag it), RMS distance of all points to the true surface, points) and decode speed (ms, decode_ratio to its floor); then the
 table as Markdown, and one JSON line of all figures.
 
 Run: .venv/bin/python bench/codecs.py [--quick] [--codec KIND] [--no-speed] [--moving-scene PATH]
@@ -118,7 +119,7 @@ def accuracy(cfg) -> dict:
     sphere_points = [body(n) for n in ("sphere-left", "sphere-right")]
     spheres = [fit_sphere_robust(p) if len(p) >= MIN_SPHERE_POINTS else None
                for p in sphere_points]
-    plane = fit_plane(body("plane"))
+    plane = fit_plane(body("plane"), trim_sigma=4.0)
     dist = world.distance_to_surface(cloud.points)
     body_rms = {}
     for name in names:

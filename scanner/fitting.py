@@ -35,19 +35,33 @@ def fit_sphere(points: np.ndarray, trim_sigma: float | None = None) -> SphereFit
     return _fit_sphere(p[r <= trim_sigma * fit.rms])
 
 
-def fit_sphere_robust(points: np.ndarray, rounds: int = 5) -> SphereFit:
-    """Sphere fit that survives far outliers (a stripe or code taken for another lands
-    tens of mm away, and one such point drags a least-squares fit): points farther than
-    five median distances from the median point go first, then ``rounds`` refits keep
-    the points within four robust sigmas (1.4826 median absolute residual)."""
+def fit_sphere_robust(points: np.ndarray) -> SphereFit:
+    """Sphere fit that survives far and clustered outliers (a stripe or code taken for
+    another lands mm to tens of mm away, and a few such points drag a least-squares fit
+    and any trimming that starts from it): points farther than five median distances
+    from the median point go first; a Cauchy-loss fit, its scale then set to the robust
+    sigma (1.4826 median absolute residual), finds the sphere of the majority; the
+    result is the plain least-squares fit of the points within four robust sigmas."""
     p = np.asarray(points, np.float64)
     dist = np.linalg.norm(p - np.median(p, axis=0), axis=1)
     p = p[dist <= 5 * np.median(dist)]
-    fit = _fit_sphere(p)
-    for _ in range(rounds):
-        r = np.abs(np.linalg.norm(p - fit.center, axis=1) - fit.radius)
-        fit = _fit_sphere(p[r <= 4 * 1.4826 * np.median(r) + 1e-6])
-    return fit
+    x = _algebraic_sphere(p)
+
+    def resid(x):
+        return np.linalg.norm(p - x[:3], axis=1) - x[3]
+
+    scale = 1.0  # mm: the first pass only has to find the majority
+    for _ in range(3):
+        x = least_squares(resid, x, loss="cauchy", f_scale=scale).x
+        scale = max(1.4826 * float(np.median(np.abs(resid(x)))), 1e-3)
+    return _fit_sphere(p[np.abs(resid(x)) <= 4 * scale])
+
+
+def _algebraic_sphere(p: np.ndarray) -> np.ndarray:
+    """Centre and radius of the linear (Kasa) sphere fit, the start of the others."""
+    a = np.concatenate([2 * p, np.ones((len(p), 1))], axis=1)
+    sol, *_ = np.linalg.lstsq(a, (p * p).sum(axis=1), rcond=None)
+    return np.append(sol[:3], np.sqrt(sol[3] + sol[:3] @ sol[:3]))
 
 
 def fit_plane(points: np.ndarray, trim_sigma: float | None = None) -> PlaneFit:
@@ -61,15 +75,10 @@ def fit_plane(points: np.ndarray, trim_sigma: float | None = None) -> PlaneFit:
 
 
 def _fit_sphere(p: np.ndarray) -> SphereFit:
-    a = np.concatenate([2 * p, np.ones((len(p), 1))], axis=1)
-    sol, *_ = np.linalg.lstsq(a, (p * p).sum(axis=1), rcond=None)
-    c0 = sol[:3]
-    r0 = np.sqrt(sol[3] + c0 @ c0)
-
     def resid(x):
         return np.linalg.norm(p - x[:3], axis=1) - x[3]
 
-    res = least_squares(resid, np.append(c0, r0), method="lm")
+    res = least_squares(resid, _algebraic_sphere(p), method="lm")
     r = resid(res.x)
     return SphereFit(res.x[:3], float(res.x[3]), float(np.sqrt(np.mean(r * r))))
 

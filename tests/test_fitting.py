@@ -41,3 +41,17 @@ def test_plane_fit_normal_faces_the_camera():
     pts = np.column_stack([xy, 700.0 + 0.1 * xy[:, 0] + rng.normal(scale=0.02, size=2000)])
     fit = fit_plane(pts)
     assert fit.normal[2] < 0 and abs(fit.rms - 0.02) < 0.005
+
+
+def test_robust_sphere_ignores_a_cluster_of_near_outliers():
+    """A few slits of a single-shot code named one off: 8 % of the points in a patch
+    2-7 mm off the surface, which drags the plain fit and the trimming that starts
+    from it (the Salvi 1998 right sphere went to a 43.7 mm radius that way)."""
+    rng = np.random.default_rng(6)
+    centre = np.array([-40.0, 10.0, 620.0])
+    pts = _cap(rng, 300, 25.0, centre)
+    patch = np.argsort(pts[:, 0])[-25:]  # one side of the cap
+    pts[patch] += (pts[patch] - centre) / 25.0 * rng.uniform(2, 7, size=(25, 1))
+    assert abs(fit_sphere(pts, trim_sigma=4.0).radius - 25.0) > 0.3
+    fit = fit_sphere_robust(pts)
+    assert abs(fit.radius - 25.0) < 0.03 and np.linalg.norm(fit.center - centre) < 0.05
