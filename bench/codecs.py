@@ -11,8 +11,8 @@ scene with a moving body is there, ``configs/scenes/vdi2634-moving.yaml`` or
 time, of the points on the moving body's pixels; else what the frame count and design
 imply), 3D error (plane residual RMS after one 4-sigma trim, sphere radius errors of the
 robust fit (scanner.fitting.fit_sphere_robust: a misidentified stripe's points do not
-drag it), RMS distance of all points to the true surface, points) and decode speed (ms, decode_ratio to its floor); then the
-table as Markdown, and one JSON line of all figures.
+drag it), RMS distance of all points to the true surface, points) and decode speed (ms,
+decode_ratio to its floor); then the table as Markdown, and one JSON line of all figures.
 
 Run: .venv/bin/python bench/codecs.py [--quick] [--codec KIND] [--no-speed] [--moving-scene PATH]
 (--quick: 5 timing repeats instead of 15; --codec: only that kind's variants; --no-speed:
