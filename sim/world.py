@@ -452,6 +452,19 @@ class SimWorld:
                 self._truth = self._compute_truth()
             return self._truth
 
+    def centre_labels(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(H, W) body index (-1: none) and projector-lit flag of each pixel centre at sim
+        time ``t``: the cheap part of ground_truth (one ray a pixel, no sub-samples), for
+        following a moving body through a stack."""
+        with self.lock:
+            if t is not None:
+                self.set_time(t)
+            if self._truth is not None:
+                return self._truth.object_id, self._truth.lit
+            w, h = self.camera_lens.size_wh
+            centre = self._cast_rays(self._rays(np.zeros(1)), keep_points=False)
+            return centre.hit_id.reshape(h, w), centre.lit.reshape(h, w)
+
     def _compute_truth(self) -> GroundTruth:
         w, h = self.camera_lens.size_wh
         centre = self._cast_rays(self._rays(np.zeros(1)), keep_points=True)

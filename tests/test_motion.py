@@ -143,13 +143,15 @@ def test_default_still_scene_never_triggers(sim_capture):
 def test_other_still_configurations_never_trigger():
     """HDR (the glossy sphere clipped in one exposure, and fused from three), camera and
     projector defocus with stripe edges, the turntable's views: not one inconsistent
-    pixel, so a limit of 0.5 % is far from any still scene."""
-    defocus = rig_with("sim-rig-edges.yaml")
+    pixel, so a limit of 0.5 % is far from any still scene. Half-size cameras (same
+    field of view): the test is per pixel, and 640x512 still tests over 100,000."""
+    half = (640, 512)
+    defocus = rig_with("sim-rig-edges.yaml", camera_wh=half)
     defocus["camera"]["defocus"] = {"focus_mm": 650, "aperture_mm": 8}
     defocus["projector"]["defocus"] = {"focus_mm": 600, "aperture_mm": 10}
-    fused = rig_with("sim-rig-hdr.yaml")
+    fused = rig_with("sim-rig-hdr.yaml", camera_wh=half)
     fused["scan"]["hdr"] = {"exposures_us": [4000.0, 16667.0, 100000.0]}
-    cases = {"sim-rig-hdr, one exposure": rig_with("sim-rig-hdr.yaml"),
+    cases = {"sim-rig-hdr, one exposure": rig_with("sim-rig-hdr.yaml", camera_wh=half),
              "sim-rig-hdr, fused 4/16.7/100 ms": fused, "sim-rig-edges + defocus": defocus}
     found = {}
     for name, data in cases.items():
@@ -162,7 +164,9 @@ def test_other_still_configurations_never_trigger():
                 rig.projector.load(capture_sequence(controller.sequence))
                 codec, stack = controller.codec, controller._capture_hdr().stack
         found[name] = codec.stillness(stack, PROJ)
-    cfg = load_rig(CONFIGS / "sim-turntable.yaml")
+    data = rig_with("sim-turntable.yaml", camera_wh=half)
+    data["scene"] = str(CONFIGS / data["scene"])
+    cfg = parse_rig(data, CONFIGS / "sim-turntable.yaml")
     codec = make_codec(cfg.scan.codec)
     with build_rig(cfg) as rig:
         seq = codec.generate(rig.projector.size_wh)
@@ -193,11 +197,11 @@ def test_gray_code_on_the_moving_sphere_is_detected_and_wrong(moving_gray):
           f"{np.linalg.norm(SPEED) * span:.1f} mm")
     assert span == pytest.approx(43 / 60, rel=0.01)  # 60 Hz: one exposure a frame
     # where the moving sphere or its shadow on the plane is at any frame's time
-    first = world.ground_truth(times[0])
-    path = first.object_id == MOVER
+    first_id, first_lit = world.centre_labels(times[0])
+    path = first_id == MOVER
     for t in times[2::2]:
-        truth = world.ground_truth(t)
-        path |= (truth.object_id == MOVER) | (truth.lit != first.lit)
+        ids, lit = world.centre_labels(t)
+        path |= (ids == MOVER) | (lit != first_lit)
     checked = make_codec({**codec.params(), "motion_limit": 0.005})
     report = checked.stillness(stack, PROJ)
     import cv2
