@@ -46,8 +46,11 @@ def _pad(data: bytes, fill: bytes) -> bytes:
     return data + fill * (-len(data) % 4)
 
 
-def write_glb(path: Path, mesh: TriangleMesh, up: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> None:
-    """Write ``mesh`` at ``path`` as one .glb file."""
+def write_glb(path: Path, mesh: TriangleMesh, up: tuple[float, float, float] = (0.0, 0.0, 1.0),
+              materials: list[dict] | None = None, triangle_material: np.ndarray | None = None) -> None:
+    """Write ``mesh`` at ``path`` as one .glb file. ``materials``: glTF material objects,
+    ``triangle_material`` the index of each triangle's: one primitive per material, over
+    the same vertices (the extensions the materials use are declared)."""
     arrays: list[tuple[str, np.ndarray, int, str]] = [
         ("POSITION", np.asarray(mesh.vertices, "<f4"), ARRAY_BUFFER, "VEC3")]
     if mesh.normals is not None:
@@ -55,7 +58,16 @@ def write_glb(path: Path, mesh: TriangleMesh, up: tuple[float, float, float] = (
     if mesh.colors is not None:
         linear = srgb_to_linear(np.asarray(mesh.colors, np.float64) / 255.0)
         arrays.append(("COLOR_0", linear.astype("<f4"), ARRAY_BUFFER, "VEC3"))
-    arrays.append(("indices", np.asarray(mesh.triangles, "<u4").ravel(), ELEMENT_ARRAY_BUFFER, "SCALAR"))
+    tri = np.asarray(mesh.triangles, "<u4")
+    if materials:
+        label = np.asarray(triangle_material, np.int64)
+        groups = [(k, tri[label == k]) for k in range(len(materials))]
+        groups = [(k, t) for k, t in groups if len(t)]
+    else:
+        groups = [(None, tri)]
+    first_index = len(arrays)
+    for _k, t in groups:
+        arrays.append(("indices", t.ravel(), ELEMENT_ARRAY_BUFFER, "SCALAR"))
     blob, views, accessors = b"", [], []
     for name, data, target, kind in arrays:
         raw = np.ascontiguousarray(data).tobytes()
@@ -74,10 +86,16 @@ def write_glb(path: Path, mesh: TriangleMesh, up: tuple[float, float, float] = (
         "nodes": [{"name": "scan", "mesh": 0,
                    "matrix": [float(v) for v in gltf_from_scan(np.asarray(up)).T.ravel()]}],
         "meshes": [{"name": "scan", "primitives": [
-            {"attributes": attributes, "indices": len(arrays) - 1, "mode": 4}]}],
+            {"attributes": attributes, "indices": first_index + i, "mode": 4,
+             **({"material": k} if k is not None else {})} for i, (k, _t) in enumerate(groups)]}],
         "buffers": [{"byteLength": len(blob)}],
         "bufferViews": views, "accessors": accessors,
     }
+    if materials:
+        doc["materials"] = materials
+        used = sorted({e for mat in materials for e in mat.get("extensions", {})})
+        if used:
+            doc["extensionsUsed"] = used
     text = _pad(json.dumps(doc, separators=(",", ":")).encode("utf-8"), b" ")
     total = 12 + 8 + len(text) + 8 + len(blob)
     write_file_atomic(Path(path), struct.pack("<III", GLB_MAGIC, 2, total),

@@ -1,0 +1,1 @@
+"""Appearance of a scan: how its surface reflects the projector's light."""

@@ -1,0 +1,268 @@
+"""Diffuse plus specular reflectance (Lambert plus a Blinn-Phong lobe) fitted per material
+region from observations of the surface under the projector's light.
+
+The model is the sim's (sim/raycast.py ``specular_gain``): with the projector the only
+light, a surface point at distance d from the projector centre reads, in the white frame
+minus the black frame,
+
+    D = K / d^2 * (albedo * cos(incidence) + specular * cos(normal, half vector)^shininess)
+
+K the radiometric scale (the grey level of albedo-1 paper facing the projector at 1 mm;
+``RadiometricReference``), the half vector halfway between the directions to the
+projector and to the camera. Ambient light and the projector's black level cancel in D.
+Given the shininess, D is linear in albedo and specular: the fit searches the shininess
+(log-spaced grid, then Brent's method) and solves the two by non-negative least squares at
+each (variable projection), so it needs no starting guess.
+
+Regions are albedo clusters: each mesh vertex's diffuse albedo estimate (the lower
+quartile over its observations of D d^2 / (K cos), which highlights do not raise), split
+in two while the halves' albedos differ by more than ``region_contrast``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+GRID = 48  # shininess values of the coarse search
+SPECULAR_F = 10.0  # the lobe is kept when it lowers the squared error this much over its noise (F statistic)
+GLTF_DIELECTRIC_F0 = 0.04  # glTF's reflectance at normal incidence of a dielectric (IOR 1.5)
+
+
+@dataclass(frozen=True)
+class Observations:
+    """Samples of the surface: D (white - black, grey levels), the distance to the
+    projector (mm), cos(incidence), cos(normal, half vector) and the mesh vertex seen."""
+
+    value: np.ndarray
+    light_mm: np.ndarray
+    cos_light: np.ndarray
+    cos_half: np.ndarray
+    vertex: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.value.shape[0])
+
+    def subset(self, keep: np.ndarray) -> "Observations":
+        return Observations(self.value[keep], self.light_mm[keep], self.cos_light[keep],
+                            self.cos_half[keep], self.vertex[keep])
+
+    @classmethod
+    def concatenate(cls, parts: list["Observations"]) -> "Observations":
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in
+                     ("value", "light_mm", "cos_light", "cos_half", "vertex")))
+
+
+@dataclass(frozen=True)
+class Material:
+    """One region's fitted reflectance (albedo and specular in units of white paper)."""
+
+    albedo: float
+    specular: float  # 0: no lobe found
+    shininess: float | None  # None where no lobe was found
+    observations: int
+    highlight_observations: int  # where the lobe is at least a tenth of the diffuse term
+    rms_dn: float  # of the fit's residual D
+
+    def shade(self, cos_light: np.ndarray, cos_half: np.ndarray) -> np.ndarray:
+        """albedo cos(incidence) + specular cos_half^shininess (per unit of K / d^2)."""
+        out = self.albedo * np.maximum(cos_light, 0.0)
+        if self.specular > 0 and self.shininess is not None:
+            out = out + self.specular * np.clip(cos_half, 0.0, 1.0) ** self.shininess
+        return out
+
+    def record(self) -> dict:
+        return {"albedo": self.albedo, "specular": self.specular, "shininess": self.shininess,
+                "observations": self.observations,
+                "highlight_observations": self.highlight_observations, "rms_dn": self.rms_dn,
+                "gltf": gltf_material(self)}
+
+
+def _nonneg_pair(a: np.ndarray, b: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """min |y - x a - s b|^2 over x, s >= 0: (x, s, squared error), from the 2x2 normal
+    equations (the constrained optimum lies on an edge when the free one is negative)."""
+    aa, bb, ab = float(a @ a), float(b @ b), float(a @ b)
+    ay, by, yy = float(a @ y), float(b @ y), float(y @ y)
+    det = aa * bb - ab * ab
+    best = None
+    if det > 1e-12 * max(aa * bb, 1e-300):
+        x = (bb * ay - ab * by) / det
+        s = (aa * by - ab * ay) / det
+        if x >= 0 and s >= 0:
+            best = (x, s)
+    if best is None:
+        x_only = max(ay / aa, 0.0) if aa > 0 else 0.0
+        s_only = max(by / bb, 0.0) if bb > 0 else 0.0
+        e_x = yy - 2 * x_only * ay + x_only**2 * aa
+        e_s = yy - 2 * s_only * by + s_only**2 * bb
+        best = (x_only, 0.0) if e_x <= e_s else (0.0, s_only)
+    x, s = best
+    err = yy - 2 * (x * ay + s * by) + x * x * aa + s * s * bb + 2 * x * s * ab
+    return x, s, max(err, 0.0)
+
+
+def fit_material(obs: Observations, scale: float, min_shininess: float = 1.0,
+                 max_shininess: float = 5000.0) -> Material:
+    """Albedo, specular strength and shininess of one region's observations (``scale``:
+    K, grey levels at 1 mm); the lobe is dropped when it does not explain the data
+    significantly better than Lambert alone."""
+    if len(obs) < 3:
+        raise ValueError(f"{len(obs)} observations cannot fit a reflectance (at least 3)")
+    k = scale / obs.light_mm**2
+    a = k * obs.cos_light
+    y = obs.value.astype(np.float64)
+    log_c = np.log(np.clip(obs.cos_half, 1e-12, 1.0))
+
+    def err(log_n: float) -> float:
+        return _nonneg_pair(a, k * np.exp(np.exp(log_n) * log_c), y)[2]
+
+    lo, hi = np.log(min_shininess), np.log(max_shininess)
+    grid = np.linspace(lo, hi, GRID)
+    errors = np.array([err(g) for g in grid])
+    i = int(np.argmin(errors))
+    step = grid[1] - grid[0]
+    found = minimize_scalar(err, bounds=(max(lo, grid[i] - step), min(hi, grid[i] + step)),
+                            method="bounded", options={"xatol": 1e-4})
+    log_n = float(found.x) if found.fun <= errors[i] else float(grid[i])
+    n = float(np.exp(log_n))
+    lobe = k * np.exp(n * log_c)
+    albedo, specular, sse = _nonneg_pair(a, lobe, y)
+    albedo0 = max(float(a @ y) / float(a @ a), 0.0)
+    sse0 = float(np.sum((y - albedo0 * a) ** 2))
+    dof = max(len(obs) - 3, 1)
+    f_stat = (sse0 - sse) / 2.0 / max(sse / dof, 1e-12)
+    if specular <= 0 or f_stat < SPECULAR_F:
+        rms = float(np.sqrt(sse0 / len(obs)))
+        return Material(albedo0, 0.0, None, len(obs), 0, rms)
+    strong = specular * lobe >= 0.1 * albedo * a
+    return Material(albedo, specular, n, len(obs), int(strong.sum()), float(np.sqrt(sse / len(obs))))
+
+
+def diffuse_estimates(obs: Observations, scale: float, vertices: int,
+                      quantile: float = 0.25) -> np.ndarray:
+    """Per mesh vertex (V,) the ``quantile`` over its observations of D d^2 / (K cos):
+    its albedo where the lobe adds nothing; NaN for vertices never observed."""
+    est = obs.value * obs.light_mm**2 / (scale * np.maximum(obs.cos_light, 1e-3))
+    order = np.lexsort((est, obs.vertex))
+    v, e = obs.vertex[order], est[order]
+    starts = np.flatnonzero(np.r_[True, v[1:] != v[:-1]])
+    counts = np.diff(np.r_[starts, len(v)])
+    out = np.full(vertices, np.nan)
+    out[v[starts]] = e[starts + np.floor(quantile * (counts - 1)).astype(np.int64)]
+    return out
+
+
+def _two_means(x: np.ndarray) -> tuple[float, float, float]:
+    """The best split of sorted values ``x`` into a low and a high cluster (1-D k-means,
+    exact: every split point tried): (threshold, mean low, mean high)."""
+    csum = np.cumsum(x)
+    csq = np.cumsum(x * x)
+    n = len(x)
+    k = np.arange(1, n)
+    left = csq[:-1] - csum[:-1] ** 2 / k
+    right = (csq[-1] - csq[:-1]) - (csum[-1] - csum[:-1]) ** 2 / (n - k)
+    j = int(np.argmin(left + right))
+    return float((x[j] + x[j + 1]) / 2), float(csum[j] / (j + 1)), float((csum[-1] - csum[j]) / (n - j - 1))
+
+
+@dataclass
+class Regions:
+    """Material regions: a label per vertex and per triangle, and each region's albedo
+    range (the split thresholds)."""
+
+    vertex_label: np.ndarray  # (V,) int64
+    triangle_label: np.ndarray  # (T,) int64
+    thresholds: list[float] = field(default_factory=list)
+
+    @property
+    def count(self) -> int:
+        return len(self.thresholds) + 1
+
+
+def segment(albedo: np.ndarray, triangles: np.ndarray, max_regions: int = 4,
+            contrast: float = 0.15, min_fraction: float = 0.02) -> Regions:
+    """Regions by albedo (``albedo``: per vertex, NaN where unknown): clusters split in two
+    (exact 1-D two-means) while the halves differ by more than ``contrast`` of their mean
+    and each holds at least ``min_fraction`` of the vertices; vertices without an
+    estimate take the label most of their triangles' other vertices have (the largest
+    region where none has one)."""
+    known = np.isfinite(albedo)
+    values = np.sort(albedo[known])
+    cuts: list[float] = []
+    groups = [values] if len(values) >= 2 else []
+    total = max(len(values), 1)
+    while groups and len(cuts) + 1 < max_regions:
+        groups.sort(key=len)
+        g = groups.pop()  # the largest cluster first
+        if len(g) < 2:
+            break
+        t, lo, hi = _two_means(g)
+        small = min(np.sum(g < t), np.sum(g >= t))
+        if (hi - lo) <= contrast * (hi + lo) / 2 or small < min_fraction * total:
+            continue
+        cuts.append(t)
+        groups += [g[g < t], g[g >= t]]
+    cuts.sort()
+    labels = np.full(len(albedo), -1, np.int64)
+    labels[known] = np.searchsorted(np.asarray(cuts), albedo[known], side="right")
+    labels = _fill_labels(labels, triangles, len(cuts) + 1)
+    tri_labels = labels[triangles]
+    # a triangle takes its vertices' majority label (the first vertex's on a three-way tie)
+    tri = np.where(tri_labels[:, 1] == tri_labels[:, 2], tri_labels[:, 1], tri_labels[:, 0])
+    return Regions(labels, tri, cuts)
+
+
+def _fill_labels(labels: np.ndarray, triangles: np.ndarray, count: int, rounds: int = 64) -> np.ndarray:
+    """Unlabelled vertices (-1) take the most common label among their triangles'
+    vertices, repeatedly (growing into unseen parts); the rest the largest region."""
+    labels = labels.copy()
+    for _ in range(rounds):
+        missing = labels < 0
+        if not missing.any():
+            break
+        votes = np.zeros((len(labels), count))
+        for a in range(3):
+            for b in range(3):
+                if a == b:
+                    continue
+                src = labels[triangles[:, b]]
+                ok = (src >= 0) & missing[triangles[:, a]]
+                np.add.at(votes, (triangles[ok, a], src[ok]), 1.0)
+        new = missing & (votes.sum(axis=1) > 0)
+        if not new.any():
+            break
+        labels[new] = np.argmax(votes[new], axis=1)
+    if (labels < 0).any():
+        known = labels[labels >= 0]
+        labels[labels < 0] = np.bincount(known, minlength=count).argmax() if len(known) else 0
+    return labels
+
+
+# ------------------------------------------------------------------ glTF
+def roughness_from_shininess(shininess: float | None) -> float:
+    """glTF's perceptual roughness of a Blinn-Phong exponent: the Beckmann slope alpha
+    with the same lobe width, alpha^2 = 2 / (n + 2) (Walter et al. 2007), and glTF's
+    alpha = roughness^2, so roughness = (2 / (n + 2))^(1/4); no lobe: 1."""
+    if shininess is None:
+        return 1.0
+    return float((2.0 / (shininess + 2.0)) ** 0.25)
+
+
+def gltf_material(m: Material) -> dict:
+    """glTF metallic-roughness parameters of a fitted material: baseColor the albedo
+    (linear), metallic 0 (a dielectric), roughness from the shininess, and the lobe's
+    peak as reflectance at normal incidence, F0 = specular * 4 alpha^2 (a microfacet
+    lobe's peak is F0 / (4 pi alpha^2), the Blinn-Phong one's specular / pi), given as
+    the index of refraction with that F0 (KHR_materials_ior); no lobe: no specular
+    reflection (KHR_materials_specular's factor 0)."""
+    rough = roughness_from_shininess(m.shininess)
+    out = {"baseColorFactor": [float(min(m.albedo, 1.0))] * 3 + [1.0], "metallicFactor": 0.0,
+           "roughnessFactor": rough}
+    if m.shininess is None or m.specular <= 0:
+        out["extensions"] = {"KHR_materials_specular": {"specularFactor": 0.0}}
+        return out
+    f0 = float(min(m.specular * 4.0 * rough**4, 0.99))
+    sq = np.sqrt(f0)
+    out["extensions"] = {"KHR_materials_ior": {"ior": float((1 + sq) / (1 - sq))}}
+    return out
