@@ -224,7 +224,8 @@ def brdf_session(root: str | Path, overrides: dict | None = None) -> BrdfResult:
         raise SessionError(f"{root}: {len(obs)} pixels of the fitted views see the mesh lit and "
                            "decoded; too few to fit a reflectance")
     t0 = time.perf_counter()
-    regions = segment(diffuse_estimates(obs, scale, len(mesh.vertices)), mesh.triangles,
+    whole = fit_material(obs, scale, config.min_shininess, config.max_shininess)
+    regions = segment(diffuse_estimates(obs, scale, len(mesh.vertices), whole), mesh.triangles,
                       config.max_regions, config.region_contrast)
     obs_label = regions.vertex_label[obs.vertex]
     materials = []

@@ -1,4 +1,5 @@
-"""Command line: ``scanner capture``, ``scanner process``, ``scanner register``, ``scanner mesh``, ``scanner export-frames``,
+"""Command line: ``scanner capture``, ``scanner process``, ``scanner register``, ``scanner mesh``,
+``scanner brdf``, ``scanner export-frames``,
 ``scanner check`` and the calibration commands.
 
 User errors print one line and exit non-zero (2 for bad input, 3 for devices); there
@@ -141,6 +142,10 @@ def _scan(args: argparse.Namespace, config, out_dir: Path, rig_path: Path | None
         from .mesh_session import mesh_session
 
         _report_mesh(mesh_session(result.session_dir))
+        if "brdf" in config.scan.stages:
+            from .brdf_session import brdf_session
+
+            _report_brdf(brdf_session(result.session_dir), result.session_dir)
     return 0
 
 
@@ -179,7 +184,8 @@ def _resume(args: argparse.Namespace) -> int:
 
 
 # these do not change a scan's data (the stages after the views run on the session as it is)
-IGNORED_RIG_CHANGES = (("name",), ("scan", "timeouts"), ("scan", "stages"), ("scan", "mesh"))
+IGNORED_RIG_CHANGES = (("name",), ("scan", "timeouts"), ("scan", "stages"), ("scan", "mesh"),
+                       ("scan", "brdf"))
 
 
 def rig_change(before, after) -> str | None:
@@ -361,6 +367,41 @@ def cmd_mesh(args: argparse.Namespace) -> int:
     from .mesh_session import mesh_session
 
     _report_mesh(mesh_session(args.session, _mesh_overrides(args), args.out))
+
+
+def _report_brdf(result, root) -> None:
+    """The fitted materials and the photometric check, a few lines."""
+    say = lambda text: out.print(text, soft_wrap=True, markup=False, highlight=False)  # noqa: E731
+    for r, reg in enumerate(result.record["regions"]):
+        lobe = (f"specular {reg['specular']:.4f}, shininess {reg['shininess']:.1f}"
+                if reg["shininess"] is not None else "no specular lobe")
+        say(f"region {r}: albedo {reg['albedo']:.4f}, {lobe} ({reg['observations']:,} "
+            f"observations, {reg['highlight_observations']:,} in highlights, fit RMS "
+            f"{reg['rms_dn']:.2f} grey levels)")
+    ph = result.record["photometric"]
+    kind = "held-out" if ph["held_out"] else "fitted (the only one)"
+    say(f"photometric check, {kind} view {ph['view']}: RMS {ph['rms_dn']:.2f} grey levels over "
+        f"{ph['pixels']:,} pixels (mean {ph['mean_dn']:+.2f}, 95 % within {ph['p95_abs_dn']:.2f})")
+    for name in result.record["files"]:
+        say(f"wrote {Path(root) / name}")
+
+
+def cmd_brdf(args: argparse.Namespace) -> int:
+    from .brdf_session import brdf_session
+
+    overrides = {k: v for k, v in {"holdout_view": args.holdout_view,
+                                   "max_regions": args.max_regions,
+                                   "normal_smoothing_mm": args.normal_smoothing_mm}.items()
+                 if v is not None}
+    if (args.reference_dn is None) != (args.reference_mm is None):
+        raise ConfigError("--reference-dn and --reference-mm: give both (the grey level of "
+                          "albedo-1 paper, white minus black, at that distance from the projector)")
+    if args.reference_dn is not None:
+        overrides["reference"] = {"white_minus_black_dn": args.reference_dn,
+                                  "distance_mm": args.reference_mm}
+    _report_brdf(brdf_session(args.session, overrides), args.session)
+    return 0
+
 
 def cmd_register(args: argparse.Namespace) -> int:
     from .register_session import register_session
@@ -764,6 +805,19 @@ def build_parser() -> argparse.ArgumentParser:
     me.add_argument("--out", help="folder for the files (default: the session folder)")
     me.add_argument("--no-preview", action="store_true", help="no preview.png")
     me.set_defaults(func=cmd_mesh)
+
+    br = sub.add_parser("brdf", help="fit a meshed session's reflectance (Lambert + Blinn-Phong "
+                        "per material region) and check it photometrically on a held-out view")
+    br.add_argument("session", help="session folder written by 'scanner capture', meshed")
+    br.add_argument("--holdout-view", type=int, help="the view left out of the fit and "
+                    "rendered for the check (default: the last)")
+    br.add_argument("--max-regions", type=int, help="material regions at most (default 4)")
+    br.add_argument("--normal-smoothing-mm", type=float, help="smooth the mesh's normals over "
+                    "this radius (default 3; 0: off)")
+    br.add_argument("--reference-dn", type=float, help="radiometric scale: white minus black "
+                    "grey level of albedo-1 paper facing the projector at --reference-mm")
+    br.add_argument("--reference-mm", type=float, help="the distance of that reading (mm)")
+    br.set_defaults(func=cmd_brdf)
 
     g = sub.add_parser("register", help="register a session's views into one frame (ICP, then "
                        "Pulli's global registration or a pose graph); writes session.json and scan.ply")

@@ -40,6 +40,7 @@ from .scene_config import (  # noqa: F401
     resolve_meshes,
 )
 from .errors import ConfigError
+from .brdf_config import BrdfConfig
 from .mesh_config import MeshConfig
 from .stage_config import RegistrationConfig, ScanSet, StageName
 from .yamlio import load_model, read_yaml_mapping, validate_model
@@ -87,7 +88,9 @@ class ScanPlan(StrictModel):
                                        "the object lies (upright, turned over), in order")
     stages: list[StageName] = Field(default_factory=list, description="what runs after all "
                                     "views: register (before the merge, scanner.registration), "
-                                    "then mesh (on the session, scanner.mesh_session)")
+                                    "then mesh (on the session, scanner.mesh_session), then "
+                                    "brdf (reflectance and photometric check on the mesh, "
+                                    "scanner.brdf_session)")
     registration: RegistrationConfig = RegistrationConfig()
     triangulation: TriangulationConfig = TriangulationConfig()
     timeouts: TimeoutConfig = TimeoutConfig()
@@ -95,6 +98,7 @@ class ScanPlan(StrictModel):
     hdr: HdrConfig | None = Field(None, description="capture each view at several exposures "
                                   "and fuse them (dark and bright surfaces in one scan)")
     mesh: MeshConfig = MeshConfig()
+    brdf: BrdfConfig = BrdfConfig()
 
     @field_validator("codec", mode="wrap")
     @classmethod
@@ -106,8 +110,13 @@ class ScanPlan(StrictModel):
         self.codec.check_triangulation(self.triangulation.method)
         if len(set(self.stages)) != len(self.stages):
             raise ValueError(f"stages: each stage once (got {self.stages})")
-        if "mesh" in self.stages and self.stages[-1] != "mesh":
-            raise ValueError(f"stages: mesh runs on the merged session, so it comes last (got {self.stages})")
+        session = [s for s in self.stages if s in ("mesh", "brdf")]
+        if session and self.stages[-len(session):] != session:
+            raise ValueError(f"stages: mesh and brdf run on the merged session, so they come last "
+                             f"(got {self.stages})")
+        if "brdf" in self.stages and self.stages[-2:] != ["mesh", "brdf"]:
+            raise ValueError(f"stages: brdf needs the mesh, so mesh comes right before it (got "
+                             f"{self.stages})")
         return self
 
     @model_validator(mode="after")

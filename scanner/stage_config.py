@@ -69,4 +69,4 @@ class ScanSet(StrictModel):
 
 
 STAGE_NAMES = ("register",)
-StageName = Literal["register", "mesh"]  # mesh: on the session, after the merge
+StageName = Literal["register", "mesh", "brdf"]  # mesh, brdf: on the session, after the merge

@@ -14,9 +14,10 @@ Given the shininess, D is linear in albedo and specular: the fit searches the sh
 (log-spaced grid, then Brent's method) and solves the two by non-negative least squares at
 each (variable projection), so it needs no starting guess.
 
-Regions are albedo clusters: each mesh vertex's diffuse albedo estimate (the lower
-quartile over its observations of D d^2 / (K cos), which highlights do not raise), split
-in two while the halves' albedos differ by more than ``region_contrast``."""
+Regions are albedo clusters: one material is first fitted to the whole surface, its lobe
+taken off every observation, and each mesh vertex's diffuse albedo estimated as the
+median of what its observations imply; the estimates are split in two while the halves'
+albedos differ by more than ``region_contrast``, and each region is then fitted alone."""
 
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ from scipy.optimize import minimize_scalar
 
 GRID = 48  # shininess values of the coarse search
 SPECULAR_F = 10.0  # the lobe is kept when it lowers the squared error this much over its noise (F statistic)
-GLTF_DIELECTRIC_F0 = 0.04  # glTF's reflectance at normal incidence of a dielectric (IOR 1.5)
+MIN_HIGHLIGHT = 10  # and when it is a tenth of the diffuse term or more at this many observations
 
 
 @dataclass(frozen=True)
@@ -106,7 +107,8 @@ def fit_material(obs: Observations, scale: float, min_shininess: float = 1.0,
                  max_shininess: float = 5000.0) -> Material:
     """Albedo, specular strength and shininess of one region's observations (``scale``:
     K, grey levels at 1 mm); the lobe is dropped when it does not explain the data
-    significantly better than Lambert alone."""
+    significantly better than Lambert alone, or stays below a tenth of the diffuse term
+    (a broad faint lobe is only a tilt of the diffuse one: no highlight)."""
     if len(obs) < 3:
         raise ValueError(f"{len(obs)} observations cannot fit a reflectance (at least 3)")
     k = scale / obs.light_mm**2
@@ -132,24 +134,31 @@ def fit_material(obs: Observations, scale: float, min_shininess: float = 1.0,
     sse0 = float(np.sum((y - albedo0 * a) ** 2))
     dof = max(len(obs) - 3, 1)
     f_stat = (sse0 - sse) / 2.0 / max(sse / dof, 1e-12)
-    if specular <= 0 or f_stat < SPECULAR_F:
+    strong = specular * lobe >= 0.1 * albedo * a
+    if specular <= 0 or f_stat < SPECULAR_F or strong.sum() < MIN_HIGHLIGHT:
         rms = float(np.sqrt(sse0 / len(obs)))
         return Material(albedo0, 0.0, None, len(obs), 0, rms)
-    strong = specular * lobe >= 0.1 * albedo * a
     return Material(albedo, specular, n, len(obs), int(strong.sum()), float(np.sqrt(sse / len(obs))))
 
 
 def diffuse_estimates(obs: Observations, scale: float, vertices: int,
-                      quantile: float = 0.25) -> np.ndarray:
-    """Per mesh vertex (V,) the ``quantile`` over its observations of D d^2 / (K cos):
-    its albedo where the lobe adds nothing; NaN for vertices never observed."""
-    est = obs.value * obs.light_mm**2 / (scale * np.maximum(obs.cos_light, 1e-3))
+                      lobe: Material | None = None) -> np.ndarray:
+    """Per mesh vertex (V,) the median over its observations of the diffuse albedo they
+    imply, (D - K / d^2 * lobe) d^2 / (K cos), ``lobe`` a first fit's specular term
+    (one material for the whole surface) taken off so that highlights do not raise it;
+    NaN for vertices never observed."""
+    value = obs.value.astype(np.float64)
+    if lobe is not None and lobe.shininess is not None:
+        value = value - scale / obs.light_mm**2 * lobe.specular * np.clip(obs.cos_half, 0, 1) ** lobe.shininess
+    est = value * obs.light_mm**2 / (scale * np.maximum(obs.cos_light, 1e-3))
     order = np.lexsort((est, obs.vertex))
     v, e = obs.vertex[order], est[order]
     starts = np.flatnonzero(np.r_[True, v[1:] != v[:-1]])
     counts = np.diff(np.r_[starts, len(v)])
     out = np.full(vertices, np.nan)
-    out[v[starts]] = e[starts + np.floor(quantile * (counts - 1)).astype(np.int64)]
+    lo = starts + (counts - 1) // 2
+    hi = starts + counts // 2
+    out[v[starts]] = (e[lo] + e[hi]) / 2
     return out
 
 
