@@ -266,3 +266,12 @@ def test_brdf_errors_are_one_line(sphere, tmp_path):
     assert proc.returncode == 0, proc.stderr
     reg = json.loads((again / "brdf.json").read_text())["regions"][0]
     assert abs(reg["albedo"] / (2 * SPHERE["albedo"]) - 1) <= 0.05
+
+
+def test_the_shipped_glossy_turntable_rig():
+    from scanner import load_rig
+
+    rig = load_rig(CONFIGS / "sim-turntable-glossy.yaml")
+    assert rig.scan.stages == ["mesh", "brdf"] and rig.scan.brdf.holdout_view == 7
+    blob = rig.scene.objects[0]
+    assert blob.specular.strength == 0.25 and blob.specular.shininess == 30.0
