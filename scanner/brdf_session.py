@@ -244,6 +244,9 @@ def brdf_session(root: str | Path, overrides: dict | None = None) -> BrdfResult:
     geom, white, mask = held
     rendered = render_white(geom, materials, regions.triangle_label, scale, lighting)
     comparison = compare(rendered, white, mask)
+    if comparison.pixels == 0:
+        raise SessionError(f"{root}: view {holdout:03d} sees no lit, decoded pixel of the mesh; "
+                           "nothing to compare (choose another brdf.holdout_view)")
     timings["render_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     up = scan_up(calibration)

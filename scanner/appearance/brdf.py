@@ -76,7 +76,8 @@ class Material:
     def record(self) -> dict:
         return {"albedo": self.albedo, "specular": self.specular, "shininess": self.shininess,
                 "observations": self.observations,
-                "highlight_observations": self.highlight_observations, "rms_dn": self.rms_dn,
+                "highlight_observations": self.highlight_observations,
+                "rms_dn": self.rms_dn if np.isfinite(self.rms_dn) else None,
                 "gltf": gltf_material(self)}
 
 
