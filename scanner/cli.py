@@ -377,7 +377,7 @@ def _report_brdf(result, root) -> None:
                 if reg["shininess"] is not None else "no specular lobe")
         say(f"region {r}: albedo {reg['albedo']:.4f}, {lobe} ({reg['observations']:,} "
             f"observations, {reg['highlight_observations']:,} in highlights, fit RMS "
-            f"{reg['rms_dn']:.2f} grey levels)")
+            + (f"{reg['rms_dn']:.2f} grey levels)" if reg["rms_dn"] is not None else "-)"))
     ph = result.record["photometric"]
     kind = "held-out" if ph["held_out"] else "fitted (the only one)"
     say(f"photometric check, {kind} view {ph['view']}: RMS {ph['rms_dn']:.2f} grey levels over "
