@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import yaml
 
-from scanner import build_rig, load_rig
+from scanner import build_rig
 from scanner.codecs import GrayCodeCodec
 from scanner.codecs.base import make_codec
 from scanner.codecs.motion import TOLERANCE_DN, TOLERANCE_REL, pair_test
@@ -144,7 +144,8 @@ def test_other_still_configurations_never_trigger():
     """HDR (the glossy sphere clipped in one exposure, and fused from three), camera and
     projector defocus with stripe edges, the turntable's views: not one inconsistent
     pixel, so a limit of 0.5 % is far from any still scene. Half-size cameras (same
-    field of view): the test is per pixel, and 640x512 still tests over 100,000."""
+    field of view): the test is per pixel, and 640x512 still tests over 100,000 (the
+    turntable's blob over 8,000)."""
     half = (640, 512)
     defocus = rig_with("sim-rig-edges.yaml", camera_wh=half)
     defocus["camera"]["defocus"] = {"focus_mm": 650, "aperture_mm": 8}
@@ -164,8 +165,7 @@ def test_other_still_configurations_never_trigger():
                 rig.projector.load(capture_sequence(controller.sequence))
                 codec, stack = controller.codec, controller._capture_hdr().stack
         found[name] = codec.stillness(stack, PROJ)
-    data = rig_with("sim-turntable.yaml", camera_wh=half)
-    data["scene"] = str(CONFIGS / data["scene"])
+    data = rig_with("sim-turntable.yaml", camera_wh=half)  # its scene is inline
     cfg = parse_rig(data, CONFIGS / "sim-turntable.yaml")
     codec = make_codec(cfg.scan.codec)
     with build_rig(cfg) as rig:
@@ -177,15 +177,18 @@ def test_other_still_configurations_never_trigger():
             found[f"sim-turntable at {angle} deg"] = codec.stillness(stack, PROJ)
     for name, report in found.items():
         print(f"{name}: {report.inconsistent} of {report.tested} lit pixels inconsistent")
-        assert report.tested > 30_000 and report.inconsistent == 0, name
+        least = 8_000 if name.startswith("sim-turntable") else 100_000  # the blob is small
+        assert report.tested > least and report.inconsistent == 0, name
 
 
 # ---------------------------------------------------------------- the moving sphere
 @pytest.fixture(scope="module")
 def moving_gray():
     """Gray code's 44 frames of the moving scene at the rig's frame rate (one 16.7 ms
-    exposure a frame), the still-scene test off so the view decodes."""
-    cfg = parse_rig(rig_with("sim-rig.yaml", MOVING, motion_limit=1), CONFIGS / "sim-rig.yaml")
+    exposure a frame), the still-scene test off so the view decodes; a 640x512 camera
+    (same field of view), which still puts thousands of points on the sphere's path."""
+    cfg = parse_rig(rig_with("sim-rig.yaml", MOVING, camera_wh=(640, 512), motion_limit=1),
+                    CONFIGS / "sim-rig.yaml")
     return capture_timed(cfg)
 
 
