@@ -433,10 +433,10 @@ def cmd_check(args: argparse.Namespace) -> int:
     out.print(f"{rig_path}: valid rig file '{config.name}'")
     backends: dict = {}  # shared by the devices, as in a rig
     failed = 0
-    for role, section in device_sections(config):
+    for role, kind, section in device_sections(config):
         label = f"kind {section.kind}"
         try:
-            dev = build_device(role, section, config, backends)
+            dev = build_device(kind, section, config, backends)
             label = dev.describe() if hasattr(dev, "describe") else label
             dev.open()
         except ScannerError as exc:

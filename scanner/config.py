@@ -167,6 +167,14 @@ class RigConfig(StrictModel):
         sims = [s.kind == "sim" for s in devices if s]
         if any(sims) and self.scene is None:
             raise ValueError("a rig with sim devices needs a 'scene' section")
+        for k, (name, cam) in enumerate(self.cameras.items()):
+            pose = getattr(cam, "world_from_camera", None) if cam.kind == "sim" else None
+            if k == 0 and pose is not None and (any(pose.rotvec_deg) or any(pose.translation_mm)):
+                raise ValueError(f"cameras.{name}.world_from_camera: the first camera is the "
+                                 "reference, its frame the world's: leave its pose out")
+            if k > 0 and cam.kind == "sim" and pose is None:
+                raise ValueError(f"cameras.{name}.world_from_camera: a second sim camera needs "
+                                 "its pose in the reference camera's frame")
         if self.calibration == "sim-truth" and not all(sims):
             raise ValueError("calibration 'sim-truth' needs sim camera and projector; "
                              "give a calibration file or an inline calibration")

@@ -76,6 +76,7 @@ def capture_frames(
     on_stale: Callable[[int, float], None] | None = None,
     check_stale: bool = True,
     out: np.ndarray | None = None,
+    others: dict[str, np.ndarray] | None = None,
 ) -> CaptureStack:
     """Show each pattern and grab a frame exposed ``latency_s`` after the buffer swap;
     ``on_frame`` sees each frame as it arrives. The projector must hold
@@ -91,7 +92,11 @@ def capture_frames(
     too, so each one checks its pattern soundly. ``check_stale=False`` takes every frame
     as it comes (an HDR pass whose short exposure leaves too little signal to judge by,
     once another pass has checked the wait). ``out``: the (N, H, W[, 3]) array to fill
-    (a stack reused view after view), else a new one."""
+    (a stack reused view after view), else a new one.
+
+    ``others``: the stacks to fill for the rig's other cameras, by name (two-camera
+    stereo): each pattern is shown once, and once the reference camera's frame of it is
+    known to be fresh every other camera grabs one after the same wait."""
     plan = capture_plan(sequence)
     w, h = rig.camera.size_wh
     fmt = camera_format(rig.camera)
@@ -100,12 +105,20 @@ def capture_frames(
         raise ValueError(f"capture into a {out.shape} {out.dtype} stack; the camera needs {shape} {fmt.dtype}")
     frames = out if out is not None else np.empty(shape, fmt.dtype)
     wait = latency_s  # grows when frames turn out stale, and stays for the later patterns
+    swapped = [0.0]  # when the last pattern went on screen
+    for name, stack in (others or {}).items():
+        cam = rig.cameras[name]
+        cw, ch = cam.size_wh
+        want = (len(sequence), *camera_format(cam).shape(ch, cw))
+        if stack.shape != want or stack.dtype != np.dtype(camera_format(cam).dtype):
+            raise ValueError(f"camera {name}: capture into a {stack.shape} {stack.dtype} stack; "
+                             f"it needs {want} {camera_format(cam).dtype}")
 
     def grab(index: int, settled: bool = False) -> np.ndarray:
         """The frame of pattern ``index``: after the wait, or ``settled`` long after it
         (a reference frame that surely shows its pattern)."""
         delay = max(PRIME_SETTLE_S, 3 * wait) if settled else wait
-        t_swap = rig.projector.show(index, timeouts.show_s)
+        t_swap = swapped[0] = rig.projector.show(index, timeouts.show_s)
         return rig.camera.grab(t_swap + delay, timeouts.frame_s + delay).image
 
     previous = None if plan.prime is None or not check_stale else grab(plan.prime, settled=True)
@@ -133,6 +146,12 @@ def capture_frames(
                               f"image; it said it delivers {frames.shape[1:]} {frames.dtype}")
         frames[i] = image
         previous = image
+        for cam_name, stack in (others or {}).items():  # the same pattern, fresh in the reference
+            other = rig.cameras[cam_name].grab(swapped[0] + wait, timeouts.frame_s + wait).image
+            if other.shape != stack.shape[1:] or other.dtype != stack.dtype:
+                raise DeviceError(f"pattern {i} ({name}): camera {cam_name} delivered a {other.shape} "
+                                  f"{other.dtype} image; it said it delivers {stack.shape[1:]} {stack.dtype}")
+            stack[i] = other
         if on_frame is not None:
             on_frame(i, name, image)
     return CaptureStack(frames, sequence.names)

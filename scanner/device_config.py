@@ -120,6 +120,9 @@ class SimCameraConfig(StrictModel):
 
     kind: Literal["sim"]
     lens: SimLensParams
+    world_from_camera: RigidTransform | None = Field(
+        None, description="a second camera's true pose in the reference camera's frame (the "
+        "world's); none for the reference camera itself")
     blur_sigma_px: NonNegative = 0.7
     defocus: Defocus | None = Field(None, description="depth-dependent blur; none: "
                                     "blur_sigma_px everywhere")

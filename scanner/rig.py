@@ -32,9 +32,18 @@ class Rig:
     turntable: Turntable | None
     backends: dict[type, Any] = field(default_factory=dict)
     opened: list[str] = field(default_factory=list)
+    cameras: dict[str, Camera] = field(default_factory=dict)  # by name, the reference first
+
+    def __post_init__(self) -> None:
+        if not self.cameras:
+            self.cameras = {self.config.camera_name: self.camera}
 
     def devices(self) -> list[tuple[str, Any]]:
-        out = [("camera", self.camera), ("projector", self.projector)]
+        if len(self.cameras) > 1:
+            out = [(f"camera {name}", cam) for name, cam in self.cameras.items()]
+        else:
+            out = [("camera", self.camera)]
+        out.append(("projector", self.projector))
         if self.turntable is not None:
             out.append(("turntable", self.turntable))
         return out
@@ -103,15 +112,18 @@ class Rig:
         raise ConfigError("calibration 'sim-truth' needs a simulated camera and projector")
 
 
-def device_sections(config: RigConfig) -> list[tuple[str, Any]]:
-    """(role, config section) of every device the rig file names."""
-    if len(config.cameras) > 1:
+def device_sections(config: RigConfig) -> list[tuple[str, str, Any]]:
+    """(label, role, config section) of every device the rig file names; the cameras of
+    a two-camera rig are labelled ``camera NAME``."""
+    if len(config.cameras) > 2:
         raise ConfigError(f"cameras: the rig names {len(config.cameras)} cameras "
-                          f"({', '.join(config.cameras)}); scans use one camera with the projector "
-                          "today (two-camera stereo is not built yet): keep one")
-    out = [("camera", config.camera), ("projector", config.projector)]
+                          f"({', '.join(config.cameras)}); a rig has one camera, or two for stereo")
+    two = len(config.cameras) > 1
+    out = [(f"camera {name}" if two else "camera", "camera", section)
+           for name, section in config.cameras.items()]
+    out.append(("projector", "projector", config.projector))
     if config.turntable is not None:
-        out.append(("turntable", config.turntable))
+        out.append(("turntable", "turntable", config.turntable))
     return out
 
 
@@ -141,5 +153,8 @@ def build_device(role: str, section: Any, config: RigConfig, backends: dict[type
 def build_rig(config: RigConfig) -> Rig:
     """Devices for every section of ``config`` (not yet open)."""
     backends: dict[type, Any] = {}
-    devs = {role: build_device(role, sec, config, backends) for role, sec in device_sections(config)}
-    return Rig(config, devs["camera"], devs["projector"], devs.get("turntable"), backends)
+    devs = {label: build_device(role, sec, config, backends) for label, role, sec in device_sections(config)}
+    cameras = {name: devs[f"camera {name}" if len(config.cameras) > 1 else "camera"]
+               for name in config.cameras}
+    return Rig(config, next(iter(cameras.values())), devs["projector"], devs.get("turntable"),
+               backends, cameras=cameras)

@@ -70,6 +70,18 @@ class SimProjector(_InWorld, ProjectorBase):
         self._sequence = None  # as a real projector frees its textures
 
 
+def camera_name(rig: RigConfig, config: SimCameraConfig) -> str:
+    """The name the rig gives camera section ``config`` (the same object, else an equal
+    one; the reference camera when neither: a camera built outside its rig)."""
+    for name, section in rig.cameras.items():
+        if section is config:
+            return name
+    for name, section in rig.cameras.items():
+        if section == config:
+            return name
+    return rig.camera_name
+
+
 class SimCamera(_InWorld, CameraBase):
     """Renders the world when the exposure starts (moving bodies at their poses then);
     exposure and gain as set."""
@@ -78,6 +90,8 @@ class SimCamera(_InWorld, CameraBase):
                  world: SimWorld | None = None) -> None:
         super().__init__(rig, world)
         self.config = config
+        self.name = camera_name(self.world.rig, config)
+        self._eye = self.world.eye(self.name)
         self.size_wh = tuple(config.lens.size_wh)
         self.exposure_us = float(config.exposure_us)
         self.frame_format = FrameFormat(3 if config.color else 1,
@@ -88,7 +102,7 @@ class SimCamera(_InWorld, CameraBase):
         """Exposure time; the signal scales with it (noise follows from the signal)."""
         self._require_open()
         us = float(min(max(exposure_us, 10.0), self.config.max_exposure_us))
-        self.world.exposure_scale = us / self.config.exposure_us
+        self._eye.exposure_scale = us / self.config.exposure_us
         self.exposure_us = us
         return us
 
@@ -104,7 +118,7 @@ class SimCamera(_InWorld, CameraBase):
         """Analogue gain: signal and sensor noise amplified alike (SNR does not improve)."""
         self._require_open()
         g = float(min(max(gain, 1.0), self.config.max_gain))
-        self.world.analog_gain = g
+        self._eye.analog_gain = g
         return g
 
     def _do_grab(self, not_before: float, timeout_s: float) -> Frame:
@@ -115,7 +129,7 @@ class SimCamera(_InWorld, CameraBase):
         t0 = self.clock.advance_to(not_before)
         rng = np.random.default_rng([self.config.seed, self._frames])
         self._frames += 1
-        image = self.world.render(rng, t0)  # what the projector showed when the exposure began
+        image = self.world.render(rng, t0, self.name)  # what the projector showed when the exposure began
         t1 = self.clock.advance_to(t0 + 1e-6 * self.exposure_us)
         return Frame(image, t0, t1)
 

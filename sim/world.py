@@ -95,6 +95,32 @@ class _Cast:
     projector_bank: defocus.BlurBank | None = None  # per sample (projector defocus)
 
 
+class _Eye:
+    """One sim camera of the world: its config, true lens and pose in the world (the
+    reference camera's frame), its exposure and gain now, and the caches of the current
+    view (cast, truth, tints, mosaic), which every change of the world's state clears."""
+
+    def __init__(self, name: str, cfg: SimCameraConfig) -> None:
+        self.name = name
+        self.cfg = cfg
+        self.lens = sim_lens(cfg.lens)
+        pose = cfg.world_from_camera
+        self.world_from_camera = np.eye(4) if pose is None else pose.matrix()
+        self.camera_from_world = invert_transform(self.world_from_camera)
+        self.moved = pose is not None and not np.allclose(self.world_from_camera, np.eye(4))
+        self.exposure_scale = 1.0  # current exposure / configured exposure
+        self.analog_gain = 1.0  # amplifies signal and sensor noise alike
+        self.cast: "_Cast | None" = None
+        self.truth: "GroundTruth | None" = None
+        self.tint: np.ndarray | None = None
+        self.tint_of: np.ndarray | None = None  # the body ids the tints were made from
+        self.mosaic: np.ndarray | None = None  # channel index per pixel of a Bayer sensor
+
+    def clear(self) -> None:
+        self.cast = None
+        self.truth = None
+
+
 class SimWorld:
     """Scene, sim camera optics, sim projector optics, the turntable's state and the sim
     clock. The sim devices of one rig share one world (their ``backend_class``), so
@@ -104,10 +130,16 @@ class SimWorld:
         if not isinstance(rig.camera, SimCameraConfig) or not isinstance(rig.projector, SimProjectorConfig):
             raise ValueError("SimWorld needs a sim camera and a sim projector")
         self.rig = rig
+        # every sim camera of the rig, the reference first (its frame is the world's)
+        self.eyes: dict[str, _Eye] = {n: _Eye(n, c) for n, c in rig.cameras.items()
+                                      if isinstance(c, SimCameraConfig)}
+        self._eye = self.eyes[rig.camera_name]
+        if len({e.cfg.color for e in self.eyes.values()}) > 1:
+            raise ValueError("the sim cameras of one rig are all colour or all grey")
         self.cam_cfg: SimCameraConfig = rig.camera
         self.proj_cfg: SimProjectorConfig = rig.projector
         self.tt_cfg = rig.turntable if isinstance(rig.turntable, SimTurntableConfig) else None
-        self.camera_lens = sim_lens(self.cam_cfg.lens)
+        self.camera_lens = self._eye.lens
         self.projector_lens = sim_lens(self.proj_cfg.lens)
         self.world_from_projector = self.proj_cfg.world_from_projector.matrix()
         self.projector_from_world = invert_transform(self.world_from_projector)
@@ -127,21 +159,51 @@ class SimWorld:
         self.time = 0.0  # sim clock time of the bodies' poses
         self._moving = any(b.motion is not None for b in self.bodies)
         self.turntable_angle = 0.0
-        self.exposure_scale = 1.0  # current exposure / configured exposure
-        self.analog_gain = 1.0  # amplifies signal and sensor noise alike
         self.lock = threading.RLock()
         self.clock = clock if clock is not None else SimClock()  # the sim devices' time base
         self._emission: np.ndarray | None = None
         self._previous: np.ndarray | None = None  # shown until _visible_at
         self._visible_at = -np.inf
-        self._cast: _Cast | None = None
-        self._tint: np.ndarray | None = None
-        self._tint_of: np.ndarray | None = None  # the body ids the tints were made from
-        self._truth: GroundTruth | None = None
-        self._sample_rays: np.ndarray | None = None
         w, h = self.projector_lens.size_wh
         self._dark = np.zeros((h, w, 3) if self._rgb_light else (h, w), np.float32)
-        self._mosaic: np.ndarray | None = None  # channel index per pixel of a Bayer sensor
+
+    # ------------------------------------------------------------ cameras
+    def eye(self, name: str | None = None) -> _Eye:
+        """The sim camera ``name`` (None: the reference camera)."""
+        if name is None:
+            return self._eye
+        if name not in self.eyes:
+            raise KeyError(f"no sim camera {name!r} (the world has {', '.join(self.eyes)})")
+        return self.eyes[name]
+
+    # the reference camera's exposure and gain, and its caches, under their old names
+    @property
+    def exposure_scale(self) -> float:
+        return self._eye.exposure_scale
+
+    @exposure_scale.setter
+    def exposure_scale(self, value: float) -> None:
+        self._eye.exposure_scale = float(value)
+
+    @property
+    def analog_gain(self) -> float:
+        return self._eye.analog_gain
+
+    @analog_gain.setter
+    def analog_gain(self, value: float) -> None:
+        self._eye.analog_gain = float(value)
+
+    @property
+    def _cast(self) -> "_Cast | None":
+        return self._eye.cast
+
+    @property
+    def _truth(self) -> GroundTruth | None:
+        return self._eye.truth
+
+    def _clear_views(self) -> None:
+        for e in self.eyes.values():
+            e.clear()
 
     # ------------------------------------------------------------ state
     def set_turntable_angle(self, angle_rad: float) -> None:
@@ -173,8 +235,7 @@ class SimWorld:
                 body.pose = m @ pose
             elif body.motion is not None:
                 body.pose = pose
-        self._cast = None
-        self._truth = None
+        self._clear_views()
 
     def set_body_pose(self, name: str, world_from_local: np.ndarray) -> None:
         """Move a body (the scripted board mover uses this); the next frame recasts."""
@@ -253,18 +314,33 @@ class SimWorld:
         return np.ascontiguousarray(out if self.cam_cfg.color else out[:, :, 0])
 
     # ------------------------------------------------------------ casting
-    def _rays(self, offsets: np.ndarray) -> np.ndarray:
+    def _rays(self, offsets: np.ndarray, eye: _Eye | None = None) -> np.ndarray:
         """Camera rays of the sub-samples at ``offsets``: computed once per lens, shared."""
-        return camera_rays(self.camera_lens, offsets)
+        return camera_rays((eye or self._eye).lens, offsets)
 
-    def _cast_rays(self, rays: np.ndarray, keep_points: bool, depths: bool = False) -> _Cast:
-        """Cast rays (hs, ws, 3) into the bodies at their current poses, in row blocks
-        (bounds memory at full resolution), with the compiled caster of sim.raycast;
-        ``depths``: also the inverse depths the defocus needs."""
-        hs, ws, _ = rays.shape
+    def _in_camera(self, eye: _Eye) -> tuple:
+        """The bodies packed for the caster, projector_from_camera and camera_from_projector,
+        all in camera ``eye``'s frame (the caster casts from the origin)."""
         scene = pack(self.bodies)
-        optics = Optics(self.projector_from_world, self.world_from_projector, self.projector_lens,
-                        self.cam_cfg.white_level_dn, self.cam_cfg.reference_distance_mm, self.ambient)
+        if not eye.moved:
+            return scene, self.projector_from_world, self.world_from_projector
+        m = eye.camera_from_world
+        rot = np.einsum("ij,njk->nik", m[:3, :3], scene.rot)
+        trans = scene.trans @ m[:3, :3].T + m[:3, 3]
+        scene = replace(scene, rot=np.ascontiguousarray(rot), trans=np.ascontiguousarray(trans))
+        return scene, self.projector_from_world @ eye.world_from_camera, m @ self.world_from_projector
+
+    def _cast_rays(self, rays: np.ndarray, keep_points: bool, depths: bool = False,
+                   eye: _Eye | None = None) -> _Cast:
+        """Cast rays (hs, ws, 3) of camera ``eye`` (default: the reference) into the bodies
+        at their current poses, in row blocks (bounds memory at full resolution), with the
+        compiled caster of sim.raycast; ``depths``: also the inverse depths the defocus
+        needs. Points are in that camera's frame."""
+        eye = eye or self._eye
+        hs, ws, _ = rays.shape
+        scene, pfc, cfp = self._in_camera(eye)
+        optics = Optics(pfc, cfp, self.projector_lens,
+                        eye.cfg.white_level_dn, eye.cfg.reference_distance_mm, self.ambient)
         map_u = np.empty((hs, ws), np.float32)
         map_v = np.empty_like(map_u)
         gain = np.empty_like(map_u)
@@ -282,32 +358,31 @@ class SimWorld:
                             block)
             cast_block(self.bodies, scene, optics, rays[rows].reshape(-1, 3), out)
             if depths:
-                inv[rows], inv_p[rows] = self._inverse_depths(block, lit[rows].reshape(-1), ws)
+                inv[rows], inv_p[rows] = self._inverse_depths(block, lit[rows].reshape(-1), ws, pfc)
         return _Cast(map_u, map_v, gain, amb, lit, hit_id, points, inv, inv_p)
 
-    def _inverse_depths(self, points: np.ndarray, lit: np.ndarray, ws: int
+    def _inverse_depths(self, points: np.ndarray, lit: np.ndarray, ws: int, pfw: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray]:
         """(rows, ws) float32 1 / camera z of hit points (NaN: missed, 0) and 1 / projector
         z of lit ones (else 0)."""
         z = points[:, 2]
         inv = np.where(np.isfinite(z) & (z > 0), 1.0 / np.where(z > 0, z, 1.0), 0.0)
-        pfw = self.projector_from_world
         zp = points @ pfw[2, :3] + pfw[2, 3]
         inv_p = np.where(lit & (zp > 0), 1.0 / np.where(zp > 0, zp, 1.0), 0.0)
         return inv.reshape(-1, ws).astype(np.float32), inv_p.reshape(-1, ws).astype(np.float32)
 
-    def _with_banks(self, cast: _Cast) -> _Cast:
+    def _with_banks(self, cast: _Cast, eye: _Eye) -> _Cast:
         """The cast with the blur banks of the configured defocus (camera per pixel,
         projector per sample)."""
-        cam, proj = self.cam_cfg, self.proj_cfg
+        cam, proj = eye.cfg, self.proj_cfg
         cam_bank = proj_bank = None
         if cam.defocus is not None:
-            w, h = self.camera_lens.size_wh
+            w, h = eye.lens.size_wh
             s = cam.supersampling
             hit = (cast.hit_id >= 0).reshape(h, s, w, s)
             n = hit.sum(axis=(1, 3))
             inv = cast.inv_depth.reshape(h, s, w, s).sum(axis=(1, 3), dtype=np.float64) / np.maximum(n, 1)
-            f_px = float(self.camera_lens.K[0, 0] + self.camera_lens.K[1, 1]) / 2
+            f_px = float(eye.lens.K[0, 0] + eye.lens.K[1, 1]) / 2
             sigma = defocus.sigma_px(inv, cam.defocus, f_px, cam.blur_sigma_px)
             cam_bank = defocus.bank(defocus.fill_from_nearest(sigma, n > 0))
         if proj.defocus is not None:
@@ -316,68 +391,73 @@ class SimWorld:
             proj_bank = defocus.bank(sigma, use=cast.lit)
         return replace(cast, camera_bank=cam_bank, projector_bank=proj_bank)
 
-    def _view(self) -> _Cast:
+    def _view(self, eye: _Eye | None = None) -> _Cast:
+        eye = eye or self._eye
         with self.lock:
-            if self._cast is None:
-                s = self.cam_cfg.supersampling
-                rays = self._rays((np.arange(s) + 0.5) / s - 0.5)
-                wanted = self.cam_cfg.defocus is not None or self.proj_cfg.defocus is not None
-                self._cast = self._cast_rays(rays, keep_points=False, depths=wanted)
-                if wanted:
-                    self._cast = self._with_banks(self._cast)
-            return self._cast
+            if eye.cast is None:
+                s = eye.cfg.supersampling
+                rays = self._rays((np.arange(s) + 0.5) / s - 0.5, eye)
+                wanted = eye.cfg.defocus is not None or self.proj_cfg.defocus is not None
+                cast = self._cast_rays(rays, keep_points=False, depths=wanted, eye=eye)
+                eye.cast = self._with_banks(cast, eye) if wanted else cast
+            return eye.cast
 
     # ------------------------------------------------------------ rendering
-    def render(self, rng: np.random.Generator, t: float | None = None) -> np.ndarray:
-        """The camera image of the state at time ``t`` (default: the newest; moving bodies
-        at their poses at ``t``): (H, W) grey or (H, W, 3) RGB, uint8 or uint16."""
+    def render(self, rng: np.random.Generator, t: float | None = None,
+               camera: str | None = None) -> np.ndarray:
+        """The image of camera ``camera`` (default: the reference) of the state at time
+        ``t`` (default: the newest; moving bodies at their poses at ``t``): (H, W) grey or
+        (H, W, 3) RGB, uint8 or uint16."""
+        eye = self.eye(camera)
         with self.lock:
             if t is not None:
                 self.set_time(t)
-            cast = self._view()
+            cast = self._view(eye)
             emission = self._emission if t is None else self._emission_at(t)
             emission = self._dark if emission is None else emission
-            tints = self._tints() if self.cam_cfg.color else None
-        return self._expose(cast, emission, rng, tints)
+            tints = self._tints(eye) if eye.cfg.color else None
+        return self._expose(cast, emission, rng, tints, eye)
 
     def _expose(self, cast: _Cast, emission: np.ndarray, rng: np.random.Generator,
-                tints: np.ndarray | None = None) -> np.ndarray:
+                tints: np.ndarray | None = None, eye: _Eye | None = None) -> np.ndarray:
         """One frame of a view: the emission looked up and shaded per sub-sample, averaged
         over each pixel, blurred by the camera lens, with noise. The noise draws are made
         on another thread meanwhile (numpy fills them without the GIL; same stream).
         ``tints``: a colour camera's RGB reflectance shares per pixel."""
-        w, h = self.camera_lens.size_wh
-        cfg = self.cam_cfg
+        eye = eye or self._eye
+        w, h = eye.lens.size_wh
+        cfg = eye.cfg
         shape = (h, w, 3) if cfg.color and cfg.bayer is None else (h, w)
         draws = _noise_pool().submit(rng.standard_normal, shape, dtype=np.float32)
         try:
             if emission.ndim == 3:
-                signal = self._rgb_signal(cast, emission)
+                signal = self._rgb_signal(cast, emission, eye)
             else:
-                signal = self._grey_signal(cast, emission)
+                signal = self._grey_signal(cast, emission, eye)
             if cfg.color:  # each body reflects its own share of red, green and blue
                 signal = (signal[:, :, None] if signal.ndim == 2 else signal) * tints
         finally:
             wait([draws])  # the caller's generator is its own again, also when this failed
         if cfg.bayer is not None:
-            return self._demosaiced(signal, draws.result())
+            return self._demosaiced(signal, draws.result(), eye)
         if cfg.color or cfg.bit_depth != 8:
             return sensor.sensor_levels(signal, draws.result(), cfg.read_noise_dn, cfg.full_well_e,
-                                        self.analog_gain, cfg.bit_depth)
+                                        eye.analog_gain, cfg.bit_depth)
         return sensor.grey_levels(signal, draws.result(), cfg.read_noise_dn, cfg.full_well_e,
-                                  self.analog_gain)
+                                  eye.analog_gain)
 
-    def _grey_signal(self, cast: _Cast, emission: np.ndarray) -> np.ndarray:
+    def _grey_signal(self, cast: _Cast, emission: np.ndarray, eye: _Eye | None = None) -> np.ndarray:
         """(H, W) float32 signal (DN) of a one-plane emission: looked up per sub-sample,
         shaded, averaged per pixel, blurred by the camera."""
-        w, h = self.camera_lens.size_wh
-        cfg = self.cam_cfg
+        eye = eye or self._eye
+        w, h = eye.lens.size_wh
+        cfg = eye.cfg
         if cast.projector_bank is not None:
             light = defocus.remap_per_sample(emission, cast.map_u, cast.map_v, cast.projector_bank)
         else:
             light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
                               borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        signal = sensor.signal(light, cast.gain, cast.ambient, self.exposure_scale)
+        signal = sensor.signal(light, cast.gain, cast.ambient, eye.exposure_scale)
         if signal.shape != (h, w):
             signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)
         if cast.camera_bank is not None:
@@ -386,12 +466,13 @@ class SimWorld:
             signal = cv2.GaussianBlur(signal, (0, 0), cfg.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
         return signal
 
-    def _rgb_signal(self, cast: _Cast, emission: np.ndarray) -> np.ndarray:
+    def _rgb_signal(self, cast: _Cast, emission: np.ndarray, eye: _Eye | None = None) -> np.ndarray:
         """(H, W, 3) float32 signal (DN) of an emission in the camera's three channels,
         as ``_grey_signal`` per channel, with the ambient light's colour (before the
         bodies' tints)."""
-        w, h = self.camera_lens.size_wh
-        cfg = self.cam_cfg
+        eye = eye or self._eye
+        w, h = eye.lens.size_wh
+        cfg = eye.cfg
         if cast.projector_bank is not None:  # the defocus kernels take one plane
             light = np.stack([defocus.remap_per_sample(np.ascontiguousarray(emission[:, :, c]),
                                                        cast.map_u, cast.map_v, cast.projector_bank)
@@ -400,7 +481,7 @@ class SimWorld:
             light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
                               borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         signal = sensor.signal_rgb(light, cast.gain, cast.ambient, self.ambient_color,
-                                   self.exposure_scale)
+                                   eye.exposure_scale)
         if signal.shape[:2] != (h, w):
             signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)
         if cast.camera_bank is not None:
@@ -410,59 +491,68 @@ class SimWorld:
             signal = cv2.GaussianBlur(signal, (0, 0), cfg.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
         return signal
 
-    def _demosaiced(self, signal: np.ndarray, z: np.ndarray) -> np.ndarray:
+    def _demosaiced(self, signal: np.ndarray, z: np.ndarray, eye: _Eye | None = None) -> np.ndarray:
         """A Bayer sensor's frame of an RGB signal (H, W, 3): each pixel samples its
         filter's channel, noise and quantisation on the mosaic (``z``: (H, W) draws), then
         OpenCV's demosaicing back to (H, W, 3)."""
-        cfg = self.cam_cfg
+        eye = eye or self._eye
+        cfg = eye.cfg
         h, w = signal.shape[:2]
-        if self._mosaic is None or self._mosaic.shape != (h, w):
+        if eye.mosaic is None or eye.mosaic.shape[:2] != (h, w):
             index = {"R": 0, "G": 1, "B": 2}
             block = np.array([[index[c] for c in cfg.bayer[:2]], [index[c] for c in cfg.bayer[2:]]])
-            self._mosaic = np.tile(block, ((h + 1) // 2, (w + 1) // 2))[:h, :w, None]
-        raw = np.take_along_axis(signal, self._mosaic, axis=2)[:, :, 0]
-        levels = sensor.sensor_levels(raw, z, cfg.read_noise_dn, cfg.full_well_e, self.analog_gain,
+            eye.mosaic = np.tile(block, ((h + 1) // 2, (w + 1) // 2))[:h, :w, None]
+        raw = np.take_along_axis(signal, eye.mosaic, axis=2)[:, :, 0]
+        levels = sensor.sensor_levels(raw, z, cfg.read_noise_dn, cfg.full_well_e, eye.analog_gain,
                                       cfg.bit_depth)
         return cv2.cvtColor(levels, BAYER_TO_RGB[cfg.bayer])
 
-    def _tints(self) -> np.ndarray:
+    def _tints(self, eye: _Eye | None = None) -> np.ndarray:
         """(H, W, 3) float32: the RGB reflectance share of the surface each pixel sees at
         its centre (1 where none), for the current view: the body's colour, or its
         coloured texture's at the pixel's hit point (from the ground truth)."""
-        truth = self.ground_truth()
+        eye = eye or self._eye
+        truth = self.ground_truth(camera=eye.name)
         ids = truth.object_id
-        if self._tint_of is not ids:  # a new view
+        if eye.tint_of is not ids:  # a new view
             table = np.array([b.color for b in self.bodies] + [(1.0, 1.0, 1.0)], np.float32)
             tint = table[ids]  # id -1 (nothing hit): the last row
             for i, body in enumerate(self.bodies):
                 if body.textured_color:
                     sel = ids == i
-                    tint[sel] = body.color_at(truth.points[sel])
-            self._tint, self._tint_of = tint, ids
-        return self._tint
+                    pts = truth.points[sel]
+                    if eye.moved:  # the texture is looked up in the world frame
+                        m = eye.world_from_camera
+                        pts = pts @ m[:3, :3].T + m[:3, 3]
+                    tint[sel] = body.color_at(pts)
+            eye.tint, eye.tint_of = tint, ids
+        return eye.tint
 
     # ------------------------------------------------------------ truth
-    def ground_truth(self, t: float | None = None) -> GroundTruth:
-        """Truth of the current view at pixel centres, plus sub-sample statistics; at sim
+    def ground_truth(self, t: float | None = None, camera: str | None = None) -> GroundTruth:
+        """Truth of the current view at pixel centres of camera ``camera`` (default: the
+        reference; points in that camera's frame), plus sub-sample statistics; at sim
         time ``t`` (moving bodies put there), else at the bodies' current poses."""
+        eye = self.eye(camera)
         with self.lock:
             if t is not None:
                 self.set_time(t)
-            if self._truth is None:
-                self._truth = self._compute_truth()
-            return self._truth
+            if eye.truth is None:
+                eye.truth = self._compute_truth(eye)
+            return eye.truth
 
-    def _compute_truth(self) -> GroundTruth:
-        w, h = self.camera_lens.size_wh
-        centre = self._cast_rays(self._rays(np.zeros(1)), keep_points=True)
-        sub = self._view()
-        s = self.cam_cfg.supersampling
+    def _compute_truth(self, eye: _Eye) -> GroundTruth:
+        w, h = eye.lens.size_wh
+        centre = self._cast_rays(self._rays(np.zeros(1), eye), keep_points=True, eye=eye)
+        sub = self._view(eye)
+        s = eye.cfg.supersampling
         lit_frac = sub.lit.reshape(h, s, w, s).mean(axis=(1, 3))
         ids = sub.hit_id.reshape(h, s, w, s)
         pure = (ids == centre.hit_id[:, None, :, None]).all(axis=(1, 3))
         pts = centre.points
         seen = centre.hit_id >= 0
-        pp = pts.reshape(-1, 3) @ self.projector_from_world[:3, :3].T + self.projector_from_world[:3, 3]
+        pfc = self.projector_from_world @ eye.world_from_camera
+        pp = pts.reshape(-1, 3) @ pfc[:3, :3].T + pfc[:3, 3]
         uv = np.full((h * w, 2), np.nan)
         ok = seen.ravel() & (pp[:, 2] > 1.0)
         uv[ok] = self.projector_lens.project(pp[ok])
@@ -470,16 +560,24 @@ class SimWorld:
                            centre.lit, lit_frac, centre.hit_id, pure)
 
     def distance_to_surface(self, points: np.ndarray) -> np.ndarray:
-        """Distance of camera-frame points (N, 3) to the nearest true surface (mm)."""
+        """Distance of world-frame (reference camera frame) points (N, 3) to the nearest
+        true surface (mm)."""
         p = np.asarray(points, np.float64)
         with self.lock:
             return np.min([b.distance(p) for b in self.bodies], axis=0)
 
     def true_calibration(self) -> Calibration:
         """The calibration a perfect wizard would find: the sim's true parameters (lenses in
-        the calibration model's five terms: any rational or thin-prism terms left out)."""
-        cam: LensParams = self.cam_cfg.lens.calibration_params()  # the five-term model
-        proj_from_cam = RigidTransform.from_matrix(self.projector_from_world)
+        the calibration model's five terms: any rational or thin-prism terms left out);
+        every sim camera, a second one with its pose from the reference
+        (``cam_from_reference``)."""
+        cameras = {}
+        for name, eye in self.eyes.items():
+            lens: LensParams = eye.cfg.lens.calibration_params()  # the five-term model
+            proj_from_cam = RigidTransform.from_matrix(self.projector_from_world @ eye.world_from_camera)
+            pose = None if eye is self._eye else RigidTransform.from_matrix(eye.camera_from_world)
+            cameras[name] = CameraCalibration(lens=lens, proj_from_cam=proj_from_cam,
+                                              cam_from_reference=pose)
         axis = self.tt_cfg.axis if self.tt_cfg is not None else None
-        return Calibration(cameras={self.rig.camera_name: CameraCalibration(lens=cam, proj_from_cam=proj_from_cam)},
-                           projector=self.proj_cfg.lens.calibration_params(), turntable=axis, source="sim-truth")
+        return Calibration(cameras=cameras, projector=self.proj_cfg.lens.calibration_params(),
+                           turntable=axis, source="sim-truth")

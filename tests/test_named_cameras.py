@@ -1,11 +1,9 @@
-"""Named cameras in the data model: a rig and a calibration hold cameras by name (one
-today, two for stereo later); single-camera rig files and schema 1 calibration files of
+"""Named cameras in the data model: a rig and a calibration hold cameras by name (one,
+or two for stereo); single-camera rig files and schema 1 calibration files of
 before still load unchanged."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 
 import pytest
 import yaml
@@ -14,7 +12,7 @@ from scanner.calibration.model import Calibration, CameraCalibration, LensParams
 from scanner.config import load_calibration, load_rig, parse_rig
 from scanner.errors import ConfigError
 
-from .conftest import CONFIGS, ROOT
+from .conftest import CONFIGS
 
 LENS = {"size_wh": [1280, 1024], "fx": 1800.0, "fy": 1801.0, "cx": 640.0, "cy": 512.0,
         "dist": [-0.1, 0.05, 0.0, 0.0, 0.0]}
@@ -95,21 +93,21 @@ def test_rig_file_errors_name_the_field_as_written():
         parse_rig(both, CONFIGS / "sim-rig.yaml")
 
 
-def test_two_camera_rig_validates_and_capture_refuses_in_one_line(tmp_path):
+def test_two_camera_rig_validates_and_a_second_sim_camera_needs_its_pose(tmp_path):
     data = _rig_data()
     cam = data.pop("camera")
     data["cameras"] = {"left": cam, "right": {**cam, "seed": 2}}
     data["scene"] = str((CONFIGS / data["scene"]).resolve())
+    with pytest.raises(ConfigError, match=r"cameras\.right\.world_from_camera: a second sim camera "
+                       "needs its pose"):
+        parse_rig(data, tmp_path / "two.yaml")
+    data["cameras"]["right"]["world_from_camera"] = {"translation_mm": [300.0, 0.0, 0.0]}
     rig = parse_rig(data, tmp_path / "two.yaml")
     assert list(rig.cameras) == ["left", "right"] and rig.camera_name == "left"
-    path = tmp_path / "two.yaml"
-    path.write_text(yaml.safe_dump(data))
-    proc = subprocess.run([sys.executable, "-m", "scanner", "capture", "--rig", str(path), "--out",
-                           str(tmp_path / "s"), "--quiet"], cwd=ROOT, capture_output=True, text=True,
-                          timeout=120)
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "2 cameras (left, right)" in lines[0] and "Traceback" not in proc.stderr
+    data["cameras"]["left"]["world_from_camera"] = {"translation_mm": [1.0, 0.0, 0.0]}
+    with pytest.raises(ConfigError, match=r"cameras\.left\.world_from_camera: the first camera is "
+                       "the reference"):
+        parse_rig(data, tmp_path / "two.yaml")
 
 
 def test_calibration_camera_names_must_match_the_rig(tmp_path):
