@@ -231,9 +231,10 @@ def parse_rig(data: dict, source: Path = Path("<rig>")) -> RigConfig:
         calibration = load_calibration(cal_path)
         try:
             check_camera_names(rig, calibration)
-            if not calibration.has_projector:
+            if not calibration.has_projector and len(rig.cameras) < 2:
                 raise ValueError("it holds no projector (a camera-only calibration); a rig "
-                                 "needs camera and projector calibrated")
+                                 "needs camera and projector calibrated (two-camera stereo "
+                                 "needs none)")
         except ValueError as exc:
             raise ConfigError(f"{cal_path}: {exc}") from None
         rig = rig.model_copy(update={"calibration": calibration})

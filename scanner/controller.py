@@ -36,6 +36,7 @@ from .rig import Rig
 from .ply import ply_records, read_ply
 from .frame_writer import FrameWriter
 from .session import SavedSession, SessionWriter, frame_store, view_dir
+from .stereo import StereoPair
 from .sync import capture_plan, capture_sequence
 from .triangulation import ray_tables
 from .types import CaptureStack, PatternSequence, PointCloud
@@ -230,10 +231,27 @@ class ScanController:
         self.save_frames = self.plan.save_frames if save_frames is None else save_frames
         self.progress = progress
         self.codec = make_codec(self.plan.codec)
+        self.others = list(rig.cameras)[1:]  # a stereo rig's second camera
+        self.stereo = self._stereo_pair() if self.others else None
         self.pipeline = ScanPipeline.for_scan(self.calibration, self.plan.triangulation,
                                               build_scan_stages(self.plan, self.calibration))
         self.projector_size = tuple(self.rig.projector.size_wh)
         self.sequence = self.codec.generate(self.projector_size)
+
+    def _stereo_pair(self) -> StereoPair:
+        """The calibrated pair of a two-camera rig; one line when it cannot scan with it."""
+        if self.plan.hdr is not None:
+            raise ConfigError("scan.hdr: HDR capture takes one camera; a stereo rig scans "
+                              "without it (remove the hdr section)")
+        ref = self.rig.camera
+        for name in self.others:
+            cam = self.rig.cameras[name]
+            if tuple(cam.size_wh) != tuple(ref.size_wh) or camera_format(cam) != camera_format(ref):
+                raise ConfigError(f"cameras.{name}: a stereo rig's cameras deliver the same frames "
+                                  f"(size and format); {name} gives {cam.size_wh[0]}x{cam.size_wh[1]} "
+                                  f"{camera_format(cam).as_dict()}, {self.rig.config.camera_name} "
+                                  f"{ref.size_wh[0]}x{ref.size_wh[1]} {camera_format(ref).as_dict()}")
+        return StereoPair.of(self.calibration)
 
     def manifest(self) -> dict:
         w, h = self.rig.camera.size_wh
@@ -249,7 +267,8 @@ class ScanController:
             "camera_size_wh": [w, h],
             "frame_format": camera_format(self.rig.camera).as_dict(),
             "save_frames": self.save_frames,
-            **({"frame_store": frame_store(camera_format(self.rig.camera), (h, w))}
+            **({"cameras": list(self.rig.cameras), "triangulation": "camera-camera"} if self.others else {}),
+            **({"frame_store": frame_store(camera_format(self.rig.camera), (h, w), self.others)}
                if self.save_frames and self.frame_layout == "npy" else {}),
         }
 
@@ -271,6 +290,7 @@ class ScanController:
         failure: BaseException | None = None
         frames_out = FrameWriter(writer) if writer and self.save_frames else None
         pool: StackPool | None = None
+        other_pools: dict[str, StackPool] = {}
 
         def check() -> None:
             """Stop at the first failure of the worker or of a frame write."""
@@ -280,19 +300,24 @@ class ScanController:
 
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="scan-worker") as worker:
             try:
-                apply_exposure(rig.camera, self.calibration.camera_exposure_us,
-                               self.calibration.camera_gain)  # as the calibration wizard chose
+                for name, camera in rig.cameras.items():  # as the calibration wizard chose
+                    cam_cal = self.calibration.cameras.get(name, self.calibration.reference)
+                    apply_exposure(camera, cam_cal.exposure_us, cam_cal.gain)
                 rig.projector.load(capture_sequence(self.sequence))
                 if plan.hdr is None:  # HDR views are fused into stacks of their own
                     pool = StackPool(STACKS_IN_FLIGHT, self._stack_shape(), camera_format(rig.camera).dtype)
-                # the ray tables are built while the first view is captured, not after it
-                pending.append(worker.submit(ray_tables, self.calibration))
+                    other_pools = {n: StackPool(STACKS_IN_FLIGHT, self._stack_shape(),
+                                                camera_format(rig.camera).dtype) for n in self.others}
+                if self.stereo is None:
+                    # the ray tables are built while the first view is captured, not after it
+                    pending.append(worker.submit(ray_tables, self.calibration))
                 placed = None  # the set the object lies for
                 for view, angle_deg in enumerate(plan.angles_deg):
                     if view in views:
                         continue  # finished before the scan was resumed
                     angle = float(np.radians(angle_deg))
                     buffer = pool.take(check) if pool is not None else None
+                    other_buffers = {n: p.take(check) for n, p in other_pools.items()}
                     if plan.sets is not None and plan.set_of_view(view) != placed:
                         placed = plan.set_of_view(view)
                         self._begin_set(placed)
@@ -305,18 +330,24 @@ class ScanController:
                     t1 = time.perf_counter()
                     if buffer is not None:
                         stack = CaptureStack(buffer, self.sequence.names)
+                        other_stacks = {n: CaptureStack(b, self.sequence.names) for n, b in other_buffers.items()}
                         if frames_out is not None:
                             frames_out.begin(view, stack)
+                            for n, st in other_stacks.items():
+                                frames_out.begin((view, n), st)
 
                         def on_frame(i: int, name: str, image: np.ndarray, view: int = view) -> None:
                             if frames_out is not None:
                                 frames_out.frame(view, i)
+                                for n in self.others:
+                                    frames_out.frame((view, n), i)
                             check()  # a failed write stops the scan now
                             if self.progress:
                                 self.progress.pattern_done(view, i)
 
                         capture_frames(rig, self.sequence, plan.timeouts, on_frame,
-                                       latency_s=self.calibration.display_latency_s, out=buffer)
+                                       latency_s=self.calibration.display_latency_s, out=buffer,
+                                       others=other_buffers)
                     else:
                         fused = self._capture_hdr()  # the fused stack is the view's
                         stack = fused.stack
@@ -333,11 +364,14 @@ class ScanController:
                                                          fused.exposure_index, fused.exposures_us))
                     if frames_out is not None:
                         frames_out.end(view)
+                        for n in self.others:
+                            frames_out.end((view, n))
                     t_capture = time.perf_counter() - t1
                     timings = {"move_s": t_move, "capture_s": t_capture}
                     pending.append(worker.submit(self._process_view, writer, view, angle, stack,
                                                  timings, views, frames_out, pool, buffer,
-                                                 plan.set_of_view(view)))
+                                                 plan.set_of_view(view),
+                                                 {n: (other_pools[n], b) for n, b in other_buffers.items()}))
                     check()
                 for fut in pending:
                     fut.result()
@@ -413,6 +447,8 @@ class ScanController:
             w, h = session.manifest["camera_size_wh"]
             for rec in session.manifest["views"]:
                 session.check_frames(rec["index"], (h, w))
+                for name in session.other_cameras:
+                    session.check_frames(rec["index"], (h, w), camera=name)
         for rec in session.manifest["views"]:
             path = view_dir(session.root, rec["index"]) / "cloud.ply"
             try:
@@ -432,8 +468,12 @@ class ScanController:
                     raise storage_error(exc, view_dir(session.root, view)) from None
         store = session.manifest.get("frame_store")
         if store:  # the counts of the frames just removed go too
-            session.manifest["frame_store"] = {**store, "written": {
-                k: n for k, n in store.get("written", {}).items() if k.isdigit() and int(k) in done}}
+            kept = {k: n for k, n in store.get("written", {}).items() if k.isdigit() and int(k) in done}
+            session.manifest["frame_store"] = {**store, "written": kept}
+            if "written_by_camera" in store:
+                session.manifest["frame_store"]["written_by_camera"] = {
+                    cam: {k: n for k, n in counts.items() if k.isdigit() and int(k) in done}
+                    for cam, counts in store["written_by_camera"].items()}
         return done
 
     def _capture_hdr(self) -> FusedStack:
@@ -470,13 +510,22 @@ class ScanController:
 
     def _process_view(self, writer: SessionWriter | None, view: int, angle: float, stack: CaptureStack,
                       timings: dict, views: dict, frames_out: FrameWriter | None,
-                      pool: StackPool | None, buffer: np.ndarray | None, set_index: int = 0) -> None:
+                      pool: StackPool | None, buffer: np.ndarray | None, set_index: int = 0,
+                      others: dict[str, tuple[StackPool, np.ndarray]] | None = None) -> None:
         """Decode and triangulate a captured view, then record it once its frames are on
-        disk too (a view the manifest lists is whole); its stack goes back to the pool."""
+        disk too (a view the manifest lists is whole); its stack goes back to the pool.
+        ``others``: a stereo rig's other camera's stack (and its pool), by name."""
+        others = others or {}
         try:
             try:
-                result = self.pipeline.decode_view(view, angle, self.codec, stack, self.projector_size,
-                                                   timings, set_index=set_index)
+                if self.stereo is not None:
+                    stacks = [stack] + [CaptureStack(b, self.sequence.names) for _, b in others.values()]
+                    result = self.pipeline.decode_stereo_view(view, angle, self.codec, stacks,
+                                                              self.projector_size, self.stereo,
+                                                              timings, set_index=set_index)
+                else:
+                    result = self.pipeline.decode_view(view, angle, self.codec, stack, self.projector_size,
+                                                       timings, set_index=set_index)
             except SceneMotionError as exc:  # no cloud for the view; its frames stay on disk
                 if writer is not None and frames_out is not None:
                     add_note(exc, f"frames kept in {view_dir(writer.root, view)}; "
@@ -485,6 +534,8 @@ class ScanController:
             t1 = time.perf_counter()
             if frames_out is not None:
                 frames_out.wait(view)
+                for n in others:
+                    frames_out.wait((view, n))
             result.timings["frames_wait_s"] = time.perf_counter() - t1
             t1 = time.perf_counter()
             record = result.record()
@@ -500,8 +551,12 @@ class ScanController:
         finally:
             if frames_out is not None:
                 frames_out.wait(view, raise_error=False)  # the writer reads the stack until then
+                for n in others:
+                    frames_out.wait((view, n), raise_error=False)
             if pool is not None and buffer is not None:
                 pool.give_back(buffer)
+            for other_pool, other_buffer in others.values():
+                other_pool.give_back(other_buffer)
 
     @staticmethod
     def _summary(records: list[dict], total_s: float) -> dict:

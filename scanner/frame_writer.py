@@ -18,8 +18,20 @@ from .session import SessionWriter, ViewFrames
 from .types import CaptureStack
 
 
+def view_key(key: int | tuple[int, str]) -> tuple[int, str | None]:
+    """(view, camera) of a writer's view key: a view number (the reference camera's
+    frames), or (view, camera name) for a stereo rig's other camera."""
+    return (key, None) if isinstance(key, int) else (int(key[0]), str(key[1]))
+
+
+def _record(key: int | tuple[int, str], count: int) -> tuple[int, int, str | None]:
+    view, camera = view_key(key)
+    return view, count, camera
+
+
 class FrameWriter:
-    """Writes each view's frames into the session in its layout, on one thread."""
+    """Writes each view's frames into the session in its layout, on one thread. A view
+    is named by its number, or by (number, camera name) for a stereo rig's other camera."""
 
     def __init__(self, session: SessionWriter) -> None:
         self.session = session
@@ -74,14 +86,15 @@ class FrameWriter:
                     continue  # nothing more is written after a failure
                 if op == "begin":
                     frames = arg.frames
+                    number, camera = view_key(view)
                     open_views[view] = (self.session.open_frames(
-                        view, frames.shape[0], frames.shape[1:], frames.dtype), arg)
+                        number, frames.shape[0], frames.shape[1:], frames.dtype, camera), arg)
                 elif op == "frame":
                     files, stack = open_views[view]
                     files.add(arg, stack.pattern_names[arg], stack.frames[arg])
                 elif op == "end":
                     files, _ = open_views.pop(view)
-                    self.session.record_frames(view, files.seal())
+                    self.session.record_frames(*_record(view, files.seal()))
                     self._whole.add(view)
             except BaseException as exc:  # noqa: BLE001 - handed to the scan's threads
                 self._error = exc
@@ -97,7 +110,7 @@ class FrameWriter:
         """Keep what was written of every open view (a failure to is not the one to report)."""
         for view, (files, _) in list(open_views.items()):
             try:
-                self.session.record_frames(view, files.seal())
+                self.session.record_frames(*_record(view, files.seal()))
             except Exception:  # noqa: BLE001 - seal leaves nothing half-written behind
                 files.discard()
             del open_views[view]

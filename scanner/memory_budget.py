@@ -29,7 +29,7 @@ def scan_memory_bytes(config: RigConfig) -> int:
     frame stacks (one being captured while the last is decoded and written; with HDR,
     each exposure's pass of the view being captured, and its fused stack, besides the
     fused stack being decoded), per-pixel work, and for a sim camera the renderer's
-    supersampled planes."""
+    supersampled planes; each of them per camera on a stereo rig (same-sized cameras)."""
     cam = config.camera
     cam_wh = section_size_wh(cam) or (1920, 1200)
     proj_wh = section_size_wh(config.projector) or (1920, 1080)
@@ -39,10 +39,11 @@ def scan_memory_bytes(config: RigConfig) -> int:
     pixels = cam_wh[0] * cam_wh[1]
     total = n * proj_wh[0] * proj_wh[1]  # the pattern sequence, 8-bit
     stacks = STACKS_IN_FLIGHT + (len(config.scan.hdr.exposures_us) if config.scan.hdr else 0)
-    total += stacks * n * pixels * channels * depth + 2 * pixels * PER_PIXEL_WORK_BYTES
+    cameras = len(config.cameras)  # a stereo rig holds each view's stacks per camera
+    total += cameras * (stacks * n * pixels * channels * depth + 2 * pixels * PER_PIXEL_WORK_BYTES)
     if cam.kind == "sim":
         s = getattr(cam, "supersampling", 1)
-        total += SIM_PLANES * 4 * pixels * s * s + 4 * proj_wh[0] * proj_wh[1] * 2
+        total += cameras * SIM_PLANES * 4 * pixels * s * s + 4 * proj_wh[0] * proj_wh[1] * 2
     return int(total)
 
 

@@ -19,6 +19,7 @@ from .calibration.model import Calibration
 from .codecs.base import Codec, with_projector_size
 from .config import TriangulationConfig
 from .errors import SceneMotionError
+from .stereo import StereoPair, triangulate_stereo
 from .geometry import invert_transform, make_transform, rotation_about_axis
 from .triangulation import Triangulator, organized_normals, triangulate
 from .types import CaptureStack, CorrespondenceMap, PointCloud
@@ -223,6 +224,36 @@ class ScanPipeline:
         corr = with_projector_size(codec.decode(stack, projector_size_wh), projector_size_wh)
         return self.view(index, angle_rad, corr, {**timings, "decode_s": time.perf_counter() - t0},
                          set_index)
+
+    def decode_stereo_view(self, index: int, angle_rad: float, codec: Codec,
+                           stacks: list[CaptureStack], projector_size_wh: tuple[int, int],
+                           pair: StereoPair, timings: dict[str, float] | None = None,
+                           set_index: int = 0) -> ViewResult:
+        """A two-camera view: each camera's stack (the reference camera's first) passes
+        the codec's still-scene test and is decoded; the cameras are matched through
+        their codes and their rays intersected (scanner.stereo, the triangulate stage's
+        ``max_gap_mm``: camera ray to camera ray); the view stages after triangulation
+        run as for one camera. The projector's calibration is not used."""
+        timings = {k: v for k, v in (timings or {}).items() if k not in ("fused_s", "stillness_s")}
+        t0 = time.perf_counter()
+        for stack in stacks:
+            still = codec.stillness(stack, projector_size_wh)
+            if still is not None and still.moved:
+                raise SceneMotionError(still.message(index, codec.name))
+        timings["stillness_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        corrs = [with_projector_size(codec.decode(s, projector_size_wh), projector_size_wh)
+                 for s in stacks]
+        timings["decode_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        first = self.view_stages[0] if self.view_stages else None
+        gap = first.config.max_gap_mm if isinstance(first, Triangulate) else TriangulationConfig().max_gap_mm
+        cloud = triangulate_stereo(corrs[0], corrs[1], pair, gap)
+        timings["triangulate_s"] = time.perf_counter() - t0
+        result = ViewResult(index, float(angle_rad), cloud, corrs[0].coverage, timings=timings,
+                            camera_shape=corrs[0].shape, set_index=set_index)
+        rest = self.view_stages[1:] if isinstance(first, Triangulate) else self.view_stages
+        return self._run(result, corrs[0], rest)
 
     def restore(self, index: int, angle_rad: float, cloud: PointCloud, coverage: float,
                 timings: dict[str, float] | None = None, set_index: int = 0) -> ViewResult:

@@ -21,6 +21,7 @@ from .ply import write_ply
 from .yamlio import format_validation_error
 from .files import discard, write_json_atomic
 from .session import SavedSession, view_dir
+from .stereo import StereoPair
 from .types import PointCloud
 
 
@@ -78,9 +79,13 @@ def process_session(
     if list(codec.pattern_names(proj)) != m["pattern_names"]:
         raise SessionError(f"{root}: the decode settings change the pattern sequence; "
                            "only decoding options can differ from the capture")
+    others = session.other_cameras  # a stereo session's second camera
+    pair = StereoPair.of(calibration) if others else None
     if session.layout == "npy":  # every view's file checked first, then read one at a time
         for v in session.view_indices:
             session.check_frames(v, (h, w))
+            for name in others:
+                session.check_frames(v, (h, w), camera=name)
         stacks = {}
     else:  # PNG frames are checked by reading them
         stacks = {v: session.load_frames(v, (h, w)) for v in session.view_indices}
@@ -90,8 +95,14 @@ def process_session(
     for rec in m["views"]:
         view = rec["index"]
         stack = stacks.pop(view) if stacks else session.load_frames(view, (h, w))
-        views.append(pipeline.decode_view(view, float(np.radians(rec["angle_deg"])), codec,
-                                          stack, proj, rec.get("timings", {}), int(rec.get("set", 0))))
+        angle = float(np.radians(rec["angle_deg"]))
+        if pair is not None:
+            both = [stack] + [session.load_frames(view, (h, w), camera=n) for n in others]
+            views.append(pipeline.decode_stereo_view(view, angle, codec, both, proj, pair,
+                                                     rec.get("timings", {}), int(rec.get("set", 0))))
+            continue
+        views.append(pipeline.decode_view(view, angle, codec, stack, proj, rec.get("timings", {}),
+                                          int(rec.get("set", 0))))
     cloud = pipeline.merge(views)
     merged = {v.index: v for v in pipeline.merged_views}
     if len(cloud) == 0 and not allow_empty:

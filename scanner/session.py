@@ -43,17 +43,23 @@ def frame_path(root: Path, view: int, index: int, name: str) -> Path:
 FRAME_STACK = "frames.npy"
 
 
-def frame_stack_path(root: Path, view: int) -> Path:
-    """A view's frames as one stack (scanner.framefile)."""
-    return view_dir(root, view) / FRAME_STACK
+def frame_stack_path(root: Path, view: int, camera: str | None = None) -> Path:
+    """A view's frames as one stack (scanner.framefile); ``camera``: a stereo rig's
+    other camera, whose frames are ``frames-NAME.npy`` beside the reference camera's."""
+    return view_dir(root, view) / (FRAME_STACK if camera is None else f"frames-{camera}.npy")
 
 
-def frame_store(fmt: FrameFormat, shape: tuple[int, int]) -> dict:
+def frame_store(fmt: FrameFormat, shape: tuple[int, int], others: list[str] | None = None) -> dict:
     """The manifest's ``frame_store`` for frames of ``fmt`` and (H, W) ``shape``: where a
-    view's frames are and how they are laid out; ``written`` gets each view's count."""
-    return {"layout": "npy", "file": f"view-NNN/{FRAME_STACK}", "dtype": fmt.dtype,
-            "channels": fmt.channels, "frame_shape": list(fmt.shape(*shape)),
-            "order": "pattern_names", "written": {}}
+    view's frames are and how they are laid out; ``written`` gets each view's count
+    (``written_by_camera`` those of a stereo rig's ``others`` cameras, same layout)."""
+    store = {"layout": "npy", "file": f"view-NNN/{FRAME_STACK}", "dtype": fmt.dtype,
+             "channels": fmt.channels, "frame_shape": list(fmt.shape(*shape)),
+             "order": "pattern_names", "written": {}}
+    if others:
+        store["other_cameras"] = {n: f"view-NNN/frames-{n}.npy" for n in others}
+        store["written_by_camera"] = {n: {} for n in others}
+    return store
 
 
 class ViewFrames(Protocol):
@@ -158,23 +164,32 @@ class SessionWriter:
             except OSError as again:
                 raise storage_error(again, path) from None
 
-    def open_frames(self, view: int, count: int, frame_shape: tuple[int, ...], dtype: np.dtype) -> ViewFrames:
-        """Start writing a view's ``count`` frames in the session's layout."""
+    def open_frames(self, view: int, count: int, frame_shape: tuple[int, ...], dtype: np.dtype,
+                    camera: str | None = None) -> ViewFrames:
+        """Start writing a view's ``count`` frames in the session's layout (``camera``: a
+        stereo rig's other camera; frames.npy layout only)."""
         folder = view_dir(self.root, view) / ("frames" if self.layout == "png" else "")
         try:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise storage_error(exc, folder) from None
         if self.layout == "png":
+            if camera is not None:
+                raise SessionError("a stereo session keeps its frames as frames.npy files")
             return _PngFrames(self.root, view)
-        return _StackFrames(frame_stack_path(self.root, view), count, frame_shape, dtype)
+        return _StackFrames(frame_stack_path(self.root, view, camera), count, frame_shape, dtype)
 
-    def record_frames(self, view: int, count: int) -> None:
+    def record_frames(self, view: int, count: int, camera: str | None = None) -> None:
         """How many frames of ``view`` are on disk (saved with the next save)."""
         with self._lock:
             if self.layout == "npy":
                 store = self.manifest["frame_store"] = dict(self.manifest["frame_store"])
-                store["written"] = {**store.get("written", {}), str(view): int(count)}
+                if camera is None:
+                    store["written"] = {**store.get("written", {}), str(view): int(count)}
+                else:
+                    by = dict(store.get("written_by_camera", {}))
+                    by[camera] = {**by.get(camera, {}), str(view): int(count)}
+                    store["written_by_camera"] = by
 
     def write_exposure_map(self, view: int, index: np.ndarray, exposures_us: tuple[float, ...]) -> None:
         """Which exposure each pixel of an HDR view came from (0 = the shortest), as a PNG
@@ -334,7 +349,18 @@ class SavedSession:
         kind = "grey" if fmt.channels == 1 else "colour"
         return fmt, f"{shape[1]}x{shape[0]} {bits} {kind}"
 
-    def check_frames(self, view: int, shape: tuple[int, int], partial: bool = False) -> FrameFileInfo | None:
+    @property
+    def other_cameras(self) -> list[str]:
+        """The other cameras of a stereo session (their frames beside the reference's)."""
+        store = self.manifest.get("frame_store") or {}
+        others = store.get("other_cameras") or {}
+        if not isinstance(others, dict) or not all(isinstance(k, str) and k.isidentifier() for k in others):
+            raise SessionError(f"{self.root / MANIFEST}: frame_store.other_cameras: expected a "
+                               f"mapping of camera names (got {others!r})")
+        return list(others)
+
+    def check_frames(self, view: int, shape: tuple[int, int], partial: bool = False,
+                     camera: str | None = None) -> FrameFileInfo | None:
         """SessionError naming the view (and frame) unless a frames.npy view holds every
         frame of the sequence (``partial``: the first ones, as a capture that stopped
         leaves them), whole and as the manifest says; reads only its header and size.
@@ -343,7 +369,7 @@ class SavedSession:
             return None
         names = tuple(self.manifest["pattern_names"])
         fmt, expected = self._expected(shape)
-        path = frame_stack_path(self.root, view)
+        path = frame_stack_path(self.root, view, camera)
         rel = path.relative_to(self.root)
         where = f"{self.root}: view {view:03d}"
         if not path.is_file():
@@ -357,7 +383,10 @@ class SavedSession:
         if info.frame_shape != fmt.shape(*shape) or info.dtype != np.dtype(fmt.dtype):
             raise SessionError(f"{where}: {rel}: expected {expected} frames, got "
                                f"{info.frame_shape} {info.dtype.name}")
-        recorded = self.manifest["frame_store"].get("written", {}).get(str(view))
+        store = self.manifest["frame_store"]
+        written = store.get("written", {}) if camera is None else \
+            (store.get("written_by_camera") or {}).get(camera, {})
+        recorded = written.get(str(view)) if isinstance(written, dict) else None
         if recorded is not None and recorded != info.count:
             raise SessionError(f"{where}: {rel} holds {info.count} frames, session.json says "
                                f"{recorded} were written (damaged or replaced)")
@@ -374,14 +403,15 @@ class SavedSession:
                                f"sequence ({info.count} in its header, {info.extra_bytes} bytes after them)")
         return info
 
-    def load_frames(self, view: int, shape: tuple[int, int]) -> CaptureStack:
-        """All frames of a view; names the view and frame if one is missing or damaged."""
+    def load_frames(self, view: int, shape: tuple[int, int], camera: str | None = None) -> CaptureStack:
+        """All frames of a view (``camera``: a stereo session's other camera's); names
+        the view and frame if one is missing or damaged."""
         names = tuple(self.manifest["pattern_names"])
         fmt, expected = self._expected(shape)
         frames = np.empty((len(names), *fmt.shape(*shape)), fmt.dtype)
         if self.layout == "npy":
-            info = self.check_frames(view, shape)
-            path = frame_stack_path(self.root, view)
+            info = self.check_frames(view, shape, camera=camera)
+            path = frame_stack_path(self.root, view, camera)
             try:
                 read_frames(path, info, frames)
             except (OSError, ValueError) as exc:  # changed since the check
