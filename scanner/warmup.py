@@ -4,7 +4,8 @@ of the same frames as 16-bit: some batch kernels compile a variant per sample ty
 triangulated both ways, and decoded and triangulated in one pass where the codec has one
 (grey and colour frames). numba caches what it compiles beside the modules, so the first
 real scan after set-up does not pay for it. ``decode_view`` runs Gray code's still-scene
-test first (scanner.codecs.motion_kernels), so that kernel compiles here too. ``scripts/setup.sh`` runs ``python -m scanner.warmup``."""
+test first (scanner.codecs.motion_kernels), so that kernel compiles here too, and so does
+two-camera stereo's matching (scanner.stereo_kernels, on a sub-pixel map). ``scripts/setup.sh`` runs ``python -m scanner.warmup``."""
 
 from __future__ import annotations
 
@@ -93,10 +94,25 @@ def warm_up(say=print) -> float:
                        for frames in (stack, colour_stack(stack))
                        if codec.decode_points(frames, size, pipeline.fused_triangulator())]
             say(f"warm-up: {params} {method}: {points[0]} points")
+        if maps[1].subpixel and maps[1].v is not None:  # two-camera stereo's matching kernel
+            say(f"warm-up: {params} stereo: {stereo_points(maps[1], calibration)} points")
     stored = store_default_ray_tables()
     if stored is not None:
         say(f"warm-up: the shipped sim rig's ray tables stored in {stored}")
     return time.perf_counter() - t0
+
+
+def stereo_points(corr, calibration) -> int:
+    """Match a sub-pixel map against itself as seen from a camera 100 mm aside (compiles
+    scanner.stereo_kernels; the points themselves mean nothing)."""
+    import numpy as np
+
+    from .stereo import StereoPair, triangulate_stereo
+
+    b_from_a = np.eye(4)
+    b_from_a[0, 3] = -100.0
+    pair = StereoPair("a", "b", calibration.camera, calibration.camera, b_from_a)
+    return len(triangulate_stereo(corr, corr, pair, 1e9))
 
 
 def store_default_ray_tables() -> Path | None:

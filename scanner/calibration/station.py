@@ -22,7 +22,7 @@ class PoseAdvice:
     enough: bool = False
 
 
-STEPS = ("exposure", "latency", "response", "camera", "projector", "turntable", "validate")
+STEPS = ("exposure", "latency", "response", "camera", "projector", "stereo", "turntable", "validate")
 
 
 class Station(Protocol):

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..codecs.base import make_codec
 from ..config import RigConfig, TimeoutConfig
-from ..controller import apply_exposure, capture_frames
+from ..controller import apply_exposure, camera_format, capture_frames
 from ..sync import capture_sequence
 from ..errors import CalibrationError
 from ..protocols import ResponseCompensation
@@ -83,6 +83,10 @@ class CalibrationWizard:
         self.records: dict[str, StepRecord] = dict(previous.steps) if previous else {}
         self.errors: dict[str, float] = dict(previous.errors) if previous else {}
         self.timeouts: TimeoutConfig = config.scan.timeouts
+        # a stereo rig's other cameras: lens and pose from the reference (the stereo step)
+        self.others: dict[str, CameraCalibration] = {
+            n: c for n, c in (previous.cameras.items() if previous else []) if n != config.camera_name
+            and n in config.cameras}
         self._corners: list[np.ndarray] = []
         self._rms_so_far: float | None = None
 
@@ -104,6 +108,11 @@ class CalibrationWizard:
             self.step_response()
         if "camera" in order or "projector" in order:
             self.step_camera_projector(camera="camera" in order, projector="projector" in order)
+        if "stereo" in order:
+            if len(self.config.cameras) < 2:
+                self.say("stereo: the rig has one camera; step skipped")
+            else:
+                self.step_stereo()
         if "turntable" in order:
             if self.config.turntable is None:
                 self.say("turntable: the rig has no turntable; step skipped")
@@ -118,12 +127,17 @@ class CalibrationWizard:
 
     def calibration(self) -> Calibration:
         """The calibration as it stands."""
-        if self.camera is None or self.projector is None or self.proj_from_cam is None:
+        stereo = len(self.config.cameras) > 1
+        if self.camera is None or (not stereo and (self.projector is None or self.proj_from_cam is None)):
             raise CalibrationError("camera and projector are not calibrated yet: run the camera "
                                    "and projector steps")
+        if stereo and any(n not in self.others for n in list(self.config.cameras)[1:]):
+            raise CalibrationError("the stereo rig's second camera is not calibrated yet: run the "
+                                   "stereo step (with the camera step, or --from an earlier calibration)")
         camera = CameraCalibration(lens=self.camera, proj_from_cam=self.proj_from_cam,
                                    exposure_us=self.exposure, gain=self.gain)
-        return Calibration(cameras={self.config.camera_name: camera}, projector=self.projector,
+        cameras = {self.config.camera_name: camera, **self.others}
+        return Calibration(cameras=cameras, projector=self.projector if self.proj_from_cam else None,
                            turntable=self.turntable, projector_gamma=self.gamma,
                            display_latency_s=self.latency,
                            source=f"scanner calibrate ({self.config.name})", errors=self.errors,
@@ -318,6 +332,66 @@ class CalibrationWizard:
             self._solve_camera(detections, then_projector=projector)
         if projector:
             self._solve_projector(detections, corrs, psize)
+
+    def step_stereo(self) -> None:
+        """A stereo rig's second camera: at each board pose (the projector white) every
+        camera photographs the board; the second camera's lens is calibrated from its own
+        images (the camera step's solver, gate and outlier handling; k3 held at 0), then
+        its pose from the reference camera from the poses both found the board at, with
+        both lenses refined jointly (stereoCalibrate; k3 kept). The projector is not
+        needed for stereo scans."""
+        from ..memory_budget import section_size_wh
+        from .stereo_pair import calibrate_pair
+
+        if self.camera is None:
+            raise CalibrationError("stereo: the reference camera is not calibrated: run the camera "
+                                   "step too (or give --from with an earlier calibration)")
+        cfg = self.station.config_for("stereo")
+        names = list(cfg.cameras)
+        found: list[dict[str, BoardDetection | None]] = []
+        with build_rig(cfg) as rig:
+            self._set_exposure(rig)
+            seq = PatternSequence(grey_patterns(tuple(rig.projector.size_wh), (255,)), ("white",))
+            rig.projector.load(capture_sequence(seq))
+            for n, _ in enumerate(self.station.poses("stereo", rig, _no_advice)):
+                others = {name: np.empty((1, *camera_format(c).shape(c.size_wh[1], c.size_wh[0])),
+                                         camera_format(c).dtype)
+                          for name, c in rig.cameras.items() if name != names[0]}
+                ref = capture_frames(rig, seq, self.timeouts, latency_s=self.latency, check_stale=False,
+                                     others=others)
+                images = {names[0]: ref.frames[0], **{k: v[0] for k, v in others.items()}}
+                pose: dict[str, BoardDetection | None] = {}
+                for name, image in images.items():
+                    cv2.imwrite(str(self.out / "poses" / f"stereo-{n:02d}-{name}.png"), image)
+                    try:
+                        pose[name] = detect_board(image, self.board)
+                    except CalibrationError:
+                        pose[name] = None
+                seen = [k for k, d in pose.items() if d is not None]
+                self.say(f"stereo pose {n}: board found by {', '.join(seen) or 'no camera'}")
+                found.append(pose)
+        if not found:
+            raise _no_pose("stereo")
+        for name in names[1:]:
+            mine = [p[name] for p in found if p[name] is not None]
+            if len(mine) < 3:
+                raise CalibrationError(f"stereo: camera {name} found the board at {len(mine)} pose(s); "
+                                       "it needs 3 or more: place the board where it sees all of it")
+            lens = calibrate_lens([d.object_points for d in mine], [d.image_points for d in mine],
+                                  section_size_wh(cfg.cameras[name]), fix_k3=True, what=f"camera {name}")
+            pair = calibrate_pair([(p[names[0]], p[name]) for p in found], self.camera, lens.lens)
+            # the pair refines both lenses with the pose (each constrained by the other's views)
+            self.camera = pair.lens_a
+            self.others[name] = CameraCalibration(lens=pair.lens_b, cam_from_reference=pair.b_from_a)
+            t = pair.b_from_a.translation_mm
+            self.say(f"stereo: camera {name} RMS {lens.rms_px:.3f} px over {len(mine)} poses; pose from "
+                     f"{names[0]}: T ({t[0]:.1f}, {t[1]:.1f}, {t[2]:.1f}) mm, rotation "
+                     f"{np.linalg.norm(pair.b_from_a.rotvec_deg):.2f} deg, pair RMS {pair.rms_px:.3f} px "
+                     f"({pair.poses} poses)")
+            self.errors[f"camera_{name}_rms_px"] = lens.rms_px
+            self.errors[f"stereo_{name}_rms_px"] = pair.rms_px
+            self.records[f"stereo-{name}"] = StepRecord(date=_now(), images=pair.poses,
+                                                        errors={"rms_px": pair.rms_px})
 
     @staticmethod
     def _sequence_with_white(codec, psize) -> tuple[PatternSequence, int, slice]:
