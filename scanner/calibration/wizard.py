@@ -108,11 +108,8 @@ class CalibrationWizard:
             self.step_response()
         if "camera" in order or "projector" in order:
             self.step_camera_projector(camera="camera" in order, projector="projector" in order)
-        if "stereo" in order:
-            if len(self.config.cameras) < 2:
-                self.say("stereo: the rig has one camera; step skipped")
-            else:
-                self.step_stereo()
+        if "stereo" in order and len(self.config.cameras) > 1:  # a one-camera rig has no pair
+            self.step_stereo()
         if "turntable" in order:
             if self.config.turntable is None:
                 self.say("turntable: the rig has no turntable; step skipped")
