@@ -53,7 +53,8 @@ scan:
     method: ray-ray
     max_gap_mm: 1.5
   angles_deg: [0, 45, 90, 135, 180, 225, 270, 315]
-  stages: [mesh]                # after the views: merge, mesh, export (scanner mesh)
+  stages: [register, mesh]      # after the views: align them (ICP, Pulli), then merge, mesh,
+                                # export (scanner register, scanner mesh)
   mesh:
     voxel_mm: 0.5
     crop:                       # turntable frame: z along the axis, 0 on the axis at the
@@ -78,3 +79,8 @@ scene:
       albedo: 0.6
       on_turntable: true
       pose: {translation_mm: [5.0, 44.0, 610.0]}
+  set_poses:                      # where the sim's hand puts the blob when `--plan auto` turns it
+    on-its-side:                  # a quarter turn about x: its top faces the camera at angle 0
+      blob: {rotvec_deg: [90.0, 0.0, 0.0], translation_mm: [5.0, -1.0, 610.0]}
+    upside-down:                  # a half turn about x, resting on the table
+      blob: {rotvec_deg: [180.0, 0.0, 0.0], translation_mm: [5.0, -15.0, 610.0]}

@@ -35,6 +35,7 @@ class RichProgress:
         if self.views is None:
             self.views = self.p.add_task("views", total=n_views)
             self.patterns = self.p.add_task("patterns", total=n_patterns)
+        self.p.update(self.views, total=n_views)  # planning adds views
         self.p.reset(self.patterns, total=n_patterns, description=f"view {view:03d} patterns")
 
     def pattern_done(self, view: int, index: int) -> None:
@@ -90,6 +91,8 @@ def cmd_capture(args: argparse.Namespace) -> int:
     if args.resume:
         if args.out:
             raise ConfigError("--resume continues the session in its own folder; leave out --out")
+        if args.plan != "none":
+            raise ConfigError("--plan auto starts a new session; it cannot --resume one")
         return _resume(args)
     rig_path = find_config(args.rig)
     config = load_rig(rig_path)
@@ -99,7 +102,53 @@ def cmd_capture(args: argparse.Namespace) -> int:
         raise ConfigError(f"{out_dir}: already holds a session (choose another --out, or "
                           f"--resume {out_dir} to carry it on)")
     check_memory(config, rig_path)
+    if args.plan == "auto":
+        if config.turntable is None:
+            raise ConfigError(f"--plan auto: {rig_path} has no turntable (planning proposes table "
+                              "angles and turning the object over)")
+        return _scan_planned(args, config, out_dir, rig_path)
     return _scan(args, config, out_dir, rig_path=rig_path)
+
+
+def _scan_planned(args: argparse.Namespace, config, out_dir: Path, rig_path: Path) -> int:
+    """``capture --plan auto``: the planned views, then planning rounds (scanner.acquisition);
+    on a sim rig each round's true coverage is printed too."""
+    from .acquisition import scan_planned
+    from .rig import build_rig
+
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with build_rig(config) as rig:
+        truth = _sim_truth(rig)
+        with Progress(*columns, console=console, transient=False, disable=args.quiet) as bar:
+            done = scan_planned(rig, config, out_dir, progress=RichProgress(bar), rig_file=rig_path,
+                                save_frames=not args.no_frames, truth=truth,
+                                say=lambda line: bar.console.print(line, markup=False, highlight=False))
+    result = done.result
+    out.print(_summary_table(f"scan {result.session_dir}", result.views, result.timings.get("total_s")))
+    out.print(f"wrote {result.session_dir / 'scan.ply'}")
+    if done.mesh is not None:
+        _report_mesh(done.mesh)
+    if done.true_coverage is not None:
+        out.print(f"true coverage of the final mesh (sim): {100 * done.true_coverage:.2f} % of the "
+                  "object's area within 0.5 mm (after the planned views: "
+                  f"{100 * done.rounds[0]['true_coverage']:.2f} %)")
+    return 0
+
+
+def _sim_truth(rig):
+    """On a sim rig whose scene has one mesh object: the true coverage of a mesh (the
+    fraction of the object's area within 0.5 mm of it), else None."""
+    if "sim" not in {type(b).__module__.split(".")[0] for b in rig.backends.values()}:
+        return None
+    from sim.scene import Mesh
+    from sim.surface_truth import true_coverage
+    from sim.world import SimWorld
+
+    world = rig.backend(SimWorld)
+    meshes = [b.name for b in world.bodies if isinstance(b.shape, Mesh)]
+    if len(meshes) != 1:
+        return None
+    return lambda mesh, poses: true_coverage(world, mesh, poses, meshes[0])
 
 
 def _check_out_dir(out_dir: Path, option: str) -> None:
@@ -137,10 +186,8 @@ def _scan(args: argparse.Namespace, config, out_dir: Path, rig_path: Path | None
                       highlight=False, soft_wrap=True)
     out.print(_summary_table(f"scan {result.session_dir}", result.views, result.timings.get("total_s")))
     out.print(f"wrote {result.session_dir / 'scan.ply'}")
-    if "mesh" in config.scan.stages and result.status == "complete":
-        from .mesh_session import mesh_session
-
-        _report_mesh(mesh_session(result.session_dir))
+    if result.mesh is not None:  # the plan's mesh stage, run by the controller
+        _report_mesh(result.mesh)
     return 0
 
 
@@ -179,7 +226,8 @@ def _resume(args: argparse.Namespace) -> int:
 
 
 # these do not change a scan's data (the stages after the views run on the session as it is)
-IGNORED_RIG_CHANGES = (("name",), ("scan", "timeouts"), ("scan", "stages"), ("scan", "mesh"))
+IGNORED_RIG_CHANGES = (("name",), ("scan", "timeouts"), ("scan", "stages"), ("scan", "mesh"),
+                       ("scan", "planning"))
 
 
 def rig_change(before, after) -> str | None:
@@ -717,6 +765,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.add_argument("--resume", metavar="DIR", help="carry on an interrupted or failed session from "
                    "its first unfinished view, with its own rig and calibration")
+    c.add_argument("--plan", choices=("none", "auto"), default="none",
+                   help="auto (turntable rigs): after the planned views, propose and take further "
+                   "views (table angles, or turning the object over) until the estimated coverage "
+                   "of the object stops improving (the scan plan's planning section)")
     c.set_defaults(func=cmd_capture)
 
     r = sub.add_parser("process", help="recompute every cloud of a session from its frames, or "

@@ -41,6 +41,7 @@ from .scene_config import (  # noqa: F401
 )
 from .errors import ConfigError
 from .mesh_config import MeshConfig
+from .planning_config import PlanningConfig
 from .stage_config import RegistrationConfig, ScanSet, StageName
 from .yamlio import load_model, read_yaml_mapping, validate_model
 
@@ -95,6 +96,7 @@ class ScanPlan(StrictModel):
     hdr: HdrConfig | None = Field(None, description="capture each view at several exposures "
                                   "and fuse them (dark and bright surfaces in one scan)")
     mesh: MeshConfig = MeshConfig()
+    planning: PlanningConfig = PlanningConfig()  # scanner capture --plan auto
 
     @field_validator("codec", mode="wrap")
     @classmethod

@@ -184,6 +184,7 @@ class ScanResult:
     timings: dict[str, float] = field(default_factory=dict)
     view_clouds: dict[int, PointCloud] = field(default_factory=dict)  # camera frame, with pixels
     stage_reports: dict[str, dict] = field(default_factory=dict)  # e.g. "register": its report
+    mesh: object | None = None  # scanner.mesh_session.MeshResult when the plan's stages end with mesh
 
 
 class ScanController:
@@ -269,6 +270,8 @@ class ScanController:
                 # the ray tables are built while the first view is captured, not after it
                 pending.append(worker.submit(ray_tables, self.calibration))
                 placed = None  # the set the object lies for
+                if views and not isinstance(rig.turntable, ObjectPlacer):
+                    placed = plan.set_of_view(max(views))  # resumed: it still lies as for the last view
                 for view, angle_deg in enumerate(plan.angles_deg):
                     if view in views:
                         continue  # finished before the scan was resumed
@@ -368,8 +371,13 @@ class ScanController:
                         add_note(failure, f"then {exc}")
         if stage_failure is not None:
             raise stage_failure
+        mesh = None
+        if "mesh" in plan.stages and writer is not None:  # on the session written: scan.ply
+            from .mesh_session import mesh_session
+
+            mesh = mesh_session(writer.root)
         return ScanResult(writer.root if writer else None, records, cloud, status, summary,
-                          {k: views[k].cloud for k in sorted(views)}, dict(self.pipeline.reports))
+                          {k: views[k].cloud for k in sorted(views)}, dict(self.pipeline.reports), mesh)
 
     def _begin_set(self, index: int) -> None:
         """Have the object placed for scan set ``index``: by a device that can (the sim),

@@ -85,6 +85,16 @@ def view_poses(manifest: dict, calibration: Calibration, where: Path) -> list[np
     return poses
 
 
+def crop_frames(manifest: dict, calibration: Calibration, poses: list[np.ndarray]) -> np.ndarray | None:
+    """On a turntable rig, each view's table frame from the scan frame (its turntable
+    transform after its registered pose), so the crop box cuts each set's table away
+    where the object lay on it, turned over or not; None (the scan frame) without one."""
+    if calibration.turntable is None:
+        return None
+    return np.stack([table_from_camera(calibration, float(np.radians(rec["angle_deg"]))) @ np.linalg.inv(p)
+                     for rec, p in zip(manifest["views"], poses)])
+
+
 def scan_up(calibration: Calibration) -> tuple[float, float, float]:
     """The scan frame's vertical: the turntable axis (z) on a turntable rig, else the
     camera frame's -y (image rows run down)."""
@@ -135,9 +145,11 @@ def mesh_session(root: str | Path, overrides: dict | None = None,
     if sum(counts) != len(cloud):
         raise SessionError(f"{scan_path}: holds {len(cloud)} points, session.json's views "
                            f"{sum(counts)} (changed since the scan; run 'scanner process {root}')")
-    centres = np.stack([p[:3, 3] for p in view_poses(m, calibration, where)])
+    poses = view_poses(m, calibration, where)
+    centres = np.stack([p[:3, 3] for p in poses])
     t0 = time.perf_counter()
-    merged, merge_stats = merge_views(cloud, view_of_points(counts), centres, config)
+    merged, merge_stats = merge_views(cloud, view_of_points(counts), centres, config,
+                                      crop_frames(m, calibration, poses))
     timings["merge_s"] = time.perf_counter() - t0
     if len(merged) < MIN_POINTS:
         raise SessionError(f"{root}: {len(merged)} points are left after the merge (of "

@@ -98,3 +98,36 @@ class SurfaceTruth:
             d, _ = cKDTree(np.asarray(near, np.float64)).query(samples, distance_upper_bound=within_mm)
             samples = samples[np.isfinite(d)]
         return Distances.of(distance_to_mesh(samples, mesh))
+
+
+def best_fit_transform(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """The rigid 4x4 that maps ``src`` points onto ``dst`` best (least squares, Kabsch)."""
+    cs, cd = src.mean(axis=0), dst.mean(axis=0)
+    u, _, vt = np.linalg.svd((src - cs).T @ (dst - cd))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = r, cd - r @ cs
+    return out
+
+
+def true_coverage(world: SimWorld, mesh: TriangleMesh, scan_from_view: dict[int, np.ndarray], name: str,
+                  within_mm: float = 0.5, n: int = 100_000, seed: int = 0) -> float:
+    """The fraction of the true surface of mesh body ``name`` (by area) within ``within_mm``
+    of ``mesh`` (scan frame). The body is placed in the scan frame by the best fit of every
+    view's estimate of it (``scan_from_view`` after the body's true pose in that view's
+    camera frame, from the sim turntable's log ``world.moves``, one move a view): the
+    scan's frame is free, and the object may have been turned over between sets."""
+    body = next(b for b in world.bodies if b.name == name)
+    if not isinstance(body.shape, Mesh):
+        raise ValueError(f"body {name!r} is not a mesh")
+    local = area_samples(body.shape.vertices, body.shape.triangles, n, seed)
+    few = local[:: max(1, n // 2000)]
+    src, dst = [], []
+    for v, pose in scan_from_view.items():
+        est = np.asarray(pose, np.float64) @ world.moves[v].poses[name]
+        src.append(few)
+        dst.append(few @ est[:3, :3].T + est[:3, 3])
+    fit = best_fit_transform(np.concatenate(src), np.concatenate(dst))
+    d = distance_to_mesh(local @ fit[:3, :3].T + fit[:3, 3], mesh)
+    return float(np.mean(d <= within_mm))

@@ -111,17 +111,23 @@ def statistical_inliers(points: np.ndarray, neighbours: int, std_ratio: float) -
 
 
 def merge_views(cloud: PointCloud, view: np.ndarray, centres: np.ndarray,
-                config: MeshConfig) -> tuple[PointCloud, MergeStats]:
+                config: MeshConfig, crop_from_scan: np.ndarray | None = None) -> tuple[PointCloud, MergeStats]:
     """The merged cloud of a scan: ``cloud`` holds every view's points in the scan frame,
     ``view`` the view of each point and ``centres`` (views, 3) each view's camera centre in
     the scan frame. Normals (estimated where the cloud has none) face the camera that saw
-    each point; the result's confidence is each voxel's weighted mean confidence."""
+    each point; the result's confidence is each voxel's weighted mean confidence.
+    ``crop_from_scan`` (views, 4, 4): the frame each view's points are cropped in (its
+    table's, when the object was turned over between sets); default the scan frame."""
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     points = cloud.points.astype(np.float64)
     keep = np.all(np.isfinite(points), axis=1)
     if config.crop is not None:
-        keep &= inside_box(points, config.crop)
+        if crop_from_scan is None:
+            keep &= inside_box(points, config.crop)
+        else:
+            m = np.asarray(crop_from_scan, np.float64)[view]
+            keep &= inside_box(np.einsum("nij,nj->ni", m[:, :3, :3], points) + m[:, :3, 3], config.crop)
     sel = np.flatnonzero(keep)
     points, view = points[sel], view[sel]
     conf = (cloud.confidence[sel] if cloud.confidence is not None

@@ -99,19 +99,37 @@ def _ours(mesh, with_colors: bool) -> TriangleMesh:
                         np.asarray(mesh.vertex_normals, np.float32), colors)
 
 
+def poisson_closed(cloud: PointCloud, depth: int):
+    """Screened Poisson at octree ``depth``, untrimmed: one closed surface (an Open3D
+    mesh) over the seen and the guessed, with each vertex's density (its support)."""
+    import open3d as o3d
+
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        mesh, densities = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
+            _o3d_cloud(cloud), depth=depth, n_threads=os.cpu_count() or 1)
+    return mesh, np.asarray(densities)
+
+
 def poisson(cloud: PointCloud, depth: int, trim: float,
             support_mm: float = 0.0) -> tuple[TriangleMesh, SurfaceStats]:
     """Screened Poisson at octree ``depth``, the lowest ``trim`` quantile of vertex
     densities removed, and the vertices farther than ``support_mm`` (when > 0) from
     every point; the cloud needs outward (camera-facing) normals."""
-    import open3d as o3d
-
     t0 = time.perf_counter()
-    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-        mesh, densities = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
-            _o3d_cloud(cloud), depth=depth, n_threads=os.cpu_count() or 1)
+    mesh, densities = poisson_closed(cloud, depth)
     timings = {"poisson_s": time.perf_counter() - t0}
     t0 = time.perf_counter()
+    out, trimmed, pieces, boundary, closed = trimmed_surface(mesh, densities, cloud, trim, support_mm)
+    timings["trim_s"] = time.perf_counter() - t0
+    return out, SurfaceStats("poisson", len(out.vertices), len(out), trimmed, pieces, boundary,
+                             closed, timings)
+
+
+def trimmed_surface(mesh, densities: np.ndarray, cloud: PointCloud, trim: float,
+                    support_mm: float) -> tuple[TriangleMesh, int, int, int, bool]:
+    """Poisson's closed surface (an Open3D mesh, changed in place) with the two trims and
+    the small pieces removed: the mesh, vertices trimmed, pieces removed, boundary edges,
+    closed."""
     densities = np.asarray(densities)
     drop = np.zeros(len(densities), bool)
     if trim > 0 and len(densities):
@@ -128,10 +146,7 @@ def poisson(cloud: PointCloud, depth: int, trim: float,
     mesh.remove_degenerate_triangles()
     mesh.remove_unreferenced_vertices()
     boundary, closed = _closure(mesh)
-    timings["trim_s"] = time.perf_counter() - t0
-    out = _ours(mesh, cloud.colors is not None)
-    return out, SurfaceStats("poisson", len(out.vertices), len(out), trimmed, pieces, boundary,
-                             closed, timings)
+    return _ours(mesh, cloud.colors is not None), trimmed, pieces, boundary, closed
 
 
 def ball_pivoting(cloud: PointCloud, radii_mm: list[float]) -> tuple[TriangleMesh, SurfaceStats]:
