@@ -7,9 +7,9 @@ Without --session, the shipped ``sim-turntable`` rig (1280x1024 camera, 8 views)
 scanned once into a temporary folder first (not timed; about 1-2 minutes). Then the
 post-capture steps run on a copy of the session, each timed:
 
-    register   the registration stage (slice-reg), when this build has one: a step is
-               added to STEPS below as ("register", callable(session_dir)); until then
-               the views stay at the turntable prior and the line says so
+    register   the registration stage on the saved session (scanner register: pairwise
+               ICP from the turntable prior, Pulli's global step; the plan's registration
+               section), which writes each view's scan_from_view and scan.ply again
     read       scan.ply
     merge      crop, normals toward each view's camera, confidence-weighted voxel
                averaging, outlier removal (as the scan plan's mesh section sets)
@@ -39,10 +39,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.common import cpu_name  # noqa: E402
 
 TARGET_S = 30.0
-# The steps before the mesh stage, each (name, callable(session_dir) -> None). The
-# registration stage goes here when it lands (it refines each view's scan_from_view in
-# session.json, which the mesh stage reads).
-STEPS: list[tuple[str, object]] = []
+
+
+def register(session: Path) -> None:
+    """The registration stage on a saved session (as ``scanner register`` runs it)."""
+    from scanner.register_session import register_session
+
+    register_session(session)
+
+
+# The steps before the mesh stage, each (name, callable(session_dir) -> None): the
+# registration refines each view's scan_from_view in session.json, which the mesh stage reads.
+STEPS: list[tuple[str, object]] = [("register", register)]
 
 
 def capture(out: Path) -> Path:
@@ -51,8 +59,9 @@ def capture(out: Path) -> Path:
     from scanner.resources import find_config
 
     config = load_rig(find_config("sim-turntable"))
+    plan = config.scan.model_copy(update={"stages": []})  # register and mesh are timed below
     with build_rig(config) as rig:
-        ScanController(rig, out_dir=out, save_frames=False).run()
+        ScanController(rig, plan=plan, out_dir=out, save_frames=False).run()
     return out
 
 
@@ -116,8 +125,6 @@ def main() -> int:
               f"{rec['merge']['input_points']:,} points -> {rec['merge']['points']:,} merged -> "
               f"{rec['surface']['vertices']:,} vertices, {rec['surface']['triangles']:,} triangles "
               f"({rec['surface']['boundary_edges']} boundary edges, closed: {rec['surface']['closed']})")
-        if not STEPS:
-            print("register: no registration stage in this build (views at the turntable prior)")
         for name, seconds in best["times"].items():
             print(f"  {name:<18} {seconds:6.2f} s")
         print(f"total {best['total_s']:.2f} s = {best['total_s'] / TARGET_S:.2f} x the {TARGET_S:.0f} s "

@@ -26,7 +26,7 @@ class PlanningConfig(StrictModel):
     views_per_round: int = Field(3, ge=1, le=36, description="turntable angles proposed per round")
     max_rounds: int = Field(4, ge=1, le=20, description="planning rounds at most (each scans "
                             "its proposed views, registers and estimates again)")
-    max_views: int = Field(16, ge=1, le=360, description="views the planner may add in all")
+    max_views: int = Field(24, ge=1, le=360, description="views the planner may add in all")
     min_gain: float = Field(0.002, ge=0, le=1, description="a view is worth taking when it would "
                             "see at least this fraction of the surface well that no view sees "
                             "well yet; planning stops when no view would, or the estimated coverage "

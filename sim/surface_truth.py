@@ -118,16 +118,34 @@ def true_coverage(world: SimWorld, mesh: TriangleMesh, scan_from_view: dict[int,
     view's estimate of it (``scan_from_view`` after the body's true pose in that view's
     camera frame, from the sim turntable's log ``world.moves``, one move a view): the
     scan's frame is free, and the object may have been turned over between sets."""
+    body, fit = _placed(world, scan_from_view, name)
+    local = area_samples(body.shape.vertices, body.shape.triangles, n, seed)
+    d = distance_to_mesh(local @ fit[:3, :3].T + fit[:3, 3], mesh)
+    return float(np.mean(d <= within_mm))
+
+
+def _placed(world: SimWorld, scan_from_view: dict[int, np.ndarray], name: str):
+    """Mesh body ``name`` and its best-fit scan_from_local over the views (true_coverage)."""
     body = next(b for b in world.bodies if b.name == name)
     if not isinstance(body.shape, Mesh):
         raise ValueError(f"body {name!r} is not a mesh")
-    local = area_samples(body.shape.vertices, body.shape.triangles, n, seed)
-    few = local[:: max(1, n // 2000)]
+    few = np.asarray(body.shape.vertices, np.float64)[::4]
     src, dst = [], []
     for v, pose in scan_from_view.items():
         est = np.asarray(pose, np.float64) @ world.moves[v].poses[name]
         src.append(few)
         dst.append(few @ est[:3, :3].T + est[:3, 3])
-    fit = best_fit_transform(np.concatenate(src), np.concatenate(dst))
-    d = distance_to_mesh(local @ fit[:3, :3].T + fit[:3, 3], mesh)
-    return float(np.mean(d <= within_mm))
+    return body, best_fit_transform(np.concatenate(src), np.concatenate(dst))
+
+
+def true_distances(world: SimWorld, mesh: TriangleMesh, scan_from_view: dict[int, np.ndarray], name: str,
+                   n: int = 200_000, seed: int = 0) -> tuple[Distances, Distances]:
+    """Hausdorff-style distances between ``mesh`` and the true surface of body ``name``
+    placed as true_coverage places it: mesh -> truth and truth -> mesh."""
+    body, fit = _placed(world, scan_from_view, name)
+    true = TriangleMesh((np.asarray(body.shape.vertices, np.float64) @ fit[:3, :3].T + fit[:3, 3]).astype(np.float32),
+                        np.asarray(body.shape.triangles, np.int32))
+    local = area_samples(body.shape.vertices, body.shape.triangles, n, seed)
+    ours = area_samples(mesh.vertices, mesh.triangles, n, seed)
+    return (Distances.of(distance_to_mesh(ours, true)),
+            Distances.of(distance_to_mesh(local @ fit[:3, :3].T + fit[:3, 3], mesh)))

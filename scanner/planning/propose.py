@@ -1,9 +1,9 @@
 """The next views: from the surface not yet seen well (holes and grazing-only regions of
 the estimate), greedily the turntable angles of the set the object lies in that would see
-most of it well; when no angle would, and what is left faces the table or the sky (where
-a camera and projector beside the table cannot see), turning the object: upside down when
-it faces the table, on its side when it faces up (a half turn would only put that surface
-on the table)."""
+most of it well; and turning the object when more of what is left faces the table or the
+sky (where a camera and projector beside the table cannot see it from any angle) than
+those angles would add: upside down when it faces the table, on its side when it faces up
+(a half turn would only put that surface on the table)."""
 
 from __future__ import annotations
 
@@ -96,12 +96,22 @@ def propose(est: SurfaceEstimate, calibration: Calibration, scan_from_table: np.
     prop.unreachable = {"up": float(area[out_of_reach & (up > UP_COS)].sum()) / total,
                         "down": float(area[out_of_reach & (up < -UP_COS)].sum()) / total,
                         "side": float(area[out_of_reach & (np.abs(up) <= UP_COS)].sum()) / total}
-    if not prop.angles_deg and cfg.turn_over and turns_left > 0:
-        if prop.unreachable["up"] >= cfg.min_gain:
-            prop.turn = "on-its-side"
-        elif prop.unreachable["down"] >= cfg.min_gain:
-            prop.turn = "upside-down"
+    if cfg.turn_over and turns_left > 0:
+        prop.turn = choose_turn(prop.unreachable, sum(prop.gains), cfg.min_gain)
+        if prop.turn is not None:
+            prop.angles_deg, prop.gains = [], []
     return prop
+
+
+def choose_turn(unreachable: dict[str, float], angles_gain: float, min_gain: float) -> str | None:
+    """Turn when more faces up or down out of every angle's reach than the angles would
+    add (once turned, this placement's angles are gone, and a turn sees most of it anew):
+    on its side when the sky-facing part is worth it (upside down would put it on the
+    table), else upside down; None: no turn."""
+    up_down = unreachable["up"] + unreachable["down"]
+    if up_down < min_gain or up_down <= angles_gain:
+        return None
+    return "on-its-side" if unreachable["up"] >= min_gain else "upside-down"
 
 
 def taken_view(calibration: Calibration, scan_from_camera: np.ndarray, angle_deg: float,
