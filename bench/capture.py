@@ -132,7 +132,8 @@ def scan_once(config, frames, world, folder: Path | None, layout: str, views: in
     """One scan on the replay devices; its figures."""
     projector = VsyncProjector(tuple(config.projector.lens.size_wh))
     camera = ReplayCamera(frames, projector)
-    plan = config.scan.model_copy(update={"angles_deg": [i * 360.0 / views for i in range(views)]})
+    plan = config.scan.model_copy(update={"angles_deg": [i * 360.0 / views for i in range(views)],
+                                          "stages": []})  # the capture to scan.ply, no register / mesh
     rig = Rig(config, camera, projector, None, backends={SimWorld: world})
     marks = ViewMarks(projector)
     with rig:

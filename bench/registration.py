@@ -41,7 +41,7 @@ def main() -> None:
     ap.add_argument("--methods", nargs="+", default=["pulli", "posegraph"])
     args = ap.parse_args()
     helpers.SCALE = args.scale
-    cfg = helpers.small_rig("sim-turntable.yaml")
+    cfg = helpers.small_rig("sim-turntable.yaml", stages=[])  # the scan alone; registration below
     data = cfg.model_dump(mode="json")
     data["turntable"]["angle_error"] = {"backlash_deg": 0.5, "random_deg": 0.1, "seed": 3}
     if args.edges:

@@ -170,7 +170,7 @@ def test_three_view_scan_through_the_serial_driver(emulated_pty, tmp_path):
     """Views at 0, 120 and 240 degrees (the eight-view merge is tests/test_turntable_scan.py's)."""
     cfg = load_rig(CONFIGS / "sim-turntable.yaml")
     angles = [0.0, 120.0, 240.0]
-    cfg = cfg.model_copy(update={"scan": cfg.scan.model_copy(update={"angles_deg": angles})})
+    cfg = cfg.model_copy(update={"scan": cfg.scan.model_copy(update={"angles_deg": angles, "stages": []})})
     rig = build_rig(cfg)
     world = rig.backend(SimWorld)
     emu, tt = emulated_pty(reply_timeout_s=2.0, on_move=lambda deg: world.set_turntable_angle(math.radians(deg)))

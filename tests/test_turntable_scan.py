@@ -18,7 +18,8 @@ pytestmark = pytest.mark.slow
 def test_eight_views_merge_onto_the_true_surface(tmp_path):
     cfg = load_rig(CONFIGS / "sim-turntable.yaml")
     with build_rig(cfg) as rig:
-        ctl = ScanController(rig, out_dir=tmp_path / "tt", save_frames=False)
+        plan = cfg.scan.model_copy(update={"stages": []})  # the turntable's own merge (no register, mesh)
+        ctl = ScanController(rig, plan=plan, out_dir=tmp_path / "tt", save_frames=False)
         result = ctl.run()
         world = rig.backend(SimWorld)
     assert result.status == "complete" and len(result.views) == 8
