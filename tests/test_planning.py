@@ -164,7 +164,8 @@ def test_scan_controller_runs_the_plans_stages_as_capture_does(tmp_path):
         result = ScanController(rig, out_dir=tmp_path / "s", save_frames=False).run()
     assert result.mesh is not None and result.stage_reports["register"]["pairs"]
     m = json.loads((tmp_path / "s" / "session.json").read_text())
-    assert m["mesh"]["files"] == {"ply": ["mesh.ply"], "obj": ["mesh.obj"], "stl": ["mesh.stl"]}
+    assert m["mesh"]["files"] == {"ply": ["mesh.ply"], "obj": ["mesh.obj", "mesh.mtl", "mesh_texture.png"],
+                                  "stl": ["mesh.stl"]}
     _, vert, faces = read_ply_mesh(tmp_path / "s" / "mesh.ply")
     assert len(faces) == result.mesh.surface.triangles > 10_000
     assert all("scan_from_view" in r for r in m["views"])
