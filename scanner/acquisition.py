@@ -24,7 +24,8 @@ from .files import write_json_atomic
 from .mesh_session import MeshResult, crop_frames, mesh_session, view_poses
 from .meshing.merge import merge_views, view_of_points
 from .meshing.surface import trimmed_surface
-from .planning import SurfaceEstimate, estimate_surface, propose, set_table_frame, taken_view
+from .planning.coverage import SurfaceEstimate, estimate_surface
+from .planning.propose import propose, set_table_frame, taken_view
 from .ply import read_ply
 from .rig import Rig
 from .session import MANIFEST, SavedSession

@@ -16,8 +16,8 @@ from scanner import ScanController, build_rig, load_rig
 from scanner.acquisition import FIRST_SET, extended
 from scanner.config import RigConfig
 from scanner.pipeline import table_from_camera
-from scanner.planning import estimate_surface, propose, taken_view
-from scanner.planning.propose import choose_turn
+from scanner.planning.coverage import estimate_surface
+from scanner.planning.propose import choose_turn, propose, taken_view
 from scanner.planning.visibility import Occluder, seen_well, view_geometry
 from scanner.planning_config import PlanningConfig
 from scanner.meshing.surface import boundary_edge_count
