@@ -42,6 +42,7 @@ from .scene_config import (  # noqa: F401
 from .errors import ConfigError
 from .brdf_config import BrdfConfig
 from .mesh_config import MeshConfig
+from .planning_config import PlanningConfig
 from .stage_config import RegistrationConfig, ScanSet, StageName
 from .yamlio import load_model, read_yaml_mapping, validate_model
 
@@ -99,6 +100,7 @@ class ScanPlan(StrictModel):
                                   "and fuse them (dark and bright surfaces in one scan)")
     mesh: MeshConfig = MeshConfig()
     brdf: BrdfConfig = BrdfConfig()
+    planning: PlanningConfig = PlanningConfig()  # scanner capture --plan auto
 
     @field_validator("codec", mode="wrap")
     @classmethod
