@@ -197,6 +197,7 @@ def sphere(tmp_path_factory):
         "name": "ball", "kind": "sphere", "radius_mm": 35.0, "albedo": SPHERE["albedo"],
         "on_turntable": True, "pose": {"translation_mm": [5.0, -8.0, 610.0]},
         "specular": {"strength": SPHERE["strength"], "shininess": SPHERE["shininess"]}}
+    data["scene"].pop("set_poses", None)  # they place the blob, which the ball replaces
     return _capture(tmp_path_factory.mktemp("sphere"), data)
 
 
