@@ -436,7 +436,8 @@ class CalibrationWizard:
 
         cal = self.calibration()
         cfg = self.station.config_for("validate")
-        plan = cfg.scan.model_copy(update={"angles_deg": [0.0]})
+        # one view of the artefact; the plan's stages (register, mesh) are for objects
+        plan = cfg.scan.model_copy(update={"angles_deg": [0.0], "stages": []})
         result = None
         with build_rig(cfg) as rig:
             for _ in self.station.poses("validate", rig, _no_advice):
