@@ -19,6 +19,7 @@ from .pipeline import ScanPipeline
 from .ply import write_ply
 from .processing import ProcessResult
 from .session import view_dir
+from .view_maps import encode_view_maps, has_pixel_grid, manifest_entry
 
 
 def first_frame_size(folder: str | Path) -> tuple[int, int]:
@@ -34,8 +35,8 @@ def process_captures(folder: str | Path, calibration: Calibration, codec: Codec,
                      order: str = "scanner", allow_empty: bool = False) -> tuple[ProcessResult, Path]:
     """Every view folder of ``folder`` decoded with ``codec`` (frames in ``order``) and
     triangulated with ``calibration``. ``out``: a .ply file for the merged cloud, or a
-    folder for it (scan.ply) with each view's cloud (view-NNN/cloud.ply) and what was
-    done (process.json); default ``FOLDER/scan.ply``. Returns the result and the merged
+    folder for it (scan.ply) with each view's cloud (view-NNN/cloud.ply) and its depth,
+    coverage and confidence images (scanner.view_maps), and what was done (process.json); default ``FOLDER/scan.ply``. Returns the result and the merged
     cloud's path. Every view is decoded before anything is written."""
     folders = view_folders(folder)
     calibration.require_projector("--calibration")
@@ -64,17 +65,25 @@ def process_captures(folder: str | Path, calibration: Calibration, codec: Codec,
         if target.suffix.lower() == ".ply":
             target.parent.mkdir(parents=True, exist_ok=True)
             write_ply(target, cloud)
-            return ProcessResult(records, cloud), target
+            return ProcessResult(records, cloud, [target]), target
         if target.exists() and not target.is_dir():
             raise ConfigError(f"--out {target}: is a file; give a .ply file or a folder")
+        files = []
         for v in views:
-            view_dir(target, v.index).mkdir(parents=True, exist_ok=True)
-            write_ply(view_dir(target, v.index) / "cloud.ply", v.cloud)
+            vd = view_dir(target, v.index)
+            vd.mkdir(parents=True, exist_ok=True)
+            write_ply(vd / "cloud.ply", v.cloud)
+            files.append(vd / "cloud.ply")
+            if has_pixel_grid(v.cloud, v.camera_shape):
+                for name, png in encode_view_maps(v.cloud, v.camera_shape).items():
+                    write_file_atomic(vd / name, png)
+                    files.append(vd / name)
         write_ply(target / "scan.ply", cloud)
         manifest = {"captures": str(Path(folder).resolve()), "order": order, "codec": codec.params(),
                     "triangulation": triangulation.model_dump(), "calibration": cal.model_dump(mode="json"),
-                    "views": records, "at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+                    "views": records, "view_maps": manifest_entry(),
+                    "at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         write_file_atomic(target / "process.json", json.dumps(manifest, indent=2).encode("utf-8"))
     except OSError as exc:
         raise storage_error(exc) from None
-    return ProcessResult(records, cloud), target / "scan.ply"
+    return ProcessResult(records, cloud, files + [target / "scan.ply", target / "process.json"]), target / "scan.ply"

@@ -136,7 +136,7 @@ def _scan(args: argparse.Namespace, config, out_dir: Path, rig_path: Path | None
         console.print(f"scanner: warning: the scan completed, then {exc}", markup=False,
                       highlight=False, soft_wrap=True)
     out.print(_summary_table(f"scan {result.session_dir}", result.views, result.timings.get("total_s")))
-    out.print(f"wrote {result.session_dir / 'scan.ply'}")
+    _say_written(_view_files(result.session_dir, result.views) + [result.session_dir / "scan.ply"])
     if "mesh" in config.scan.stages and result.status == "complete":
         from .mesh_session import mesh_session
 
@@ -224,8 +224,27 @@ def cmd_process(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     result = process_session(args.session, codec, tri, allow_empty=args.allow_empty)
     out.print(_summary_table(f"processed {args.session}", result.views, time.perf_counter() - t0))
-    out.print(f"wrote {Path(args.session) / 'scan.ply'}")
+    _say_written(result.files)
     return 0
+
+
+def _view_files(root: Path, views: list[dict]) -> list[Path]:
+    """Each recorded view's files on disk: its cloud and its images (scanner.view_maps)."""
+    from .session import view_dir
+    from .view_maps import MAP_FILES
+
+    paths = [view_dir(root, r["index"]) / name for r in views for name in ("cloud.ply", *MAP_FILES)]
+    return [p for p in paths if p.is_file()]
+
+
+def _say_written(paths: list[Path]) -> None:
+    """``wrote FOLDER/: a, b, c`` for each folder of ``paths`` in turn (one line a view)."""
+    groups: dict[Path, list[str]] = {}
+    for p in paths:
+        groups.setdefault(Path(p).parent, []).append(Path(p).name)
+    for folder, names in groups.items():
+        out.print(f"wrote {folder / names[0]}" if len(names) == 1 else
+                  f"wrote {folder}/: {', '.join(names)}", soft_wrap=True, markup=False, highlight=False)
 
 
 def parse_size_wh(text: str, option: str) -> tuple[int, int]:
@@ -283,7 +302,7 @@ def _process_captures(args: argparse.Namespace, codec_overrides: dict, tri_overr
     result, written = process_captures(args.captures, cal, codec, tri, args.out, args.order or "scanner",
                                        allow_empty=args.allow_empty)
     out.print(_summary_table(f"processed {args.captures}", result.views, time.perf_counter() - t0))
-    out.print(f"wrote {written}", soft_wrap=True)
+    _say_written(result.files)
     return 0
 
 

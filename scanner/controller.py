@@ -470,7 +470,7 @@ class ScanController:
             t1 = time.perf_counter()
             record = result.record()
             if writer:
-                writer.write_view(view, result.cloud, record)
+                writer.write_view(view, result.cloud, record, result.camera_shape)
             # the manifest holds this record: the write time reaches disk with the next save
             record["timings"]["write_s"] = result.timings["write_s"] = time.perf_counter() - t1
             views[view] = result

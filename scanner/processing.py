@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -19,15 +19,17 @@ from .pipeline import ScanPipeline
 from .scan_stages import build_scan_stages
 from .ply import write_ply
 from .yamlio import format_validation_error
-from .files import discard, write_json_atomic
+from .files import discard, write_file_atomic, write_json_atomic
 from .session import SavedSession, view_dir
 from .types import PointCloud
+from .view_maps import encode_view_maps, has_pixel_grid, manifest_entry
 
 
 @dataclass
 class ProcessResult:
     views: list[dict]
     cloud: PointCloud
+    files: list[Path] = field(default_factory=list)  # what was written
 
 
 def process_session(
@@ -104,9 +106,16 @@ def process_session(
     if isinstance(planned, list) and len(records) == len(planned) and m.get("status") != "complete":
         m["status"] = "complete"
         m["completed_by"] = "scanner process"
-    _swap_in(session.root, [(view_dir(session.root, r.index) / "cloud.ply", r.cloud) for r in views]
-             + [(session.root / "scan.ply", cloud)], m)
-    return ProcessResult(records, cloud)
+    files: list[tuple[Path, PointCloud | bytes]] = []
+    for r in views:
+        vd = view_dir(session.root, r.index)
+        files.append((vd / "cloud.ply", r.cloud))
+        if has_pixel_grid(r.cloud, r.camera_shape):
+            files += [(vd / name, png) for name, png in encode_view_maps(r.cloud, r.camera_shape).items()]
+            m["view_maps"] = manifest_entry()
+    files.append((session.root / "scan.ply", cloud))
+    _swap_in(session.root, files, m)
+    return ProcessResult(records, cloud, [path for path, _ in files])
 
 
 def saved_plan(manifest: dict, where: Path) -> ScanPlan:
@@ -131,16 +140,20 @@ def _section(manifest: dict, where: Path, *path: str) -> dict:
     return node
 
 
-NEW = ".processing.ply"  # a new cloud waits under this name until every one is written
+NEW = ".processing"  # a new file waits as NAME.processing.EXT until every one is written
 
 
-def _swap_in(root: Path, clouds: list[tuple[Path, PointCloud]], manifest: dict) -> None:
-    """Write every new cloud beside its old one, then swap them in and save the manifest;
-    a failed write leaves the old clouds and manifest, and no new file, behind."""
-    staged = [(path.with_name(path.stem + NEW), path, cloud) for path, cloud in clouds]
+def _swap_in(root: Path, files: list[tuple[Path, PointCloud | bytes]], manifest: dict) -> None:
+    """Write every new file (a cloud as PLY, or bytes as they are) beside its old one,
+    then swap them in and save the manifest; a failed write leaves the old files and
+    manifest, and no new file, behind."""
+    staged = [(path.with_name(path.stem + NEW + path.suffix), path, data) for path, data in files]
     try:
-        for new, _, cloud in staged:
-            write_ply(new, cloud)
+        for new, _, data in staged:
+            if isinstance(data, PointCloud):
+                write_ply(new, data)
+            else:
+                write_file_atomic(new, data)
         for new, final, _ in staged:
             os.replace(new, final)
         write_json_atomic(root / "session.json", manifest)

@@ -1,4 +1,5 @@
-"""A scan session on disk: session.json, view-NNN/{frames.npy, cloud.ply}, scan.ply.
+"""A scan session on disk: session.json, view-NNN/{frames.npy, cloud.ply, depth.png,
+coverage.png, confidence.png}, scan.ply.
 
 The manifest is rewritten atomically after every view, so whatever was captured before
 a failure stays readable, and ``scanner process`` can redo everything from the frames.
@@ -26,6 +27,7 @@ from .framefile import FrameFileInfo, FrameFileWriter, read_frames, read_info
 from .frames import FrameFormat, encode_png, read_image
 from .ply import write_ply, write_ply_records
 from .types import CaptureStack, PointCloud
+from .view_maps import encode_view_maps, has_pixel_grid, manifest_entry
 from .yamlio import format_validation_error
 
 MANIFEST = "session.json"
@@ -188,17 +190,29 @@ class SessionWriter:
         with self._lock:
             self.manifest["hdr_exposures_us"] = list(exposures_us)
 
-    def write_view(self, view: int, cloud: PointCloud, record: dict) -> None:
+    def write_view(self, view: int, cloud: PointCloud, record: dict,
+                   shape: tuple[int, int] | None = None) -> list[Path]:
+        """The view's cloud.ply and, where the cloud knows its camera pixels on the (H, W)
+        grid ``shape``, its depth, coverage and confidence images (scanner.view_maps);
+        then its record, so a view the manifest lists has all its files. The paths."""
         vd = view_dir(self.root, view)
         try:
             vd.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise storage_error(exc, vd) from None
         write_ply(vd / "cloud.ply", cloud)
+        written = [vd / "cloud.ply"]
+        if has_pixel_grid(cloud, shape):
+            for name, png in encode_view_maps(cloud, shape).items():
+                write_file_atomic(vd / name, png)
+                written.append(vd / name)
+            with self._lock:
+                self.manifest["view_maps"] = manifest_entry()
         with self._lock:
             views = [v for v in self.manifest["views"] if v["index"] != view]
             self.manifest["views"] = sorted(views + [record], key=lambda v: v["index"])
             self._save()
+        return written
 
     def update_views(self, records: list[dict], fields: dict) -> None:
         """Replace the view records (their transforms refined by the scan stages) and add
