@@ -81,7 +81,7 @@ def digest(folder: Path) -> dict[str, str]:
 
 
 def no_partial_files(folder: Path) -> None:
-    left = [p.name for p in folder.rglob("*") if ".part" in p.name or p.name.endswith(".processing.ply")]
+    left = [p.name for p in folder.rglob("*") if ".part" in p.name or ".processing." in p.name]
     assert not left, left
 
 

@@ -31,7 +31,7 @@ LAYERS = {
         "scanner.capture_folder",
         "scanner.device_config", "scanner.scene_config", "scanner.codec_config", "scanner.stage_config",
         "scanner.session",
-        "scanner.framefile", "scanner.frame_writer", "scanner.mesh_config"],
+        "scanner.framefile", "scanner.frame_writer", "scanner.mesh_config", "scanner.view_maps"],
     2: ["scanner.kernels", "scanner.codecs", "scanner.codecs.linesweep", "scanner.codecs.sweep_kernels",
         "scanner.triangulation", "scanner.ray_store", "scanner.fitting",
         "scanner.sampling", "scanner.sync", "scanner.hdr", "scanner.validation", "scanner.pipeline", "scanner.memory_budget", "scanner.calibration",
