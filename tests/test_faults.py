@@ -211,8 +211,9 @@ def test_disk_full_stops_at_the_first_failed_write_and_the_session_says_why(tmp_
 
 @needs_small_disk
 def test_disk_full_only_for_scan_ply_keeps_a_complete_session(tmp_path):
-    """Both views' clouds fit (137 KB each, beside the 256 KB space reserve and an 11 KB
-    session.json), the merged scan.ply (274 KB) does not."""
+    """Both views' clouds fit (137 KB each, and 11 KB of depth, coverage and confidence
+    images each, beside the 256 KB space reserve and an 11 KB session.json), the merged
+    scan.ply (274 KB) does not."""
     rig = small_rig(tmp_path, angles=(0.0, 180.0))
     proc, after = on_small_disk(tmp_path, ["capture", "--rig", rig, "--out", "DISK/s", "--quiet",
                                            "--no-frames"], size_kb=580)
