@@ -1,4 +1,4 @@
-"""Command line: ``scanner capture``, ``scanner process``, ``scanner register``, ``scanner mesh``, ``scanner export-frames``,
+"""Command line: ``scanner capture``, ``scanner process``, ``scanner register``, ``scanner mesh``, ``scanner view``, ``scanner export-frames``,
 ``scanner check`` and the calibration commands.
 
 User errors print one line and exit non-zero (2 for bad input, 3 for devices); there
@@ -380,6 +380,39 @@ def cmd_mesh(args: argparse.Namespace) -> int:
     from .mesh_session import mesh_session
 
     _report_mesh(mesh_session(args.session, _mesh_overrides(args), args.out))
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """A window where a display is (and no --png); else, or when none opens, the four
+    off-screen views as a PNG (--png, or beside what is shown)."""
+    from .display import has_display
+    from .errors import DeviceError
+    from .viewer import load_target, png_path, render_png
+
+    say = lambda text: out.print(text, soft_wrap=True, markup=False, highlight=False)  # noqa: E731
+    if not 64 <= args.size <= 4096:
+        raise ConfigError(f"--size {args.size}: expected 64 to 4096 pixels a view")
+    png = png_path(args.png) if args.png is not None else None
+    target = load_target(args.target, args.up)
+    say(f"showing {target.describe()}")
+    if png is None:
+        if has_display():
+            from drivers.model_window import show
+
+            try:
+                show(target.model, f"scanner view: {target.path.name}", target.up, target.front,
+                     opened=lambda: say("in a window: drag to turn, scroll to zoom; Q or close "
+                                        "it to quit"))
+                return 0
+            except DeviceError as exc:
+                console.print(f"scanner: warning: {exc}; rendering off screen instead",
+                              markup=False, highlight=False, soft_wrap=True)
+        else:
+            say("no display (DISPLAY and WAYLAND_DISPLAY are unset): rendering off screen instead")
+        png = target.default_png
+    render_png(target, png, args.size)
+    say(f"wrote {png} (4 views, azimuth 0, 90, 180, 270 deg, 20 deg above)")
+    return 0
+
 
 def cmd_register(args: argparse.Namespace) -> int:
     from .register_session import register_session
@@ -796,6 +829,17 @@ def build_parser() -> argparse.ArgumentParser:
                    "turntable's axis point are the table (left out)")
     g.add_argument("--seed", type=int, help="seed of the sampling and the coarse alignment")
     g.set_defaults(func=cmd_register)
+
+    v = sub.add_parser("view", help="show a point cloud, mesh or session in a window, or render "
+                       "it off screen from four sides to a PNG (--png, or without a display)")
+    v.add_argument("target", metavar="FILE_OR_SESSION", help="a .ply cloud or mesh, .obj, .stl, "
+                   ".glb, or a session folder (its mesh if it has one, else scan.ply)")
+    v.add_argument("--png", metavar="OUT", help="render to this PNG instead of a window (without "
+                   "a display, the default is SESSION/render.png or FILE-render.png)")
+    v.add_argument("--up", choices=["x", "y", "z", "-x", "-y", "-z"], help="the vertical (default: "
+                   "the session's; a view's cloud -y; else y for glTF, z for the rest)")
+    v.add_argument("--size", type=int, default=512, help="pixels of each view in the PNG (default 512)")
+    v.set_defaults(func=cmd_view)
 
     e = sub.add_parser("export-frames", help="write a session's frames as PNG files, one a frame")
     e.add_argument("session", help="session folder written by 'scanner capture'")

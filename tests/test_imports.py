@@ -50,13 +50,13 @@ LAYERS = {
         "scanner.export", "scanner.registration", "scanner.registration.clouds",
         "scanner.registration.pairwise", "scanner.registration.coarse", "scanner.registration.pulli",
         "scanner.registration.posegraph", "scanner.registration.graph", "scanner.registration.register",
-        "scanner.registration.stage", "scanner.scan_stages"],
+        "scanner.registration.stage", "scanner.scan_stages", "scanner.model_files"],
     3: ["scanner.protocols", "scanner.device", "scanner.rig", "scanner.controller", "scanner.display",
         "scanner.calibration.latency", "scanner.calibration.station", "drivers", "sim",
         "scanner.preview"],
     4: ["scanner.calibration.wizard", "scanner.calibration.offline", "scanner.capture_processing",
         "scanner.processing", "scanner.register_session", "scanner.warmup", "scanner.frame_export",
-        "scanner.mesh_session"],
+        "scanner.mesh_session", "scanner.viewer"],
     5: ["scanner.cli", "scanner.__main__", "scanner"],
 }
 
