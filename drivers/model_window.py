@@ -37,7 +37,7 @@ def _geometry(model: PointCloud | TriangleMesh):
 
 
 def show(model: PointCloud | TriangleMesh, title: str, up: np.ndarray, front: np.ndarray | None,
-         opened: Callable[[], None] | None = None, size_wh: tuple[int, int] = (1280, 900)) -> None:
+         opened: Callable[[], None] | None = None, size_wh: tuple[int, int] = (1024, 768)) -> None:
     """Show ``model`` until the window is closed; ``opened`` is called once it is up.
     DeviceError when no window can be opened."""
     import open3d as o3d

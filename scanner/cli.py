@@ -403,6 +403,9 @@ def cmd_view(args: argparse.Namespace) -> int:
                      opened=lambda: say("in a window: drag to turn, scroll to zoom; Q or close "
                                         "it to quit"))
                 return 0
+            except Terminated as exc:  # the window is closed; nothing else to say
+                report_error(f"stopped by {exc.signal_name}")
+                return exc.exit_code
             except DeviceError as exc:
                 console.print(f"scanner: warning: {exc}; rendering off screen instead",
                               markup=False, highlight=False, soft_wrap=True)

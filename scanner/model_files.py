@@ -106,7 +106,7 @@ def read_model(path: str | Path) -> PointCloud | TriangleMesh:
                                    f"bytes of data, the header needs at least {least})")
     with _caught_stderr() as lines:
         if is_mesh:
-            geometry = o3d.io.read_triangle_mesh(str(path))
+            geometry = o3d.io.read_triangle_mesh(str(path), enable_post_processing=suffix != ".ply")
             empty = len(geometry.triangles) == 0
         else:
             geometry = o3d.io.read_point_cloud(str(path))
@@ -119,8 +119,17 @@ def read_model(path: str | Path) -> PointCloud | TriangleMesh:
         raise SessionError(f"{path}: holds no {'triangle' if is_mesh else 'point'} (empty, damaged "
                            f"or not in the {suffix[1:].upper()} format)")
     if is_mesh:
-        return _mesh(geometry, path)
+        mesh = _mesh(geometry, path)
+        if suffix in (".glb", ".gltf") and geometry.has_vertex_colors():  # COLOR_0 is linear light
+            mesh.colors = _colors(linear_to_srgb(np.asarray(geometry.vertex_colors, np.float64)))
+        return mesh
     return _cloud(geometry)
+
+
+def linear_to_srgb(c: np.ndarray) -> np.ndarray:
+    """Linear light 0-1 to sRGB-encoded 0-1 (the inverse of scanner.export.glb's)."""
+    c = np.clip(c, 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
 
 
 def _colors(values: np.ndarray) -> np.ndarray | None:
@@ -129,14 +138,35 @@ def _colors(values: np.ndarray) -> np.ndarray | None:
     return np.clip(np.rint(np.asarray(values) * 255), 0, 255).astype(np.uint8)
 
 
+def _texture_colors(m) -> np.ndarray | None:
+    """Vertex colours from a textured mesh's first texture at its corners' UVs (OBJ with
+    MTL, glTF); None without one."""
+    if not (m.has_textures() and m.has_triangle_uvs()):
+        return None
+    tex = np.asarray(m.textures[0])
+    uv = np.asarray(m.triangle_uvs, np.float64)
+    if tex.ndim != 3 or tex.shape[2] < 3 or len(uv) != 3 * len(m.triangles):
+        return None
+    h, w = tex.shape[:2]
+    px = np.clip((uv[:, 0] * w).astype(np.int64), 0, w - 1)
+    py = np.clip((uv[:, 1] * h).astype(np.int64), 0, h - 1)
+    texel = tex[py, px, :3]
+    if texel.dtype != np.uint8:
+        texel = np.clip(np.rint(np.asarray(texel, np.float64) * 255), 0, 255).astype(np.uint8)
+    colors = np.full((len(m.vertices), 3), 204, np.uint8)
+    colors[np.asarray(m.triangles).ravel()] = texel
+    return colors
+
+
 def _mesh(m, path: Path) -> TriangleMesh:
     if not m.has_vertex_normals():
         m.compute_vertex_normals()
     v = np.asarray(m.vertices, np.float32)
     if not np.all(np.isfinite(v)):
         raise SessionError(f"{path}: a vertex is not a finite number (damaged)")
+    colors = _colors(np.asarray(m.vertex_colors)) if m.has_vertex_colors() else _texture_colors(m)
     return TriangleMesh(v, np.asarray(m.triangles, np.int32), np.asarray(m.vertex_normals, np.float32),
-                        _colors(np.asarray(m.vertex_colors)) if m.has_vertex_colors() else None)
+                        colors)
 
 
 def _cloud(p) -> PointCloud:

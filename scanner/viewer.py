@@ -6,8 +6,8 @@ A session folder shows its mesh when it has one (session.json's ``mesh.files``, 
 ``mesh.ply``, ``.glb``, ``.obj``, ``.stl`` beside it), else its merged cloud ``scan.ply``.
 The vertical is the scan frame's (the turntable axis, else the camera's -y) for a file of
 a session, the camera's -y for a view's own cloud (``view-NNN/cloud.ply``: its camera
-frame), and for any other file ``--up`` (default +y for glTF, whose convention it is,
-else +z). The first of the four views looks from where view 0's camera stood, where
+frame), +y for glTF (its convention: Open3D reads our mesh.glb with its node's z-up to
++Y turn applied), and +z for any other file; ``--up`` overrides it. The first of the four views looks from where view 0's camera stood, where
 that is known."""
 
 from __future__ import annotations
@@ -132,6 +132,8 @@ def load_target(target: str | Path, up: str | None = None) -> ViewTarget:
                     vertical, eye = _session_frame(parent, manifest)
                 except SessionError:
                     pass  # shown as a foreign file
+    if path.suffix.lower() in (".glb", ".gltf"):  # read in glTF's frame: +Y up, metres
+        vertical, eye = np.asarray(AXES["y"]), None
     model = read_model(path)
     if up is not None:
         vertical = np.asarray(AXES[up])
