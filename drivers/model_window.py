@@ -4,7 +4,9 @@ vertical and front. Events are polled from Python so Ctrl-C and SIGTERM stop it.
 
 from __future__ import annotations
 
+import re
 import time
+import warnings
 from typing import Callable
 
 import numpy as np
@@ -39,9 +41,20 @@ def _geometry(model: PointCloud | TriangleMesh):
 def show(model: PointCloud | TriangleMesh, title: str, up: np.ndarray, front: np.ndarray | None,
          opened: Callable[[], None] | None = None, size_wh: tuple[int, int] = (1024, 768)) -> None:
     """Show ``model`` until the window is closed; ``opened`` is called once it is up.
-    DeviceError when no window can be opened."""
+    DeviceError when no window can be opened: the window system is probed with glfw
+    first, since Open3D's create_window reports success without a display server."""
     import open3d as o3d
 
+    from . import glfw_session
+
+    with warnings.catch_warnings(record=True) as caught:  # glfw warns of what failed
+        warnings.simplefilter("always")
+        try:  # Open3D "opens" a window even where none can show: ask the window system first
+            glfw_session.acquire("scanner view")
+        except DeviceError as exc:
+            why = "; ".join(re.sub(r"^\(\d+\) b?'?|'$", "", str(w.message)) for w in caught)
+            raise DeviceError(f"{exc} ({why})" if why else str(exc)) from None
+    glfw_session.release()
     o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
     vis = o3d.visualization.Visualizer()
     if not vis.create_window(window_name=title, width=size_wh[0], height=size_wh[1]):
