@@ -62,7 +62,7 @@ def view_maps(cloud: PointCloud, shape: tuple[int, int],
 def encode_view_maps(cloud: PointCloud, shape: tuple[int, int],
                      unit_mm: float = DEPTH_UNIT_MM) -> dict[str, bytes]:
     """The three images as PNG bytes, by file name (the caller writes them atomically)."""
-    return {name: encode_png(img, png_compression=3) for name, img in view_maps(cloud, shape, unit_mm).items()}
+    return {name: encode_png(img, png_compression=1) for name, img in view_maps(cloud, shape, unit_mm).items()}
 
 
 def read_depth_mm(path: str | Path, unit_mm: float = DEPTH_UNIT_MM) -> np.ndarray:

@@ -4,6 +4,8 @@ truth; through the command line."""
 
 from __future__ import annotations
 
+import json
+
 import cv2
 import numpy as np
 import pytest
@@ -129,6 +131,29 @@ def test_process_captures_matches_the_sim_truth(sim_frames):
     np.testing.assert_allclose(b.points, a.points)
     # integer codes at half the camera's resolution: a projector pixel is 0.43 mm at 650 mm
     assert np.median(d) <= 0.35 and np.percentile(d, 99) <= 1.2
+
+
+def test_process_captures_into_a_folder_writes_each_views_images(sim_frames):
+    """--out FOLDER: view-000/ gets the cloud and its depth, coverage and confidence PNGs
+    (scanner.view_maps), depth against the sim's true z."""
+    from scanner.view_maps import read_depth_mm
+
+    tmp, world = sim_frames
+    out = tmp / "folder"
+    res = run_cli("process", "--captures", str(tmp / "caps" / "view-a"), "--calibration",
+                  str(tmp / "truth.json"), "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    view = out / "view-000"
+    assert f"wrote {view}/: cloud.ply, depth.png, coverage.png, confidence.png" in res.stdout
+    cloud = read_ply(view / "cloud.ply")
+    cov = cv2.imread(str(view / "coverage.png"), cv2.IMREAD_UNCHANGED)
+    assert np.count_nonzero(cov) == len(cloud) > 150_000
+    m = json.loads((out / "process.json").read_text())
+    depth = read_depth_mm(view / "depth.png", m["view_maps"]["depth"]["unit_mm"])
+    np.testing.assert_array_equal(np.isfinite(depth), cov > 0)
+    err = np.abs(depth - world.ground_truth().points[..., 2])[cov > 0]
+    print(f"--captures depth.png - true z: median {np.median(err):.3f} mm, p99 {np.percentile(err, 99):.3f} mm")
+    assert np.median(err) < 0.35 and np.percentile(err, 99) < 1.5
 
 
 def test_process_captures_wrong_order_finds_little(sim_frames):
