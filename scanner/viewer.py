@@ -5,10 +5,11 @@ drivers.model_window.
 A session folder shows its mesh when it has one (session.json's ``mesh.files``, else
 ``mesh.ply``, ``.glb``, ``.obj``, ``.stl`` beside it), else its merged cloud ``scan.ply``.
 The vertical is the scan frame's (the turntable axis, else the camera's -y) for a file of
-a session, the camera's -y for a view's own cloud (``view-NNN/cloud.ply``: its camera
-frame), +y for glTF (its convention: Open3D reads our mesh.glb with its node's z-up to
-+Y turn applied), and +z for any other file; ``--up`` overrides it. The first of the four views looks from where view 0's camera stood, where
-that is known."""
+a session; the camera's -y for a view's own cloud (``view-NNN/cloud.ply``: its camera
+frame) and for the clouds of a ``process --captures`` folder; +y for glTF (its
+convention: Open3D reads our mesh.glb with its node's z-up to +Y turn applied); +z for
+any other file; ``--up`` overrides it. The first of the four views looks from where view
+0's camera stood, where that is known."""
 
 from __future__ import annotations
 
@@ -32,6 +33,7 @@ AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
         "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0)}
 MESH_ORDER = ("ply", "glb", "obj", "stl")
 CAMERA_UP = (0.0, -1.0, 0.0)  # image rows run down
+CAPTURES_RECORD = "process.json"  # beside the clouds of 'scanner process --captures --out FOLDER'
 
 
 @dataclass
@@ -122,8 +124,9 @@ def load_target(target: str | Path, up: str | None = None) -> ViewTarget:
         default_png = target.with_name(target.stem + "-render.png")
         vertical = np.asarray(AXES["y"] if target.suffix.lower() in (".glb", ".gltf") else AXES["z"])
         parent = target.resolve().parent
-        in_view = parent.name.startswith("view-") and (parent.parent / MANIFEST).is_file()
-        if in_view:  # a view's own cloud: its camera frame
+        in_view = parent.name.startswith("view-") and any(
+            (parent.parent / name).is_file() for name in (MANIFEST, CAPTURES_RECORD))
+        if in_view or (parent / CAPTURES_RECORD).is_file():  # a view's cloud, or --captures: camera frame
             vertical, eye = np.asarray(CAMERA_UP), np.zeros(3)
         else:
             manifest = _quiet_manifest(parent)

@@ -308,3 +308,18 @@ def test_with_a_display_it_opens_a_window_showing_the_object_and_q_closes_it(xvf
             proc.communicate()
     assert proc.returncode == 0, err
     assert "in a window" in out and "wrote" not in out
+
+
+def test_a_captures_folder_is_shown_in_its_camera_frame(tmp_path):
+    """`process --captures --out FOLDER` output (process.json, scan.ply, view-NNN/): camera
+    frame, so an L of points shows as the camera sees it, from the folder or its files."""
+    folder = tmp_path / "clouds"
+    (folder / "view-000").mkdir(parents=True)
+    (folder / "process.json").write_text("{}")
+    write_ply(folder / "scan.ply", letter_l())
+    write_ply(folder / "view-000" / "cloud.ply", letter_l())
+    for target in (folder, folder / "scan.ply", folder / "view-000" / "cloud.ply"):
+        proc = view(target, "--png", tmp_path / "l.png", "--size", 256)
+        assert proc.returncode == 0, proc.stderr
+        fx, fy = centroid(tiles(tmp_path / "l.png")[0])
+        assert fx < 0.45 and fy > 0.55, target
