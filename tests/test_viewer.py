@@ -133,26 +133,43 @@ def test_a_display_where_no_window_opens_falls_back_to_the_png(meshes, tmp_path)
     assert (tmp_path / "part-render.png").is_file()
 
 
-def test_bad_inputs_are_one_line(meshes, tmp_path):
-    one_line_error(view(tmp_path / "nothing.ply"), 2, "no such file or folder")
+def test_bad_inputs_are_one_line(meshes, tmp_path, capsys, monkeypatch):
+    """Each a single error line, exit 2 (in this process, as `scanner view` runs them:
+    fewer interpreter starts)."""
+    from scanner import cli
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+
+    def error(args, *words):
+        code = cli.main(["view", *map(str, args)])
+        err = capsys.readouterr().err
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert code == 2 and len(lines) == 1 and "Traceback" not in err, (code, err)
+        assert lines[0].startswith("scanner: error: ")
+        for w in words:
+            assert w in lines[0], (w, lines[0])
+
+    error([tmp_path / "nothing.ply"], "no such file or folder")
     (tmp_path / "notes.txt").write_text("hello")
-    one_line_error(view(tmp_path / "notes.txt"), 2, "unknown format '.txt'")
-    one_line_error(view(tmp_path), 2, "not a scan session folder")
-    one_line_error(view(meshes / "mesh.ply", "--png", tmp_path / "v.jpg"), 2, "ending in .png")
-    one_line_error(view(meshes / "mesh.ply", "--size", 5), 2, "--size 5")
+    error([tmp_path / "notes.txt"], "unknown format '.txt'")
+    error([tmp_path], "not a scan session folder")
+    error([meshes / "mesh.ply", "--png", tmp_path / "v.jpg"], "ending in .png")
+    error([meshes / "mesh.ply", "--size", 5], "--size 5")
     data = (meshes / "mesh.ply").read_bytes()
     (tmp_path / "cut.ply").write_bytes(data[: len(data) // 2])
-    one_line_error(view(tmp_path / "cut.ply", "--png", tmp_path / "o.png"), 2, "cut.ply: damaged (truncated")
+    error([tmp_path / "cut.ply", "--png", tmp_path / "o.png"], "cut.ply: damaged (truncated")
     (tmp_path / "head.ply").write_bytes(data[:40])
-    one_line_error(view(tmp_path / "head.ply", "--png", tmp_path / "o.png"), 2, "damaged PLY header")
+    error([tmp_path / "head.ply", "--png", tmp_path / "o.png"], "damaged PLY header")
     (tmp_path / "text.ply").write_text("not a ply at all\n")
-    one_line_error(view(tmp_path / "text.ply", "--png", tmp_path / "o.png"), 2, "not a PLY file")
+    error([tmp_path / "text.ply", "--png", tmp_path / "o.png"], "not a PLY file")
     junk = bytes(np.random.default_rng(0).integers(0, 256, 400, dtype=np.uint8))
     for fmt in ("obj", "stl", "glb"):
         (tmp_path / f"junk.{fmt}").write_bytes(junk)
-        one_line_error(view(tmp_path / f"junk.{fmt}", "--png", tmp_path / "o.png"), 2,
-                       f"junk.{fmt}: holds no triangle")
+        error([tmp_path / f"junk.{fmt}", "--png", tmp_path / "o.png"], f"junk.{fmt}: holds no triangle")
     assert not (tmp_path / "o.png").exists()
+    # and through a fresh interpreter, as a user runs it
+    one_line_error(view(tmp_path / "cut.ply"), 2, "damaged (truncated")
 
 
 @pytest.fixture(scope="module")
