@@ -1,5 +1,5 @@
 """Command line: ``scanner capture``, ``scanner process``, ``scanner register``, ``scanner mesh``,
-``scanner brdf``, ``scanner export-frames``,
+``scanner brdf``, ``scanner view``, ``scanner export-frames``,
 ``scanner check`` and the calibration commands.
 
 User errors print one line and exit non-zero (2 for bad input, 3 for devices); there
@@ -186,7 +186,7 @@ def _scan(args: argparse.Namespace, config, out_dir: Path, rig_path: Path | None
         console.print(f"scanner: warning: the scan completed, then {exc}", markup=False,
                       highlight=False, soft_wrap=True)
     out.print(_summary_table(f"scan {result.session_dir}", result.views, result.timings.get("total_s")))
-    out.print(f"wrote {result.session_dir / 'scan.ply'}")
+    _say_written(_view_files(result.session_dir, result.views) + [result.session_dir / "scan.ply"])
     if result.mesh is not None:  # the plan's mesh stage, run by the controller
         _report_mesh(result.mesh)
     if result.appearance is not None:  # and its brdf stage
@@ -275,8 +275,27 @@ def cmd_process(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     result = process_session(args.session, codec, tri, allow_empty=args.allow_empty)
     out.print(_summary_table(f"processed {args.session}", result.views, time.perf_counter() - t0))
-    out.print(f"wrote {Path(args.session) / 'scan.ply'}")
+    _say_written(result.files)
     return 0
+
+
+def _view_files(root: Path, views: list[dict]) -> list[Path]:
+    """Each recorded view's files on disk: its cloud and its images (scanner.view_maps)."""
+    from .session import view_dir
+    from .view_maps import MAP_FILES
+
+    paths = [view_dir(root, r["index"]) / name for r in views for name in ("cloud.ply", *MAP_FILES)]
+    return [p for p in paths if p.is_file()]
+
+
+def _say_written(paths: list[Path]) -> None:
+    """``wrote FOLDER/: a, b, c`` for each folder of ``paths`` in turn (one line a view)."""
+    groups: dict[Path, list[str]] = {}
+    for p in paths:
+        groups.setdefault(Path(p).parent, []).append(Path(p).name)
+    for folder, names in groups.items():
+        out.print(f"wrote {folder / names[0]}" if len(names) == 1 else
+                  f"wrote {folder}/: {', '.join(names)}", soft_wrap=True, markup=False, highlight=False)
 
 
 def parse_size_wh(text: str, option: str) -> tuple[int, int]:
@@ -334,7 +353,7 @@ def _process_captures(args: argparse.Namespace, codec_overrides: dict, tri_overr
     result, written = process_captures(args.captures, cal, codec, tri, args.out, args.order or "scanner",
                                        allow_empty=args.allow_empty)
     out.print(_summary_table(f"processed {args.captures}", result.views, time.perf_counter() - t0))
-    out.print(f"wrote {written}", soft_wrap=True)
+    _say_written(result.files)
     return 0
 
 
@@ -445,6 +464,42 @@ def cmd_brdf(args: argparse.Namespace) -> int:
         overrides["reference"] = {"white_minus_black_dn": args.reference_dn,
                                   "distance_mm": args.reference_mm}
     _report_brdf(brdf_session(args.session, overrides), args.session)
+    return 0
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """A window where a display is (and no --png); else, or when none opens, the four
+    off-screen views as a PNG (--png, or beside what is shown)."""
+    from .display import has_display
+    from .errors import DeviceError
+    from .viewer import load_target, png_path, render_png
+
+    say = lambda text: out.print(text, soft_wrap=True, markup=False, highlight=False)  # noqa: E731
+    if not 64 <= args.size <= 4096:
+        raise ConfigError(f"--size {args.size}: expected 64 to 4096 pixels a view")
+    png = png_path(args.png) if args.png is not None else None
+    target = load_target(args.target, args.up)
+    say(f"showing {target.describe()}")
+    if png is None:
+        if has_display():
+            from drivers.model_window import show
+
+            try:
+                show(target.model, f"scanner view: {target.path.name}", target.up, target.front,
+                     opened=lambda: say("in a window: drag to turn, scroll to zoom; Q or close "
+                                        "it to quit"))
+                return 0
+            except Terminated as exc:  # the window is closed; nothing else to say
+                report_error(f"stopped by {exc.signal_name}")
+                return exc.exit_code
+            except DeviceError as exc:
+                console.print(f"scanner: warning: {exc}; rendering off screen instead",
+                              markup=False, highlight=False, soft_wrap=True)
+        else:
+            say("no display (DISPLAY and WAYLAND_DISPLAY are unset): rendering off screen instead")
+        png = target.default_png
+    render_png(target, png, args.size)
+    say(f"wrote {png} (4 views, azimuth 0, 90, 180, 270 deg, 20 deg above)")
     return 0
 
 
@@ -880,6 +935,17 @@ def build_parser() -> argparse.ArgumentParser:
                    "turntable's axis point are the table (left out)")
     g.add_argument("--seed", type=int, help="seed of the sampling and the coarse alignment")
     g.set_defaults(func=cmd_register)
+
+    v = sub.add_parser("view", help="show a point cloud, mesh or session in a window, or render "
+                       "it off screen from four sides to a PNG (--png, or without a display)")
+    v.add_argument("target", metavar="FILE_OR_SESSION", help="a .ply cloud or mesh, .obj, .stl, "
+                   ".glb, or a session folder (its mesh if it has one, else scan.ply)")
+    v.add_argument("--png", metavar="OUT", help="render to this PNG instead of a window (without "
+                   "a display, the default is SESSION/render.png or FILE-render.png)")
+    v.add_argument("--up", choices=["x", "y", "z", "-x", "-y", "-z"], help="the vertical (default: "
+                   "the session's; a view's cloud -y; else y for glTF, z for the rest)")
+    v.add_argument("--size", type=int, default=512, help="pixels of each view in the PNG (default 512)")
+    v.set_defaults(func=cmd_view)
 
     e = sub.add_parser("export-frames", help="write a session's frames as PNG files, one a frame")
     e.add_argument("session", help="session folder written by 'scanner capture'")
