@@ -40,6 +40,7 @@ from .scene_config import (  # noqa: F401
     resolve_meshes,
 )
 from .errors import ConfigError
+from .appearance_config import AlbedoConfig, ColourSource
 from .mesh_config import MeshConfig
 from .stage_config import RegistrationConfig, ScanSet, StageName
 from .yamlio import load_model, read_yaml_mapping, validate_model
@@ -95,6 +96,11 @@ class ScanPlan(StrictModel):
     hdr: HdrConfig | None = Field(None, description="capture each view at several exposures "
                                   "and fuse them (dark and bright surfaces in one scan)")
     mesh: MeshConfig = MeshConfig()
+    colour: ColourSource = Field("white", description="the points' and the mesh's colour: white "
+                                 "(the camera's fully lit frame, as it came) or albedo (measured "
+                                 "from every pattern pair, shading and light fall-off taken out; "
+                                 "view-NNN/albedo.png is written; scanner.appearance)")
+    albedo: AlbedoConfig = AlbedoConfig()
 
     @field_validator("codec", mode="wrap")
     @classmethod
@@ -108,6 +114,9 @@ class ScanPlan(StrictModel):
             raise ValueError(f"stages: each stage once (got {self.stages})")
         if "mesh" in self.stages and self.stages[-1] != "mesh":
             raise ValueError(f"stages: mesh runs on the merged session, so it comes last (got {self.stages})")
+        if self.colour == "albedo" and self.hdr is not None:
+            raise ValueError("colour: albedo does not take an hdr capture yet (its pixels come "
+                             "from different exposures); use colour: white or remove hdr")
         return self
 
     @model_validator(mode="after")

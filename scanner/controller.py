@@ -30,7 +30,7 @@ from .frames import FrameFormat, to_grey8
 from .hdr import FusedStack, fuse_exposures
 from .memory_budget import STACKS_IN_FLIGHT  # one view captured while the last is decoded
 from .pipeline import ScanPipeline, ViewResult
-from .scan_stages import build_scan_stages
+from .scan_stages import albedo_step, build_scan_stages
 from .protocols import ExposureControl, GainControl, ObjectPlacer
 from .rig import Rig
 from .ply import ply_records, read_ply
@@ -211,8 +211,9 @@ class ScanController:
         self.save_frames = self.plan.save_frames if save_frames is None else save_frames
         self.progress = progress
         self.codec = make_codec(self.plan.codec)
-        self.pipeline = ScanPipeline.for_scan(self.calibration, self.plan.triangulation,
-                                              build_scan_stages(self.plan, self.calibration))
+        self.pipeline = ScanPipeline.for_scan(
+            self.calibration, self.plan.triangulation, build_scan_stages(self.plan, self.calibration),
+            albedo_step(self.plan, rig.config.model_dump(mode="json"), self.calibration))
         self.projector_size = tuple(self.rig.projector.size_wh)
         self.sequence = self.codec.generate(self.projector_size)
 
@@ -470,7 +471,8 @@ class ScanController:
             t1 = time.perf_counter()
             record = result.record()
             if writer:
-                writer.write_view(view, result.cloud, record)
+                writer.write_view(view, result.cloud, record,
+                                  None if result.albedo is None else result.albedo.image)
             # the manifest holds this record: the write time reaches disk with the next save
             record["timings"]["write_s"] = result.timings["write_s"] = time.perf_counter() - t1
             views[view] = result

@@ -19,6 +19,10 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
+from .appearance.albedo_png import ALBEDO_PNG, read_albedo_png
+from .appearance.irradiance import projector_centre
+from .appearance.texture_blend import Blend, ViewImage, blend_vertex_albedo, depth_image
+from .appearance.view_albedo import srgb8
 from .calibration.model import Calibration
 from .errors import ConfigError, SessionError, storage_error
 from .export.writers import write_mesh
@@ -29,7 +33,7 @@ from .meshing.surface import SurfaceStats, reconstruct
 from .pipeline import table_from_camera
 from .ply import read_ply
 from .preview import write_preview
-from .session import MANIFEST, SavedSession
+from .session import MANIFEST, SavedSession, view_dir
 from .types import TriangleMesh
 from .yamlio import format_validation_error
 
@@ -148,6 +152,12 @@ def mesh_session(root: str | Path, overrides: dict | None = None,
     timings["surface_s"] = time.perf_counter() - t0
     if len(mesh) == 0:
         raise SessionError(f"{root}: the reconstruction left no triangle (loosen the trim)")
+    blend = None
+    if _colour(m) == "albedo":
+        t0 = time.perf_counter()
+        mesh, blend = blend_albedo(root, m, mesh, calibration, view_poses(m, calibration, where),
+                                   config.voxel_mm)
+        timings["albedo_blend_s"] = time.perf_counter() - t0
     up = scan_up(calibration)
     t0 = time.perf_counter()
     files = write_mesh(out_dir, mesh, config.formats, up=up)
@@ -168,11 +178,46 @@ def mesh_session(root: str | Path, overrides: dict | None = None,
         "preview_warning": warning,
         "timings": timings,
     }
+    if blend is not None:
+        record["albedo_blend"] = blend.record()
     try:
         write_json_atomic(where, {**m, "mesh": record})
     except OSError as exc:
         raise storage_error(exc, where) from None
     return MeshResult(mesh, merge_stats, surface_stats, files, preview, warning, record)
+
+
+def _colour(manifest: dict) -> str:
+    scan = manifest.get("rig", {}).get("scan", {})
+    return scan.get("colour", "white") if isinstance(scan, dict) else "white"
+
+
+def blend_albedo(root: Path, manifest: dict, mesh: TriangleMesh, calibration: Calibration,
+                 poses: list[np.ndarray], voxel_mm: float) -> tuple[TriangleMesh, Blend]:
+    """The mesh with vertex colours blended from every view's albedo.png
+    (scanner.appearance.texture_blend), each view's points (cloud.ply) telling where it
+    saw the surface; vertices no view saw keep the colour the surface gave them."""
+    lens = calibration.camera.lens()
+    centre = projector_centre(calibration)
+    views = []
+    for rec, pose in zip(manifest["views"], poses):
+        vd = view_dir(root, rec["index"])
+        try:
+            albedo = read_albedo_png(vd / ALBEDO_PNG)
+            points = read_ply(vd / "cloud.ply").points
+        except (OSError, ValueError, KeyError) as exc:
+            raise SessionError(f"{vd}: cannot read the view's albedo and points ({exc}); run "
+                               f"'scanner process {root}'") from None
+        views.append(ViewImage(albedo, depth_image(points, lens), pose, centre))
+    normals = mesh.normals if mesh.normals is not None else np.zeros_like(mesh.vertices)
+    blend = blend_vertex_albedo(mesh.vertices, normals, views, lens,
+                                depth_tolerance_mm=max(2.0, 4 * voxel_mm))
+    seen = np.isfinite(blend.albedo[:, 0])
+    albedo = blend.albedo if blend.albedo.shape[1] == 3 else np.repeat(blend.albedo, 3, axis=1)
+    colours = (mesh.colors.copy() if mesh.colors is not None
+               else np.full((len(mesh.vertices), 3), 128, np.uint8))
+    colours[seen] = srgb8(albedo[seen])
+    return TriangleMesh(mesh.vertices, mesh.triangles, mesh.normals, colours), blend
 
 
 def _relative(path: Path, root: Path) -> str:

@@ -15,6 +15,7 @@ from typing import Protocol
 
 import numpy as np
 
+from .appearance.view_albedo import AlbedoStep, ViewAlbedo
 from .calibration.model import Calibration
 from .codecs.base import Codec, with_projector_size
 from .config import TriangulationConfig
@@ -58,6 +59,7 @@ class ViewResult:
     timings: dict[str, float] = field(default_factory=dict)
     camera_shape: tuple[int, int] | None = None  # the pixel grid cloud.pixels index (rows, cols)
     set_index: int = 0  # the scan set (how the object lay: upright, turned over)
+    albedo: ViewAlbedo | None = None  # with the scan plan's colour: albedo (AlbedoStep)
 
     def in_scan_frame(self) -> PointCloud:
         if np.array_equal(self.scan_from_view, np.eye(4)):
@@ -66,10 +68,13 @@ class ViewResult:
 
     def record(self) -> dict:
         """What session.json keeps of the view."""
-        return {"index": self.index, "angle_deg": float(np.degrees(self.angle_rad)),
-                "points": len(self.cloud), "coverage": self.coverage, "timings": dict(self.timings),
-                "set": self.set_index,
-                "scan_from_view": [[float(x) for x in row] for row in self.scan_from_view]}
+        out = {"index": self.index, "angle_deg": float(np.degrees(self.angle_rad)),
+               "points": len(self.cloud), "coverage": self.coverage, "timings": dict(self.timings),
+               "set": self.set_index,
+               "scan_from_view": [[float(x) for x in row] for row in self.scan_from_view]}
+        if self.albedo is not None:
+            out["albedo"] = dict(self.albedo.stats)
+        return out
 
 
 class ViewStage(Protocol):
@@ -145,19 +150,23 @@ STAGE_TIMING_KEYS = {"triangulate": "triangulate_s", "normals": "normals_s", "fr
 class ScanPipeline:
     """The stage chain of one scan; ``capture`` and ``process`` both run exactly this."""
 
-    def __init__(self, view_stages: list[ViewStage], scan_stages: list[ScanStage] | None = None) -> None:
+    def __init__(self, view_stages: list[ViewStage], scan_stages: list[ScanStage] | None = None,
+                 albedo: AlbedoStep | None = None) -> None:
         self.view_stages = list(view_stages)
         self.scan_stages = list(scan_stages or [])
+        self.albedo = albedo  # run by decode_view (it needs the frames), after the view stages
 
     @classmethod
     def for_scan(cls, calibration: Calibration, triangulation: TriangulationConfig,
-                 scan_stages: list[ScanStage] | None = None) -> "ScanPipeline":
-        """The chain a scan plan asks for (its scan stages: scanner.scan_stages)."""
+                 scan_stages: list[ScanStage] | None = None,
+                 albedo: AlbedoStep | None = None) -> "ScanPipeline":
+        """The chain a scan plan asks for (its scan stages: scanner.scan_stages; its
+        albedo step where the plan's colour is albedo: scanner.scan_stages.albedo_step)."""
         stages: list[ViewStage] = [Triangulate(calibration, triangulation)]
         if triangulation.normals:
             stages.append(Normals())
         stages.append(TurntableFrame(calibration))
-        return cls(stages, scan_stages)
+        return cls(stages, scan_stages, albedo)
 
     def view(self, index: int, angle_rad: float, corr: CorrespondenceMap,
              timings: dict[str, float] | None = None, set_index: int = 0) -> ViewResult:
@@ -219,10 +228,18 @@ class ScanPipeline:
                                 camera_shape=done.shape, timings={
                                     **timings, "fused_s": seconds, "decode_s": seconds,
                                     "triangulate_s": 0.0}, set_index=set_index)
-            return self._run(result, None, self.view_stages[1:])
-        corr = with_projector_size(codec.decode(stack, projector_size_wh), projector_size_wh)
-        return self.view(index, angle_rad, corr, {**timings, "decode_s": time.perf_counter() - t0},
-                         set_index)
+            result = self._run(result, None, self.view_stages[1:])
+        else:
+            corr = with_projector_size(codec.decode(stack, projector_size_wh), projector_size_wh)
+            result = self.view(index, angle_rad, corr,
+                               {**timings, "decode_s": time.perf_counter() - t0}, set_index)
+        if self.albedo is not None:  # from the frames and the camera-frame points
+            t0 = time.perf_counter()
+            albedo, cloud = self.albedo(result.cloud, result.camera_shape, stack, codec,
+                                        projector_size_wh)
+            result = replace(result, cloud=cloud, albedo=albedo)
+            result.timings["albedo_s"] = time.perf_counter() - t0
+        return result
 
     def restore(self, index: int, angle_rad: float, cloud: PointCloud, coverage: float,
                 timings: dict[str, float] | None = None, set_index: int = 0) -> ViewResult:

@@ -16,7 +16,8 @@ from .codecs.base import make_codec
 from .config import ScanPlan, TriangulationConfig
 from .errors import ConfigError, ScannerError, SessionError, storage_error
 from .pipeline import ScanPipeline
-from .scan_stages import build_scan_stages
+from .appearance.albedo_png import ALBEDO_PNG, write_albedo_png
+from .scan_stages import albedo_step, build_scan_stages
 from .ply import write_ply
 from .yamlio import format_validation_error
 from .files import discard, write_json_atomic
@@ -85,7 +86,8 @@ def process_session(
     else:  # PNG frames are checked by reading them
         stacks = {v: session.load_frames(v, (h, w)) for v in session.view_indices}
     plan = saved_plan(m, where)
-    pipeline = ScanPipeline.for_scan(calibration, tri, build_scan_stages(plan, calibration))
+    pipeline = ScanPipeline.for_scan(calibration, tri, build_scan_stages(plan, calibration),
+                                     albedo_step(plan, _section(m, where, "rig"), calibration))
     views = []
     for rec in m["views"]:
         view = rec["index"]
@@ -105,7 +107,9 @@ def process_session(
         m["status"] = "complete"
         m["completed_by"] = "scanner process"
     _swap_in(session.root, [(view_dir(session.root, r.index) / "cloud.ply", r.cloud) for r in views]
-             + [(session.root / "scan.ply", cloud)], m)
+             + [(session.root / "scan.ply", cloud)], m,
+             [(view_dir(session.root, r.index) / ALBEDO_PNG, r.albedo.image) for r in views
+              if r.albedo is not None])
     return ProcessResult(records, cloud)
 
 
@@ -132,21 +136,27 @@ def _section(manifest: dict, where: Path, *path: str) -> dict:
 
 
 NEW = ".processing.ply"  # a new cloud waits under this name until every one is written
+NEW_IMAGE = ".processing.png"  # and a new albedo image under this one
 
 
-def _swap_in(root: Path, clouds: list[tuple[Path, PointCloud]], manifest: dict) -> None:
-    """Write every new cloud beside its old one, then swap them in and save the manifest;
-    a failed write leaves the old clouds and manifest, and no new file, behind."""
+def _swap_in(root: Path, clouds: list[tuple[Path, PointCloud]], manifest: dict,
+             albedo: list[tuple[Path, np.ndarray]] | None = None) -> None:
+    """Write every new cloud (and albedo image) beside its old one, then swap them in and
+    save the manifest; a failed write leaves the old files and manifest, and no new file,
+    behind."""
     staged = [(path.with_name(path.stem + NEW), path, cloud) for path, cloud in clouds]
+    images = [(path.with_name(path.stem + NEW_IMAGE), path, image) for path, image in albedo or []]
     try:
         for new, _, cloud in staged:
             write_ply(new, cloud)
-        for new, final, _ in staged:
+        for new, _, image in images:
+            write_albedo_png(new, image)
+        for new, final, _ in staged + images:
             os.replace(new, final)
         write_json_atomic(root / "session.json", manifest)
     except OSError as exc:
         raise storage_error(exc) from None
     finally:
-        for new, _, _ in staged:
+        for new, _, _ in staged + images:
             discard(new)  # write_ply leaves no .part of its own
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from .calibration.model import Calibration
 from .config import ScanPlan
+from .appearance.view_albedo import AlbedoStep, albedo_settings
 from .pipeline import ScanStage
 
 
@@ -19,3 +20,12 @@ def build_scan_stages(plan: ScanPlan, calibration: Calibration) -> list[ScanStag
 
             stages.append(Register(plan.registration, calibration))
     return stages
+
+
+def albedo_step(plan: ScanPlan, rig: dict, calibration: Calibration) -> AlbedoStep | None:
+    """The albedo step of a plan whose ``colour`` is albedo (None otherwise), for a rig
+    (its sections as session.json keeps them) and calibration."""
+    if plan.colour != "albedo":
+        return None
+    codec = plan.codec.model_dump(mode="json")
+    return AlbedoStep(calibration, albedo_settings(plan.albedo, rig, calibration, codec))

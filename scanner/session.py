@@ -1,4 +1,5 @@
-"""A scan session on disk: session.json, view-NNN/{frames.npy, cloud.ply}, scan.ply.
+"""A scan session on disk: session.json, view-NNN/{frames.npy, cloud.ply, albedo.png}, scan.ply
+(albedo.png where the scan plan measures albedo: scanner.appearance.albedo_png).
 
 The manifest is rewritten atomically after every view, so whatever was captured before
 a failure stays readable, and ``scanner process`` can redo everything from the frames.
@@ -19,6 +20,7 @@ from typing import Literal, Protocol
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from .appearance.albedo_png import ALBEDO_PNG, write_albedo_png
 from .calibration.model import PositiveSize
 from .errors import SessionError, StorageError, storage_error
 from .files import discard, write_file_atomic, write_json_atomic
@@ -188,13 +190,18 @@ class SessionWriter:
         with self._lock:
             self.manifest["hdr_exposures_us"] = list(exposures_us)
 
-    def write_view(self, view: int, cloud: PointCloud, record: dict) -> None:
+    def write_view(self, view: int, cloud: PointCloud, record: dict,
+                   albedo: np.ndarray | None = None) -> None:
+        """The view's cloud (and albedo image, ``ALBEDO_PNG``, where measured), then its
+        record in the manifest."""
         vd = view_dir(self.root, view)
         try:
             vd.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise storage_error(exc, vd) from None
         write_ply(vd / "cloud.ply", cloud)
+        if albedo is not None:
+            write_albedo_png(vd / ALBEDO_PNG, albedo)
         with self._lock:
             views = [v for v in self.manifest["views"] if v["index"] != view]
             self.manifest["views"] = sorted(views + [record], key=lambda v: v["index"])

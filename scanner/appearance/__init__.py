@@ -1,0 +1,2 @@
+"""Appearance: what a scan knows of the surface besides its shape (albedo, colour
+texture, reflectance models)."""

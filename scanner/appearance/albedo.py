@@ -1,0 +1,143 @@
+"""Ambient light and reflectance factor per pixel and channel from every frame of a view,
+and albedo from them.
+
+Under a projected level p a camera pixel reads I = u + r p (the lecture's model of the
+positive and negative slides), u the ambient light (with the projector's black level),
+r the surface's transfer factor: albedo times the projector's irradiance there. p is
+the light the projector sends for a pattern level g, (g / 255) ** gamma (its response;
+the black level lands in u). Each frame whose pattern is uniform within ``margin_px``
+projector pixels around the pixel's projector point (found by projecting the
+triangulated point: no codec's decode map is needed) is one equation; the least squares
+solution over all of them (white and black, every Gray code bit and its inverse wide
+enough: 20 to 24 of the 44 frames at 1280 x 800) is u and r. Frames on a stripe edge,
+where blur mixes the two levels, are the ones left out. Saturated samples too.
+
+albedo = r / (reference_dn * E), E the irradiance relative to a surface facing the
+projector at the reference distance (scanner.appearance.irradiance): a matte surface of
+albedo 1 facing the projector at ``reference_distance_mm`` reads 1."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..types import CaptureStack, PatternSequence
+
+MIN_SPREAD = 0.1  # the frames' levels must spread this much (std of p) for a fit
+
+
+@dataclass(frozen=True)
+class AmbientReflectance:
+    """The fit at each of M pixels, per channel (C): ambient u and reflectance factor r
+    (grey levels, 8-bit scale, r per unit of projector light), the frames used and the
+    fit's RMS residual (grey levels); u and r NaN where the frames do not pin them."""
+
+    ambient: np.ndarray  # (M, C) float32
+    reflectance: np.ndarray  # (M, C) float32
+    frames_used: np.ndarray  # (M,) int16
+    residual: np.ndarray  # (M, C) float32
+
+
+def response_lut(gamma: float) -> np.ndarray:
+    """Projector light (0-1) per pattern level 0-255 for a response of exponent ``gamma``."""
+    return ((np.arange(256) / 255.0) ** float(gamma)).astype(np.float64)
+
+
+def uniform_levels(patterns: PatternSequence, margin_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per pattern and projector pixel: the level there (N, Hp*Wp) uint8, and whether
+    the pattern is uniform (one grey level, every primary) over the (2 margin + 1)^2
+    square around it (N, Hp*Wp) bool."""
+    images = patterns.images
+    k = np.ones((2 * margin_px + 1, 2 * margin_px + 1), np.uint8)
+    n = len(patterns)
+    hp, wp = images.shape[1:3]
+    levels = np.empty((n, hp * wp), np.uint8)
+    uniform = np.empty((n, hp * wp), bool)
+    for i in range(n):  # whole projector images, one per pattern
+        img = images[i]
+        lo = cv2.erode(img, k, borderType=cv2.BORDER_REPLICATE)
+        hi = cv2.dilate(img, k, borderType=cv2.BORDER_REPLICATE)
+        flat = lo == hi
+        if img.ndim == 3:  # RGB: uniform and grey (the same level on all three primaries)
+            flat = flat.all(axis=2) & (lo[:, :, 0] == lo[:, :, 1]) & (lo[:, :, 1] == lo[:, :, 2])
+            img = img[:, :, 0]
+        levels[i] = img.reshape(-1)
+        uniform[i] = flat.reshape(-1)
+    return levels, uniform
+
+
+def projector_index(uv: np.ndarray, size_wh: tuple[int, int]) -> np.ndarray:
+    """Flat index of the projector pixel nearest each (u, v) (M, 2); -1 off the image."""
+    w, h = size_wh
+    col = np.rint(uv[:, 0])
+    row = np.rint(uv[:, 1])
+    inside = np.isfinite(col) & np.isfinite(row) & (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    out = np.full(len(uv), -1, np.int64)
+    out[inside] = row[inside].astype(np.int64) * w + col[inside].astype(np.int64)
+    return out
+
+
+def frame_scale(stack: CaptureStack) -> float:
+    """Factor from the stack's samples to grey levels of an 8-bit scale."""
+    return 255.0 / float(np.iinfo(stack.frames.dtype).max)
+
+
+def fit_ambient_reflectance(stack: CaptureStack, patterns: PatternSequence, pixels: np.ndarray,
+                            uv: np.ndarray, gamma: float, margin_px: int = 3,
+                            saturation: float = 0.98) -> AmbientReflectance:
+    """Least squares u, r of I = u + r p at camera ``pixels`` (M,) flat indices, whose
+    projector points are ``uv`` (M, 2), over every frame of ``stack`` whose pattern is
+    uniform there (``uniform_levels``); samples at or above ``saturation`` of full scale
+    are left out. One pass per frame over the M pixels (numpy, vectorised)."""
+    if len(patterns) != stack.frames.shape[0]:
+        raise ValueError(f"{len(patterns)} patterns for {stack.frames.shape[0]} frames")
+    pixels = np.asarray(pixels, np.int64)
+    m = len(pixels)
+    channels = 1 if stack.frames.ndim == 3 else 3
+    levels, uniform = uniform_levels(patterns, margin_px)
+    j = projector_index(np.asarray(uv, np.float64), patterns.size_wh)
+    on = j >= 0
+    j = np.where(on, j, 0)
+    lut = response_lut(gamma)
+    scale = frame_scale(stack)
+    clip = saturation * 255.0
+    s0, s1, s2, t0, t1, q = (np.zeros((m, channels)) for _ in range(6))
+    used = np.zeros(m, np.int16)
+    n = stack.frames.shape[0]
+    for k in range(n):  # one pass over the pixels per frame
+        ok = uniform[k][j] & on
+        p = lut[levels[k][j]][:, None]
+        sample = stack.frames[k].reshape(-1, channels)[pixels].astype(np.float64) * scale
+        w = (ok[:, None] & (sample < clip)).astype(np.float64)
+        wp = w * p
+        s0 += w
+        s1 += wp
+        s2 += wp * p
+        t0 += w * sample
+        t1 += wp * sample
+        q += w * sample * sample
+        used += ok
+    det = s0 * s2 - s1 * s1
+    spread_ok = det > (MIN_SPREAD ** 2) * np.maximum(s0, 1.0) ** 2  # var(p) > MIN_SPREAD^2
+    safe = np.where(spread_ok, det, 1.0)
+    r = np.where(spread_ok, (s0 * t1 - s1 * t0) / safe, np.nan)
+    u = np.where(spread_ok, (s2 * t0 - s1 * t1) / safe, np.nan)
+    sse = q - 2 * u * t0 - 2 * r * t1 + u * u * s0 + 2 * u * r * s1 + r * r * s2
+    dof = np.maximum(s0 - 2, 1.0)
+    resid = np.sqrt(np.maximum(sse, 0.0) / dof)
+    return AmbientReflectance(u.astype(np.float32), r.astype(np.float32), used,
+                              resid.astype(np.float32))
+
+
+def albedo_from_reflectance(reflectance: np.ndarray, irradiance: np.ndarray,
+                            reference_dn: np.ndarray) -> np.ndarray:
+    """Albedo (M, C) of reflectance factors (M, C) under relative ``irradiance`` (M,),
+    ``reference_dn`` (C,) the reference's white minus black: NaN where the irradiance is
+    not positive."""
+    e = np.asarray(irradiance, np.float64)
+    ref = np.asarray(reference_dn, np.float64).reshape(1, -1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.asarray(reflectance, np.float64) / (e[:, None] * ref)
+    return np.where((e > 0)[:, None], out, np.nan).astype(np.float32)

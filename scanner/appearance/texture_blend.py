@@ -1,0 +1,173 @@
+"""Mesh vertex colours from every view's albedo image: each vertex takes the views that
+saw it (it projects onto a pixel of theirs with an albedo, at the depth their points
+have there), weighted by how squarely the camera saw it and the projector lit it, after
+each view's gain is matched to the others on their overlaps, so no seam shows where the
+views' contributions change.
+
+Gains: for every pair of views, the median log ratio of their albedos at the vertices
+both saw; one log gain per view by least squares over the pairs (their mean fixed at 0:
+the blend keeps the views' common scale). A view whose albedo came out 10 % bright (a
+lamp switched on, a drifting projector) is pulled back to the others."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..geometry import invert_transform
+from ..optics import Lens
+
+MIN_COS = 0.1  # a view counts for a vertex when camera and projector see it at least this squarely
+MIN_SHARED = 50  # vertices two views must share for their gain ratio to count
+PRIOR = 1e-3  # weight of each view's log gain toward 0 (views with no overlap stay at 1)
+
+
+@dataclass(frozen=True)
+class ViewImage:
+    """A view for blending: its albedo (H, W, C) float32 (NaN: none), the depth of its
+    points (H, W) float32 (camera z, mm; NaN: none), its 4x4 scan_from_view and its
+    projector centre in its camera frame (mm)."""
+
+    albedo: np.ndarray
+    depth: np.ndarray
+    scan_from_view: np.ndarray
+    projector_centre: np.ndarray
+
+
+@dataclass(frozen=True)
+class Blend:
+    """Blended vertex albedo (V, C) float32 (NaN: no view saw the vertex), the views per
+    vertex (V,), each view's gain, and the overlap mismatch before and after the gains
+    (RMS over view pairs of their median log ratio)."""
+
+    albedo: np.ndarray
+    views_per_vertex: np.ndarray
+    gains: np.ndarray
+    seam_before: float
+    seam_after: float
+
+    def record(self) -> dict:
+        seen = self.views_per_vertex > 0
+        return {"vertices_seen": int(seen.sum()), "vertices": int(len(seen)),
+                "mean_views": float(self.views_per_vertex[seen].mean()) if seen.any() else 0.0,
+                "gains": [float(g) for g in self.gains], "seam_log_rms_before": self.seam_before,
+                "seam_log_rms_after": self.seam_after}
+
+
+def depth_image(points: np.ndarray, lens: Lens) -> np.ndarray:
+    """(H, W) float32 nearest camera depth of camera-frame points (N, 3) at the pixels they
+    project to (NaN where none)."""
+    w, h = lens.size_wh
+    p = np.asarray(points, np.float64)
+    p = p[np.isfinite(p).all(axis=1) & (p[:, 2] > 0)]
+    depth = np.full(h * w, np.inf)
+    if len(p):
+        px = np.rint(lens.project(p)).astype(np.int64)
+        ok = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
+        np.minimum.at(depth, px[ok, 1] * w + px[ok, 0], p[ok, 2])
+    depth[~np.isfinite(depth)] = np.nan
+    return depth.reshape(h, w).astype(np.float32)
+
+
+def view_samples(vertices: np.ndarray, normals: np.ndarray, view: ViewImage, lens: Lens,
+                 depth_tolerance_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """One view's albedo at each vertex (V, C) (bilinear; NaN where the view did not see
+    it) and its weight (V,): cosine of the viewing angle times cosine of the projector's
+    incidence, 0 where unseen."""
+    cam_from_scan = invert_transform(np.asarray(view.scan_from_view, np.float64))
+    rot, t = cam_from_scan[:3, :3], cam_from_scan[:3, 3]
+    p = np.asarray(vertices, np.float64) @ rot.T + t
+    n = np.asarray(normals, np.float64) @ rot.T
+    c = view.albedo.shape[2]
+    values = np.full((len(p), c), np.nan, np.float32)
+    weight = np.zeros(len(p), np.float32)
+    front = p[:, 2] > 1.0
+    if not front.any():
+        return values, weight
+    idx = np.flatnonzero(front)
+    q = p[idx]
+    px = lens.project(q).astype(np.float32)
+    h, w = view.depth.shape
+    inside = (px[:, 0] >= 0) & (px[:, 0] <= w - 1) & (px[:, 1] >= 0) & (px[:, 1] <= h - 1)
+    idx, q, px = idx[inside], q[inside], px[inside]
+    col, row = np.rint(px[:, 0]).astype(np.int64), np.rint(px[:, 1]).astype(np.int64)
+    seen = np.abs(view.depth[row, col] - q[:, 2]) <= depth_tolerance_mm  # NaN depth: False
+    to_cam = -q / np.linalg.norm(q, axis=1, keepdims=True)
+    to_proj = view.projector_centre[None, :] - q
+    to_proj /= np.linalg.norm(to_proj, axis=1, keepdims=True)
+    cos_v = np.einsum("ij,ij->i", n[idx], to_cam)
+    cos_p = np.einsum("ij,ij->i", n[idx], to_proj)
+    seen &= (cos_v >= MIN_COS) & (cos_p >= MIN_COS)
+    sample = np.stack([cv2.remap(np.ascontiguousarray(view.albedo[:, :, k]), px[:, 0:1], px[:, 1:2],
+                                 cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                                 borderValue=np.nan)[:, 0] for k in range(c)], axis=1)
+    seen &= np.isfinite(sample).all(axis=1)
+    values[idx[seen]] = sample[seen]
+    weight[idx[seen]] = (cos_v[seen] * cos_p[seen]).astype(np.float32)
+    return values, weight
+
+
+def pair_log_ratios(values: np.ndarray, weights: np.ndarray
+                    ) -> list[tuple[int, int, float, float]]:
+    """(a, b, median log(albedo_a / albedo_b) over the vertices both saw, their count)
+    for every pair of views sharing at least ``MIN_SHARED`` vertices (luminance: the
+    channels' mean)."""
+    lum = np.nanmean(values, axis=2) if values.ndim == 3 else values
+    with np.errstate(divide="ignore", invalid="ignore"):
+        logs = np.log(np.where(weights > 0, lum, np.nan))
+    out = []
+    for a in range(len(values)):
+        for b in range(a + 1, len(values)):
+            both = np.isfinite(logs[a]) & np.isfinite(logs[b])
+            if both.sum() >= MIN_SHARED:
+                out.append((a, b, float(np.median(logs[a][both] - logs[b][both])), float(both.sum())))
+    return out
+
+
+def match_gains(pairs: list[tuple[int, int, float, float]], views: int) -> np.ndarray:
+    """One gain per view (their log mean 0) that best equalises the pairs' ratios:
+    least squares of log g_a - log g_b = -log ratio_ab, weighted by sqrt(shared count)."""
+    rows, rhs = [], []
+    for a, b, d, count in pairs:
+        r = np.zeros(views)
+        r[a], r[b] = 1.0, -1.0
+        s = np.sqrt(count)
+        rows.append(r * s)
+        rhs.append(-d * s)
+    rows.append(np.ones(views) * np.sqrt(sum(c for *_, c in pairs) or 1.0))  # mean log gain 0
+    rhs.append(0.0)
+    for v in range(views):  # a weak pull to 1 for views no pair reaches
+        r = np.zeros(views)
+        r[v] = PRIOR
+        rows.append(r)
+        rhs.append(0.0)
+    x, *_ = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)
+    return np.exp(x)
+
+
+def _seam(pairs: list[tuple[int, int, float, float]], gains: np.ndarray) -> float:
+    if not pairs:
+        return 0.0
+    lg = np.log(gains)
+    return float(np.sqrt(np.mean([(d + lg[a] - lg[b]) ** 2 for a, b, d, _ in pairs])))
+
+
+def blend_vertex_albedo(vertices: np.ndarray, normals: np.ndarray, views: list[ViewImage],
+                        lens: Lens, depth_tolerance_mm: float = 2.0,
+                        match: bool = True) -> Blend:
+    """Every vertex's albedo (scan frame vertices and unit outward normals, (V, 3)) as the
+    weighted mean of the views that saw it, each view's albedo times its gain
+    (``match_gains``; all 1 unless ``match``)."""
+    samples = [view_samples(vertices, normals, v, lens, depth_tolerance_mm) for v in views]
+    values = np.stack([s[0] for s in samples])  # (views, V, C)
+    weights = np.stack([s[1] for s in samples])  # (views, V)
+    pairs = pair_log_ratios(values, weights)
+    gains = match_gains(pairs, len(views)) if match and pairs else np.ones(len(views))
+    wsum = weights.sum(axis=0)
+    acc = np.einsum("vn,vnc->nc", weights * gains[:, None], np.nan_to_num(values))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        albedo = np.where((wsum > 0)[:, None], acc / wsum[:, None], np.nan).astype(np.float32)
+    return Blend(albedo, (weights > 0).sum(axis=0).astype(np.int32), gains,
+                 _seam(pairs, np.ones(len(views))), _seam(pairs, gains))
