@@ -22,7 +22,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit, prange
 
+from ..kernels import PARALLEL_LOCK
 from ..types import CaptureStack, PatternSequence
 
 MIN_SPREAD = 0.1  # the frames' levels must spread this much (std of p) for a fit
@@ -45,27 +47,38 @@ def response_lut(gamma: float) -> np.ndarray:
     return ((np.arange(256) / 255.0) ** float(gamma)).astype(np.float64)
 
 
-def uniform_levels(patterns: PatternSequence, margin_px: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per pattern and projector pixel: the level there (N, Hp*Wp) uint8, and whether
-    the pattern is uniform (one grey level, every primary) over the (2 margin + 1)^2
-    square around it (N, Hp*Wp) bool."""
-    images = patterns.images
-    k = np.ones((2 * margin_px + 1, 2 * margin_px + 1), np.uint8)
-    n = len(patterns)
-    hp, wp = images.shape[1:3]
-    levels = np.empty((n, hp * wp), np.uint8)
-    uniform = np.empty((n, hp * wp), bool)
-    for i in range(n):  # whole projector images, one per pattern
-        img = images[i]
-        lo = cv2.erode(img, k, borderType=cv2.BORDER_REPLICATE)
-        hi = cv2.dilate(img, k, borderType=cv2.BORDER_REPLICATE)
-        flat = lo == hi
-        if img.ndim == 3:  # RGB: uniform and grey (the same level on all three primaries)
-            flat = flat.all(axis=2) & (lo[:, :, 0] == lo[:, :, 1]) & (lo[:, :, 1] == lo[:, :, 2])
-            img = img[:, :, 0]
-        levels[i] = img.reshape(-1)
-        uniform[i] = flat.reshape(-1)
-    return levels, uniform
+@dataclass(frozen=True)
+class PatternLevels:
+    """Per pattern and projector pixel: the level there (N, Hp*Wp) uint8, and whether the
+    pattern is uniform (one grey level, every primary) over the (2 margin + 1)^2 square
+    around it (N, Hp*Wp) bool; made once per codec and projector (``of``)."""
+
+    levels: np.ndarray
+    uniform: np.ndarray
+    size_wh: tuple[int, int]
+
+    def __len__(self) -> int:
+        return int(self.levels.shape[0])
+
+    @classmethod
+    def of(cls, patterns: PatternSequence, margin_px: int) -> "PatternLevels":
+        images = patterns.images
+        k = np.ones((2 * margin_px + 1, 2 * margin_px + 1), np.uint8)
+        n = len(patterns)
+        hp, wp = images.shape[1:3]
+        levels = np.empty((n, hp * wp), np.uint8)
+        uniform = np.empty((n, hp * wp), bool)
+        for i in range(n):  # whole projector images, one per pattern
+            img = images[i]
+            lo = cv2.erode(img, k, borderType=cv2.BORDER_REPLICATE)
+            hi = cv2.dilate(img, k, borderType=cv2.BORDER_REPLICATE)
+            flat = lo == hi
+            if img.ndim == 3:  # RGB: uniform and grey (the same level on all three primaries)
+                flat = flat.all(axis=2) & (lo[:, :, 0] == lo[:, :, 1]) & (lo[:, :, 1] == lo[:, :, 2])
+                img = img[:, :, 0]
+            levels[i] = img.reshape(-1)
+            uniform[i] = flat.reshape(-1)
+        return cls(levels, uniform, patterns.size_wh)
 
 
 def projector_index(uv: np.ndarray, size_wh: tuple[int, int]) -> np.ndarray:
@@ -84,51 +97,74 @@ def frame_scale(stack: CaptureStack) -> float:
     return 255.0 / float(np.iinfo(stack.frames.dtype).max)
 
 
-def fit_ambient_reflectance(stack: CaptureStack, patterns: PatternSequence, pixels: np.ndarray,
-                            uv: np.ndarray, gamma: float, margin_px: int = 3,
+@njit(cache=True, parallel=True, error_model="numpy")
+def _fit(frames, pixels, proj, levels, uniform, lut, scale, clip, min_spread, ambient,
+         reflectance, residual, used):
+    """Per pixel ``pixels[i]`` (flat camera index) and channel: least squares u, r of
+    I = u + r p over the frames whose pattern is uniform at projector pixel ``proj[i]``
+    (-1: none), samples at or above ``clip`` (grey levels) left out; NaN where the
+    frames' levels spread too little. ``frames``: (N, H*W, C)."""
+    n, c_n = frames.shape[0], frames.shape[2]
+    for i in prange(pixels.shape[0]):
+        j = proj[i]
+        px = pixels[i]
+        count = 0
+        for c in range(c_n):
+            s0 = s1 = s2 = t0 = t1 = q = 0.0
+            if j >= 0:
+                for k in range(n):
+                    if not uniform[k, j]:
+                        continue
+                    if c == 0:
+                        count += 1
+                    sample = np.float64(frames[k, px, c]) * scale
+                    if sample >= clip:
+                        continue
+                    p = lut[levels[k, j]]
+                    s0 += 1.0
+                    s1 += p
+                    s2 += p * p
+                    t0 += sample
+                    t1 += p * sample
+                    q += sample * sample
+            det = s0 * s2 - s1 * s1
+            if det > min_spread * min_spread * max(s0, 1.0) * max(s0, 1.0):
+                r = (s0 * t1 - s1 * t0) / det
+                u = (s2 * t0 - s1 * t1) / det
+                sse = q - 2 * u * t0 - 2 * r * t1 + u * u * s0 + 2 * u * r * s1 + r * r * s2
+                ambient[i, c] = u
+                reflectance[i, c] = r
+                residual[i, c] = np.sqrt(max(sse, 0.0) / max(s0 - 2.0, 1.0))
+            else:
+                ambient[i, c] = reflectance[i, c] = residual[i, c] = np.nan
+        used[i] = count
+
+
+def fit_ambient_reflectance(stack: CaptureStack, patterns: PatternLevels, pixels: np.ndarray,
+                            uv: np.ndarray, gamma: float,
                             saturation: float = 0.98) -> AmbientReflectance:
     """Least squares u, r of I = u + r p at camera ``pixels`` (M,) flat indices, whose
     projector points are ``uv`` (M, 2), over every frame of ``stack`` whose pattern is
-    uniform there (``uniform_levels``); samples at or above ``saturation`` of full scale
-    are left out. One pass per frame over the M pixels (numpy, vectorised)."""
+    uniform there (``PatternLevels``); samples at or above ``saturation`` of full scale
+    are left out. One compiled pass over the pixels (``_fit``)."""
     if len(patterns) != stack.frames.shape[0]:
         raise ValueError(f"{len(patterns)} patterns for {stack.frames.shape[0]} frames")
-    pixels = np.asarray(pixels, np.int64)
+    pixels = np.ascontiguousarray(pixels, np.int64)
     m = len(pixels)
-    channels = 1 if stack.frames.ndim == 3 else 3
-    levels, uniform = uniform_levels(patterns, margin_px)
-    j = projector_index(np.asarray(uv, np.float64), patterns.size_wh)
-    on = j >= 0
-    j = np.where(on, j, 0)
-    lut = response_lut(gamma)
-    scale = frame_scale(stack)
-    clip = saturation * 255.0
-    s0, s1, s2, t0, t1, q = (np.zeros((m, channels)) for _ in range(6))
-    used = np.zeros(m, np.int16)
-    n = stack.frames.shape[0]
-    for k in range(n):  # one pass over the pixels per frame
-        ok = uniform[k][j] & on
-        p = lut[levels[k][j]][:, None]
-        sample = stack.frames[k].reshape(-1, channels)[pixels].astype(np.float64) * scale
-        w = (ok[:, None] & (sample < clip)).astype(np.float64)
-        wp = w * p
-        s0 += w
-        s1 += wp
-        s2 += wp * p
-        t0 += w * sample
-        t1 += wp * sample
-        q += w * sample * sample
-        used += ok
-    det = s0 * s2 - s1 * s1
-    spread_ok = det > (MIN_SPREAD ** 2) * np.maximum(s0, 1.0) ** 2  # var(p) > MIN_SPREAD^2
-    safe = np.where(spread_ok, det, 1.0)
-    r = np.where(spread_ok, (s0 * t1 - s1 * t0) / safe, np.nan)
-    u = np.where(spread_ok, (s2 * t0 - s1 * t1) / safe, np.nan)
-    sse = q - 2 * u * t0 - 2 * r * t1 + u * u * s0 + 2 * u * r * s1 + r * r * s2
-    dof = np.maximum(s0 - 2, 1.0)
-    resid = np.sqrt(np.maximum(sse, 0.0) / dof)
+    frames = stack.frames
+    n = frames.shape[0]
+    channels = 1 if frames.ndim == 3 else 3
+    levels, uniform = patterns.levels, patterns.uniform
+    proj = projector_index(np.asarray(uv, np.float64), patterns.size_wh)
+    u = np.empty((m, channels))
+    r = np.empty((m, channels))
+    res = np.empty((m, channels))
+    used = np.empty(m, np.int16)
+    with PARALLEL_LOCK:
+        _fit(np.ascontiguousarray(frames).reshape(n, -1, channels), pixels, proj, levels, uniform,
+             response_lut(gamma), frame_scale(stack), saturation * 255.0, MIN_SPREAD, u, r, res, used)
     return AmbientReflectance(u.astype(np.float32), r.astype(np.float32), used,
-                              resid.astype(np.float32))
+                              res.astype(np.float32))
 
 
 def albedo_from_reflectance(reflectance: np.ndarray, irradiance: np.ndarray,

@@ -16,7 +16,7 @@ import numpy as np
 from ..appearance_config import AlbedoConfig
 from ..calibration.model import Calibration
 from ..types import CaptureStack, PatternSequence, PointCloud
-from .albedo import albedo_from_reflectance, fit_ambient_reflectance
+from .albedo import PatternLevels, albedo_from_reflectance, fit_ambient_reflectance
 from .irradiance import projector_centre, relative_irradiance
 from .surface_normals import point_grid, window_normals
 
@@ -127,10 +127,11 @@ def projector_points(points: np.ndarray, calibration: Calibration) -> np.ndarray
 
 
 def view_albedo(cloud: PointCloud, shape: tuple[int, int], stack: CaptureStack,
-                patterns: PatternSequence, calibration: Calibration,
+                patterns: PatternSequence | PatternLevels, calibration: Calibration,
                 settings: AlbedoSettings) -> ViewAlbedo:
     """The albedo of every pixel of a view that has a point in ``cloud`` (camera frame,
-    with pixels), from the view's frames ``stack`` under ``patterns``."""
+    with pixels), from the view's frames ``stack`` under ``patterns`` (or their
+    ``PatternLevels`` at the settings' margin)."""
     h, w = shape
     c = 1 if stack.frames.ndim == 3 else 3
     image = np.full((h * w, c), np.nan, np.float32)
@@ -144,8 +145,10 @@ def view_albedo(cloud: PointCloud, shape: tuple[int, int], stack: CaptureStack,
     normals, _ = window_normals(point_grid(points, pixels, shape), (lens.fx + lens.fy) / 2,
                                 cfg.normal_radius_mm)
     normals = normals.reshape(-1, 3)[pixels]
+    if isinstance(patterns, PatternSequence):
+        patterns = PatternLevels.of(patterns, cfg.margin_px)
     fit = fit_ambient_reflectance(stack, patterns, pixels, projector_points(points, calibration),
-                                  settings.gamma, cfg.margin_px, cfg.saturation)
+                                  settings.gamma, cfg.saturation)
     irr, cos = relative_irradiance(points, normals, projector_centre(calibration),
                                    settings.reference_mm)
     albedo = albedo_from_reflectance(fit.reflectance, irr, np.asarray(settings.reference_dn))
@@ -197,13 +200,14 @@ class AlbedoStep:
         calibration.require_projector("colour: albedo")
         self.calibration = calibration
         self.settings = settings
-        self._patterns: dict[tuple, PatternSequence] = {}
+        self._patterns: dict[tuple, PatternLevels] = {}
 
-    def patterns(self, codec, projector_size_wh: tuple[int, int]) -> PatternSequence:
-        """The codec's patterns for this projector (generated once)."""
+    def patterns(self, codec, projector_size_wh: tuple[int, int]) -> PatternLevels:
+        """The levels of the codec's patterns for this projector (made once)."""
         key = (repr(codec), tuple(projector_size_wh))
         if key not in self._patterns:
-            self._patterns = {key: codec.generate(tuple(projector_size_wh))}
+            seq = codec.generate(tuple(projector_size_wh))
+            self._patterns = {key: PatternLevels.of(seq, self.settings.config.margin_px)}
         return self._patterns[key]
 
     def __call__(self, cloud: PointCloud, shape: tuple[int, int], stack: CaptureStack, codec,
