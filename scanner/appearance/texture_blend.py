@@ -5,9 +5,10 @@ each view's gain is matched to the others on their overlaps, so no seam shows wh
 views' contributions change.
 
 Gains: for every pair of views, the median log ratio of their albedos at the vertices
-both saw; one log gain per view by least squares over the pairs (their mean fixed at 0:
-the blend keeps the views' common scale). A view whose albedo came out 10 % bright (a
-lamp switched on, a drifting projector) is pulled back to the others."""
+both saw; one log gain per view by least squares over the pairs, then all divided by
+their median, so the blend keeps the scale most views agree on. A view whose albedo
+came out 10 % bright (a lamp switched on, a drifting projector) is pulled back to the
+others, and the others stay as they were."""
 
 from __future__ import annotations
 
@@ -127,8 +128,8 @@ def pair_log_ratios(values: np.ndarray, weights: np.ndarray
 
 
 def match_gains(pairs: list[tuple[int, int, float, float]], views: int) -> np.ndarray:
-    """One gain per view (their log mean 0) that best equalises the pairs' ratios:
-    least squares of log g_a - log g_b = -log ratio_ab, weighted by sqrt(shared count)."""
+    """One gain per view (their median 1) that best equalises the pairs' ratios: least
+    squares of log g_a - log g_b = -log ratio_ab, weighted by sqrt(shared count)."""
     rows, rhs = [], []
     for a, b, d, count in pairs:
         r = np.zeros(views)
@@ -144,7 +145,7 @@ def match_gains(pairs: list[tuple[int, int, float, float]], views: int) -> np.nd
         rows.append(r)
         rhs.append(0.0)
     x, *_ = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)
-    return np.exp(x)
+    return np.exp(x - np.median(x))
 
 
 def _seam(pairs: list[tuple[int, int, float, float]], gains: np.ndarray) -> float:

@@ -71,8 +71,8 @@ def albedo_settings(config: AlbedoConfig, rig: dict, calibration: Calibration,
         ref = (DEFAULT_REFERENCE_DN,) * 3
         sources["reference_dn"] = "default (full scale): albedo relative"
     ref = tuple(float(x) for x in ref)
-    if not colour:
-        ref = (float(LUMA @ np.asarray(ref)),)
+    if not colour:  # a grey camera sees the luminance of the three
+        ref = (ref[0],) if len(set(ref)) == 1 else (float(LUMA @ np.asarray(ref)),)
     if config.reference_distance_mm is not None:
         dist = float(config.reference_distance_mm)
         sources["reference_distance_mm"] = "albedo.reference_distance_mm"
