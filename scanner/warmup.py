@@ -4,7 +4,8 @@ of the same frames as 16-bit: some batch kernels compile a variant per sample ty
 triangulated both ways, and decoded and triangulated in one pass where the codec has one
 (grey and colour frames). numba caches what it compiles beside the modules, so the first
 real scan after set-up does not pay for it. ``decode_view`` runs Gray code's still-scene
-test first (scanner.codecs.motion_kernels), so that kernel compiles here too. ``scripts/setup.sh`` runs ``python -m scanner.warmup``."""
+test first (scanner.codecs.motion_kernels), so that kernel compiles here too, and the
+albedo step's kernels (scanner.appearance) on the Gray code view. ``scripts/setup.sh`` runs ``python -m scanner.warmup``."""
 
 from __future__ import annotations
 
@@ -93,10 +94,33 @@ def warm_up(say=print) -> float:
                        for frames in (stack, colour_stack(stack))
                        if codec.decode_points(frames, size, pipeline.fused_triangulator())]
             say(f"warm-up: {params} {method}: {points[0]} points")
+        if params == {"kind": "graycode"}:
+            say(f"warm-up: albedo: {warm_albedo(config, calibration, codec, stack, size)} pixels")
     stored = store_default_ray_tables()
     if stored is not None:
         say(f"warm-up: the shipped sim rig's ray tables stored in {stored}")
     return time.perf_counter() - t0
+
+
+def warm_albedo(config, calibration, codec, stack, size) -> int:
+    """The albedo step (scanner.appearance: its least squares pass, per sample type and
+    channels, and the normals' fit) on a tiny view, grey 8- and 16-bit and colour."""
+    import numpy as np
+
+    from .appearance.view_albedo import AlbedoStep, albedo_settings
+    from .appearance_config import AlbedoConfig
+    from .config import TriangulationConfig
+    from .pipeline import ScanPipeline
+    from .types import CaptureStack
+
+    settings = albedo_settings(AlbedoConfig(), config.model_dump(mode="json"), calibration,
+                               codec.params())
+    pipeline = ScanPipeline.for_scan(calibration, TriangulationConfig(method="ray-plane"),
+                                     albedo=AlbedoStep(calibration, settings))
+    wide = CaptureStack(stack.frames.astype(np.uint16) * 257, stack.pattern_names)
+    views = [pipeline.decode_view(0, 0.0, codec, frames, size)
+             for frames in (stack, wide, colour_stack(stack))]
+    return int(views[0].albedo.stats["albedo_pixels"])
 
 
 def store_default_ray_tables() -> Path | None:

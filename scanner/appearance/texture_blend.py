@@ -14,13 +14,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from ..geometry import invert_transform
 from ..optics import Lens
 
 MIN_COS = 0.1  # a view counts for a vertex when camera and projector see it at least this squarely
+WEIGHT_POWER = 2.0  # a view's weight: (cos view x cos incidence) ** this (oblique views err most)
 MIN_SHARED = 50  # vertices two views must share for their gain ratio to count
 PRIOR = 1e-3  # weight of each view's log gain toward 0 (views with no overlap stay at 1)
 
@@ -72,11 +72,25 @@ def depth_image(points: np.ndarray, lens: Lens) -> np.ndarray:
     return depth.reshape(h, w).astype(np.float32)
 
 
+def bilinear(image: np.ndarray, px: np.ndarray) -> np.ndarray:
+    """(N, C) bilinear samples of an (H, W, C) image at pixel coordinates (N, 2) inside
+    it; NaN where any of the four pixels is NaN."""
+    h, w = image.shape[:2]
+    x = np.clip(px[:, 0].astype(np.float64), 0, w - 1)
+    y = np.clip(px[:, 1].astype(np.float64), 0, h - 1)
+    x0 = np.minimum(np.floor(x).astype(np.int64), w - 2 if w > 1 else 0)
+    y0 = np.minimum(np.floor(y).astype(np.int64), h - 2 if h > 1 else 0)
+    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    return ((1 - fy) * ((1 - fx) * image[y0, x0] + fx * image[y0, x1])
+            + fy * ((1 - fx) * image[y1, x0] + fx * image[y1, x1])).astype(np.float32)
+
+
 def view_samples(vertices: np.ndarray, normals: np.ndarray, view: ViewImage, lens: Lens,
                  depth_tolerance_mm: float) -> tuple[np.ndarray, np.ndarray]:
     """One view's albedo at each vertex (V, C) (bilinear; NaN where the view did not see
     it) and its weight (V,): cosine of the viewing angle times cosine of the projector's
-    incidence, 0 where unseen."""
+    incidence, squared (``WEIGHT_POWER``), 0 where unseen."""
     cam_from_scan = invert_transform(np.asarray(view.scan_from_view, np.float64))
     rot, t = cam_from_scan[:3, :3], cam_from_scan[:3, 3]
     p = np.asarray(vertices, np.float64) @ rot.T + t
@@ -101,12 +115,10 @@ def view_samples(vertices: np.ndarray, normals: np.ndarray, view: ViewImage, len
     cos_v = np.einsum("ij,ij->i", n[idx], to_cam)
     cos_p = np.einsum("ij,ij->i", n[idx], to_proj)
     seen &= (cos_v >= MIN_COS) & (cos_p >= MIN_COS)
-    sample = np.stack([cv2.remap(np.ascontiguousarray(view.albedo[:, :, k]), px[:, 0:1], px[:, 1:2],
-                                 cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                                 borderValue=np.nan)[:, 0] for k in range(c)], axis=1)
+    sample = bilinear(view.albedo, px)
     seen &= np.isfinite(sample).all(axis=1)
     values[idx[seen]] = sample[seen]
-    weight[idx[seen]] = (cos_v[seen] * cos_p[seen]).astype(np.float32)
+    weight[idx[seen]] = ((cos_v[seen] * cos_p[seen]) ** WEIGHT_POWER).astype(np.float32)
     return values, weight
 
 
@@ -115,7 +127,7 @@ def pair_log_ratios(values: np.ndarray, weights: np.ndarray
     """(a, b, median log(albedo_a / albedo_b) over the vertices both saw, their count)
     for every pair of views sharing at least ``MIN_SHARED`` vertices (luminance: the
     channels' mean)."""
-    lum = np.nanmean(values, axis=2) if values.ndim == 3 else values
+    lum = values.mean(axis=2) if values.ndim == 3 else values  # NaN where unseen
     with np.errstate(divide="ignore", invalid="ignore"):
         logs = np.log(np.where(weights > 0, lum, np.nan))
     out = []
