@@ -97,47 +97,57 @@ def frame_scale(stack: CaptureStack) -> float:
     return 255.0 / float(np.iinfo(stack.frames.dtype).max)
 
 
+BLOCK = 2048  # pixels a task takes through every frame (its sums stay in cache)
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def _fit(frames, pixels, proj, levels, uniform, lut, scale, clip, min_spread, ambient,
          reflectance, residual, used):
     """Per pixel ``pixels[i]`` (flat camera index) and channel: least squares u, r of
     I = u + r p over the frames whose pattern is uniform at projector pixel ``proj[i]``
     (-1: none), samples at or above ``clip`` (grey levels) left out; NaN where the
-    frames' levels spread too little. ``frames``: (N, H*W, C)."""
+    frames' levels spread too little. ``frames``: (N, H*W, C). Blocks of ``BLOCK``
+    pixels in parallel, each through the frames one after another (raster-ordered
+    pixels read each frame's rows in order)."""
     n, c_n = frames.shape[0], frames.shape[2]
-    for i in prange(pixels.shape[0]):
-        j = proj[i]
-        px = pixels[i]
-        count = 0
-        for c in range(c_n):
-            s0 = s1 = s2 = t0 = t1 = q = 0.0
-            if j >= 0:
-                for k in range(n):
-                    if not uniform[k, j]:
-                        continue
-                    if c == 0:
-                        count += 1
-                    sample = np.float64(frames[k, px, c]) * scale
+    m = pixels.shape[0]
+    for b in prange((m + BLOCK - 1) // BLOCK):
+        lo = b * BLOCK
+        hi = min(m, lo + BLOCK)
+        sums = np.zeros((hi - lo, c_n, 6))
+        count = np.zeros(hi - lo, np.int16)
+        for k in range(n):
+            for i in range(lo, hi):
+                j = proj[i]
+                if j < 0 or not uniform[k, j]:
+                    continue
+                count[i - lo] += 1
+                p = lut[levels[k, j]]
+                for c in range(c_n):
+                    sample = np.float64(frames[k, pixels[i], c]) * scale
                     if sample >= clip:
                         continue
-                    p = lut[levels[k, j]]
-                    s0 += 1.0
-                    s1 += p
-                    s2 += p * p
-                    t0 += sample
-                    t1 += p * sample
-                    q += sample * sample
-            det = s0 * s2 - s1 * s1
-            if det > min_spread * min_spread * max(s0, 1.0) * max(s0, 1.0):
-                r = (s0 * t1 - s1 * t0) / det
-                u = (s2 * t0 - s1 * t1) / det
-                sse = q - 2 * u * t0 - 2 * r * t1 + u * u * s0 + 2 * u * r * s1 + r * r * s2
-                ambient[i, c] = u
-                reflectance[i, c] = r
-                residual[i, c] = np.sqrt(max(sse, 0.0) / max(s0 - 2.0, 1.0))
-            else:
-                ambient[i, c] = reflectance[i, c] = residual[i, c] = np.nan
-        used[i] = count
+                    acc = sums[i - lo, c]
+                    acc[0] += 1.0
+                    acc[1] += p
+                    acc[2] += p * p
+                    acc[3] += sample
+                    acc[4] += p * sample
+                    acc[5] += sample * sample
+        for i in range(lo, hi):
+            used[i] = count[i - lo]
+            for c in range(c_n):
+                s0, s1, s2, t0, t1, q = sums[i - lo, c]
+                det = s0 * s2 - s1 * s1
+                if det > min_spread * min_spread * max(s0, 1.0) * max(s0, 1.0):
+                    r = (s0 * t1 - s1 * t0) / det
+                    u = (s2 * t0 - s1 * t1) / det
+                    sse = q - 2 * u * t0 - 2 * r * t1 + u * u * s0 + 2 * u * r * s1 + r * r * s2
+                    ambient[i, c] = u
+                    reflectance[i, c] = r
+                    residual[i, c] = np.sqrt(max(sse, 0.0) / max(s0 - 2.0, 1.0))
+                else:
+                    ambient[i, c] = reflectance[i, c] = residual[i, c] = np.nan
 
 
 def fit_ambient_reflectance(stack: CaptureStack, patterns: PatternLevels, pixels: np.ndarray,

@@ -12,9 +12,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import njit, prange
 
 from ..appearance_config import AlbedoConfig
 from ..calibration.model import Calibration
+from ..kernels import PARALLEL_LOCK
 from ..types import CaptureStack, PatternSequence, PointCloud
 from .albedo import PatternLevels, albedo_from_reflectance, fit_ambient_reflectance
 from .irradiance import projector_centre, relative_irradiance
@@ -116,13 +118,36 @@ class ViewAlbedo:
         return np.isfinite(self.image[:, :, 0])
 
 
+@njit(cache=True, parallel=True, error_model="numpy")
+def _project(points, rot, t, lens, out):
+    """Projector pixel (u, v) of camera-frame points (N, 3) through the five-term lens
+    ``lens`` (fx, fy, cx, cy, k1, k2, p1, p2, k3); NaN behind the projector."""
+    fx, fy, cx, cy, k1, k2, p1, p2, k3 = (lens[0], lens[1], lens[2], lens[3], lens[4], lens[5],
+                                          lens[6], lens[7], lens[8])
+    for i in prange(points.shape[0]):
+        q = np.empty(3)
+        for r in range(3):
+            q[r] = rot[r, 0] * points[i, 0] + rot[r, 1] * points[i, 1] + rot[r, 2] * points[i, 2] + t[r]
+        if not q[2] > 1.0:
+            out[i, 0] = out[i, 1] = np.nan
+            continue
+        x, y = q[0] / q[2], q[1] / q[2]
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        out[i, 0] = fx * (x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)) + cx
+        out[i, 1] = fy * (y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y) + cy
+
+
 def projector_points(points: np.ndarray, calibration: Calibration) -> np.ndarray:
-    """Projector pixel coordinates (N, 2) of camera-frame points (N, 3); NaN behind it."""
+    """Projector pixel coordinates (N, 2) of camera-frame points (N, 3); NaN behind it
+    (``Lens.project``'s model, compiled: a million points in a few milliseconds)."""
     pfc = calibration.proj_from_cam.matrix()
-    q = np.asarray(points, np.float64) @ pfc[:3, :3].T + pfc[:3, 3]
-    out = np.full((len(q), 2), np.nan)
-    front = q[:, 2] > 1.0
-    out[front] = calibration.projector.lens().project(q[front])
+    lens = calibration.projector.lens()
+    vec = np.array([lens.K[0, 0], lens.K[1, 1], lens.K[0, 2], lens.K[1, 2], *lens.dist[:5]], np.float64)
+    out = np.empty((len(points), 2))
+    with PARALLEL_LOCK:
+        _project(np.ascontiguousarray(points, np.float64), np.ascontiguousarray(pfc[:3, :3]),
+                 np.ascontiguousarray(pfc[:3, 3]), vec, out)
     return out
 
 
@@ -162,12 +187,21 @@ def view_albedo(cloud: PointCloud, shape: tuple[int, int], stack: CaptureStack,
     return ViewAlbedo(image.reshape(h, w, c), weight.reshape(h, w), stats)
 
 
+def _srgb_table(steps: int) -> np.ndarray:
+    a = np.arange(steps) / (steps - 1)
+    enc = np.where(a <= 0.0031308, 12.92 * a, 1.055 * a ** (1 / 2.4) - 0.055)
+    return np.clip(np.rint(enc * 255.0), 0, 255).astype(np.uint8)
+
+
+SRGB_STEPS = 1 << 14  # linear steps of the table (finer than 8-bit sRGB's near black)
+_SRGB = _srgb_table(SRGB_STEPS)
+
+
 def srgb8(albedo: np.ndarray) -> np.ndarray:
     """uint8 sRGB encoding of linear albedo (0-1, clipped; NaN as 0): the colour viewers
     and glTF expect of 8-bit colours, whose linear value is the albedo itself."""
-    a = np.clip(np.nan_to_num(np.asarray(albedo, np.float64)), 0.0, 1.0)
-    enc = np.where(a <= 0.0031308, 12.92 * a, 1.055 * a ** (1 / 2.4) - 0.055)
-    return np.clip(np.rint(enc * 255.0), 0, 255).astype(np.uint8)
+    a = np.nan_to_num(np.asarray(albedo, np.float32), nan=0.0)
+    return _SRGB[np.clip(np.rint(a * np.float32(SRGB_STEPS - 1)), 0, SRGB_STEPS - 1).astype(np.int32)]
 
 
 def albedo_colours(albedo: ViewAlbedo, cloud: PointCloud) -> np.ndarray:
@@ -176,18 +210,19 @@ def albedo_colours(albedo: ViewAlbedo, cloud: PointCloud) -> np.ndarray:
     scaled by the view's median ratio of albedo colour to it, so they stay in scale."""
     pixels = np.asarray(cloud.pixels, np.int64)
     image = albedo.image.reshape(-1, albedo.image.shape[2])[pixels]
-    if image.shape[1] == 1:
-        image = np.repeat(image, 3, axis=1)
     have = np.isfinite(image[:, 0])
-    out = srgb8(image).astype(np.float64)
-    old = cloud.colors.astype(np.float64) if cloud.colors is not None else None
-    if old is not None and (~have).any():
+    out = srgb8(image)
+    if out.shape[1] == 1:
+        out = np.repeat(out, 3, axis=1)
+    missing = np.flatnonzero(~have)
+    if cloud.colors is not None and len(missing):
+        old = cloud.colors.astype(np.float64)
         ratio = np.ones(3)
-        lit = have & (old.min(axis=1) > 0)
-        if lit.any():
+        lit = np.flatnonzero(have & (old.min(axis=1) > 0))[::16]  # a sample is enough
+        if len(lit):
             ratio = np.median(out[lit] / old[lit], axis=0)
-        out[~have] = np.clip(np.rint(old[~have] * ratio), 0, 255)
-    return out.astype(np.uint8)
+        out[missing] = np.clip(np.rint(old[missing] * ratio), 0, 255).astype(np.uint8)
+    return out
 
 
 class AlbedoStep:
