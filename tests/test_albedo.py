@@ -93,11 +93,11 @@ def test_albedo_within_3_percent_of_the_truth_on_lit_pixels(runs, name):
     m = runs[name]
     rms, coverage = relative_rms(m, m["lit"])
     assert coverage > 0.99, coverage  # measured: 99.6 %
-    assert rms < 0.03, rms  # measured: 2.5 %
+    assert rms < 0.03, rms  # measured: 2.45, 2.50, 2.45 %
     # away from shadow edges and silhouettes (2 pixels in) the camera blur mixes nothing
     inner = cv2.erode(m["lit"].astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
     rms_inner, _ = relative_rms(m, inner)
-    assert rms_inner < 0.02, rms_inner  # measured: 1.6 %
+    assert rms_inner < 0.02, rms_inner  # measured: 1.55, 1.61, 1.55 %
     for body in (0, 1):  # the two spheres alone: curved, lit at every incidence
         assert relative_rms(m, inner & (m["ids"] == body))[0] < 0.03  # measured: 2.3, 2.8 %
 
@@ -110,7 +110,7 @@ def test_albedo_does_not_depend_on_ambient_light_or_gamma(runs):
         ok = both & np.isfinite(other)
         diff = other[ok] / base["albedo"][:, :, 0][ok] - 1
         assert abs(float(np.mean(diff))) < 0.003, (name, np.mean(diff))  # the same scale
-        assert float(np.sqrt(np.mean(diff**2))) < 0.02, name  # noise only
+        assert float(np.sqrt(np.mean(diff**2))) < 0.01, name  # noise only (measured: 0.47 %)
 
 
 def test_the_reference_of_a_sim_rig_is_its_cameras_white_level(runs):
@@ -127,12 +127,12 @@ def test_colour_albedo_per_channel():
     assert have.sum() > 0.99 * inner.sum()
     rel = m["albedo"][have] / m["true"][have] - 1  # (n, 3)
     rms = np.sqrt(np.mean(rel**2, axis=0))
-    assert np.all(rms < 0.03), rms
-    # the spheres' colours come out as the scene gives them
+    assert np.all(rms < 0.025), rms  # measured: 1.7, 1.8, 2.0 %
+    # the spheres' colours come out as the scene gives them (measured: within 0.11 %)
     for colour in (COLOURS["sphere-left"], COLOURS["sphere-right"]):
         sel = have & np.all(np.isclose(m["true"], 0.8 * np.array(colour)), axis=2)
         ratio = np.median(m["albedo"][sel], axis=0) / (0.8 * np.array(colour))
-        assert np.allclose(ratio, 1.0, atol=0.02), ratio
+        assert np.allclose(ratio, 1.0, atol=0.01), ratio
 
 
 def test_the_projector_response_is_undone_for_grey_levels():
