@@ -233,6 +233,7 @@ class ScanController:
             "save_frames": self.save_frames,
             **({"frame_store": frame_store(camera_format(self.rig.camera), (h, w))}
                if self.save_frames and self.frame_layout == "npy" else {}),
+            **({"albedo": self.pipeline.albedo.settings.record()} if self.pipeline.albedo else {}),
         }
 
     def run(self, resume: SavedSession | None = None) -> ScanResult:

@@ -100,6 +100,8 @@ def process_session(
         raise SessionError(f"{root}: these settings leave no point in any view; nothing was "
                            "overwritten (loosen the thresholds, or --allow-empty to write it anyway)")
     records = [{**rec, **merged[result.index].record()} for rec, result in zip(m["views"], views)]
+    if pipeline.albedo is not None:  # the reference and gamma it was measured with
+        m = {**m, "albedo": pipeline.albedo.settings.record()}
     m = {**m, "views": records, "codec": codec.params(), **pipeline.reports, "processed": {
         "at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "triangulation": tri.model_dump()}}
     planned = _section(m, where, "rig", "scan").get("angles_deg")

@@ -200,6 +200,8 @@ def test_capture_writes_albedo_png_and_albedo_colours_and_process_redoes_them(tm
     assert raw.dtype == np.uint16 and raw.shape == (256, 320)
     albedo = read_albedo_png(png)[:, :, 0]
     m = json.loads((tmp_path / "s" / "session.json").read_text())
+    assert m["albedo"]["reference_dn"] == [pytest.approx(230.0 * 0.98)]
+    assert m["albedo"]["sources"]["gamma"] == "default 1 (none measured)"
     rec = m["views"][0]["albedo"]
     assert rec["albedo_pixels"] == int(np.isfinite(albedo).sum()) > 0.9 * m["views"][0]["points"]
     # the blob (0.75) and the table top (0.6) at a quarter size camera: the albedo image
