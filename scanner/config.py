@@ -41,6 +41,7 @@ from .scene_config import (  # noqa: F401
 )
 from .errors import ConfigError
 from .brdf_config import BrdfConfig
+from .appearance_config import AlbedoConfig, ColourSource
 from .mesh_config import MeshConfig
 from .planning_config import PlanningConfig
 from .stage_config import RegistrationConfig, ScanSet, StageName
@@ -101,6 +102,11 @@ class ScanPlan(StrictModel):
     mesh: MeshConfig = MeshConfig()
     brdf: BrdfConfig = BrdfConfig()
     planning: PlanningConfig = PlanningConfig()  # scanner capture --plan auto
+    colour: ColourSource = Field("white", description="the points' and the mesh's colour: white "
+                                 "(the camera's fully lit frame, as it came) or albedo (measured "
+                                 "from every pattern pair, shading and light fall-off taken out; "
+                                 "view-NNN/albedo.png is written; scanner.appearance)")
+    albedo: AlbedoConfig = AlbedoConfig()
 
     @field_validator("codec", mode="wrap")
     @classmethod
@@ -119,6 +125,9 @@ class ScanPlan(StrictModel):
         if "brdf" in self.stages and self.stages[-2:] != ["mesh", "brdf"]:
             raise ValueError(f"stages: brdf needs the mesh, so mesh comes right before it (got "
                              f"{self.stages})")
+        if self.colour == "albedo" and self.hdr is not None:
+            raise ValueError("colour: albedo does not take an hdr capture yet (its pixels come "
+                             "from different exposures); use colour: white or remove hdr")
         return self
 
     @model_validator(mode="after")

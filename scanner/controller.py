@@ -30,7 +30,7 @@ from .frames import FrameFormat, to_grey8
 from .hdr import FusedStack, fuse_exposures
 from .memory_budget import STACKS_IN_FLIGHT  # one view captured while the last is decoded
 from .pipeline import ScanPipeline, ViewResult
-from .scan_stages import build_scan_stages
+from .scan_stages import albedo_step, build_scan_stages
 from .protocols import ExposureControl, GainControl, ObjectPlacer
 from .rig import Rig
 from .ply import ply_records, read_ply
@@ -235,8 +235,9 @@ class ScanController:
         self.codec = make_codec(self.plan.codec)
         self.others = list(rig.cameras)[1:]  # a stereo rig's second camera
         self.stereo = self._stereo_pair() if self.others else None
-        self.pipeline = ScanPipeline.for_scan(self.calibration, self.plan.triangulation,
-                                              build_scan_stages(self.plan, self.calibration))
+        self.pipeline = ScanPipeline.for_scan(
+            self.calibration, self.plan.triangulation, build_scan_stages(self.plan, self.calibration),
+            albedo_step(self.plan, rig.config.model_dump(mode="json"), self.calibration))
         self.projector_size = tuple(self.rig.projector.size_wh)
         self.sequence = self.codec.generate(self.projector_size)
 
@@ -272,6 +273,7 @@ class ScanController:
             **({"cameras": list(self.rig.cameras), "triangulation": "camera-camera"} if self.others else {}),
             **({"frame_store": frame_store(camera_format(self.rig.camera), (h, w), self.others)}
                if self.save_frames and self.frame_layout == "npy" else {}),
+            **({"albedo": self.pipeline.albedo.settings.record()} if self.pipeline.albedo else {}),
         }
 
     def run(self, resume: SavedSession | None = None) -> ScanResult:
@@ -555,7 +557,8 @@ class ScanController:
             t1 = time.perf_counter()
             record = result.record()
             if writer:
-                writer.write_view(view, result.cloud, record, result.camera_shape)
+                writer.write_view(view, result.cloud, record, result.camera_shape,
+                                  None if result.albedo is None else result.albedo.image)
             # the manifest holds this record: the write time reaches disk with the next save
             record["timings"]["write_s"] = result.timings["write_s"] = time.perf_counter() - t1
             views[view] = result

@@ -16,7 +16,8 @@ from .codecs.base import make_codec
 from .config import ScanPlan, TriangulationConfig
 from .errors import ConfigError, ScannerError, SessionError, storage_error
 from .pipeline import ScanPipeline
-from .scan_stages import build_scan_stages
+from .appearance.albedo_png import ALBEDO_PNG, encode_albedo_png
+from .scan_stages import albedo_step, build_scan_stages
 from .ply import write_ply
 from .yamlio import format_validation_error
 from .files import discard, write_file_atomic, write_json_atomic
@@ -92,7 +93,8 @@ def process_session(
     else:  # PNG frames are checked by reading them
         stacks = {v: session.load_frames(v, (h, w)) for v in session.view_indices}
     plan = saved_plan(m, where)
-    pipeline = ScanPipeline.for_scan(calibration, tri, build_scan_stages(plan, calibration))
+    pipeline = ScanPipeline.for_scan(calibration, tri, build_scan_stages(plan, calibration),
+                                     albedo_step(plan, _section(m, where, "rig"), calibration))
     views = []
     for rec in m["views"]:
         view = rec["index"]
@@ -111,6 +113,8 @@ def process_session(
         raise SessionError(f"{root}: these settings leave no point in any view; nothing was "
                            "overwritten (loosen the thresholds, or --allow-empty to write it anyway)")
     records = [{**rec, **merged[result.index].record()} for rec, result in zip(m["views"], views)]
+    if pipeline.albedo is not None:  # the reference and gamma it was measured with
+        m = {**m, "albedo": pipeline.albedo.settings.record()}
     m = {**m, "views": records, "codec": codec.params(), **pipeline.reports, "processed": {
         "at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "triangulation": tri.model_dump()}}
     planned = _section(m, where, "rig", "scan").get("angles_deg")
@@ -124,6 +128,8 @@ def process_session(
         if has_pixel_grid(r.cloud, r.camera_shape):
             files += [(vd / name, png) for name, png in encode_view_maps(r.cloud, r.camera_shape).items()]
             m["view_maps"] = manifest_entry()
+        if r.albedo is not None:
+            files.append((vd / ALBEDO_PNG, encode_albedo_png(r.albedo.image)))
     files.append((session.root / "scan.ply", cloud))
     _swap_in(session.root, files, m)
     return ProcessResult(records, cloud, [path for path, _ in files])

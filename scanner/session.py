@@ -1,5 +1,6 @@
 """A scan session on disk: session.json, view-NNN/{frames.npy, cloud.ply, depth.png,
-coverage.png, confidence.png}, scan.ply.
+coverage.png, confidence.png, albedo.png}, scan.ply (albedo.png where the scan plan
+measures albedo: scanner.appearance.albedo_png).
 
 The manifest is rewritten atomically after every view, so whatever was captured before
 a failure stays readable, and ``scanner process`` can redo everything from the frames.
@@ -20,6 +21,7 @@ from typing import Literal, Protocol
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from .appearance.albedo_png import ALBEDO_PNG, write_albedo_png
 from .calibration.model import PositiveSize
 from .errors import SessionError, StorageError, storage_error
 from .files import discard, write_file_atomic, write_json_atomic
@@ -206,10 +208,12 @@ class SessionWriter:
             self.manifest["hdr_exposures_us"] = list(exposures_us)
 
     def write_view(self, view: int, cloud: PointCloud, record: dict,
-                   shape: tuple[int, int] | None = None) -> list[Path]:
+                   shape: tuple[int, int] | None = None, albedo: np.ndarray | None = None
+                   ) -> list[Path]:
         """The view's cloud.ply and, where the cloud knows its camera pixels on the (H, W)
-        grid ``shape``, its depth, coverage and confidence images (scanner.view_maps);
-        then its record, so a view the manifest lists has all its files. The paths."""
+        grid ``shape``, its depth, coverage and confidence images (scanner.view_maps), and
+        its albedo image (``ALBEDO_PNG``) where measured; then its record, so a view the
+        manifest lists has all its files. The paths."""
         vd = view_dir(self.root, view)
         try:
             vd.mkdir(parents=True, exist_ok=True)
@@ -223,6 +227,9 @@ class SessionWriter:
                 written.append(vd / name)
             with self._lock:
                 self.manifest["view_maps"] = manifest_entry()
+        if albedo is not None:
+            write_albedo_png(vd / ALBEDO_PNG, albedo)
+            written.append(vd / ALBEDO_PNG)
         with self._lock:
             views = [v for v in self.manifest["views"] if v["index"] != view]
             self.manifest["views"] = sorted(views + [record], key=lambda v: v["index"])

@@ -5,7 +5,9 @@ triangulated both ways, and decoded and triangulated in one pass where the codec
 (grey and colour frames). numba caches what it compiles beside the modules, so the first
 real scan after set-up does not pay for it. ``decode_view`` runs Gray code's still-scene
 test first (scanner.codecs.motion_kernels), so that kernel compiles here too, and so does
-two-camera stereo's matching (scanner.stereo_kernels, on a sub-pixel map). ``scripts/setup.sh`` runs ``python -m scanner.warmup``."""
+two-camera stereo's matching (scanner.stereo_kernels, on a sub-pixel map) and the albedo
+step's kernels (scanner.appearance) on the Gray code view. ``scripts/setup.sh`` runs
+``python -m scanner.warmup``."""
 
 from __future__ import annotations
 
@@ -96,6 +98,8 @@ def warm_up(say=print) -> float:
             say(f"warm-up: {params} {method}: {points[0]} points")
         if maps[1].subpixel and maps[1].v is not None:  # two-camera stereo's matching kernel
             say(f"warm-up: {params} stereo: {stereo_points(maps[1], calibration)} points")
+        if params == {"kind": "graycode"}:
+            say(f"warm-up: albedo: {warm_albedo(config, calibration, codec, stack, size)} pixels")
     stored = store_default_ray_tables()
     if stored is not None:
         say(f"warm-up: the shipped sim rig's ray tables stored in {stored}")
@@ -113,6 +117,27 @@ def stereo_points(corr, calibration) -> int:
     b_from_a[0, 3] = -100.0
     pair = StereoPair("a", "b", calibration.camera, calibration.camera, b_from_a)
     return len(triangulate_stereo(corr, corr, pair, 1e9))
+
+
+def warm_albedo(config, calibration, codec, stack, size) -> int:
+    """The albedo step (scanner.appearance: its least squares pass, per sample type and
+    channels, and the normals' fit) on a tiny view, grey 8- and 16-bit and colour."""
+    import numpy as np
+
+    from .appearance.view_albedo import AlbedoStep, albedo_settings
+    from .appearance_config import AlbedoConfig
+    from .config import TriangulationConfig
+    from .pipeline import ScanPipeline
+    from .types import CaptureStack
+
+    settings = albedo_settings(AlbedoConfig(), config.model_dump(mode="json"), calibration,
+                               codec.params())
+    pipeline = ScanPipeline.for_scan(calibration, TriangulationConfig(method="ray-plane"),
+                                     albedo=AlbedoStep(calibration, settings))
+    wide = CaptureStack(stack.frames.astype(np.uint16) * 257, stack.pattern_names)
+    views = [pipeline.decode_view(0, 0.0, codec, frames, size)
+             for frames in (stack, wide, colour_stack(stack))]
+    return int(views[0].albedo.stats["albedo_pixels"])
 
 
 def store_default_ray_tables() -> Path | None:

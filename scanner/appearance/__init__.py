@@ -1,1 +1,2 @@
-"""Appearance of a scan: how its surface reflects the projector's light."""
+"""Appearance: what a scan knows of the surface besides its shape (albedo, colour
+texture, reflectance models) — how it reflects the projector's light."""
