@@ -35,7 +35,7 @@ BRIGHT = 1.15  # one view's albedo this much too bright
 
 def turntable_rig(folder: Path) -> Path:
     """configs/sim-turntable.yaml with a 640x512 camera (no supersampling), six views,
-    albedo colours and a PLY mesh."""
+    albedo colours and a PLY mesh; no registration."""
     data = yaml.safe_load((CONFIGS / "sim-turntable.yaml").read_text())
     lens = data["camera"]["lens"]
     lens["size_wh"] = [v // 2 for v in lens["size_wh"]]
@@ -45,7 +45,9 @@ def turntable_rig(folder: Path) -> Path:
     for obj in data["scene"]["objects"]:
         if obj.get("kind") == "mesh":
             obj["path"] = str((CONFIGS / obj["path"]).resolve())
-    data["scan"].update(angles_deg=ANGLES, colour="albedo")
+    # the table's own angles place the views (six 60 degrees apart overlap too little to
+    # register, and registration is not what this tests)
+    data["scan"].update(angles_deg=ANGLES, colour="albedo", stages=["mesh"])
     data["scan"]["mesh"].update(formats=["ply"], preview=False)
     path = folder / "turntable-albedo.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
