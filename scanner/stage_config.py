@@ -43,8 +43,14 @@ class RegistrationConfig(StrictModel):
                                          "times the median pair's are left out, one at a time "
                                          "(while the views stay connected), and the step rerun; "
                                          "none: keep every pair")
-    refine_rounds: int = Field(0, ge=0, le=10, description="pairwise ICP again from the "
-                               "global poses, then the global step again, this many times")
+    refine_rounds: int = Field(1, ge=0, le=10, description="the final pass: pairwise ICP "
+                               "again from the global poses (sources at final_voxel_mm, down to "
+                               "final_distance_mm), then the global step again, this many times")
+    final_voxel_mm: Positive = Field(0.5, description="final pass: ICP source points, one per "
+                                     "voxel of this size (finer than voxel_mm)")
+    final_distance_mm: Positive = Field(0.15, description="final pass: last correspondence "
+                                        "distance and Tukey width (halved down to it from "
+                                        "fine_distance_mm / 2)")
     feature_voxel_mm: Positive = Field(3.0, description="coarse alignment (no prior): FPFH "
                                        "features on a cloud downsampled to this voxel")
     coarse: Literal["ransac", "fgr"] = Field("ransac", description="coarse alignment: RANSAC "

@@ -40,18 +40,20 @@ class _Prepared:
     small: o3d.geometry.PointCloud  # downsampled: ICP source, overlap
     target: o3d.geometry.PointCloud  # every point: ICP target
     tree: cKDTree  # of the downsampled points
+    fine: o3d.geometry.PointCloud  # downsampled finer: the final pass's ICP source
 
     @property
     def small_points(self) -> np.ndarray:
         return np.asarray(self.small.points)
 
 
-def _prepare(view: RegView, voxel_mm: float) -> _Prepared:
+def _prepare(view: RegView, voxel_mm: float, final_voxel_mm: float) -> _Prepared:
     small = downsampled(view.points, view.normals, voxel_mm)
     if len(small.points) < MIN_POINTS:
         raise RegistrationError(f"view {view.index:03d}: too few points to register "
                                 f"({len(view.points)}; at least {MIN_POINTS} voxels of {voxel_mm:g} mm)")
-    return _Prepared(view, small, o3d_cloud(view.points, view.normals), cKDTree(np.asarray(small.points)))
+    return _Prepared(view, small, o3d_cloud(view.points, view.normals), cKDTree(np.asarray(small.points)),
+                     downsampled(view.points, view.normals, final_voxel_mm))
 
 
 def _group_cloud(members: list[_Prepared], poses: dict[int, np.ndarray], voxel_mm: float) -> o3d.geometry.PointCloud:
@@ -118,7 +120,7 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
     t0 = time.perf_counter()
     if len(views) < 2:
         raise RegistrationError(f"registration needs at least two views (got {len(views)})")
-    prepared = {v.index: _prepare(v, cfg.voxel_mm) for v in views}
+    prepared = {v.index: _prepare(v, cfg.voxel_mm, cfg.final_voxel_mm) for v in views}
     ids = sorted(prepared)
     prior = {v.index: (v.prior if use_prior else np.eye(4)) for v in views}
     poses = {k: m.copy() for k, m in prior.items()}
@@ -160,9 +162,9 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
     pairs, final, extra, dropped = _drop_inconsistent(ids, pairs, final, extra, anchor, cfg)
     tree = spanning_tree(anchor, pairs)
     chained = chained_poses(poses[anchor], anchor, tree)
-    for _ in range(cfg.refine_rounds):  # pairwise ICP again from the global poses, then global
+    for _ in range(cfg.refine_rounds):  # the final pass: fine pairwise ICP from the global poses, then global
         pairs = [_pair(prepared, p.target, p.source, np.linalg.inv(final[p.target]) @ final[p.source],
-                       cfg, 2 * cfg.fine_distance_mm, rng) for p in pairs]
+                       cfg, cfg.fine_distance_mm / 2, rng, final=True) for p in pairs]
         tree = spanning_tree(anchor, pairs)
         final, extra = _global(final, pairs, anchor, tree, cfg)
     samples = [_s(p) for p in pairs]
@@ -205,11 +207,14 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
 
 
 def _pair(prepared: dict[int, _Prepared], i: int, j: int, init: np.ndarray, cfg: RegistrationConfig,
-          first_mm: float, rng: np.random.Generator) -> PairResult:
+          first_mm: float, rng: np.random.Generator, final: bool = False) -> PairResult:
+    """ICP of view j onto view i from ``init``: the 2 mm-voxel source down to
+    ``fine_distance_mm``, or (``final``) the finer source down to ``final_distance_mm``."""
     a, b = prepared[i], prepared[j]
-    return register_pair(i, j, a.target, b.small, a.small_points, init, first_mm, cfg.fine_distance_mm,
+    source, rev, last = (b.fine, a.fine, cfg.final_distance_mm) if final else (b.small, a.small, cfg.fine_distance_mm)
+    return register_pair(i, j, a.target, source, a.small_points, init, first_mm, min(first_mm, last),
                          cfg.overlap_distance_mm, cfg.samples_per_pair, rng, (a.tree, b.tree),
-                         (a.small, b.target) if cfg.both_ways else None)
+                         (rev, b.target) if cfg.both_ways else None)
 
 
 def _drop_inconsistent(ids: list[int], pairs: list[PairResult], final: dict[int, np.ndarray], extra: dict,
