@@ -164,7 +164,7 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
     chained = chained_poses(poses[anchor], anchor, tree)
     for _ in range(cfg.refine_rounds):  # the final pass: fine pairwise ICP from the global poses, then global
         pairs = [_pair(prepared, p.target, p.source, np.linalg.inv(final[p.target]) @ final[p.source],
-                       cfg, cfg.fine_distance_mm / 2, rng, final=True) for p in pairs]
+                       cfg, 2 * cfg.final_distance_mm, rng, final=True) for p in pairs]
         tree = spanning_tree(anchor, pairs)
         final, extra = _global(final, pairs, anchor, tree, cfg)
     samples = [_s(p) for p in pairs]
@@ -211,10 +211,13 @@ def _pair(prepared: dict[int, _Prepared], i: int, j: int, init: np.ndarray, cfg:
     """ICP of view j onto view i from ``init``: the 2 mm-voxel source down to
     ``fine_distance_mm``, or (``final``) the finer source down to ``final_distance_mm``."""
     a, b = prepared[i], prepared[j]
-    source, rev, last = (b.fine, a.fine, cfg.final_distance_mm) if final else (b.small, a.small, cfg.fine_distance_mm)
-    return register_pair(i, j, a.target, source, a.small_points, init, first_mm, min(first_mm, last),
+    if final:  # the finer source onto every point of the target
+        source, target, rev, rev_target, last = b.fine, a.target, a.fine, b.target, cfg.final_distance_mm
+    else:  # the 2 mm source onto the finer target: 3-5 times faster than onto every point
+        source, target, rev, rev_target, last = b.small, a.fine, a.small, b.fine, cfg.fine_distance_mm
+    return register_pair(i, j, target, source, a.small_points, init, first_mm, min(first_mm, last),
                          cfg.overlap_distance_mm, cfg.samples_per_pair, rng, (a.tree, b.tree),
-                         (rev, b.target) if cfg.both_ways else None)
+                         (rev, rev_target) if cfg.both_ways else None)
 
 
 def _drop_inconsistent(ids: list[int], pairs: list[PairResult], final: dict[int, np.ndarray], extra: dict,
