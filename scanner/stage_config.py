@@ -50,7 +50,11 @@ class RegistrationConfig(StrictModel):
                                      "voxel of this size (finer than voxel_mm)")
     final_distance_mm: Positive = Field(0.15, description="final pass: last correspondence "
                                         "distance and Tukey width (halved down to it from "
-                                        "fine_distance_mm / 2)")
+                                        "twice it), or final_noise_factor times the pair's "
+                                        "noise where that is larger")
+    final_noise_factor: Positive = Field(5.0, description="final pass: the last correspondence "
+                                         "distance is at least this times the pair's median "
+                                         "point-to-plane distance (noisier views: wider)")
     feature_voxel_mm: Positive = Field(3.0, description="coarse alignment (no prior): FPFH "
                                        "features on a cloud downsampled to this voxel")
     coarse: Literal["ransac", "fgr"] = Field("ransac", description="coarse alignment: RANSAC "

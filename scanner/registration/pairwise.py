@@ -89,6 +89,19 @@ def overlap(a: np.ndarray, b: np.ndarray, a_from_b: np.ndarray, distance_mm: flo
     return max(f_a, f_b)
 
 
+def plane_residual(source: np.ndarray, target: np.ndarray, target_normals: np.ndarray, tree: cKDTree,
+                   target_from_source: np.ndarray, within_mm: float) -> float:
+    """Median point-to-plane distance (mm) of the ``source`` points (own frame) that have
+    a ``target`` point (its tree given) within ``within_mm``: the pair's noise, which
+    sets how tight the final pass's correspondence distance can be."""
+    q = transform_points(target_from_source, source)
+    d, idx = tree.query(q, distance_upper_bound=within_mm)
+    ok = np.isfinite(d)
+    if not ok.any():
+        return float("nan")
+    return float(np.median(np.abs(((q[ok] - target[idx[ok]]) * target_normals[idx[ok]]).sum(axis=1))))
+
+
 def register_pair(target_id: int, source_id: int, target: o3d.geometry.PointCloud,
                   source: o3d.geometry.PointCloud, target_small: np.ndarray, init: np.ndarray,
                   first_mm: float, last_mm: float, overlap_mm: float, samples: int,

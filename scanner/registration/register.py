@@ -18,7 +18,7 @@ from ..stage_config import RegistrationConfig
 from .clouds import RegView, downsampled, o3d_cloud, transform_points
 from .coarse import coarse_align, fpfh
 from .graph import anchor_view, chained_poses, components, spanning_tree
-from .pairwise import PairResult, icp, overlap, register_pair
+from .pairwise import PairResult, icp, overlap, plane_residual, register_pair
 from .posegraph import posegraph
 from .pulli import Samples, pulli, sample_rms
 
@@ -41,6 +41,12 @@ class _Prepared:
     target: o3d.geometry.PointCloud  # every point: ICP target
     tree: cKDTree  # of the downsampled points
     fine: o3d.geometry.PointCloud  # downsampled finer: the final pass's ICP source
+    full_tree: cKDTree | None = None  # of every point, made when the final pass first needs it
+
+    def every_point_tree(self) -> cKDTree:
+        if self.full_tree is None:
+            self.full_tree = cKDTree(self.view.points)
+        return self.full_tree
 
     @property
     def small_points(self) -> np.ndarray:
@@ -164,7 +170,7 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
     chained = chained_poses(poses[anchor], anchor, tree)
     for _ in range(cfg.refine_rounds):  # the final pass: fine pairwise ICP from the global poses, then global
         pairs = [_pair(prepared, p.target, p.source, np.linalg.inv(final[p.target]) @ final[p.source],
-                       cfg, 2 * cfg.final_distance_mm, rng, final=True) for p in pairs]
+                       cfg, 0.0, rng, final=True) for p in pairs]
         tree = spanning_tree(anchor, pairs)
         final, extra = _global(final, pairs, anchor, tree, cfg)
     samples = [_s(p) for p in pairs]
@@ -208,11 +214,17 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
 
 def _pair(prepared: dict[int, _Prepared], i: int, j: int, init: np.ndarray, cfg: RegistrationConfig,
           first_mm: float, rng: np.random.Generator, final: bool = False) -> PairResult:
-    """ICP of view j onto view i from ``init``: the 2 mm-voxel source down to
-    ``fine_distance_mm``, or (``final``) the finer source down to ``final_distance_mm``."""
+    """ICP of view j onto view i from ``init``: the 2 mm-voxel source from ``first_mm``
+    down to ``fine_distance_mm``, or (``final``) the finer source down to
+    ``final_distance_mm`` or ``final_noise_factor`` times the pair's noise (median
+    point-to-plane distance at ``init``), whichever is larger, from twice that."""
     a, b = prepared[i], prepared[j]
-    if final:  # the finer source onto every point of the target
-        source, target, rev, rev_target, last = b.fine, a.target, a.fine, b.target, cfg.final_distance_mm
+    if final:  # the finer source onto every point of the target, as tight as the pair's noise allows
+        noise = plane_residual(np.asarray(b.fine.points), a.view.points, a.view.normals, a.every_point_tree(),
+                               init, cfg.fine_distance_mm)
+        last = max(cfg.final_distance_mm, cfg.final_noise_factor * noise) if np.isfinite(noise) else cfg.fine_distance_mm
+        first_mm = 2 * last
+        source, target, rev, rev_target = b.fine, a.target, a.fine, b.target
     else:  # the 2 mm source onto the finer target: 3-5 times faster than onto every point
         source, target, rev, rev_target, last = b.small, a.fine, a.small, b.fine, cfg.fine_distance_mm
     return register_pair(i, j, target, source, a.small_points, init, first_mm, min(first_mm, last),
