@@ -1,14 +1,15 @@
 """Registration accuracy and time on the sim turntable: per-view pose error against the
 sim's truth and the merged cloud's RMS to the true surface.
 
-Run: .venv/bin/python bench/registration.py [--scale 1.0] [--edges] [--methods pulli posegraph]
+Run: .venv/bin/python bench/registration.py [--scale 1.0 | --window] [--edges] [--methods pulli posegraph]
 
-Scans ``sim-turntable`` (camera scaled by ``--scale``; ``--edges``: Gray code with
-stripe-edge refinement) with the table's angles off by backlash 0.5 deg and a random
+Scans ``sim-turntable`` (camera scaled by ``--scale``, or ``--window``: full resolution
+cut to the sensor window that sees the scene, as the tests scan; ``--edges``: Gray code
+with stripe-edge refinement) with the table's angles off by backlash 0.5 deg and a random
 0.1 deg per move, then registers its 8 views: from the true poses perturbed by 2 deg
 and 2 mm (each method), from the table's commanded angles, and free-hand (no prior).
 Prints the worst view's rotation (deg) and RMS point displacement (mm) relative to the
-anchor view, the merged RMS with the registered, the commanded and the true poses, and
+anchor view and in the best-fit frame, the merged RMS with the registered, the commanded and the true poses, and
 the registration's seconds, then the machine; ends with one JSON line. Asserts nothing.
 """
 
@@ -37,11 +38,12 @@ from tests import test_registration as helpers  # noqa: E402  (the tests' Scan a
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scale", type=float, default=1.0)
+    ap.add_argument("--window", action="store_true")
     ap.add_argument("--edges", action="store_true")
     ap.add_argument("--methods", nargs="+", default=["pulli", "posegraph"])
     args = ap.parse_args()
     helpers.SCALE = args.scale
-    cfg = helpers.small_rig("sim-turntable.yaml")
+    cfg = helpers.window_rig("sim-turntable.yaml") if args.window else helpers.small_rig("sim-turntable.yaml")
     data = cfg.model_dump(mode="json")
     data["turntable"]["angle_error"] = {"backlash_deg": 0.5, "random_deg": 0.1, "seed": 3}
     if args.edges:
@@ -52,7 +54,7 @@ def main() -> None:
     scan_s = time.perf_counter() - t0
     views = list(scan.result.view_clouds)
     true = {v: scan.true_pose(v) for v in views}
-    out = {"scale": args.scale, "edges": args.edges, "points": int(sum(len(c) for c in scan.result.view_clouds.values())),
+    out = {"scale": "window" if args.window else args.scale, "edges": args.edges, "points": int(sum(len(c) for c in scan.result.view_clouds.values())),
            "scan_s": round(scan_s, 1), "merged_rms_true_poses_mm": round(scan.merged_rms(true, 0), 4)}
     commanded = {v: table_from_camera(scan.calibration, np.radians(45 * v)) for v in views}
     out["turntable_prior"] = dict(zip(("deg", "mm"), helpers.report("turntable prior", scan.pose_errors(commanded, 0))))

@@ -42,6 +42,21 @@ def small_rig(name: str, **scan) -> RigConfig:
     return RigConfig.model_validate(data)
 
 
+WINDOW = (300, 296, 720, 400)  # x, y, width, height: every pixel that sees object or table
+
+
+def window_rig(name: str, **scan) -> RigConfig:
+    """A shipped turntable rig with its camera cut to the sensor window ``WINDOW`` (full
+    resolution, the same pixels' rays: only the principal point moves) and the scan
+    plan's fields replaced by ``scan``: a full-size scan's points for 22 % of its pixels."""
+    data = load_rig(CONFIGS / name).model_dump(mode="json")
+    lens = data["cameras"]["camera"]["lens"]
+    x, y, w, h = WINDOW
+    lens.update(size_wh=[w, h], cx=lens["cx"] - x, cy=lens["cy"] - y)
+    data["scan"].update(scan)
+    return RigConfig.model_validate(data)
+
+
 class Scan:
     """A sim scan with the truth of every view (the sim turntable's log)."""
 
@@ -126,11 +141,13 @@ def report(what: str, errors: dict[int, tuple[float, float]]) -> tuple[float, fl
 
 @pytest.fixture(scope="module")
 def turntable(tmp_path_factory) -> Scan:
-    """One 8-view scan of the sim turntable with backlash and random angle errors,
-    registered by the scan plan's register stage (Pulli), shared by the tests here."""
-    cfg = small_rig("sim-turntable.yaml", stages=["register"])
+    """One 8-view scan of the sim turntable with backlash and random angle errors, Gray
+    code with stripe edges at full resolution (the camera cut to the window that sees the
+    scene), registered by the scan plan's register stage (Pulli), shared by the tests here."""
+    cfg = window_rig("sim-turntable.yaml", stages=["register"])
     data = cfg.model_dump(mode="json")
     data["turntable"]["angle_error"] = {"backlash_deg": 0.5, "random_deg": 0.1, "seed": 3}
+    data["scan"]["codec"]["edges"] = True
     return Scan(RigConfig.model_validate(data), tmp_path_factory.mktemp("reg") / "tt")
 
 
@@ -206,15 +223,18 @@ def test_registration_from_a_prior_off_by_2_degrees_and_2_mm(turntable, method):
     assert before[0] > 1.5
     res = register_views(turntable.reg_views(priors), RegistrationConfig(method=method), use_prior=True)
     deg, mm = report(f"{method}: registered", turntable.pose_errors(res.poses, res.report["anchor"]))
-    report(f"{method}: registered, best-fit frame", turntable.pose_errors(res.poses, None))
+    fit_deg, fit_mm = report(f"{method}: registered, best-fit frame", turntable.pose_errors(res.poses, None))
     loop = res.report["loop_closure"]
     print(f"{method}: loop closure chained {loop['chained']}, registered {loop['registered']}; "
           f"sample RMS {res.report['sample_rms_mm']}; {res.report['timings']}")
-    print(f"{method}: merged RMS to the true surface {turntable.merged_rms(res.poses, res.report['anchor']):.4f} mm")
-    # target 0.05 deg / 0.1 mm: not met on this half-size Gray code scan, whose views are
-    # 0.23 mm RMS off the true surface each (docs/codecs.md, Registration)
-    assert deg < 0.6 and mm < 0.7
-    assert deg < before[0] / 4
+    rms = turntable.merged_rms(res.poses, res.report["anchor"])
+    print(f"{method}: merged RMS to the true surface {rms:.4f} mm "
+          f"(true poses {turntable.merged_rms({v: turntable.true_pose(v) for v in range(8)}, 0):.4f})")
+    # the issue's target, relative to the anchor view (the harder frame: the anchor's own
+    # error counts in every view's) and after the best rigid fit of the whole scan to the truth
+    assert deg <= 0.05 and mm <= 0.1
+    assert fit_deg <= 0.05 and fit_mm <= 0.1
+    assert rms <= 0.15
     assert loop["registered"]["mm"] < loop["chained"]["mm"]
     assert all(p["overlap"] >= 0.4 for p in res.report["pairs"])
     assert len(res.report["pairs"]) >= 8  # the ring of neighbours at least
@@ -256,12 +276,12 @@ def test_register_stage_in_a_scan(turntable):
     poses = {r["index"]: np.array(r["scan_from_view"]) for r in manifest["views"]}
     after = report("register stage", turntable.pose_errors(poses, rep["anchor"]))
     assert manifest["register"]["method"] == "pulli"
-    assert before[0] > 0.15 and after[0] < 0.6
+    assert before[0] > 0.15 and after[0] <= 0.05 and after[1] <= 0.1
     rms_before = turntable.merged_rms(commanded, rep["anchor"])
     rms_after = turntable.merged_rms(poses, rep["anchor"])
     print(f"merged RMS to the true surface: turntable prior {rms_before:.4f} mm, registered {rms_after:.4f} mm "
           f"(true poses {turntable.merged_rms({v: turntable.true_pose(v) for v in range(8)}, 0):.4f})")
-    assert rms_after < 0.35  # 0.15 targeted; this half-size Gray code scan's views are 0.23 mm off each
+    assert rms_after <= 0.15 < rms_before
     scan = read_ply(turntable.root / "scan.ply")
     assert len(scan) == sum(len(c) for c in result.view_clouds.values())
 
@@ -305,7 +325,7 @@ def test_cli_register_writes_transforms_and_scan(turntable, tmp_path):
     assert m["register"]["method"] == "posegraph" and m["register"]["by"] == "scanner register"
     poses = {r["index"]: np.array(r["scan_from_view"]) for r in m["views"]}
     deg, mm = report("scanner register --method posegraph", turntable.pose_errors(poses, m["register"]["anchor"]))
-    assert deg < 0.6 and mm < 0.7
+    assert deg <= 0.05 and mm <= 0.1
     assert len(read_ply(root / "scan.ply")) == sum(r["points"] for r in m["views"])
 
 
