@@ -34,10 +34,12 @@ class PairResult:
     samples_target: np.ndarray  # (K, 3)
     samples_source: np.ndarray  # (K, 3)
     information: np.ndarray  # (6, 6) Open3D's, for the pose graph
+    distance_mm: float = 0.0  # the ICP's last correspondence distance
 
     def record(self) -> dict:
         return {"target": self.target, "source": self.source, "overlap": round(self.overlap, 4),
-                "rmse_mm": round(self.rmse_mm, 4), "samples": len(self.samples_source)}
+                "rmse_mm": round(self.rmse_mm, 4), "distance_mm": round(self.distance_mm, 4),
+                "samples": len(self.samples_source)}
 
 
 def distance_schedule(first_mm: float, last_mm: float) -> list[float]:
@@ -125,4 +127,4 @@ def register_pair(target_id: int, source_id: int, target: o3d.geometry.PointClou
     pick = np.sort(rng.choice(inside, min(samples, len(inside)), replace=False)) if len(inside) else inside
     info = reg.get_information_matrix_from_point_clouds(source, target, last_mm, t)
     return PairResult(target_id, source_id, t, max(f_s, f_t), rmse, transform_points(t, src[pick]),
-                      src[pick], np.asarray(info))
+                      src[pick], np.asarray(info), float(last_mm))
