@@ -34,10 +34,12 @@ class PairResult:
     samples_target: np.ndarray  # (K, 3)
     samples_source: np.ndarray  # (K, 3)
     information: np.ndarray  # (6, 6) Open3D's, for the pose graph
+    distance_mm: float = 0.0  # the ICP's last correspondence distance
 
     def record(self) -> dict:
         return {"target": self.target, "source": self.source, "overlap": round(self.overlap, 4),
-                "rmse_mm": round(self.rmse_mm, 4), "samples": len(self.samples_source)}
+                "rmse_mm": round(self.rmse_mm, 4), "distance_mm": round(self.distance_mm, 4),
+                "samples": len(self.samples_source)}
 
 
 def distance_schedule(first_mm: float, last_mm: float) -> list[float]:
@@ -89,6 +91,19 @@ def overlap(a: np.ndarray, b: np.ndarray, a_from_b: np.ndarray, distance_mm: flo
     return max(f_a, f_b)
 
 
+def plane_residual(source: np.ndarray, target: np.ndarray, target_normals: np.ndarray, tree: cKDTree,
+                   target_from_source: np.ndarray, within_mm: float) -> float:
+    """Median point-to-plane distance (mm) of the ``source`` points (own frame) that have
+    a ``target`` point (its tree given) within ``within_mm``: the pair's noise, which
+    sets how tight the final pass's correspondence distance can be."""
+    q = transform_points(target_from_source, source)
+    d, idx = tree.query(q, distance_upper_bound=within_mm)
+    ok = np.isfinite(d)
+    if not ok.any():
+        return float("nan")
+    return float(np.median(np.abs(((q[ok] - target[idx[ok]]) * target_normals[idx[ok]]).sum(axis=1))))
+
+
 def register_pair(target_id: int, source_id: int, target: o3d.geometry.PointCloud,
                   source: o3d.geometry.PointCloud, target_small: np.ndarray, init: np.ndarray,
                   first_mm: float, last_mm: float, overlap_mm: float, samples: int,
@@ -112,4 +127,4 @@ def register_pair(target_id: int, source_id: int, target: o3d.geometry.PointClou
     pick = np.sort(rng.choice(inside, min(samples, len(inside)), replace=False)) if len(inside) else inside
     info = reg.get_information_matrix_from_point_clouds(source, target, last_mm, t)
     return PairResult(target_id, source_id, t, max(f_s, f_t), rmse, transform_points(t, src[pick]),
-                      src[pick], np.asarray(info))
+                      src[pick], np.asarray(info), float(last_mm))
