@@ -27,6 +27,7 @@ _LOCK = threading.Lock()
 PARALLEL_LOCK = _LOCK  # held by every parallel numba call in the process (sim.raycast too)
 
 RAY_RAY, RAY_PLANE = 0, 1
+MAX_PIXELS = 2**31 - 1  # camera pixels: a flat pixel index (PointCloud.pixels) is an int32
 BAND = 32  # image rows a decode task takes through all bit pairs: long reads, state in cache
 
 
@@ -349,7 +350,7 @@ def _compact(w, offsets, keep, dist, gap, cam, texture, points, colors, pixels, 
                 for k in range(3):
                     points[j, k] = cam[k, i] * s
                     colors[j, k] = texture[i, k]
-                pixels[j] = i
+                pixels[j] = np.int32(i)
                 gaps[j] = gap[i]
                 j += 1
 
@@ -362,7 +363,7 @@ def triangulate_pixels(width: int, method: int, cam: np.ndarray, proj: np.ndarra
                        lens: tuple[float, ...], u: np.ndarray, v: np.ndarray, valid: np.ndarray,
                        texture: np.ndarray, max_gap_mm: float, subpixel: bool, curved: bool
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Points (n, 3) float32, colours (n, 3) uint8, camera pixel indices and ray
+    """Points (n, 3) float32, colours (n, 3) uint8, int32 camera pixel indices and ray
     gaps, in pixel order.
 
     ``cam`` (3, H*W): unit camera ray per pixel; ``proj`` (Hp*Wp, 4): projector ray per
@@ -382,6 +383,8 @@ def triangulate_pixels(width: int, method: int, cam: np.ndarray, proj: np.ndarra
             or cam.shape != (3, size) or texture.shape != (size, 3):
         raise ValueError(f"triangulate_pixels: u {u.shape}, v {v.shape}, valid {valid.shape}, "
                          f"camera rays {cam.shape}, texture {texture.shape} do not fit width {width}")
+    if size > MAX_PIXELS:
+        raise ValueError(f"triangulate_pixels: {size} camera pixels; at most {MAX_PIXELS} (int32 pixel indices)")
     if proj.shape != (hp * wp, 4) or planes.shape != (4, wp):
         raise ValueError(f"triangulate_pixels: projector tables {proj.shape} and {planes.shape} "
                          f"do not fit its {wp}x{hp} rays")
@@ -399,7 +402,7 @@ def triangulate_pixels(width: int, method: int, cam: np.ndarray, proj: np.ndarra
         n = int(offsets[-1])
         points = np.empty((n, 3), np.float32)
         colors = np.empty((n, 3), np.uint8)
-        pixels = np.empty(n, np.int64)
+        pixels = np.empty(n, np.int32)
         gaps = np.empty(n, np.float32)
         _compact(width, offsets, keep, dist, gap, cam, texture, points, colors, pixels, gaps)
     return points, colors, pixels, gaps
@@ -408,10 +411,10 @@ def triangulate_pixels(width: int, method: int, cam: np.ndarray, proj: np.ndarra
 # ------------------------------------------------------------------ fused Gray code -> points
 # One pass from a plain Gray code stack to its compacted points (``gray_points``): each
 # task takes a band of rows through the shadow mask, every bit pair (four at a time, in
-# 8-bit lanes), the reliability rule and the triangulation, with its state in cache, into
-# short lists of its kept points; once the bands of a step are done their counts give
-# each band its place, and the bands copy their lists there. No plane of the whole image
-# is kept between decoding and triangulation: the stack is read once, each output once.
+# 8-bit lanes), the reliability rule and the ray geometry, with its state in cache; once
+# the bands of a step are done their kept counts give each band its place, and the bands
+# write their kept points there. No plane of the whole image is kept between decoding
+# and triangulation: the stack is read once, each output written once.
 
 @njit(cache=True, inline="always")
 def _scale_row(c, rel, exact, lut, floor, out):
@@ -530,18 +533,18 @@ def _codes_row(lo0, hi0, ulo0, uhi0, lo1, hi1, ulo1, uhi1, two_axes, size0, size
     return nvalid
 
 
-@njit(cache=True, nogil=True, fastmath=FASTMATH, error_model="numpy")
-def _points_row(method, a, ok, cu, index, conf, cam0, cam1, cam2, proj, planes, c0, c1, c2,
-                lens, max_gap2, curved, texture, q0, q1, q2, s0, sel, sv, gv, kv,
-                l_pixel, l_points, l_colors, l_gap, l_conf, o):
-    """``_meet`` then ``_compact`` for one row of integer codes (flat offset ``a``): the
-    kept pixels' points, colours, pixels, gaps and confidences appended to the band's
-    lists from index ``o``; returns the new end. An invalid pixel gets a zero projector
-    ray (ray-ray: den = 0, no point) or no plane (ray-plane), as in ``_meet``; the
-    lookups read index 0 for it, so the loops have no branch and vectorise."""
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _meet_row(method, a, ok, cu, index, cam0, cam1, cam2, proj, planes, c0, c1, c2, lens,
+              max_gap2, curved, q0, q1, q2, s0, sv, gv, kv):
+    """``_meet`` for one row of integer codes (flat offset ``a``): per pixel whether it
+    is kept, its distance along the camera ray and its gap; returns the kept count. An
+    invalid pixel gets a zero projector ray (ray-ray: den = 0, no point) or no plane
+    (ray-plane), as in ``_meet``; the lookups read index 0 for it, so the loops have no
+    branch and vectorise."""
     w = ok.shape[0]
     d0, d1, d2 = cam0[a:a + w], cam1[a:a + w], cam2[a:a + w]
     zero = np.float32(0.0)
+    m = 0
     if method == RAY_RAY:
         for x in range(w):
             good = ok[x]
@@ -557,6 +560,7 @@ def _points_row(method, a, ok, cu, index, conf, cam0, cam1, cam2, proj, planes, 
             kv[x] = k
             sv[x] = np.float32(s)
             gv[x] = np.float32(abs(num) / np.sqrt(den)) if k else zero
+            m += k
     else:
         for x in range(w):
             s0[x] = _plane(d0[x], d1[x], d2[x], planes, np.float32(cu[x])) if ok[x] else -1.0
@@ -569,37 +573,42 @@ def _points_row(method, a, ok, cu, index, conf, cam0, cam1, cam2, proj, planes, 
             for x in range(w):
                 sv[x] = np.float32(s0[x])
         for x in range(w):
-            kv[x] = (s0[x] > 0.0) & (sv[x] > 0.0) & (abs(sv[x]) < np.inf)
+            k = (s0[x] > 0.0) & (sv[x] > 0.0) & (abs(sv[x]) < np.inf)
+            kv[x] = k
             gv[x] = zero
+            m += k
+    return m
+
+
+@njit(cache=True, inline="always")
+def _write_row(a, kv, sv, gv, conf, cam0, cam1, cam2, texture, sel, points, colors, pixels,
+               gaps, confidence, o):
+    """``_compact`` for one row (flat offset ``a``): its kept pixels' points, colours,
+    pixels, gaps and confidences written straight to the outputs from index ``o``;
+    returns the new end."""
+    w = kv.shape[0]
+    d0, d1, d2 = cam0[a:a + w], cam1[a:a + w], cam2[a:a + w]
     m = 0
     for x in range(w):  # the kept pixels' columns (branch-free: each writes, the kept advance)
         sel[m] = x
         m += kv[x]
-    points, colors, pixels = l_points[o:o + m], l_colors[o:o + m], l_pixel[o:o + m]
-    gaps, confidence = l_gap[o:o + m], l_conf[o:o + m]
+    pts, col, pix = points[o:o + m], colors[o:o + m], pixels[o:o + m]
+    gap, cf = gaps[o:o + m], confidence[o:o + m]
     for j in range(m):
         x = sel[j]
         s = sv[x]
-        points[j, 0] = d0[x] * s
-        points[j, 1] = d1[x] * s
-        points[j, 2] = d2[x] * s
-        pixels[j] = a + x
-        gaps[j] = gv[x]
-        confidence[j] = conf[x]
+        pts[j, 0] = d0[x] * s
+        pts[j, 1] = d1[x] * s
+        pts[j, 2] = d2[x] * s
+        pix[j] = np.int32(a + x)
+        gap[j] = gv[x]
+        cf[j] = conf[x]
     for j in range(m):
         i = a + sel[j]
-        colors[j, 0] = texture[i, 0]
-        colors[j, 1] = texture[i, 1]
-        colors[j, 2] = texture[i, 2]
+        col[j, 0] = texture[i, 0]
+        col[j, 1] = texture[i, 1]
+        col[j, 2] = texture[i, 2]
     return o + m
-
-
-@njit(cache=True, inline="always")
-def _copy(src, n, dst, at):
-    """dst[at:at + n] = src[:n], as one vectorised loop over two 1-d slices."""
-    a, b = src[:n], dst[at:at + n]
-    for j in range(n):
-        b[j] = a[j]
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
@@ -610,9 +619,10 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
     """Points of a plain Gray code stack; returns (points written, pixels decoded valid).
 
     Each step takes ``tasks`` bands (one per thread) in parallel through decoding and
-    triangulation into per-band lists of the kept points (point, colour, pixel, gap,
-    confidence; about a megabyte, in cache), then the bands copy their lists, in
-    parallel, to their offsets in the outputs (the bands' counts in order). Group ``g``
+    the ray geometry into per-band planes of each pixel's keep flag, distance, gap and
+    confidence (about half a megabyte, in cache), counting the kept points; the counts
+    in band order give each band its offset, and the bands then write their kept points
+    straight into the outputs, in parallel (no intermediate lists, no copy). Group ``g``
     holds four bit pairs of byte plane ``group_plane[g]`` (axis * 2 + high byte)."""
     _, h, w = frames.shape
     two_axes = sizes.shape[0] > 1
@@ -622,8 +632,7 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
     c0, c1, c2 = center[0], center[1], center[2]
     white, black = frames[0], frames[1]
     nbands = (h + BAND - 1) // BAND
-    cells = BAND * w
-    # per task: its band's reference and accumulators, a row's scratch, the band's lists
+    # per task: its band's reference, accumulators and per-pixel results, a row's scratch
     contrast = np.empty((tasks, BAND + 2, w), np.uint8)
     lit = np.empty((tasks, BAND, w), np.uint8)  # 0 or 1
     thr = np.empty((tasks, BAND, w), np.uint8)
@@ -634,18 +643,13 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
     ok = np.empty((tasks, w), np.bool_)
     cu = np.empty((tasks, w), np.int64)
     index = np.empty((tasks, w), np.int64)
-    conf = np.empty((tasks, w), np.float32)
     q = np.zeros((tasks, 3, w), np.float32)
     s0 = np.empty((tasks, w))
     sel = np.empty((tasks, w), np.int64)
-    sv = np.empty((tasks, w), np.float32)
-    gv = np.empty((tasks, w), np.float32)
-    kv = np.empty((tasks, w), np.bool_)
-    l_pixel = np.empty((tasks, cells), np.int64)
-    l_points = np.empty((tasks, cells, 3), np.float32)
-    l_colors = np.empty((tasks, cells, 3), np.uint8)
-    l_gap = np.empty((tasks, cells), np.float32)
-    l_conf = np.empty((tasks, cells), np.float32)
+    conf = np.empty((tasks, BAND, w), np.float32)
+    sv = np.empty((tasks, BAND, w), np.float32)
+    gv = np.empty((tasks, BAND, w), np.float32)
+    kv = np.empty((tasks, BAND, w), np.bool_)
     counts = np.zeros(tasks, np.int64)
     valid_counts = np.zeros(tasks, np.int64)
     offsets = np.zeros(tasks, np.int64)
@@ -669,30 +673,32 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
                     pl = group_plane[g]
                     _accumulate_group(frames, groups[g], group_bits[g], y0, n, tt, codet[pl],
                                       unrelt[pl], mt)
-                o = 0
+                kept = 0
                 nvalid = 0
                 for r in range(n):
                     nvalid += _codes_row(codet[0, r], codet[1, r], unrelt[0, r], unrelt[1, r],
                                          codet[a1, r], codet[a1 + 1, r], unrelt[a1, r],
                                          unrelt[a1 + 1, r], two_axes, size0, size1, wp, robust,
-                                         lt[r], mt[r], ct[r + 1], ok[t], cu[t], index[t], conf[t])
-                    o = _points_row(method, (y0 + r) * w, ok[t], cu[t], index[t], conf[t],
-                                    cam0, cam1, cam2, proj, planes, c0, c1, c2, lens, max_gap2,
-                                    curved, texture, q[t, 0], q[t, 1], q[t, 2], s0[t], sel[t], sv[t],
-                                    gv[t], kv[t], l_pixel[t], l_points[t], l_colors[t], l_gap[t],
-                                    l_conf[t], o)
-                counts[t] = o
+                                         lt[r], mt[r], ct[r + 1], ok[t], cu[t], index[t],
+                                         conf[t, r])
+                    kept += _meet_row(method, (y0 + r) * w, ok[t], cu[t], index[t], cam0, cam1,
+                                      cam2, proj, planes, c0, c1, c2, lens, max_gap2, curved,
+                                      q[t, 0], q[t, 1], q[t, 2], s0[t], sv[t, r], gv[t, r],
+                                      kv[t, r])
+                counts[t] = kept
                 valid_counts[t] += nvalid
         for t in range(tasks):
             offsets[t] = written
             written += counts[t]
         for t in prange(tasks):
-            j, k = offsets[t], counts[t]
-            _copy(l_points[t].reshape(-1), 3 * k, points.reshape(-1), 3 * j)
-            _copy(l_colors[t].reshape(-1), 3 * k, colors.reshape(-1), 3 * j)
-            _copy(l_pixel[t], k, pixels, j)
-            _copy(l_gap[t], k, gaps, j)
-            _copy(l_conf[t], k, confidence, j)
+            band = step * tasks + t
+            if band < nbands:
+                y0 = band * BAND
+                o = offsets[t]
+                for r in range(min(h, y0 + BAND) - y0):
+                    o = _write_row((y0 + r) * w, kv[t, r], sv[t, r], gv[t, r], conf[t, r], cam0,
+                                   cam1, cam2, texture, sel[t], points, colors, pixels, gaps,
+                                   confidence, o)
     return written, valid_counts.sum()
 
 
@@ -732,7 +738,7 @@ def gray_points(frames: np.ndarray, pair_frame: np.ndarray, pair_axis: np.ndarra
                 texture: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Decode a plain Gray code stack and triangulate it in one pass: points (n, 3)
-    float32, colours (n, 3) uint8, camera pixel indices, ray gaps and confidences of the
+    float32, colours (n, 3) uint8, int32 camera pixel indices, ray gaps and confidences of the
     kept pixels in pixel order (what ``gray_decode`` then ``triangulate_pixels`` give),
     and the count of pixels decoded valid (the coverage).
 
@@ -752,7 +758,7 @@ def gray_points(frames: np.ndarray, pair_frame: np.ndarray, pair_axis: np.ndarra
     if frames.dtype != np.uint8 or not frames.flags.c_contiguous or n_img < 2 \
             or cam.shape != (3, size) or texture.shape != (size, 3) \
             or proj.shape[1] != 4 or wp == 0 or proj.shape[0] % wp or planes.shape[0] != 4 \
-            or lit_lut.shape != (256,) or thr_lut.shape != (256,):
+            or lit_lut.shape != (256,) or thr_lut.shape != (256,) or size > MAX_PIXELS:
         raise ValueError(f"gray_points: frames {frames.shape} {frames.dtype}, camera rays "
                          f"{cam.shape}, texture {texture.shape}, projector tables {proj.shape} "
                          f"and {planes.shape} do not fit")
@@ -763,7 +769,7 @@ def gray_points(frames: np.ndarray, pair_frame: np.ndarray, pair_axis: np.ndarra
     groups, group_bits, group_plane = byte_groups(pair_frame, pair_axis, pair_bit)
     points = np.empty((size, 3), np.float32)
     colors = np.empty((size, 3), np.uint8)
-    pixels = np.empty(size, np.int64)
+    pixels = np.empty(size, np.int32)
     gaps = np.empty(size, np.float32)
     confidence = np.empty(size, np.float32)
     with _LOCK:
@@ -829,11 +835,12 @@ def grid_normals(points: np.ndarray, pixels: np.ndarray, shape: tuple[int, int])
     camera (origin); zero where a neighbour is missing or at the image border."""
     h, w = int(shape[0]), int(shape[1])
     points = np.ascontiguousarray(points, np.float32)
-    pixels = np.ascontiguousarray(pixels, np.int64)
+    pixels = np.asarray(pixels)
     if points.ndim != 2 or points.shape[1] != 3 or pixels.shape != (points.shape[0],) or (
-            len(pixels) and (pixels.min() < 0 or pixels.max() >= h * w)):
+            len(pixels) and (pixels.min() < 0 or pixels.max() >= h * w)) or h * w > MAX_PIXELS:
         raise ValueError(f"grid_normals: points {points.shape}, pixels {pixels.shape} on a {w}x{h} grid")
-    index = np.full(h * w, -1, np.int64)
+    pixels = np.ascontiguousarray(pixels, np.int32)
+    index = np.full(h * w, -1, np.int32)
     out = np.empty(points.shape, np.float32)
     with _LOCK:
         _grid_normals(points, pixels, h, w, index, out)

@@ -121,7 +121,7 @@ class PointCloud:
     points: np.ndarray  # (N, 3) float32
     colors: np.ndarray | None = None  # (N, 3) uint8
     normals: np.ndarray | None = None  # (N, 3) float32
-    pixels: np.ndarray | None = None  # (N,) int64 flat camera pixel index
+    pixels: np.ndarray | None = None  # (N,) int32 flat camera pixel index (row * width + column)
     gaps: np.ndarray | None = field(default=None)  # (N,) float32 ray gap in mm
     confidence: np.ndarray | None = None  # (N,) float32 in [0, 1], from the correspondence map
 
