@@ -580,35 +580,67 @@ def _meet_row(method, a, ok, cu, index, cam0, cam1, cam2, proj, planes, c0, c1, 
     return m
 
 
+RUN = 16  # kept runs at least this long are written by vectorised loops, shorter point by point
+
+
 @njit(cache=True, inline="always")
-def _write_row(a, kv, sv, gv, conf, cam0, cam1, cam2, texture, sel, points, colors, pixels,
+def _write_row(a, kv, sv, gv, conf, cam0, cam1, cam2, texture, runs, points, colors, pixels,
                gaps, confidence, o):
     """``_compact`` for one row (flat offset ``a``): its kept pixels' points, colours,
     pixels, gaps and confidences written straight to the outputs from index ``o``;
-    returns the new end."""
+    returns the new end. Kept pixels come in runs (a surface seen without a break: on the
+    sim scene some 640 pixels long), so the row is cut into its runs first (``runs``:
+    their start and end columns) and each long run is written by one loop per output over
+    contiguous slices, which vectorise; a short run point by point."""
     w = kv.shape[0]
     d0, d1, d2 = cam0[a:a + w], cam1[a:a + w], cam2[a:a + w]
-    m = 0
-    for x in range(w):  # the kept pixels' columns (branch-free: each writes, the kept advance)
-        sel[m] = x
-        m += kv[x]
-    pts, col, pix = points[o:o + m], colors[o:o + m], pixels[o:o + m]
-    gap, cf = gaps[o:o + m], confidence[o:o + m]
-    for j in range(m):
-        x = sel[j]
-        s = sv[x]
-        pts[j, 0] = d0[x] * s
-        pts[j, 1] = d1[x] * s
-        pts[j, 2] = d2[x] * s
-        pix[j] = np.int32(a + x)
-        gap[j] = gv[x]
-        cf[j] = conf[x]
-    for j in range(m):
-        i = a + sel[j]
-        col[j, 0] = texture[i, 0]
-        col[j, 1] = texture[i, 1]
-        col[j, 2] = texture[i, 2]
-    return o + m
+    nr = 0
+    prev = False
+    for x in range(w):  # changes are rare: the branch is predicted
+        k = kv[x]
+        if k != prev:
+            runs[nr] = x
+            nr += 1
+            prev = k
+    if prev:
+        runs[nr] = w
+        nr += 1
+    for r in range(0, nr, 2):
+        x0, x1 = runs[r], runs[r + 1]
+        m = x1 - x0
+        pts, col, pix = points[o:o + m], colors[o:o + m], pixels[o:o + m]
+        gap, cf = gaps[o:o + m], confidence[o:o + m]
+        s, e0, e1, e2 = sv[x0:x1], d0[x0:x1], d1[x0:x1], d2[x0:x1]
+        g, c, tex = gv[x0:x1], conf[x0:x1], texture[a + x0:a + x1]
+        first = np.int32(a + x0)
+        if m >= RUN:
+            for j in range(m):
+                pts[j, 0] = e0[j] * s[j]
+                pts[j, 1] = e1[j] * s[j]
+                pts[j, 2] = e2[j] * s[j]
+            for j in range(m):
+                pix[j] = first + np.int32(j)
+            for j in range(m):
+                gap[j] = g[j]
+            for j in range(m):
+                cf[j] = c[j]
+            for j in range(m):
+                col[j, 0] = tex[j, 0]
+                col[j, 1] = tex[j, 1]
+                col[j, 2] = tex[j, 2]
+        else:
+            for j in range(m):
+                pts[j, 0] = e0[j] * s[j]
+                pts[j, 1] = e1[j] * s[j]
+                pts[j, 2] = e2[j] * s[j]
+                pix[j] = first + np.int32(j)
+                gap[j] = g[j]
+                cf[j] = c[j]
+                col[j, 0] = tex[j, 0]
+                col[j, 1] = tex[j, 1]
+                col[j, 2] = tex[j, 2]
+        o += m
+    return o
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
@@ -645,7 +677,7 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
     index = np.empty((tasks, w), np.int64)
     q = np.zeros((tasks, 3, w), np.float32)
     s0 = np.empty((tasks, w))
-    sel = np.empty((tasks, w), np.int64)
+    runs = np.empty((tasks, w + 1), np.int64)
     conf = np.empty((tasks, BAND, w), np.float32)
     sv = np.empty((tasks, BAND, w), np.float32)
     gv = np.empty((tasks, BAND, w), np.float32)
@@ -697,7 +729,7 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
                 o = offsets[t]
                 for r in range(min(h, y0 + BAND) - y0):
                     o = _write_row((y0 + r) * w, kv[t, r], sv[t, r], gv[t, r], conf[t, r], cam0,
-                                   cam1, cam2, texture, sel[t], points, colors, pixels, gaps,
+                                   cam1, cam2, texture, runs[t], points, colors, pixels, gaps,
                                    confidence, o)
     return written, valid_counts.sum()
 

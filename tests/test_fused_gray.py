@@ -108,3 +108,23 @@ def test_decode_view_takes_the_one_pass_and_gives_the_two_step_view(tiny, method
     edges = pipeline.decode_view(3, 0.5, GrayCodeCodec(edges=True), stack, size,
                                  {"fused_s": 9.0})  # no one-pass decode: the two steps
     assert "fused_s" not in edges.timings and edges.timings["triangulate_s"] > 0
+
+
+def test_one_pass_writes_broken_runs_as_the_two_steps(tiny):
+    """Pixels kept in short runs (salt noise in a bit pair breaks the surfaces up) are
+    written point by point, long runs by whole slices: both give the two steps' cloud."""
+    stack, size, calibration = tiny
+    frames = stack.frames.copy()
+    rng = np.random.default_rng(3)
+    salt = rng.random(frames.shape[1:]) < 0.04
+    frames[10][salt], frames[11][salt] = 128, 128  # no contrast there: unreliable, not kept
+    noisy = CaptureStack(frames, stack.pattern_names)
+    codec = GrayCodeCodec()
+    tri = Triangulator(calibration, "ray-ray", 1.5)
+    done = codec.decode_points(noisy, size, tri)
+    assert_same_cloud(done.cloud, tri(codec.decode(noisy, size)))
+    kept = np.zeros(stack.shape, np.int8)
+    kept.ravel()[done.cloud.pixels] = 1
+    edges = np.diff(np.pad(kept, ((0, 0), (1, 1))), axis=1)
+    lengths = np.flatnonzero(edges.ravel() == -1) - np.flatnonzero(edges.ravel() == 1)
+    assert (lengths < kernels.RUN).sum() > 5000 and (lengths >= kernels.RUN).sum() > 300
