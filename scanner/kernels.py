@@ -591,9 +591,12 @@ def _write_row(a, kv, sv, gv, conf, cam0, cam1, cam2, texture, runs, points, col
     returns the new end. Kept pixels come in runs (a surface seen without a break: on the
     sim scene some 640 pixels long), so the row is cut into its runs first (``runs``:
     their start and end columns) and each long run is written by one loop per output over
-    contiguous slices, which vectorise; a short run point by point."""
+    contiguous slices, which vectorise; a short run point by point. ``texture``: (H*W, 3)
+    colours, or (H*W, 1) grey levels, each repeated three times."""
     w = kv.shape[0]
     d0, d1, d2 = cam0[a:a + w], cam1[a:a + w], cam2[a:a + w]
+    grey = texture.shape[1] == 1
+    k1, k2 = (0, 0) if grey else (1, 2)
     nr = 0
     prev = False
     for x in range(w):  # changes are rare: the branch is predicted
@@ -624,10 +627,16 @@ def _write_row(a, kv, sv, gv, conf, cam0, cam1, cam2, texture, runs, points, col
                 gap[j] = g[j]
             for j in range(m):
                 cf[j] = c[j]
-            for j in range(m):
-                col[j, 0] = tex[j, 0]
-                col[j, 1] = tex[j, 1]
-                col[j, 2] = tex[j, 2]
+            if grey:
+                for j in range(m):
+                    col[j, 0] = tex[j, 0]
+                    col[j, 1] = tex[j, 0]
+                    col[j, 2] = tex[j, 0]
+            else:
+                for j in range(m):
+                    col[j, 0] = tex[j, 0]
+                    col[j, 1] = tex[j, 1]
+                    col[j, 2] = tex[j, 2]
         else:
             for j in range(m):
                 pts[j, 0] = e0[j] * s[j]
@@ -637,8 +646,8 @@ def _write_row(a, kv, sv, gv, conf, cam0, cam1, cam2, texture, runs, points, col
                 gap[j] = g[j]
                 cf[j] = c[j]
                 col[j, 0] = tex[j, 0]
-                col[j, 1] = tex[j, 1]
-                col[j, 2] = tex[j, 2]
+                col[j, 1] = tex[j, k1]
+                col[j, 2] = tex[j, k2]
         o += m
     return o
 
@@ -799,6 +808,8 @@ def gray_points(frames: np.ndarray, pair_frame: np.ndarray, pair_axis: np.ndarra
             or (len(sizes) > 1 and int(sizes[1]) > hp):
         raise ValueError("gray_points: pairs or code sizes do not fit the frames and tables")
     groups, group_bits, group_plane = byte_groups(pair_frame, pair_axis, pair_bit)
+    # grey (a broadcast view) as one level a pixel, colour as it is: both C-contiguous
+    texture = np.ascontiguousarray(texture[:, :1] if texture.strides[1] == 0 else texture)
     points = np.empty((size, 3), np.float32)
     colors = np.empty((size, 3), np.uint8)
     pixels = np.empty(size, np.int32)
