@@ -1,6 +1,7 @@
 """Procedural test objects for the simulator (nothing can be downloaded, so we make them).
 
-``python -m sim.meshgen configs/objects/blob.ply`` writes the shipped turntable object.
+``python -m sim.meshgen configs/objects/blob.ply`` writes the shipped turntable object;
+``python -m sim.meshgen configs/objects/dented.ply dented`` the concave one.
 """
 
 from __future__ import annotations
@@ -32,6 +33,27 @@ def bumpy_blob(radius_mm: float = 40.0, subdivisions: int = 5, seed: int = 3):
     return verts, tris
 
 
+def dented_blob(radius_mm: float = 40.0, subdivisions: int = 5, seed: int = 3,
+                depth: float = 0.5, width_rad: float = 0.3,
+                towards: tuple[float, float, float] = (0.0, -0.15, -1.0)):
+    """The bumpy blob with a deep, steep-walled pocket (concave): its radius drops by
+    ``depth`` (a fraction) over a cap of angular radius about ``width_rad`` around the
+    direction ``towards`` (object frame; the default faces the camera at table angle 0,
+    a little above the equator). The pocket's walls hide its floor and each other from
+    views that look into it obliquely, so the surface is seen only from a narrow range of
+    angles. Smooth (a raised-cosine-flattened Gaussian profile) so a ~1 mm Poisson octree
+    can follow it."""
+    verts, tris = bumpy_blob(radius_mm, subdivisions, seed)
+    d = np.asarray(towards, np.float64)
+    d /= np.linalg.norm(d)
+    v = verts / np.linalg.norm(verts, axis=1, keepdims=True)
+    ang = np.arccos(np.clip(v @ d, -1.0, 1.0))
+    x = ang / width_rad
+    # a flat-bottomed pocket: 1 inside, a smooth fall over the rim, 0 outside
+    profile = np.exp(-(x**4))
+    return verts * (1.0 - depth * profile)[:, None], tris
+
+
 def write_mesh_ply(path: Path, verts: np.ndarray, tris: np.ndarray) -> None:
     """Binary little-endian PLY mesh (float32 vertices, uint8-counted int32 faces)."""
     header = (
@@ -50,6 +72,9 @@ def write_mesh_ply(path: Path, verts: np.ndarray, tris: np.ndarray) -> None:
 
 if __name__ == "__main__":
     out = Path(sys.argv[1] if len(sys.argv) > 1 else "configs/objects/blob.ply")
-    verts, tris = bumpy_blob(subdivisions=4)
+    shape = sys.argv[2] if len(sys.argv) > 2 else "blob"
+    if shape not in ("blob", "dented"):
+        sys.exit(f"sim.meshgen: unknown shape {shape!r} (blob or dented)")
+    verts, tris = bumpy_blob(subdivisions=4) if shape == "blob" else dented_blob()
     write_mesh_ply(out, verts, tris)
     print(f"wrote {out}: {len(verts)} vertices, {len(tris)} triangles")
