@@ -124,6 +124,15 @@ def true_coverage(world: SimWorld, mesh: TriangleMesh, scan_from_view: dict[int,
     return float(np.mean(d <= within_mm))
 
 
+def placed_truth(world: SimWorld, scan_from_view: dict[int, np.ndarray], name: str
+                 ) -> tuple[TriangleMesh, np.ndarray]:
+    """The true mesh of body ``name`` in the scan frame, placed as true_coverage places it,
+    and its scan_from_local (to tell where on the object a point lies)."""
+    body, fit = _placed(world, scan_from_view, name)
+    v = np.asarray(body.shape.vertices, np.float64) @ fit[:3, :3].T + fit[:3, 3]
+    return TriangleMesh(v.astype(np.float32), np.asarray(body.shape.triangles, np.int32)), fit
+
+
 def _placed(world: SimWorld, scan_from_view: dict[int, np.ndarray], name: str):
     """Mesh body ``name`` and its best-fit scan_from_local over the views (true_coverage)."""
     body = next(b for b in world.bodies if b.name == name)
