@@ -86,7 +86,7 @@ def test_registration_of_the_concave_object(concave):
     rep = concave.result.stage_reports["register"]
     poses = concave.registered()
     before = report("concave: turntable prior", concave.pose_errors(commanded, rep["anchor"]))
-    after = report("concave: registered", concave.pose_errors(poses, rep["anchor"]))
+    report("concave: registered", concave.pose_errors(poses, rep["anchor"]))
     rms = {what: concave.merged_rms(p, rep["anchor"]) for what, p in
            (("prior", commanded), ("registered", poses),
             ("true poses", {v: concave.true_pose(v) for v in range(8)}))}
