@@ -15,7 +15,6 @@ from scanner.pipeline import table_from_camera
 from scanner.types import TriangleMesh
 from sim.meshgen import dented_blob
 from sim.surface_truth import Distances, area_samples, distance_to_mesh, placed_truth
-from sim.world import SimWorld
 
 from .test_mesh import read_ply_mesh
 from .test_registration import Scan, report, small_rig
@@ -28,19 +27,7 @@ class ConcaveScan(Scan):
     """Scan (test_registration) of the rig's mesh body ``BODY`` instead of the blob."""
 
     def __init__(self, cfg: RigConfig, out) -> None:
-        from scanner import ScanController, build_rig
-
-        with build_rig(cfg) as rig:
-            self.ctl = ScanController(rig, out_dir=out, save_frames=False)
-            self.result = self.ctl.run()
-            self.world = rig.backend(SimWorld)
-        self.root = out
-        self.moves = list(self.world.moves)
-        self.calibration = self.ctl.calibration
-        self.origin = table_from_camera(self.calibration, 0.0) @ self.moves[0].poses[BODY]
-
-    def true_pose(self, view: int) -> np.ndarray:
-        return self.origin @ np.linalg.inv(self.moves[view].poses[BODY])
+        super().__init__(cfg, out, BODY)
 
     def registered(self) -> dict[int, np.ndarray]:
         import json

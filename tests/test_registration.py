@@ -60,7 +60,8 @@ def window_rig(name: str, **scan) -> RigConfig:
 class Scan:
     """A sim scan with the truth of every view (the sim turntable's log)."""
 
-    def __init__(self, cfg: RigConfig, out) -> None:
+    def __init__(self, cfg: RigConfig, out, body: str = "blob") -> None:
+        self.body = body  # the scene body whose true poses are the truth
         with build_rig(cfg) as rig:
             self.ctl = ScanController(rig, out_dir=out, save_frames=False)
             self.result = self.ctl.run()
@@ -68,11 +69,11 @@ class Scan:
         self.root = out
         self.moves = list(self.world.moves)
         self.calibration = self.ctl.calibration
-        self.origin = table_from_camera(self.calibration, 0.0) @ self.moves[0].poses["blob"]
+        self.origin = table_from_camera(self.calibration, 0.0) @ self.moves[0].poses[body]
 
     def true_pose(self, view: int) -> np.ndarray:
         """True scan_from_view: the object's frame at view 0 (turntable frame) from view's camera."""
-        return self.origin @ np.linalg.inv(self.moves[view].poses["blob"])
+        return self.origin @ np.linalg.inv(self.moves[view].poses[self.body])
 
     def pose_errors(self, poses: dict[int, np.ndarray], anchor: int | None) -> dict[int, tuple[float, float]]:
         """Per view: rotation (deg) and RMS displacement of its points (mm) of its pose
