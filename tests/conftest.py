@@ -59,6 +59,24 @@ def default_rig():
     return load_rig(CONFIGS / "sim-rig.yaml")
 
 
+def half_size_rig_data(name: str) -> dict:
+    """A shipped sim rig file's mapping (``configs/NAME``) with its camera at half size (same
+    field of view), one ray a pixel and its mesh objects' paths made absolute, so the copy
+    can be written anywhere: the quick turntable scans of the end-to-end tests."""
+    import yaml
+
+    data = yaml.safe_load((CONFIGS / name).read_text())
+    lens = data["camera"]["lens"]
+    lens["size_wh"] = [v // 2 for v in lens["size_wh"]]
+    for k in ("fx", "fy", "cx", "cy"):
+        lens[k] *= 0.5
+    data["camera"]["supersampling"] = 1
+    for obj in data["scene"]["objects"]:
+        if obj.get("kind") == "mesh":
+            obj["path"] = str((CONFIGS / obj["path"]).resolve())
+    return data
+
+
 def capture_sim(cfg, codec) -> SimCapture:
     """One view of ``codec``'s patterns through the sim devices of ``cfg`` (as a scan
     captures it, sync flashes included), with the view's truth."""

@@ -25,7 +25,7 @@ from scanner.export.glb import write_glb
 from scanner.optics import Lens
 from scanner.types import TriangleMesh
 
-from .conftest import CONFIGS
+from .conftest import CONFIGS, half_size_rig_data
 from .test_faults import one_line_error, run_cli
 from .test_mesh import glb_accessor, read_glb
 
@@ -165,15 +165,9 @@ def test_stage_order_is_checked():
 
 
 # ------------------------------------------------------------------ end to end
-def _half_size(data: dict) -> dict:
-    lens = data["camera"]["lens"]
-    lens["size_wh"] = [v // 2 for v in lens["size_wh"]]
-    for k in ("fx", "fy", "cx", "cy"):
-        lens[k] *= 0.5
-    data["camera"]["supersampling"] = 1
-    for obj in data["scene"]["objects"]:
-        if obj.get("kind") == "mesh":
-            obj["path"] = str((CONFIGS / obj["path"]).resolve())
+def _half_size(name: str) -> dict:
+    """``configs/NAME`` at half size whose scan ends with the mesh (PLY only) and brdf."""
+    data = half_size_rig_data(name)
     data["scan"]["stages"] = ["mesh", "brdf"]
     data["scan"]["mesh"]["formats"] = ["ply"]
     data["scan"]["mesh"]["preview"] = False
@@ -191,7 +185,7 @@ def _capture(folder: Path, data: dict) -> tuple[Path, str]:
 @pytest.fixture(scope="module")
 def sphere(tmp_path_factory):
     """A glossy sphere (albedo 0.5, lobe 0.3, shininess 40) on the turntable, 4 views."""
-    data = _half_size(yaml.safe_load((CONFIGS / "sim-turntable.yaml").read_text()))
+    data = _half_size("sim-turntable.yaml")
     data["scan"]["angles_deg"] = [0.0, 90.0, 180.0, 270.0]
     data["scene"]["objects"][0] = {
         "name": "ball", "kind": "sphere", "radius_mm": 35.0, "albedo": SPHERE["albedo"],
@@ -231,7 +225,7 @@ def test_brdf_of_a_glossy_sphere(sphere):
 def test_photometric_check_on_the_turntable_object(tmp_path_factory):
     """Issue 14: the held-out view rendered from the fit within 3 grey levels RMS of its
     white frame (the sensor's noise alone is about 2.4 there)."""
-    data = _half_size(yaml.safe_load((CONFIGS / "sim-turntable.yaml").read_text()))
+    data = _half_size("sim-turntable.yaml")
     root, stdout = _capture(tmp_path_factory.mktemp("turntable"), data)
     report = json.loads((root / "brdf.json").read_text())
     print(json.dumps(report["regions"], indent=1), report["photometric"], report["lighting"])

@@ -125,18 +125,10 @@ def test_plan_auto_covers_the_concave_object(tmp_path):
 
     import yaml
 
-    from .conftest import CONFIGS
+    from .conftest import half_size_rig_data
     from .test_faults import run_cli
 
-    data = yaml.safe_load((CONFIGS / "sim-turntable-concave.yaml").read_text())
-    lens = data["camera"]["lens"]
-    lens["size_wh"] = [v // 2 for v in lens["size_wh"]]
-    for k in ("fx", "fy", "cx", "cy"):
-        lens[k] *= 0.5
-    data["camera"]["supersampling"] = 1
-    for obj in data["scene"]["objects"]:
-        if obj.get("kind") == "mesh":
-            obj["path"] = str((CONFIGS / obj["path"]).resolve())
+    data = half_size_rig_data("sim-turntable-concave.yaml")
     data["scan"]["planning"] = {"max_rounds": 2}
     rig = tmp_path / "concave-half.yaml"
     rig.write_text(yaml.safe_dump(data, sort_keys=False))

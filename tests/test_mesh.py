@@ -27,23 +27,14 @@ from scanner.types import PointCloud, TriangleMesh
 from sim.surface_truth import SurfaceTruth
 from sim.world import SimWorld
 
-from .conftest import CONFIGS
+from .conftest import half_size_rig_data
 from .test_faults import needs_small_disk, on_small_disk, one_line_error, run_cli
 
-SCALE = 0.5  # the shipped 1280x1024 camera at half size
 
 
 def half_size_turntable(folder: Path) -> Path:
     """configs/sim-turntable.yaml (8 views, the mesh stage) with a 640x512 camera."""
-    data = yaml.safe_load((CONFIGS / "sim-turntable.yaml").read_text())
-    lens = data["camera"]["lens"]
-    lens["size_wh"] = [int(v * SCALE) for v in lens["size_wh"]]
-    for k in ("fx", "fy", "cx", "cy"):
-        lens[k] *= SCALE
-    data["camera"]["supersampling"] = 1
-    for obj in data["scene"]["objects"]:
-        if obj.get("kind") == "mesh":
-            obj["path"] = str((CONFIGS / obj["path"]).resolve())
+    data = half_size_rig_data("sim-turntable.yaml")
     path = folder / "turntable-half.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path

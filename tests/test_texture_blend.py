@@ -25,7 +25,7 @@ from scanner.ply import read_ply
 from sim.surface_truth import SurfaceTruth
 from sim.world import SimWorld
 
-from .conftest import CONFIGS
+from .conftest import half_size_rig_data
 from .test_faults import run_cli
 from .test_mesh import read_ply_mesh
 
@@ -36,15 +36,7 @@ BRIGHT = 1.15  # one view's albedo this much too bright
 def turntable_rig(folder: Path) -> Path:
     """configs/sim-turntable.yaml with a 640x512 camera (no supersampling), six views,
     albedo colours and a PLY mesh; no registration."""
-    data = yaml.safe_load((CONFIGS / "sim-turntable.yaml").read_text())
-    lens = data["camera"]["lens"]
-    lens["size_wh"] = [v // 2 for v in lens["size_wh"]]
-    for k in ("fx", "fy", "cx", "cy"):
-        lens[k] /= 2
-    data["camera"]["supersampling"] = 1
-    for obj in data["scene"]["objects"]:
-        if obj.get("kind") == "mesh":
-            obj["path"] = str((CONFIGS / obj["path"]).resolve())
+    data = half_size_rig_data("sim-turntable.yaml")
     # the table's own angles place the views (six 60 degrees apart overlap too little to
     # register, and registration is not what this tests)
     data["scan"].update(angles_deg=ANGLES, colour="albedo", stages=["mesh"])
