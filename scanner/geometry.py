@@ -46,3 +46,13 @@ def rotation_angle_deg(rot: np.ndarray) -> float:
     """Angle of a rotation matrix in degrees (for comparing two rotations: R1 @ R2.T)."""
     c = (np.trace(rot) - 1.0) / 2.0
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def rigid_fit(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """4x4 rigid transform minimising the squared distances from ``src`` points (N, 3) to
+    ``dst`` (Kabsch): registration's alignment steps and the sim's best-fit placements."""
+    cs, cd = src.mean(axis=0), dst.mean(axis=0)
+    u, _, vt = np.linalg.svd((src - cs).T @ (dst - cd))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return make_transform(rot, cd - rot @ cs)

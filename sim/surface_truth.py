@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scanner.geometry import invert_transform
+from scanner.geometry import invert_transform, rigid_fit
 from scanner.types import TriangleMesh
 
 from .scene import Mesh
@@ -100,16 +100,6 @@ class SurfaceTruth:
         return Distances.of(distance_to_mesh(samples, mesh))
 
 
-def best_fit_transform(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """The rigid 4x4 that maps ``src`` points onto ``dst`` best (least squares, Kabsch)."""
-    cs, cd = src.mean(axis=0), dst.mean(axis=0)
-    u, _, vt = np.linalg.svd((src - cs).T @ (dst - cd))
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    out = np.eye(4)
-    out[:3, :3], out[:3, 3] = r, cd - r @ cs
-    return out
-
 
 def true_coverage(world: SimWorld, mesh: TriangleMesh, scan_from_view: dict[int, np.ndarray], name: str,
                   within_mm: float = 0.5, n: int = 100_000, seed: int = 0) -> float:
@@ -144,7 +134,7 @@ def _placed(world: SimWorld, scan_from_view: dict[int, np.ndarray], name: str):
         est = np.asarray(pose, np.float64) @ world.moves[v].poses[name]
         src.append(few)
         dst.append(few @ est[:3, :3].T + est[:3, 3])
-    return body, best_fit_transform(np.concatenate(src), np.concatenate(dst))
+    return body, rigid_fit(np.concatenate(src), np.concatenate(dst))
 
 
 def true_distances(world: SimWorld, mesh: TriangleMesh, scan_from_view: dict[int, np.ndarray], name: str,

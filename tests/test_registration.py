@@ -18,7 +18,7 @@ from scanner.errors import ConfigError, RegistrationError
 from scanner.geometry import make_transform, rotation_angle_deg, rotation_from_rotvec
 from scanner.pipeline import table_from_camera
 from scanner.registration import reg_view, register_views
-from scanner.registration.pulli import rigid_fit
+from scanner.geometry import rigid_fit
 from scanner.stage_config import RegistrationConfig
 from sim.devices import SimTurntable
 from sim.world import SimWorld

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..geometry import rigid_fit
 from .clouds import transform_points
 
 
@@ -32,16 +33,6 @@ class PulliResult:
     rms_mm: float  # RMS of every sample pair at the end
     history: list[float] = field(default_factory=list)  # RMS after each sweep
 
-
-def rigid_fit(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """4x4 rigid transform minimising the squared distances from src to dst (Kabsch)."""
-    cs, cd = src.mean(axis=0), dst.mean(axis=0)
-    u, _, vt = np.linalg.svd((src - cs).T @ (dst - cd))
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    m = np.eye(4)
-    m[:3, :3], m[:3, 3] = rot, cd - rot @ cs
-    return m
 
 
 def sample_rms(poses: dict[int, np.ndarray], samples: list[Samples], among: set[int] | None = None) -> float:
