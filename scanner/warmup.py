@@ -7,10 +7,14 @@ real scan after set-up does not pay for it. ``decode_view`` runs Gray code's sti
 test first (scanner.codecs.motion_kernels), so that kernel compiles here too, and so does
 two-camera stereo's matching (scanner.stereo_kernels, on a sub-pixel map) and the albedo
 step's kernels (scanner.appearance) on the Gray code view. ``scripts/setup.sh`` runs
-``python -m scanner.warmup``."""
+``python -m scanner.warmup``: the variants are shared between one process per core
+(numba compiles on one thread; its cache files are written atomically, so two
+processes compiling a shared kernel both leave a good entry)."""
 
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
 from pathlib import Path
 import time
@@ -57,8 +61,10 @@ def colour_stack(stack):
     return CaptureStack(np.repeat(grey[..., None], 3, axis=3), stack.pattern_names)
 
 
-def warm_up(say=print) -> float:
-    """Run the tiny scans; the seconds they took (mostly compiling, on a fresh checkout)."""
+def warm_up(say=print, part: int = 0, parts: int = 1) -> float:
+    """Run the tiny scans (the variants ``part``, ``part + parts``, ... of
+    ``codec_variants``; the ray tables in part 0); the seconds they took (mostly
+    compiling, on a fresh checkout)."""
     import numpy as np
 
     from .codecs.base import make_codec
@@ -70,7 +76,8 @@ def warm_up(say=print) -> float:
     from .types import CaptureStack
 
     t0 = time.perf_counter()
-    for params in codec_variants():
+    for params in codec_variants()[part::parts]:
+        t_variant = time.perf_counter()
         config = tiny_rig(params)
         codec = make_codec(params)
         with build_rig(config) as rig:
@@ -100,9 +107,11 @@ def warm_up(say=print) -> float:
             say(f"warm-up: {params} stereo: {stereo_points(maps[1], calibration)} points")
         if params == {"kind": "graycode"}:
             say(f"warm-up: albedo: {warm_albedo(config, calibration, codec, stack, size)} pixels")
-    stored = store_default_ray_tables()
-    if stored is not None:
-        say(f"warm-up: the shipped sim rig's ray tables stored in {stored}")
+        say(f"warm-up: {params} took {time.perf_counter() - t_variant:.1f} s")
+    if part == 0:
+        stored = store_default_ray_tables()
+        if stored is not None:
+            say(f"warm-up: the shipped sim rig's ray tables stored in {stored}")
     return time.perf_counter() - t0
 
 
@@ -156,9 +165,48 @@ def store_default_ray_tables() -> Path | None:
     return path if path is not None and path.is_file() else None
 
 
-def main() -> int:
-    seconds = warm_up()
-    print(f"warm-up: compiled kernels ready ({seconds:.1f} s)")
+def warm_up_in_parallel(parts: int) -> tuple[float, list[str]]:
+    """``warm_up`` split between ``parts`` child processes; the seconds it took and
+    each part's output. A part that fails raises RuntimeError with its last lines."""
+    t0 = time.perf_counter()
+    children = [subprocess.Popen([sys.executable, "-m", "scanner.warmup", "--part", f"{k}/{parts}"],
+                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                for k in range(parts)]
+    outputs = []
+    try:
+        for child in children:
+            outputs.append(child.communicate()[0])
+    finally:
+        for child in children:
+            if child.poll() is None:
+                child.kill()
+                child.wait()
+    for k, (child, text) in enumerate(zip(children, outputs)):
+        if child.returncode != 0:
+            tail = "\n".join(text.strip().splitlines()[-15:])
+            raise RuntimeError(f"warm-up part {k}/{parts} failed (exit {child.returncode}):\n{tail}")
+    return time.perf_counter() - t0, outputs
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) == 2 and args[0] == "--part":  # one child of warm_up_in_parallel
+        part, parts = (int(v) for v in args[1].split("/"))
+        seconds = warm_up(part=part, parts=parts)
+        print(f"warm-up: part {part}/{parts} done ({seconds:.1f} s)")
+        return 0
+    parts = max(1, min(len(codec_variants()), len(os.sched_getaffinity(0))))
+    if parts == 1:
+        seconds = warm_up()
+    else:
+        try:
+            seconds, outputs = warm_up_in_parallel(parts)
+        except RuntimeError as e:
+            print(f"warm-up: {e}", file=sys.stderr)
+            return 1
+        for text in outputs:
+            print(text, end="")
+    print(f"warm-up: compiled kernels ready ({seconds:.1f} s, {parts} processes)")
     return 0
 
 
