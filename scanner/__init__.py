@@ -9,17 +9,26 @@ The Python API mirrors the command line::
         result = ScanController(rig, out_dir="scans/demo").run()
 """
 
-from .calibration.model import Calibration
-from .codecs import Codec, GrayCodeCodec, make_codec
-from .config import RigConfig, load_calibration, load_rig
-from .controller import ScanController, ScanResult
-from .errors import ConfigError, DeviceError, ScannerError, SessionError
-from .ply import read_ply, write_ply
-from .processing import process_session
-from .rig import Rig, build_rig
-from .triangulation import Triangulator, triangulate
-from .types import CaptureStack, CorrespondenceMap, Frame, PatternSequence, PointCloud
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
 from .version import __version__
+
+# Re-exported names and the module each lives in: imported on first use (PEP 562), so
+# ``import scanner.x`` (the CLI, each tool) loads only what x needs.
+_EXPORTS = {
+    "Calibration": "calibration.model", "Codec": "codecs", "GrayCodeCodec": "codecs",
+    "make_codec": "codecs", "RigConfig": "config", "load_calibration": "config",
+    "load_rig": "config", "ScanController": "controller", "ScanResult": "controller",
+    "ConfigError": "errors", "DeviceError": "errors", "ScannerError": "errors",
+    "SessionError": "errors", "read_ply": "ply", "write_ply": "ply",
+    "process_session": "processing", "Rig": "rig", "build_rig": "rig",
+    "Triangulator": "triangulation", "triangulate": "triangulation",
+    "CaptureStack": "types", "CorrespondenceMap": "types", "Frame": "types",
+    "PatternSequence": "types", "PointCloud": "types",
+}
 
 __all__ = [
     "Calibration", "CaptureStack", "Codec", "ConfigError", "CorrespondenceMap", "DeviceError", "Frame",
@@ -27,3 +36,29 @@ __all__ = [
     "ScanResult", "ScannerError", "SessionError", "Triangulator", "build_rig", "load_calibration",
     "load_rig", "make_codec", "process_session", "read_ply", "triangulate", "write_ply", "__version__",
 ]
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'scanner' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+if TYPE_CHECKING:
+    from .calibration.model import Calibration
+    from .codecs import Codec, GrayCodeCodec, make_codec
+    from .config import RigConfig, load_calibration, load_rig
+    from .controller import ScanController, ScanResult
+    from .errors import ConfigError, DeviceError, ScannerError, SessionError
+    from .ply import read_ply, write_ply
+    from .processing import process_session
+    from .rig import Rig, build_rig
+    from .triangulation import Triangulator, triangulate
+    from .types import CaptureStack, CorrespondenceMap, Frame, PatternSequence, PointCloud

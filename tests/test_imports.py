@@ -265,3 +265,17 @@ def test_every_module_imports_alone(tmp_path, inits):
                           capture_output=True, text=True, timeout=600,
                           env={**__import__("os").environ, "PYTHONPATH": str(root)})
     assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
+
+
+def test_the_package_reexports_load_on_first_use():
+    """``import scanner`` loads none of its modules but the version (the CLI and every
+    ``import scanner.x`` pay only for what x needs); each name in ``__all__`` resolves to
+    the object of the module it lives in."""
+    code = ("import sys, scanner; loaded = sorted(m for m in sys.modules if m.startswith('scanner.'));"
+            "print(loaded); assert loaded == ['scanner.version'], loaded;"
+            "import importlib; [getattr(scanner, n) for n in scanner.__all__];"
+            "assert scanner.ScanController is importlib.import_module('scanner.controller').ScanController;"
+            "assert set(scanner.__all__) == set(scanner._EXPORTS) | {'__version__'}")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
