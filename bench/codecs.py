@@ -34,14 +34,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench import decode as decode_bench  # noqa: E402
 from bench.common import cpu_name  # noqa: E402
-from scanner import build_rig  # noqa: E402
 from scanner.codecs.base import make_codec  # noqa: E402
 from scanner.config import parse_rig  # noqa: E402
-from scanner.controller import capture_frames  # noqa: E402
 from scanner.fitting import fit_plane, fit_sphere_robust  # noqa: E402
-from scanner.sync import capture_sequence  # noqa: E402
 from scanner.triangulation import Triangulator  # noqa: E402
-from sim.world import SimWorld  # noqa: E402
+from sim.capture import capture_view  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
@@ -97,13 +94,9 @@ def accuracy(cfg) -> dict:
     the sim's truth: plane residual, sphere radii, distance to the true surface."""
     codec = make_codec(cfg.scan.codec)
     t0 = time.perf_counter()
-    with build_rig(cfg) as rig:
-        seq = codec.generate(rig.projector.size_wh)
-        rig.projector.load(capture_sequence(seq))
-        stack = capture_frames(rig, seq, cfg.scan.timeouts)
-        world = rig.backend(SimWorld)
-        truth = world.ground_truth()
-        calibration = rig.calibration()
+    view = capture_view(cfg, codec)
+    stack, world, calibration = view.stack, view.world, view.calibration
+    truth = world.ground_truth()
     render_s = time.perf_counter() - t0
     size = tuple(cfg.projector.lens.size_wh)
     corr = codec.decode(stack, size)
@@ -141,14 +134,8 @@ def on_the_move(cfg) -> dict:
     are; a stack sees them move (the codec's still-scene test, where it has one, is not
     run: ``decode`` is called directly)."""
     codec = make_codec(cfg.scan.codec)
-    with build_rig(cfg) as rig:
-        seq = codec.generate(rig.projector.size_wh)
-        rig.projector.load(capture_sequence(seq))
-        world = rig.backend(SimWorld)
-        times: list[float] = []
-        stack = capture_frames(rig, seq, cfg.scan.timeouts,
-                               on_frame=lambda i, name, image: times.append(world.time))
-        calibration = rig.calibration()
+    view = capture_view(cfg, codec)
+    stack, times, world, calibration = view.stack, view.times, view.world, view.calibration
     corr = codec.decode(stack, tuple(cfg.projector.lens.size_wh))
     cloud = Triangulator(calibration, cfg.scan.triangulation.method,
                          cfg.scan.triangulation.max_gap_mm)(corr)

@@ -12,12 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from scanner import build_rig, load_rig
+from scanner import load_rig
 from scanner.codecs import GrayCodeCodec
-from scanner.controller import capture_frames
-from scanner.sync import capture_sequence
 from scanner.types import CaptureStack
-from sim.world import SimWorld
+from sim.capture import capture_view
 
 # the ray tables' disk cache of this test run: its own folder, removed at the end (the
 # CLI's subprocesses inherit it), so tests neither read nor fill the user's cache
@@ -80,14 +78,9 @@ def half_size_rig_data(name: str) -> dict:
 def capture_sim(cfg, codec) -> SimCapture:
     """One view of ``codec``'s patterns through the sim devices of ``cfg`` (as a scan
     captures it, sync flashes included), with the view's truth."""
-    with build_rig(cfg) as rig:
-        seq = codec.generate(rig.projector.size_wh)
-        rig.projector.load(capture_sequence(seq))
-        stack = capture_frames(rig, seq, cfg.scan.timeouts)
-        world = rig.backend(SimWorld)
-        truth = world.ground_truth()
-        cal = rig.calibration()
-    return SimCapture(cfg, stack, codec, tuple(cfg.projector.lens.size_wh), truth, world, cal)
+    view = capture_view(cfg, codec)
+    return SimCapture(cfg, view.stack, codec, tuple(cfg.projector.lens.size_wh),
+                      view.world.ground_truth(), view.world, view.calibration)
 
 
 @pytest.fixture(scope="session")

@@ -26,6 +26,7 @@ from scanner.pipeline import ScanPipeline
 from scanner.sync import capture_sequence
 from scanner.triangulation import Triangulator
 from scanner.types import CaptureStack
+from sim.capture import capture_view
 from sim.world import SimWorld
 
 from .conftest import CONFIGS, ROOT, require_shared
@@ -58,15 +59,8 @@ def rig_with(name: str, scene: str | None = None, camera_wh: tuple[int, int] | N
 def capture_timed(cfg):
     """One view through the sim devices with each frame's sim time (its exposure's start)."""
     codec = make_codec(cfg.scan.codec)
-    with build_rig(cfg) as rig:
-        seq = codec.generate(rig.projector.size_wh)
-        rig.projector.load(capture_sequence(seq))
-        world = rig.backend(SimWorld)
-        times: list[float] = []
-        stack = capture_frames(rig, seq, cfg.scan.timeouts,
-                               on_frame=lambda i, name, image: times.append(world.time))
-        cal = rig.calibration()
-    return codec, stack, np.array(times), world, cal
+    view = capture_view(cfg, codec)
+    return codec, view.stack, view.times, view.world, view.calibration
 
 
 def sphere_error(points: np.ndarray, t: float) -> np.ndarray:
