@@ -223,8 +223,11 @@ def test_exposure_warning_for_flicker():
     assert exposure_warning(0.5, 1 / 60) is None  # long exposures average the flicker out
 
 
-@pytest.mark.parametrize("name, corners", [("charuco-12x9-20mm.yaml", 88), ("checker-9x7-75mm.yaml", 63)])
-def test_scanner_board_writes_a_print_at_scale(tmp_path, name, corners):
+# the 75 mm checker's print is 750 x 600 mm: at 50 dpi (1476 x 1181 px) the corner search
+# takes a fraction of the seconds it takes at 150 dpi, and the scale test is the same
+@pytest.mark.parametrize("name, corners, dpi", [("charuco-12x9-20mm.yaml", 88, 150),
+                                               ("checker-9x7-75mm.yaml", 63, 50)])
+def test_scanner_board_writes_a_print_at_scale(tmp_path, name, corners, dpi):
     import struct
 
     import cv2
@@ -232,19 +235,19 @@ def test_scanner_board_writes_a_print_at_scale(tmp_path, name, corners):
     from .test_config_errors import run_cli
 
     out = tmp_path / "board.png"
-    res = run_cli("board", str(CONFIGS / "boards" / name), "--out", str(out), "--dpi", "150")
+    res = run_cli("board", str(CONFIGS / "boards" / name), "--out", str(out), "--dpi", str(dpi))
     assert res.returncode == 0, res.stderr
     data = out.read_bytes()
     i = data.index(b"pHYs")  # the resolution a print dialog uses for "actual size"
     ppm_x, ppm_y, unit = struct.unpack(">IIB", data[i + 4:i + 13])
-    assert ppm_x == ppm_y == round(150 / 0.0254) and unit == 1
+    assert ppm_x == ppm_y == round(dpi / 0.0254) and unit == 1
     board = load_board(CONFIGS / "boards" / name)
     image = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
     det = detect_board(image, board)
     assert len(det.image_points) == corners
-    # one square is square_mm at 150 dpi: corner spacing in the image, in mm
+    # one square is square_mm at that dpi: corner spacing in the image, in mm
     i0, i1 = np.argsort(det.object_points[:, 0] + 1000 * det.object_points[:, 1])[:2]
-    mm = np.linalg.norm(det.image_points[i1] - det.image_points[i0]) / 150 * 25.4
+    mm = np.linalg.norm(det.image_points[i1] - det.image_points[i0]) / dpi * 25.4
     assert mm == pytest.approx(board.square_mm, rel=0.01)
 
 
