@@ -128,9 +128,49 @@ def glb_accessor(doc: dict, blob: bytes, index: int) -> np.ndarray:
     acc = doc["accessors"][index]
     view = doc["bufferViews"][acc["bufferView"]]
     dtype = {5126: "<f4", 5125: "<u4"}[acc["componentType"]]
-    width = {"VEC3": 3, "SCALAR": 1}[acc["type"]]
-    arr = np.frombuffer(blob, dtype, acc["count"] * width, view["byteOffset"])
+    width = {"VEC3": 3, "VEC2": 2, "SCALAR": 1}[acc["type"]]
+    arr = np.frombuffer(blob, dtype, acc["count"] * width, view["byteOffset"] + acc.get("byteOffset", 0))
     return arr.reshape(-1, width) if width > 1 else arr
+
+
+def check_glb(doc: dict, blob: bytes) -> None:
+    """The glTF 2.0 rules a plain reader can check: every buffer view inside the binary
+    chunk and 4-byte aligned, every accessor inside its view with its min/max the data's,
+    every primitive's attributes of one count with indices below it, the embedded image a
+    PNG, texture coordinates in [0, 1], the material's texture and sampler present."""
+    assert doc["asset"]["version"] == "2.0" and doc["buffers"] == [{"byteLength": len(blob)}]
+    for view in doc["bufferViews"]:
+        assert view["byteOffset"] % 4 == 0 and view["byteOffset"] + view["byteLength"] <= len(blob)
+    for i, acc in enumerate(doc["accessors"]):
+        view = doc["bufferViews"][acc["bufferView"]]
+        size = {5126: 4, 5125: 4}[acc["componentType"]] * {"VEC3": 3, "VEC2": 2, "SCALAR": 1}[acc["type"]]
+        assert acc["count"] * size <= view["byteLength"]
+        data = glb_accessor(doc, blob, i)
+        if "min" in acc:
+            np.testing.assert_array_equal(np.atleast_1d(data.min(axis=0)), np.float32(acc["min"]))
+            np.testing.assert_array_equal(np.atleast_1d(data.max(axis=0)), np.float32(acc["max"]))
+    for prim in doc["meshes"][0]["primitives"]:
+        counts = {doc["accessors"][a]["count"] for a in prim["attributes"].values()}
+        assert len(counts) == 1 and prim["mode"] == 4
+        idx = glb_accessor(doc, blob, prim["indices"])
+        assert len(idx) % 3 == 0 and idx.max() < counts.pop()
+        if "TEXCOORD_0" in prim["attributes"]:
+            uv = glb_accessor(doc, blob, prim["attributes"]["TEXCOORD_0"])
+            assert np.all((uv >= 0) & (uv <= 1))
+            pbr = doc["materials"][prim["material"]]["pbrMetallicRoughness"]
+            tex = doc["textures"][pbr["baseColorTexture"]["index"]]
+            assert doc["samplers"][tex["sampler"]]["minFilter"] in (9728, 9729)  # no mipmaps
+            image = doc["images"][tex["source"]]
+            view = doc["bufferViews"][image["bufferView"]]
+            assert image["mimeType"] == "image/png" and "target" not in view
+            assert blob[view["byteOffset"]:view["byteOffset"] + 8] == b"\x89PNG\r\n\x1a\n"
+
+
+def glb_texture(doc: dict, blob: bytes, index: int = 0) -> np.ndarray:
+    """The embedded image ``index`` as RGB uint8."""
+    view = doc["bufferViews"][doc["images"][index]["bufferView"]]
+    png = np.frombuffer(blob, np.uint8, view["byteLength"], view["byteOffset"])
+    return cv2.cvtColor(cv2.imdecode(png, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
 # ------------------------------------------------------------------ merge and surface units
@@ -263,25 +303,41 @@ def test_each_format_reads_back_plainly_and_in_open3d(meshed, tmp_path):
     px = np.floor(uv[..., 0] * tex.shape[1]).astype(int)
     py = np.floor((1 - uv[..., 1]) * tex.shape[0]).astype(int)
     np.testing.assert_allclose(tex[py, px].astype(int), rgb[faces].astype(int), atol=1)
-    # glTF binary: the same data, mm to m and the turntable axis onto +Y in the node
+    # glTF binary: the same data, three vertices a triangle (the atlas's UVs), the
+    # texture the OBJ's, mm to m and the turntable axis onto +Y in the node
     doc, blob = read_glb(tmp_path / "mesh.glb")
-    prim = doc["meshes"][0]["primitives"][0]
+    check_glb(doc, blob)
+    (prim,) = doc["meshes"][0]["primitives"]
+    assert set(prim["attributes"]) == {"POSITION", "NORMAL", "TEXCOORD_0"}  # no COLOR_0 on top
     pos = glb_accessor(doc, blob, prim["attributes"]["POSITION"])
     idx = glb_accessor(doc, blob, prim["indices"]).reshape(-1, 3)
-    np.testing.assert_allclose(pos, v, atol=1e-4)
-    np.testing.assert_array_equal(idx, faces)
-    acc = doc["accessors"][prim["attributes"]["POSITION"]]
-    np.testing.assert_allclose(acc["min"], v.min(axis=0), atol=1e-4)
-    colour = glb_accessor(doc, blob, prim["attributes"]["COLOR_0"])
-    assert 0 <= colour.min() and colour.max() <= 1
+    np.testing.assert_allclose(pos, v[faces].reshape(-1, 3), atol=1e-4)
+    np.testing.assert_array_equal(idx.ravel(), np.arange(3 * len(faces)))
+    np.testing.assert_allclose(glb_accessor(doc, blob, prim["attributes"]["NORMAL"]),
+                               n[faces].reshape(-1, 3), atol=1e-6)
+    (mat,) = doc["materials"]
+    assert mat["pbrMetallicRoughness"]["metallicFactor"] == 0.0  # a matte dielectric
+    gtex = glb_texture(doc, blob)
+    np.testing.assert_array_equal(gtex, tex)  # one atlas for both formats
+    guv = glb_accessor(doc, blob, prim["attributes"]["TEXCOORD_0"]).astype(np.float64)
+    gx = np.floor(guv[:, 0] * gtex.shape[1]).astype(int)
+    gy = np.floor(guv[:, 1] * gtex.shape[0]).astype(int)  # glTF's v runs down from the top row
+    diff = gtex[gy, gx].astype(int) - rgb[faces].reshape(-1, 3)
+    print(f"glb texture at the UVs - vertex colours: max {np.abs(diff).max()}, "
+          f"RMS {np.sqrt(np.mean(diff ** 2)):.3f} grey levels over {len(diff)} corners")
+    assert np.abs(diff).max() <= 1
     node = np.array(doc["nodes"][0]["matrix"]).reshape(4, 4).T  # glTF stores columns
     np.testing.assert_allclose(node[:3, :3] @ [0, 0, 1], [0, 0.001, 0], atol=1e-12)  # z up -> +Y, m
     # each opens in Open3D with the same counts
     for name in ("mesh.ply", "mesh.obj", "mesh.stl", "mesh.glb"):
         o3 = o3d.io.read_triangle_mesh(str(tmp_path / name))
         assert len(o3.triangles) == len(faces), name
-    o3 = o3d.io.read_triangle_mesh(str(tmp_path / "mesh.obj"), enable_post_processing=True)
-    assert o3.has_textures() and o3.has_triangle_uvs()  # the texture loaded too
+    for name in ("mesh.obj", "mesh.glb"):
+        o3 = o3d.io.read_triangle_mesh(str(tmp_path / name), enable_post_processing=True)
+        assert o3.has_textures() and o3.has_triangle_uvs(), name  # the texture loaded too
+    model = o3d.io.read_triangle_model(str(tmp_path / "mesh.glb"))
+    assert model.materials[0].albedo_img is not None and model.materials[0].base_metallic == 0.0
+    np.testing.assert_array_equal(np.asarray(model.materials[0].albedo_img), tex)
     m = json.loads((root / "session.json").read_text())
     assert m["mesh"]["config"]["formats"] == ["ply", "obj", "stl", "glb"]  # written there
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 MAX_SIDE_PX = 8192  # the largest texture many viewers load
@@ -63,3 +64,12 @@ def bake_vertex_colors(triangles: np.ndarray, colors: np.ndarray, cell_px: int =
     uv[..., 0] = (x0[:, None] + corner[None, :, 0]) / w
     uv[..., 1] = (y0[:, None] + corner[None, :, 1]) / h
     return Atlas(image, uv, s)
+
+
+def atlas_png(atlas: Atlas) -> bytes:
+    """The atlas image as PNG bytes (RGB), for the OBJ's texture file and the glTF's
+    embedded image alike; ValueError if it cannot be encoded."""
+    ok, data = cv2.imencode(".png", cv2.cvtColor(atlas.image, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise ValueError(f"cannot encode a {atlas.image.shape} texture as PNG")
+    return data.tobytes()

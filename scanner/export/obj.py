@@ -8,13 +8,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ..errors import StorageError
 from ..files import write_file_atomic
 from ..types import TriangleMesh
-from .atlas import bake_vertex_colors
+from .atlas import atlas_png, bake_vertex_colors
 
 
 def _lines(fmt: str, rows: np.ndarray) -> str:
@@ -61,10 +60,11 @@ def write_obj(path: Path, mesh: TriangleMesh) -> list[Path]:
     material = ["# scanner mesh material", "newmtl scan", "Ka 0 0 0", "Kd 1 1 1", "Ks 0 0 0", "d 1", "illum 1"]
     written = []
     if textured:
-        ok, data = cv2.imencode(".png", cv2.cvtColor(atlas.image, cv2.COLOR_RGB2BGR))
-        if not ok:
-            raise StorageError(f"{png}: could not encode the texture")
-        write_file_atomic(png, data.tobytes())
+        try:
+            data = atlas_png(atlas)
+        except ValueError:
+            raise StorageError(f"{png}: could not encode the texture") from None
+        write_file_atomic(png, data)
         written.append(png)
         material.append(f"map_Kd {png.name}")
     write_file_atomic(mtl, ("\n".join(material) + "\n").encode("ascii"))
