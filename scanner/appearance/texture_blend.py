@@ -4,11 +4,13 @@ have there), weighted by how squarely the camera saw it and the projector lit it
 each view's gain is matched to the others on their overlaps, so no seam shows where the
 views' contributions change.
 
-Gains: for every pair of views, the median log ratio of their albedos at the vertices
-both saw; one log gain per view by least squares over the pairs, then all divided by
-their median, so the blend keeps the scale most views agree on. A view whose albedo
-came out 10 % bright (a lamp switched on, a drifting projector) is pulled back to the
-others, and the others stay as they were."""
+Gains, one per view and channel (one for a grey camera, three for a colour one): for
+every pair of views, the median log ratio of their albedos at the vertices both saw, per
+channel; one log gain per view and channel by least squares over the pairs, then each
+channel's divided by their median, so the blend keeps the scale most views agree on. A
+view whose albedo came out 10 % bright (a lamp switched on, a drifting projector), or
+with a colour cast (a white balance that changed: red 15 % up, blue 10 % down), is
+pulled back to the others, and the others stay as they were."""
 
 from __future__ import annotations
 
@@ -40,8 +42,8 @@ class ViewImage:
 @dataclass(frozen=True)
 class Blend:
     """Blended vertex albedo (V, C) float32 (NaN: no view saw the vertex), the views per
-    vertex (V,), each view's gain, and the overlap mismatch before and after the gains
-    (RMS over view pairs of their median log ratio)."""
+    vertex (V,), each view's gain per channel (views, C), and the overlap mismatch before
+    and after the gains (RMS over view pairs and channels of their median log ratio)."""
 
     albedo: np.ndarray
     views_per_vertex: np.ndarray
@@ -53,7 +55,8 @@ class Blend:
         seen = self.views_per_vertex > 0
         return {"vertices_seen": int(seen.sum()), "vertices": int(len(seen)),
                 "mean_views": float(self.views_per_vertex[seen].mean()) if seen.any() else 0.0,
-                "gains": [float(g) for g in self.gains], "seam_log_rms_before": self.seam_before,
+                "gains": [float(g[0]) if len(g) == 1 else [float(x) for x in g] for g in self.gains],
+                "seam_log_rms_before": self.seam_before,
                 "seam_log_rms_after": self.seam_after}
 
 
@@ -122,45 +125,53 @@ def view_samples(vertices: np.ndarray, normals: np.ndarray, view: ViewImage, len
     return values, weight
 
 
-def pair_log_ratios(values: np.ndarray, weights: np.ndarray
-                    ) -> list[tuple[int, int, float, float]]:
-    """(a, b, median log(albedo_a / albedo_b) over the vertices both saw, their count)
-    for every pair of views sharing at least ``MIN_SHARED`` vertices (luminance: the
-    channels' mean)."""
-    lum = values.mean(axis=2) if values.ndim == 3 else values  # NaN where unseen
+Pair = tuple[int, int, np.ndarray, float]  # views a, b; median log ratio per channel (C,); count
+
+
+def pair_log_ratios(values: np.ndarray, weights: np.ndarray) -> list[Pair]:
+    """(a, b, median log(albedo_a / albedo_b) per channel (C,) over the vertices both saw
+    in every channel, their count) for every pair of views sharing at least
+    ``MIN_SHARED`` vertices. ``values`` (views, V, C), ``weights`` (views, V)."""
+    if values.ndim == 2:
+        values = values[:, :, None]
     with np.errstate(divide="ignore", invalid="ignore"):
-        logs = np.log(np.where(weights > 0, lum, np.nan))
+        logs = np.log(np.where((weights > 0)[:, :, None], values, np.nan))  # NaN where unseen
+    seen = np.isfinite(logs).all(axis=2)
     out = []
     for a in range(len(values)):
         for b in range(a + 1, len(values)):
-            both = np.isfinite(logs[a]) & np.isfinite(logs[b])
+            both = seen[a] & seen[b]
             if both.sum() >= MIN_SHARED:
-                out.append((a, b, float(np.median(logs[a][both] - logs[b][both])), float(both.sum())))
+                d = np.median(logs[a][both] - logs[b][both], axis=0)
+                out.append((a, b, d.astype(np.float64), float(both.sum())))
     return out
 
 
-def match_gains(pairs: list[tuple[int, int, float, float]], views: int) -> np.ndarray:
-    """One gain per view (their median 1) that best equalises the pairs' ratios: least
-    squares of log g_a - log g_b = -log ratio_ab, weighted by sqrt(shared count)."""
+def match_gains(pairs: list[Pair], views: int) -> np.ndarray:
+    """One gain per view and channel (views, C), each channel's median 1, that best
+    equalises the pairs' ratios: least squares of log g_a - log g_b = -log ratio_ab,
+    weighted by sqrt(shared count), the channels solved alike and apart."""
+    channels = len(pairs[0][2]) if pairs else 1
     rows, rhs = [], []
     for a, b, d, count in pairs:
         r = np.zeros(views)
         r[a], r[b] = 1.0, -1.0
         s = np.sqrt(count)
         rows.append(r * s)
-        rhs.append(-d * s)
+        rhs.append(-np.asarray(d) * s)
     rows.append(np.ones(views) * np.sqrt(sum(c for *_, c in pairs) or 1.0))  # mean log gain 0
-    rhs.append(0.0)
+    rhs.append(np.zeros(channels))
     for v in range(views):  # a weak pull to 1 for views no pair reaches
         r = np.zeros(views)
         r[v] = PRIOR
         rows.append(r)
-        rhs.append(0.0)
-    x, *_ = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)
-    return np.exp(x - np.median(x))
+        rhs.append(np.zeros(channels))
+    x, *_ = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)  # (views, C)
+    return np.exp(x - np.median(x, axis=0))
 
 
-def _seam(pairs: list[tuple[int, int, float, float]], gains: np.ndarray) -> float:
+def _seam(pairs: list[Pair], gains: np.ndarray) -> float:
+    """RMS over pairs and channels of the median log ratio left after ``gains`` (views, C)."""
     if not pairs:
         return 0.0
     lg = np.log(gains)
@@ -172,15 +183,16 @@ def blend_vertex_albedo(vertices: np.ndarray, normals: np.ndarray, views: list[V
                         match: bool = True) -> Blend:
     """Every vertex's albedo (scan frame vertices and unit outward normals, (V, 3)) as the
     weighted mean of the views that saw it, each view's albedo times its gain
-    (``match_gains``; all 1 unless ``match``)."""
+    per channel (``match_gains``; all 1 unless ``match``)."""
     samples = [view_samples(vertices, normals, v, lens, depth_tolerance_mm) for v in views]
     values = np.stack([s[0] for s in samples])  # (views, V, C)
     weights = np.stack([s[1] for s in samples])  # (views, V)
     pairs = pair_log_ratios(values, weights)
-    gains = match_gains(pairs, len(views)) if match and pairs else np.ones(len(views))
+    ones = np.ones((len(views), values.shape[2]))
+    gains = match_gains(pairs, len(views)) if match and pairs else ones
     wsum = weights.sum(axis=0)
-    acc = np.einsum("vn,vnc->nc", weights * gains[:, None], np.nan_to_num(values))
+    acc = np.einsum("vn,vnc->nc", weights, gains[:, None, :] * np.nan_to_num(values))
     with np.errstate(divide="ignore", invalid="ignore"):
         albedo = np.where((wsum > 0)[:, None], acc / wsum[:, None], np.nan).astype(np.float32)
     return Blend(albedo, (weights > 0).sum(axis=0).astype(np.int32), gains,
-                 _seam(pairs, np.ones(len(views))), _seam(pairs, gains))
+                 _seam(pairs, ones), _seam(pairs, gains))
