@@ -52,11 +52,10 @@ def bake_vertex_colors(triangles: np.ndarray, colors: np.ndarray, cell_px: int =
     bary = np.stack([1 - i - j, i, j], axis=-1).clip(0, None)
     bary = (bary / bary.sum(axis=-1, keepdims=True)).astype(np.float32)  # (s, s, 3)
     corner_colors = np.asarray(colors, np.float32)[tri]  # (T, 3 corners, 3 channels)
-    cells = np.einsum("yxk,tkc->tyxc", bary, corner_colors)  # (T, s, s, 3)
-    padded = np.zeros((rows * cols, s, s, 3), np.float32)
-    padded[: len(tri)] = cells
+    cells = np.matmul(bary.reshape(1, s * s, 3), corner_colors)  # (T, s*s, 3), one matmul
+    padded = np.zeros((rows * cols, s, s, 3), np.uint8)
+    padded[: len(tri)] = np.clip(np.rint(cells), 0, 255).reshape(len(tri), s, s, 3)
     image = padded.reshape(rows, cols, s, s, 3).transpose(0, 2, 1, 3, 4).reshape(h, w, 3)
-    image = np.clip(np.rint(image), 0, 255).astype(np.uint8)
     k = np.arange(len(tri))
     x0, y0 = (k % cols) * s, (k // cols) * s
     corner = np.array([[0.5, 0.5], [s - 0.5, 0.5], [0.5, s - 0.5]])  # texel centres of A, B, C
