@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 MAX_SIDE_PX = 8192  # the largest texture many viewers load
@@ -51,11 +52,10 @@ def bake_vertex_colors(triangles: np.ndarray, colors: np.ndarray, cell_px: int =
     bary = np.stack([1 - i - j, i, j], axis=-1).clip(0, None)
     bary = (bary / bary.sum(axis=-1, keepdims=True)).astype(np.float32)  # (s, s, 3)
     corner_colors = np.asarray(colors, np.float32)[tri]  # (T, 3 corners, 3 channels)
-    cells = np.einsum("yxk,tkc->tyxc", bary, corner_colors)  # (T, s, s, 3)
-    padded = np.zeros((rows * cols, s, s, 3), np.float32)
-    padded[: len(tri)] = cells
+    cells = np.matmul(bary.reshape(1, s * s, 3), corner_colors)  # (T, s*s, 3), one matmul
+    padded = np.zeros((rows * cols, s, s, 3), np.uint8)
+    padded[: len(tri)] = np.clip(np.rint(cells), 0, 255).reshape(len(tri), s, s, 3)
     image = padded.reshape(rows, cols, s, s, 3).transpose(0, 2, 1, 3, 4).reshape(h, w, 3)
-    image = np.clip(np.rint(image), 0, 255).astype(np.uint8)
     k = np.arange(len(tri))
     x0, y0 = (k % cols) * s, (k // cols) * s
     corner = np.array([[0.5, 0.5], [s - 0.5, 0.5], [0.5, s - 0.5]])  # texel centres of A, B, C
@@ -63,3 +63,12 @@ def bake_vertex_colors(triangles: np.ndarray, colors: np.ndarray, cell_px: int =
     uv[..., 0] = (x0[:, None] + corner[None, :, 0]) / w
     uv[..., 1] = (y0[:, None] + corner[None, :, 1]) / h
     return Atlas(image, uv, s)
+
+
+def atlas_png(atlas: Atlas) -> bytes:
+    """The atlas image as PNG bytes (RGB), for the OBJ's texture file and the glTF's
+    embedded image alike; ValueError if it cannot be encoded."""
+    ok, data = cv2.imencode(".png", cv2.cvtColor(atlas.image, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise ValueError(f"cannot encode a {atlas.image.shape} texture as PNG")
+    return data.tobytes()
