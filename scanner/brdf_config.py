@@ -32,10 +32,17 @@ class BrdfConfig(StrictModel):
     normal_smoothing_mm: float = Field(3.0, ge=0, le=100, description="the mesh's vertex "
                                        "normals are averaged over about this radius (a "
                                        "reconstruction's ripples tilt them by degrees; 0: off)")
-    max_regions: int = Field(4, ge=1, le=16, description="material regions at most (albedo "
-                             "clusters)")
+    max_regions: int = Field(4, ge=1, le=16, description="material regions at most")
     region_contrast: float = Field(0.15, gt=0, le=10, description="a cluster is split in two "
                                    "when their albedos differ by more than this fraction")
+    crease_deg: float = Field(40.0, ge=0, le=180, description="the surface is cut into "
+                              "patches where its normal turns by this much or more across "
+                              "crease_radius_mm (0: regions by albedo alone)")
+    crease_radius_mm: float = Field(1.5, gt=0, le=100, description="the scale of a crease: "
+                                    "normals are compared over about this radius")
+    merge_tolerance: float = Field(0.1, ge=0, le=100, description="patches are merged into "
+                                   "one material while that raises neither's squared error "
+                                   "by more than this fraction")
     edge_px: int = Field(2, ge=0, le=50, description="pixels this near a silhouette, shadow or "
                          "undecoded pixel are left out (camera blur mixes surfaces there)")
     depth_tolerance_mm: float = Field(1.5, gt=0, le=100, description="a pixel is used where "

@@ -19,9 +19,10 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from .appearance.brdf import Material, Observations, diffuse_estimates, fit_material, segment
+from .appearance.brdf import Material, Observations, fit_material
+from .appearance.material_regions import find_regions
 from .appearance.photometric import Comparison, Lighting, compare, error_image, fit_lighting, render_white
-from .appearance.view_cast import MeshCaster, decoded_depth, usable
+from .appearance.view_cast import MeshCaster, decoded_depth, usable, vertex_normals
 from .brdf_config import BrdfConfig
 from .calibration.model import Calibration
 from .config import RigConfig
@@ -224,9 +225,11 @@ def brdf_session(root: str | Path, overrides: dict | None = None) -> BrdfResult:
         raise SessionError(f"{root}: {len(obs)} pixels of the fitted views see the mesh lit and "
                            "decoded; too few to fit a reflectance")
     t0 = time.perf_counter()
-    whole = fit_material(obs, scale, config.min_shininess, config.max_shininess)
-    regions = segment(diffuse_estimates(obs, scale, len(mesh.vertices), whole), mesh.triangles,
-                      config.max_regions, config.region_contrast)
+    regions = find_regions(obs, mesh.vertices, mesh.triangles, vertex_normals(mesh), scale,
+                           max_regions=config.max_regions, contrast=config.region_contrast,
+                           crease_deg=config.crease_deg, crease_radius_mm=config.crease_radius_mm,
+                           merge_tolerance=config.merge_tolerance,
+                           min_shininess=config.min_shininess, max_shininess=config.max_shininess)
     obs_label = regions.vertex_label[obs.vertex]
     materials = []
     for r in range(regions.count):
@@ -276,6 +279,7 @@ def brdf_session(root: str | Path, overrides: dict | None = None) -> BrdfResult:
                      "triangles": int(np.sum(regions.triangle_label == r)), **mt.record()}
                     for r, mt in enumerate(materials)],
         "region_thresholds": regions.thresholds,
+        "patches": regions.patches,
         "lighting": lighting.record(),
         "photometric": {"view": holdout, "held_out": len(indices) > 1, **comparison.record(),
                         "error_image": ERROR_PNG, "render_image": RENDER_PNG},
@@ -288,6 +292,7 @@ def brdf_session(root: str | Path, overrides: dict | None = None) -> BrdfResult:
     timings["total_s"] = time.perf_counter() - t_start
     record = {"at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "config": config.model_dump(mode="json"),
               "regions": [{k: v for k, v in reg.items() if k != "gltf"} for reg in report["regions"]],
+              "patches": regions.patches,
               "photometric": report["photometric"], "lighting": report["lighting"],
               "radiometric_scale": report["radiometric_scale"],
               "files": [BRDF_JSON, GLB, ERROR_PNG, RENDER_PNG], "timings": timings}

@@ -17,7 +17,10 @@ import pytest
 import yaml
 
 from scanner.appearance.brdf import (Material, Observations, fit_material, gltf_material,
-                                     roughness_from_shininess, segment)
+                                     roughness_from_shininess)
+from scanner.appearance.material_regions import (crease_spread, merge_patches, normal_spread,
+                                                 patches, segment)
+from scanner.appearance.view_cast import vertex_normals
 from scanner.appearance.photometric import Lighting, compare, error_image, render_white
 from scanner.appearance.view_cast import MeshCaster
 from scanner.config import ScanPlan
@@ -75,6 +78,57 @@ def test_regions_split_by_albedo_and_fill_unseen_vertices():
     assert np.all(reg.triangle_label[:95] == 0) and np.all(reg.triangle_label[105:] == 1)
     one = segment(0.5 + rng.normal(0, 0.02, v), tri, max_regions=4, contrast=0.15)
     assert one.count == 1 and np.all(one.vertex_label == 0)
+
+
+def _grid_mesh(surface, n: int = 81, half: float = 20.0) -> TriangleMesh:
+    """A height field z = surface(x, y) over a square, 0.5 mm grid steps at the defaults."""
+    xs = np.linspace(-half, half, n)
+    gx, gy = np.meshgrid(xs, xs)
+    verts = np.stack([gx.ravel(), gy.ravel(), surface(gx, gy).ravel()], axis=1)
+    a = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None, :]).ravel()
+    tri = np.concatenate([np.stack([a, a + 1, a + n], 1), np.stack([a + 1, a + n + 1, a + n], 1)])
+    return TriangleMesh(verts.astype(np.float32), tri.astype(np.int32))
+
+
+def test_normal_spread_finds_creases_not_curvature():
+    """A roof (two planes, normals 60 degrees apart) is cut along its ridge into two
+    patches; a sphere cap of radius 20 mm (curvature, no crease) stays one."""
+    roof = _grid_mesh(lambda x, y: -np.abs(x) * np.tan(np.radians(30)))
+    spread = normal_spread(roof.vertices, roof.triangles, vertex_normals(roof), 1.5)
+    x = roof.vertices[:, 0]
+    assert spread[np.abs(x) < 0.3].min() > crease_spread(50.0)  # the ridge: 1 - cos 30 = 0.134
+    assert spread[np.abs(x) > 5].max() < 1e-6  # the planes
+    crease = spread > crease_spread(40.0)
+    assert 0.5 < np.abs(x[crease]).max() < 3.0  # a band a few mm wide along the ridge
+    part = patches(np.zeros(len(x), np.int64), roof.triangles, crease, 100)
+    assert part.max() == 1 and np.all(part[x < -0.3] == part[x < -0.3][0])
+    assert np.all(part[x > 0.3] != part[x < -0.3][0])
+    cap = _grid_mesh(lambda x, y: np.sqrt(20.0**2 - x**2 - y**2), half=10.0, n=41)
+    spread = normal_spread(cap.vertices, cap.triangles, vertex_normals(cap), 1.5)
+    inner = np.hypot(cap.vertices[:, 0], cap.vertices[:, 1]) < 7
+    assert spread[inner].max() < 0.25 * crease_spread(40.0)
+    part = patches(np.zeros(len(cap.vertices), np.int64), cap.triangles,
+                   spread > crease_spread(40.0), 100)
+    assert part.max() == 0
+
+
+def test_patches_of_one_albedo_merge_by_their_lobes():
+    """Three patches of one albedo: two glossy alike, one matte. Albedo cannot tell them
+    apart; the fits can: the glossy two merge, the matte one stays apart."""
+    a = synthetic(8000, 0.5, 0.3, 40.0, seed=3)
+    b = synthetic(8000, 0.5, 0.3, 40.0, seed=4)
+    c = synthetic(8000, 0.5, 0.0, None, seed=5)
+    obs = Observations.concatenate([a, b, c])
+    patch = np.repeat([0, 1, 2], 8000)
+    region = merge_patches(obs, patch, 3, K, tolerance=0.1, max_regions=4)
+    assert region[0] == region[1] != region[2]
+    glossy = fit_material(obs.subset(region[patch] == region[0]), K)
+    matte = fit_material(obs.subset(region[patch] == region[2]), K)
+    assert abs(glossy.specular / 0.3 - 1) < 0.03 and matte.shininess is None
+    pooled = fit_material(obs, K)  # what albedo alone gives: one lobe for both
+    assert abs(pooled.specular / 0.3 - 1) > 0.2
+    # more patches than regions allowed: the cheapest pair merges anyway
+    assert merge_patches(obs, patch, 3, K, tolerance=0.1, max_regions=1).max() == 0
 
 
 def _plane(z: float, half: float, step: float = 20.0) -> TriangleMesh:

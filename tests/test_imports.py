@@ -54,7 +54,7 @@ LAYERS = {
         "scanner.registration.pairwise", "scanner.registration.coarse", "scanner.registration.pulli",
         "scanner.registration.posegraph", "scanner.registration.graph", "scanner.registration.register",
         "scanner.registration.stage", "scanner.scan_stages",
-        "scanner.appearance.brdf", "scanner.appearance.photometric", "scanner.appearance.view_cast",
+        "scanner.appearance.brdf", "scanner.appearance.material_regions", "scanner.appearance.photometric", "scanner.appearance.view_cast",
         "scanner.planning", "scanner.planning.visibility", "scanner.planning.coverage",
         "scanner.planning.propose", "scanner.model_files",
         "scanner.appearance.albedo", "scanner.appearance.irradiance",

@@ -14,14 +14,12 @@ Given the shininess, D is linear in albedo and specular: the fit searches the sh
 (log-spaced grid, then Brent's method) and solves the two by non-negative least squares at
 each (variable projection), so it needs no starting guess.
 
-Regions are albedo clusters: one material is first fitted to the whole surface, its lobe
-taken off every observation, and each mesh vertex's diffuse albedo estimated as the
-median of what its observations imply; the estimates are split in two while the halves'
-albedos differ by more than ``region_contrast``, and each region is then fitted alone."""
+The material regions each fitted alone are found by scanner.appearance.material_regions
+(by albedo and normal); ``diffuse_estimates`` gives it each vertex's diffuse albedo."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -161,92 +159,6 @@ def diffuse_estimates(obs: Observations, scale: float, vertices: int,
     hi = starts + counts // 2
     out[v[starts]] = (e[lo] + e[hi]) / 2
     return out
-
-
-def _two_means(x: np.ndarray) -> tuple[float, float, float]:
-    """The best split of sorted values ``x`` into a low and a high cluster (1-D k-means,
-    exact: every split point tried): (threshold, mean low, mean high)."""
-    csum = np.cumsum(x)
-    csq = np.cumsum(x * x)
-    n = len(x)
-    k = np.arange(1, n)
-    left = csq[:-1] - csum[:-1] ** 2 / k
-    right = (csq[-1] - csq[:-1]) - (csum[-1] - csum[:-1]) ** 2 / (n - k)
-    j = int(np.argmin(left + right))
-    return float((x[j] + x[j + 1]) / 2), float(csum[j] / (j + 1)), float((csum[-1] - csum[j]) / (n - j - 1))
-
-
-@dataclass
-class Regions:
-    """Material regions: a label per vertex and per triangle, and each region's albedo
-    range (the split thresholds)."""
-
-    vertex_label: np.ndarray  # (V,) int64
-    triangle_label: np.ndarray  # (T,) int64
-    thresholds: list[float] = field(default_factory=list)
-
-    @property
-    def count(self) -> int:
-        return len(self.thresholds) + 1
-
-
-def segment(albedo: np.ndarray, triangles: np.ndarray, max_regions: int = 4,
-            contrast: float = 0.15, min_fraction: float = 0.02) -> Regions:
-    """Regions by albedo (``albedo``: per vertex, NaN where unknown): clusters split in two
-    (exact 1-D two-means) while the halves differ by more than ``contrast`` of their mean
-    and each holds at least ``min_fraction`` of the vertices; vertices without an
-    estimate take the label most of their triangles' other vertices have (the largest
-    region where none has one)."""
-    known = np.isfinite(albedo)
-    values = np.sort(albedo[known])
-    cuts: list[float] = []
-    groups = [values] if len(values) >= 2 else []
-    total = max(len(values), 1)
-    while groups and len(cuts) + 1 < max_regions:
-        groups.sort(key=len)
-        g = groups.pop()  # the largest cluster first
-        if len(g) < 2:
-            break
-        t, lo, hi = _two_means(g)
-        small = min(np.sum(g < t), np.sum(g >= t))
-        if (hi - lo) <= contrast * (hi + lo) / 2 or small < min_fraction * total:
-            continue
-        cuts.append(t)
-        groups += [g[g < t], g[g >= t]]
-    cuts.sort()
-    labels = np.full(len(albedo), -1, np.int64)
-    labels[known] = np.searchsorted(np.asarray(cuts), albedo[known], side="right")
-    labels = _fill_labels(labels, triangles, len(cuts) + 1)
-    tri_labels = labels[triangles]
-    # a triangle takes its vertices' majority label (the first vertex's on a three-way tie)
-    tri = np.where(tri_labels[:, 1] == tri_labels[:, 2], tri_labels[:, 1], tri_labels[:, 0])
-    return Regions(labels, tri, cuts)
-
-
-def _fill_labels(labels: np.ndarray, triangles: np.ndarray, count: int, rounds: int = 64) -> np.ndarray:
-    """Unlabelled vertices (-1) take the most common label among their triangles'
-    vertices, repeatedly (growing into unseen parts); the rest the largest region."""
-    labels = labels.copy()
-    for _ in range(rounds):
-        missing = labels < 0
-        if not missing.any():
-            break
-        votes = np.zeros((len(labels), count))
-        for a in range(3):
-            for b in range(3):
-                if a == b:
-                    continue
-                src = labels[triangles[:, b]]
-                ok = (src >= 0) & missing[triangles[:, a]]
-                np.add.at(votes, (triangles[ok, a], src[ok]), 1.0)
-        new = missing & (votes.sum(axis=1) > 0)
-        if not new.any():
-            break
-        labels[new] = np.argmax(votes[new], axis=1)
-    if (labels < 0).any():
-        known = labels[labels >= 0]
-        labels[labels < 0] = np.bincount(known, minlength=count).argmax() if len(known) else 0
-    return labels
 
 
 # ------------------------------------------------------------------ glTF
