@@ -1,7 +1,10 @@
 # sim-turntable.yaml with a glossy object: the blob has a Blinn-Phong lobe (strength 0.25,
 # shininess 30), and after the mesh the brdf stage fits its reflectance from the views'
 # white and black frames and checks it against the last view, left out of the fit
-# (brdf.json, mesh.glb with its material, photometric-error.png). Camera coordinates, mm.
+# (brdf.json, mesh.glb with its material, photometric-error.png). The blob is shaded smooth
+# (its vertex normals interpolated): flat, its facets' 2.7-degree steps (0.02 mm deep, far
+# below what a scan resolves) put a pattern into the highlight that no fitted model can
+# follow (docs/appearance.md). Camera coordinates, mm.
 name: sim-turntable-glossy
 
 camera:
@@ -73,6 +76,7 @@ scene:
     - name: blob
       kind: mesh
       path: objects/blob.ply      # made by: python -m sim.meshgen configs/objects/blob.ply
+      shading: smooth             # lit as the smooth blob its 3.4 mm triangles approximate
       albedo: 0.75
       specular: {strength: 0.25, shininess: 30.0}
       on_turntable: true

@@ -136,6 +136,10 @@ class MeshObject(_SceneObject):
     kind: Literal["mesh"]
     path: Path
     scale: float = Field(1.0, gt=0)
+    shading: Literal["flat", "smooth"] = Field(
+        "flat", description="flat: each triangle lit with its own normal (a faceted body); "
+        "smooth: with the vertex normals interpolated over it (Phong shading: the smooth "
+        "surface the triangles approximate, whose facets no scan could resolve)")
 
 
 SceneObject = Annotated[

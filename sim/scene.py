@@ -123,11 +123,13 @@ class Box(Shape):
 class Mesh(Shape):
     """Triangle mesh intersected with Open3D's ray casting (Embree)."""
 
-    def __init__(self, vertices: np.ndarray, triangles: np.ndarray) -> None:
+    def __init__(self, vertices: np.ndarray, triangles: np.ndarray, smooth: bool = False) -> None:
         import open3d as o3d
 
         self.vertices = np.asarray(vertices, np.float32)
         self.triangles = np.asarray(triangles, np.uint32)
+        # smooth shading: unit area-weighted vertex normals, interpolated over each hit triangle
+        self.vertex_normals = _vertex_normals(self.vertices, self.triangles) if smooth else None
         self._scene = o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(
             o3d.core.Tensor(self.vertices), o3d.core.Tensor(self.triangles)
@@ -150,7 +152,22 @@ class Mesh(Shape):
         """Embree's hit distances (n,) (inf on miss) and triangle normals (n, 3), float32,
         of local rays (n, 6) float32: origin, unit direction."""
         ans = self._scene.cast_rays(self._o3c.Tensor(rays))
-        return ans["t_hit"].numpy(), ans["primitive_normals"].numpy()
+        t, normals = ans["t_hit"].numpy(), ans["primitive_normals"].numpy()
+        if self.vertex_normals is None:
+            return t, normals
+        hit = np.flatnonzero(np.isfinite(t))
+        uv = ans["primitive_uvs"].numpy()[hit]
+        corners = self.triangles[ans["primitive_ids"].numpy()[hit].astype(np.int64)]
+        vn = self.vertex_normals
+        smooth = ((1.0 - uv[:, :1] - uv[:, 1:]) * vn[corners[:, 0]] + uv[:, :1] * vn[corners[:, 1]]
+                  + uv[:, 1:] * vn[corners[:, 2]])
+        smooth /= np.maximum(np.linalg.norm(smooth, axis=1, keepdims=True), 1e-12)
+        face = normals[hit]
+        d = rays[hit, 3:]
+        # on the same side of the ray as the face (at a grazing silhouette it may not be)
+        same = np.sign(np.einsum("ij,ij->i", smooth, d)) == np.sign(np.einsum("ij,ij->i", face, d))
+        normals[hit] = np.where(same[:, None], smooth, face)
+        return t, normals
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Unsigned distance of points (local frame) to the surface."""
@@ -158,13 +175,25 @@ class Mesh(Shape):
         return self._scene.compute_distance(q).numpy().astype(np.float64)
 
     @classmethod
-    def load(cls, path, scale: float = 1.0) -> "Mesh":
+    def load(cls, path, scale: float = 1.0, smooth: bool = False) -> "Mesh":
         import open3d as o3d
 
         mesh = o3d.io.read_triangle_mesh(str(path))
         if len(mesh.triangles) == 0:
             raise ConfigError(f"{path}: no triangles found (expected a PLY or OBJ mesh)")
-        return cls(np.asarray(mesh.vertices) * scale, np.asarray(mesh.triangles))
+        return cls(np.asarray(mesh.vertices) * scale, np.asarray(mesh.triangles), smooth)
+
+
+def _vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """(V, 3) float32 unit area-weighted vertex normals (outward for counter-clockwise
+    triangles, as Embree's face normals)."""
+    v = np.asarray(vertices, np.float64)
+    t = np.asarray(triangles, np.int64)
+    face = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    out = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(out, t[:, k], face)
+    return (out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)).astype(np.float32)
 
 
 def noise_albedo(tex: NoiseTexture, xy: np.ndarray) -> np.ndarray:
@@ -341,7 +370,7 @@ def build_body(obj: SceneObject) -> SceneBody:
     elif isinstance(obj, BoxObject):
         shape = Box(tuple(obj.size_mm))
     elif isinstance(obj, MeshObject):
-        shape = Mesh.load(obj.path, obj.scale)
+        shape = Mesh.load(obj.path, obj.scale, obj.shading == "smooth")
     else:  # pragma: no cover - the config union is closed
         raise ConfigError(f"unknown scene object kind {obj.kind!r}")
     texture = obj.texture if isinstance(obj, PlaneObject) else None

@@ -236,43 +236,110 @@ def _capture(folder: Path, data: dict) -> tuple[Path, str]:
     return folder / "session", proc.stdout
 
 
-@pytest.fixture(scope="module")
-def sphere(tmp_path_factory):
-    """A glossy sphere (albedo 0.5, lobe 0.3, shininess 40) on the turntable, 4 views."""
+BALL_CENTRE = np.array([5.0, -8.0, 610.0])  # camera frame at table angle 0, mm
+CAP_CENTRE = np.array([5.0, -53.0, 610.0])  # the matte cap: radius 20, 45 mm above the ball's centre
+
+
+def two_balls() -> dict:
+    """The sphere scene: a glossy ball (albedo 0.5, lobe 0.3, shininess 40, radius 35 mm)
+    with a matte cap of the same albedo on top (radius 20, sunk 10 mm into it: the two
+    meet along a groove), on the turntable, 4 views at half size. Albedo alone cannot
+    tell the two materials apart."""
     data = _half_size("sim-turntable.yaml")
     data["scan"]["angles_deg"] = [0.0, 90.0, 180.0, 270.0]
     data["scene"]["objects"][0] = {
         "name": "ball", "kind": "sphere", "radius_mm": 35.0, "albedo": SPHERE["albedo"],
-        "on_turntable": True, "pose": {"translation_mm": [5.0, -8.0, 610.0]},
+        "on_turntable": True, "pose": {"translation_mm": BALL_CENTRE.tolist()},
         "specular": {"strength": SPHERE["strength"], "shininess": SPHERE["shininess"]}}
-    data["scene"].pop("set_poses", None)  # they place the blob, which the ball replaces
-    return _capture(tmp_path_factory.mktemp("sphere"), data)
+    data["scene"]["objects"].insert(1, {
+        "name": "cap", "kind": "sphere", "radius_mm": 20.0, "albedo": SPHERE["albedo"],
+        "on_turntable": True, "pose": {"translation_mm": CAP_CENTRE.tolist()}})
+    data["scene"].pop("set_poses", None)  # they place the blob, which the balls replace
+    return data
+
+
+@pytest.fixture(scope="module")
+def sphere(tmp_path_factory):
+    """The two-ball scene captured, meshed and fitted (``two_balls``)."""
+    return _capture(tmp_path_factory.mktemp("sphere"), two_balls())
+
+
+def _region_bodies(root: Path, regions: int) -> list[np.ndarray]:
+    """Per region of mesh.glb, the share of its vertices nearest the ball and nearest the
+    cap (the true spheres placed in the scan frame, the turntable frame of view 0)."""
+    from scanner.calibration.model import Calibration
+    from scanner.pipeline import table_from_camera
+
+    cal = Calibration.model_validate(json.loads((root / "session.json").read_text())["calibration"])
+    t = table_from_camera(cal, 0.0)
+    centres = [c @ t[:3, :3].T + t[:3, 3] for c in (BALL_CENTRE, CAP_CENTRE)]
+    doc, blob = read_glb(root / "mesh.glb")
+    prims = doc["meshes"][0]["primitives"]
+    assert len(prims) == regions
+    out = []
+    for p in prims:
+        v = glb_accessor(doc, blob, p["attributes"]["POSITION"])
+        used = v[np.unique(glb_accessor(doc, blob, p["indices"]))].astype(np.float64)
+        off = np.stack([np.abs(np.linalg.norm(used - c, axis=1) - r)
+                        for c, r in zip(centres, (35.0, 20.0))], axis=1)
+        out.append(np.bincount(np.argmin(off, axis=1), minlength=2) / len(used))
+    return out
 
 
 @pytest.mark.slow
-def test_brdf_of_a_glossy_sphere(sphere):
-    """Issue 14: diffuse albedo within 5 %, specular within 10 %, exponent within 20 %."""
+def test_brdf_of_a_glossy_ball_and_a_matte_cap(sphere):
+    """Issue 14: the glossy ball's diffuse albedo within 5 %, specular within 10 %,
+    exponent within 20 %; the matte cap, of the same albedo, a region of its own (the
+    normals cut the surface at the groove, the lobes keep the two apart), matte, its
+    albedo within 5 %; the held-out view within 3 grey levels RMS."""
     root, stdout = sphere
     report = json.loads((root / "brdf.json").read_text())
-    print(json.dumps(report["regions"], indent=1), report["photometric"])
-    (reg,) = report["regions"]  # one material
-    assert abs(reg["albedo"] / SPHERE["albedo"] - 1) <= 0.05
-    assert abs(reg["specular"] / SPHERE["strength"] - 1) <= 0.10
-    assert abs(reg["shininess"] / SPHERE["shininess"] - 1) <= 0.20
-    assert reg["highlight_observations"] > 500
+    print(json.dumps([{k: v for k, v in r.items() if k != "gltf"} for r in report["regions"]], indent=1),
+          report["photometric"], report["patches"])
+    glossy, matte = sorted(report["regions"], key=lambda r: r["shininess"] is None)
+    assert abs(glossy["albedo"] / SPHERE["albedo"] - 1) <= 0.05
+    assert abs(glossy["specular"] / SPHERE["strength"] - 1) <= 0.10
+    assert abs(glossy["shininess"] / SPHERE["shininess"] - 1) <= 0.20
+    assert glossy["highlight_observations"] > 500
+    assert matte["shininess"] is None and abs(matte["albedo"] / SPHERE["albedo"] - 1) <= 0.05
+    assert report["patches"] == 2  # the groove cuts the surface in two; their lobes keep them apart
+    shares = _region_bodies(root, 2)
+    assert shares[glossy["index"]][0] > 0.95 and shares[matte["index"]][1] > 0.95
     assert report["radiometric_scale"]["K_dn_mm2"] == pytest.approx(K)
     assert report["fitted_views"] == [0, 1, 2] and report["photometric"]["view"] == 3
     assert report["photometric"]["rms_dn"] <= 3.0
     rec = json.loads((root / "session.json").read_text())["brdf"]
-    assert rec["regions"][0]["shininess"] == reg["shininess"] and "total_s" in rec["timings"]
+    assert rec["regions"][glossy["index"]]["shininess"] == glossy["shininess"]
+    assert "total_s" in rec["timings"]
     assert "region 0: albedo" in stdout and "photometric check, held-out view 3" in stdout
     doc, _ = read_glb(root / "mesh.glb")
-    (mat,) = doc["materials"]
+    mat = doc["materials"][glossy["index"]]
     assert mat["pbrMetallicRoughness"]["roughnessFactor"] == pytest.approx(
-        roughness_from_shininess(reg["shininess"]))
-    assert mat["extras"]["blinn_phong"]["specular"] == reg["specular"]
+        roughness_from_shininess(glossy["shininess"]))
+    assert mat["extras"]["blinn_phong"]["specular"] == glossy["specular"]
+    assert doc["materials"][matte["index"]]["extensions"] == {
+        "KHR_materials_specular": {"specularFactor": 0.0}}
     err = cv2.imread(str(root / "photometric-error.png"))
     assert err.shape == (512, 640, 3) and (err.sum(axis=2) > 0).sum() == report["photometric"]["pixels"]
+
+
+@pytest.mark.slow
+def test_regions_by_albedo_alone_mix_the_ball_and_the_cap(sphere, tmp_path):
+    """Without the normals (crease_deg 0) albedo cannot separate the two materials: the
+    cap shares the ball's lobe, and its held-out view shows a highlight it has not."""
+    from scanner.brdf_session import brdf_session
+
+    root, _ = sphere
+    copy = tmp_path / "albedo-only"
+    shutil.copytree(root, copy)
+    result = brdf_session(copy, {"crease_deg": 0})
+    regions = result.record["regions"]
+    print(regions, result.record["photometric"])
+    shares = _region_bodies(copy, len(regions))
+    cap = max(range(len(regions)), key=lambda r: shares[r][1] * regions[r]["vertices"])
+    assert shares[cap][0] > 0.5 and regions[cap]["shininess"] is not None  # mostly ball, glossy
+    both = json.loads((root / "brdf.json").read_text())["photometric"]
+    assert result.record["photometric"]["rms_dn"] > 2 * both["rms_dn"]
 
 
 @pytest.mark.slow

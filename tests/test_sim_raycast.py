@@ -132,3 +132,31 @@ def test_sensor_passes_are_the_numpy_expressions_bit_for_bit(scale, gain):
         noisy *= np.float32(gain)
     expected = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
     assert np.array_equal(sensor.grey_levels(signal, z, 1.5, 10000.0, gain), expected)
+
+
+def test_smooth_shading_of_a_mesh_follows_the_surface_it_approximates():
+    """``shading: smooth``: a coarse sphere mesh lit with its vertex normals interpolated
+    is within a fraction of a degree of the true sphere's normal where the flat facets are
+    off by degrees; the hit distances are the same."""
+    import open3d as o3d
+
+    from sim.scene import Mesh
+
+    ico = o3d.geometry.TriangleMesh.create_sphere(40.0, resolution=12)
+    v, t = np.asarray(ico.vertices), np.asarray(ico.triangles)
+    flat, smooth = Mesh(v, t), Mesh(v, t, smooth=True)
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=(5000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    rays = np.concatenate([-150.0 * d + rng.uniform(-15, 15, (5000, 3)), d], axis=1).astype(np.float32)
+    (t_flat, n_flat), (t_smooth, n_smooth) = flat.cast(rays), smooth.cast(rays)
+    hit = np.isfinite(t_flat)
+    assert hit.sum() > 4000 and np.array_equal(t_flat, t_smooth)
+    p = rays[hit, :3] + rays[hit, 3:] * t_flat[hit, None]
+    true = p / np.linalg.norm(p, axis=1, keepdims=True)
+
+    def rms_deg(n):
+        return np.sqrt(np.mean(np.degrees(np.arccos(np.clip(np.sum(n[hit] * true, axis=1), -1, 1))) ** 2))
+
+    print(rms_deg(n_flat), rms_deg(n_smooth))
+    assert rms_deg(n_flat) > 3.0 and rms_deg(n_smooth) < 0.25 * rms_deg(n_flat)
