@@ -343,18 +343,22 @@ def test_regions_by_albedo_alone_mix_the_ball_and_the_cap(sphere, tmp_path):
 
 
 @pytest.mark.slow
-def test_photometric_check_on_the_turntable_object(tmp_path_factory):
-    """Issue 14: the held-out view rendered from the fit within 3 grey levels RMS of its
-    white frame (the sensor's noise alone is about 2.4 there)."""
-    data = _half_size("sim-turntable.yaml")
+def test_photometric_check_on_the_glossy_turntable_object(tmp_path_factory):
+    """Issue 14: the held-out view of the glossy sim turntable blob (albedo 0.75, lobe 0.25,
+    shininess 30, shaded smooth) rendered from the fit within 3 grey levels RMS of its
+    white frame (the sensor's noise alone is 2.44 there); one material region on the one
+    smooth body, its parameters near the truth."""
+    data = _half_size("sim-turntable-glossy.yaml")
     root, stdout = _capture(tmp_path_factory.mktemp("turntable"), data)
     report = json.loads((root / "brdf.json").read_text())
     print(json.dumps(report["regions"], indent=1), report["photometric"], report["lighting"])
     ph = report["photometric"]
-    assert ph["held_out"] and ph["view"] == 7 and ph["pixels"] > 10_000
+    assert ph["held_out"] and ph["view"] == 7 and ph["pixels"] > 12_000
     assert ph["rms_dn"] <= 3.0 and abs(ph["mean_dn"]) < 0.5
     (reg,) = report["regions"]
-    assert abs(reg["albedo"] / 0.75 - 1) <= 0.02 and reg["shininess"] is None  # a matte blob
+    assert report["patches"] == 1  # no crease on the blob
+    assert abs(reg["albedo"] / 0.75 - 1) <= 0.02
+    assert abs(reg["specular"] / 0.25 - 1) <= 0.05 and abs(reg["shininess"] / 30.0 - 1) <= 0.10
     light = report["lighting"]  # black level 0.02, ambient 0.03 of white (230 grey levels)
     assert abs(light["black_ratio"] / (0.02 / 0.98) - 1) < 0.2
     assert abs(light["ambient_dn_per_albedo"] / (0.03 * 230) - 1) < 0.2
@@ -391,3 +395,4 @@ def test_the_shipped_glossy_turntable_rig():
     assert rig.scan.stages == ["mesh", "brdf"] and rig.scan.brdf.holdout_view == 7
     blob = rig.scene.objects[0]
     assert blob.specular.strength == 0.25 and blob.specular.shininess == 30.0
+    assert blob.shading == "smooth" and rig.scan.brdf.crease_deg == 40.0

@@ -136,7 +136,7 @@ def test_sensor_passes_are_the_numpy_expressions_bit_for_bit(scale, gain):
 
 def test_smooth_shading_of_a_mesh_follows_the_surface_it_approximates():
     """``shading: smooth``: a coarse sphere mesh lit with its vertex normals interpolated
-    is within a fraction of a degree of the true sphere's normal where the flat facets are
+    is within about a degree of the true sphere's normal where the flat facets are
     off by degrees; the hit distances are the same."""
     import open3d as o3d
 
