@@ -106,14 +106,16 @@ def fill_labels(labels: np.ndarray, triangles: np.ndarray, count: int, rounds: i
         missing = labels < 0
         if not missing.any():
             break
-        votes = np.zeros((len(labels), count))
+        cells = []
         for a in range(3):
             for b in range(3):
                 if a == b:
                     continue
                 src = labels[triangles[:, b]]
                 ok = (src >= 0) & missing[triangles[:, a]]
-                np.add.at(votes, (triangles[ok, a], src[ok]), 1.0)
+                cells.append(triangles[ok, a].astype(np.int64) * count + src[ok])
+        votes = np.bincount(np.concatenate(cells), minlength=len(labels) * count
+                            ).reshape(len(labels), count)
         new = missing & (votes.sum(axis=1) > 0)
         if not new.any():
             break
