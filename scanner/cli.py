@@ -455,7 +455,8 @@ def cmd_brdf(args: argparse.Namespace) -> int:
 
     overrides = {k: v for k, v in {"holdout_view": args.holdout_view,
                                    "max_regions": args.max_regions,
-                                   "normal_smoothing_mm": args.normal_smoothing_mm}.items()
+                                   "normal_smoothing_mm": args.normal_smoothing_mm,
+                                   "crease_deg": args.crease_deg}.items()
                  if v is not None}
     if (args.reference_dn is None) != (args.reference_mm is None):
         raise ConfigError("--reference-dn and --reference-mm: give both (the grey level of "
@@ -918,6 +919,8 @@ def build_parser() -> argparse.ArgumentParser:
     br.add_argument("--max-regions", type=int, help="material regions at most (default 4)")
     br.add_argument("--normal-smoothing-mm", type=float, help="smooth the mesh's normals over "
                     "this radius (default 3; 0: off)")
+    br.add_argument("--crease-deg", type=float, help="regions are cut where the surface "
+                    "folds by this much (default 40; 0: regions by albedo alone)")
     br.add_argument("--reference-dn", type=float, help="radiometric scale: white minus black "
                     "grey level of albedo-1 paper facing the projector at --reference-mm")
     br.add_argument("--reference-mm", type=float, help="the distance of that reading (mm)")

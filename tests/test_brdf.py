@@ -370,6 +370,7 @@ def test_brdf_errors_are_one_line(sphere, tmp_path):
     one_line_error(run_cli("brdf", tmp_path / "nothing"), 2, "not a scan session folder")
     one_line_error(run_cli("brdf", root, "--holdout-view", "9"), 2, "holdout_view", "0, 1, 2, 3")
     one_line_error(run_cli("brdf", root, "--max-regions", "0"), 2, "max_regions")
+    one_line_error(run_cli("brdf", root, "--crease-deg", "-5"), 2, "crease_deg")
     one_line_error(run_cli("brdf", root, "--reference-dn", "200"), 2, "--reference-mm")
     copy = tmp_path / "copy"
     shutil.copytree(root, copy)
