@@ -17,7 +17,10 @@ import pytest
 import yaml
 
 from scanner.appearance.brdf import (Material, Observations, fit_material, gltf_material,
-                                     roughness_from_shininess, segment)
+                                     roughness_from_shininess)
+from scanner.appearance.material_regions import (crease_spread, merge_patches, normal_spread,
+                                                 patches, segment)
+from scanner.appearance.view_cast import vertex_normals
 from scanner.appearance.photometric import Lighting, compare, error_image, render_white
 from scanner.appearance.view_cast import MeshCaster
 from scanner.config import ScanPlan
@@ -75,6 +78,57 @@ def test_regions_split_by_albedo_and_fill_unseen_vertices():
     assert np.all(reg.triangle_label[:95] == 0) and np.all(reg.triangle_label[105:] == 1)
     one = segment(0.5 + rng.normal(0, 0.02, v), tri, max_regions=4, contrast=0.15)
     assert one.count == 1 and np.all(one.vertex_label == 0)
+
+
+def _grid_mesh(surface, n: int = 81, half: float = 20.0) -> TriangleMesh:
+    """A height field z = surface(x, y) over a square, 0.5 mm grid steps at the defaults."""
+    xs = np.linspace(-half, half, n)
+    gx, gy = np.meshgrid(xs, xs)
+    verts = np.stack([gx.ravel(), gy.ravel(), surface(gx, gy).ravel()], axis=1)
+    a = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None, :]).ravel()
+    tri = np.concatenate([np.stack([a, a + 1, a + n], 1), np.stack([a + 1, a + n + 1, a + n], 1)])
+    return TriangleMesh(verts.astype(np.float32), tri.astype(np.int32))
+
+
+def test_normal_spread_finds_creases_not_curvature():
+    """A roof (two planes, normals 60 degrees apart) is cut along its ridge into two
+    patches; a sphere cap of radius 20 mm (curvature, no crease) stays one."""
+    roof = _grid_mesh(lambda x, y: -np.abs(x) * np.tan(np.radians(30)))
+    spread = normal_spread(roof.vertices, roof.triangles, vertex_normals(roof), 1.5)
+    x = roof.vertices[:, 0]
+    assert spread[np.abs(x) < 0.3].min() > crease_spread(50.0)  # the ridge: 1 - cos 30 = 0.134
+    assert spread[np.abs(x) > 5].max() < 1e-6  # the planes
+    crease = spread > crease_spread(40.0)
+    assert 0.5 < np.abs(x[crease]).max() < 3.0  # a band a few mm wide along the ridge
+    part = patches(np.zeros(len(x), np.int64), roof.triangles, crease, 100)
+    assert part.max() == 1 and np.all(part[x < -0.3] == part[x < -0.3][0])
+    assert np.all(part[x > 0.3] != part[x < -0.3][0])
+    cap = _grid_mesh(lambda x, y: np.sqrt(20.0**2 - x**2 - y**2), half=10.0, n=41)
+    spread = normal_spread(cap.vertices, cap.triangles, vertex_normals(cap), 1.5)
+    inner = np.hypot(cap.vertices[:, 0], cap.vertices[:, 1]) < 7
+    assert spread[inner].max() < 0.25 * crease_spread(40.0)
+    part = patches(np.zeros(len(cap.vertices), np.int64), cap.triangles,
+                   spread > crease_spread(40.0), 100)
+    assert part.max() == 0
+
+
+def test_patches_of_one_albedo_merge_by_their_lobes():
+    """Three patches of one albedo: two glossy alike, one matte. Albedo cannot tell them
+    apart; the fits can: the glossy two merge, the matte one stays apart."""
+    a = synthetic(8000, 0.5, 0.3, 40.0, seed=3)
+    b = synthetic(8000, 0.5, 0.3, 40.0, seed=4)
+    c = synthetic(8000, 0.5, 0.0, None, seed=5)
+    obs = Observations.concatenate([a, b, c])
+    patch = np.repeat([0, 1, 2], 8000)
+    region = merge_patches(obs, patch, 3, K, tolerance=0.1, max_regions=4)
+    assert region[0] == region[1] != region[2]
+    glossy = fit_material(obs.subset(region[patch] == region[0]), K)
+    matte = fit_material(obs.subset(region[patch] == region[2]), K)
+    assert abs(glossy.specular / 0.3 - 1) < 0.03 and matte.shininess is None
+    pooled = fit_material(obs, K)  # what albedo alone gives: one lobe for both
+    assert abs(pooled.specular / 0.3 - 1) > 0.2
+    # more patches than regions allowed: the cheapest pair merges anyway
+    assert merge_patches(obs, patch, 3, K, tolerance=0.1, max_regions=1).max() == 0
 
 
 def _plane(z: float, half: float, step: float = 20.0) -> TriangleMesh:
@@ -182,58 +236,129 @@ def _capture(folder: Path, data: dict) -> tuple[Path, str]:
     return folder / "session", proc.stdout
 
 
-@pytest.fixture(scope="module")
-def sphere(tmp_path_factory):
-    """A glossy sphere (albedo 0.5, lobe 0.3, shininess 40) on the turntable, 4 views."""
+BALL_CENTRE = np.array([5.0, -8.0, 610.0])  # camera frame at table angle 0, mm
+CAP_CENTRE = np.array([5.0, -53.0, 610.0])  # the matte cap: radius 20, 45 mm above the ball's centre
+
+
+def two_balls() -> dict:
+    """The sphere scene: a glossy ball (albedo 0.5, lobe 0.3, shininess 40, radius 35 mm)
+    with a matte cap of the same albedo on top (radius 20, sunk 10 mm into it: the two
+    meet along a groove), on the turntable, 4 views at half size. Albedo alone cannot
+    tell the two materials apart."""
     data = _half_size("sim-turntable.yaml")
     data["scan"]["angles_deg"] = [0.0, 90.0, 180.0, 270.0]
     data["scene"]["objects"][0] = {
         "name": "ball", "kind": "sphere", "radius_mm": 35.0, "albedo": SPHERE["albedo"],
-        "on_turntable": True, "pose": {"translation_mm": [5.0, -8.0, 610.0]},
+        "on_turntable": True, "pose": {"translation_mm": BALL_CENTRE.tolist()},
         "specular": {"strength": SPHERE["strength"], "shininess": SPHERE["shininess"]}}
-    data["scene"].pop("set_poses", None)  # they place the blob, which the ball replaces
-    return _capture(tmp_path_factory.mktemp("sphere"), data)
+    data["scene"]["objects"].insert(1, {
+        "name": "cap", "kind": "sphere", "radius_mm": 20.0, "albedo": SPHERE["albedo"],
+        "on_turntable": True, "pose": {"translation_mm": CAP_CENTRE.tolist()}})
+    data["scene"].pop("set_poses", None)  # they place the blob, which the balls replace
+    return data
+
+
+@pytest.fixture(scope="module")
+def sphere(tmp_path_factory):
+    """The two-ball scene captured, meshed and fitted (``two_balls``)."""
+    return _capture(tmp_path_factory.mktemp("sphere"), two_balls())
+
+
+def _region_bodies(root: Path, regions: int) -> list[np.ndarray]:
+    """Per region of mesh.glb, the share of its vertices nearest the ball and nearest the
+    cap (the true spheres placed in the scan frame, the turntable frame of view 0)."""
+    from scanner.calibration.model import Calibration
+    from scanner.pipeline import table_from_camera
+
+    cal = Calibration.model_validate(json.loads((root / "session.json").read_text())["calibration"])
+    t = table_from_camera(cal, 0.0)
+    centres = [c @ t[:3, :3].T + t[:3, 3] for c in (BALL_CENTRE, CAP_CENTRE)]
+    doc, blob = read_glb(root / "mesh.glb")
+    prims = doc["meshes"][0]["primitives"]
+    assert len(prims) == regions
+    out = []
+    for p in prims:
+        v = glb_accessor(doc, blob, p["attributes"]["POSITION"])
+        used = v[np.unique(glb_accessor(doc, blob, p["indices"]))].astype(np.float64)
+        off = np.stack([np.abs(np.linalg.norm(used - c, axis=1) - r)
+                        for c, r in zip(centres, (35.0, 20.0))], axis=1)
+        out.append(np.bincount(np.argmin(off, axis=1), minlength=2) / len(used))
+    return out
 
 
 @pytest.mark.slow
-def test_brdf_of_a_glossy_sphere(sphere):
-    """Issue 14: diffuse albedo within 5 %, specular within 10 %, exponent within 20 %."""
+def test_brdf_of_a_glossy_ball_and_a_matte_cap(sphere):
+    """Issue 14: the glossy ball's diffuse albedo within 5 %, specular within 10 %,
+    exponent within 20 %; the matte cap, of the same albedo, a region of its own (the
+    normals cut the surface at the groove, the lobes keep the two apart), matte, its
+    albedo within 5 %; the held-out view within 3 grey levels RMS."""
     root, stdout = sphere
     report = json.loads((root / "brdf.json").read_text())
-    print(json.dumps(report["regions"], indent=1), report["photometric"])
-    (reg,) = report["regions"]  # one material
-    assert abs(reg["albedo"] / SPHERE["albedo"] - 1) <= 0.05
-    assert abs(reg["specular"] / SPHERE["strength"] - 1) <= 0.10
-    assert abs(reg["shininess"] / SPHERE["shininess"] - 1) <= 0.20
-    assert reg["highlight_observations"] > 500
+    print(json.dumps([{k: v for k, v in r.items() if k != "gltf"} for r in report["regions"]], indent=1),
+          report["photometric"], report["patches"])
+    glossy, matte = sorted(report["regions"], key=lambda r: r["shininess"] is None)
+    assert abs(glossy["albedo"] / SPHERE["albedo"] - 1) <= 0.05
+    assert abs(glossy["specular"] / SPHERE["strength"] - 1) <= 0.10
+    assert abs(glossy["shininess"] / SPHERE["shininess"] - 1) <= 0.20
+    assert glossy["highlight_observations"] > 500
+    assert matte["shininess"] is None and abs(matte["albedo"] / SPHERE["albedo"] - 1) <= 0.05
+    assert report["patches"] == 2  # the groove cuts the surface in two; their lobes keep them apart
+    shares = _region_bodies(root, 2)
+    assert shares[glossy["index"]][0] > 0.95 and shares[matte["index"]][1] > 0.95
     assert report["radiometric_scale"]["K_dn_mm2"] == pytest.approx(K)
     assert report["fitted_views"] == [0, 1, 2] and report["photometric"]["view"] == 3
     assert report["photometric"]["rms_dn"] <= 3.0
     rec = json.loads((root / "session.json").read_text())["brdf"]
-    assert rec["regions"][0]["shininess"] == reg["shininess"] and "total_s" in rec["timings"]
+    assert rec["regions"][glossy["index"]]["shininess"] == glossy["shininess"]
+    assert "total_s" in rec["timings"]
     assert "region 0: albedo" in stdout and "photometric check, held-out view 3" in stdout
     doc, _ = read_glb(root / "mesh.glb")
-    (mat,) = doc["materials"]
+    mat = doc["materials"][glossy["index"]]
     assert mat["pbrMetallicRoughness"]["roughnessFactor"] == pytest.approx(
-        roughness_from_shininess(reg["shininess"]))
-    assert mat["extras"]["blinn_phong"]["specular"] == reg["specular"]
+        roughness_from_shininess(glossy["shininess"]))
+    assert mat["extras"]["blinn_phong"]["specular"] == glossy["specular"]
+    assert doc["materials"][matte["index"]]["extensions"] == {
+        "KHR_materials_specular": {"specularFactor": 0.0}}
     err = cv2.imread(str(root / "photometric-error.png"))
     assert err.shape == (512, 640, 3) and (err.sum(axis=2) > 0).sum() == report["photometric"]["pixels"]
 
 
 @pytest.mark.slow
-def test_photometric_check_on_the_turntable_object(tmp_path_factory):
-    """Issue 14: the held-out view rendered from the fit within 3 grey levels RMS of its
-    white frame (the sensor's noise alone is about 2.4 there)."""
-    data = _half_size("sim-turntable.yaml")
+def test_regions_by_albedo_alone_mix_the_ball_and_the_cap(sphere, tmp_path):
+    """Without the normals (crease_deg 0) albedo cannot separate the two materials: the
+    cap shares the ball's lobe, and its held-out view shows a highlight it has not."""
+    from scanner.brdf_session import brdf_session
+
+    root, _ = sphere
+    copy = tmp_path / "albedo-only"
+    shutil.copytree(root, copy)
+    result = brdf_session(copy, {"crease_deg": 0})
+    regions = result.record["regions"]
+    print(regions, result.record["photometric"])
+    shares = _region_bodies(copy, len(regions))
+    cap = max(range(len(regions)), key=lambda r: shares[r][1] * regions[r]["vertices"])
+    assert shares[cap][0] > 0.5 and regions[cap]["shininess"] is not None  # mostly ball, glossy
+    both = json.loads((root / "brdf.json").read_text())["photometric"]
+    assert result.record["photometric"]["rms_dn"] > 2 * both["rms_dn"]
+
+
+@pytest.mark.slow
+def test_photometric_check_on_the_glossy_turntable_object(tmp_path_factory):
+    """Issue 14: the held-out view of the glossy sim turntable blob (albedo 0.75, lobe 0.25,
+    shininess 30, shaded smooth) rendered from the fit within 3 grey levels RMS of its
+    white frame (the sensor's noise alone is 2.44 there); one material region on the one
+    smooth body, its parameters near the truth."""
+    data = _half_size("sim-turntable-glossy.yaml")
     root, stdout = _capture(tmp_path_factory.mktemp("turntable"), data)
     report = json.loads((root / "brdf.json").read_text())
     print(json.dumps(report["regions"], indent=1), report["photometric"], report["lighting"])
     ph = report["photometric"]
-    assert ph["held_out"] and ph["view"] == 7 and ph["pixels"] > 10_000
+    assert ph["held_out"] and ph["view"] == 7 and ph["pixels"] > 12_000
     assert ph["rms_dn"] <= 3.0 and abs(ph["mean_dn"]) < 0.5
     (reg,) = report["regions"]
-    assert abs(reg["albedo"] / 0.75 - 1) <= 0.02 and reg["shininess"] is None  # a matte blob
+    assert report["patches"] == 1  # no crease on the blob
+    assert abs(reg["albedo"] / 0.75 - 1) <= 0.02
+    assert abs(reg["specular"] / 0.25 - 1) <= 0.05 and abs(reg["shininess"] / 30.0 - 1) <= 0.10
     light = report["lighting"]  # black level 0.02, ambient 0.03 of white (230 grey levels)
     assert abs(light["black_ratio"] / (0.02 / 0.98) - 1) < 0.2
     assert abs(light["ambient_dn_per_albedo"] / (0.03 * 230) - 1) < 0.2
@@ -245,6 +370,7 @@ def test_brdf_errors_are_one_line(sphere, tmp_path):
     one_line_error(run_cli("brdf", tmp_path / "nothing"), 2, "not a scan session folder")
     one_line_error(run_cli("brdf", root, "--holdout-view", "9"), 2, "holdout_view", "0, 1, 2, 3")
     one_line_error(run_cli("brdf", root, "--max-regions", "0"), 2, "max_regions")
+    one_line_error(run_cli("brdf", root, "--crease-deg", "-5"), 2, "crease_deg")
     one_line_error(run_cli("brdf", root, "--reference-dn", "200"), 2, "--reference-mm")
     copy = tmp_path / "copy"
     shutil.copytree(root, copy)
@@ -270,3 +396,4 @@ def test_the_shipped_glossy_turntable_rig():
     assert rig.scan.stages == ["mesh", "brdf"] and rig.scan.brdf.holdout_view == 7
     blob = rig.scene.objects[0]
     assert blob.specular.strength == 0.25 and blob.specular.shininess == 30.0
+    assert blob.shading == "smooth" and rig.scan.brdf.crease_deg == 40.0
