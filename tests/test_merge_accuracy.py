@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from scanner import read_ply
+from scanner.config import RigConfig
 from scanner.pipeline import table_from_camera
 from scanner.registration import register_views
 from scanner.stage_config import RegistrationConfig
@@ -44,8 +45,9 @@ def phase(tmp_path_factory) -> PhaseScan:
 def concave(tmp_path_factory) -> ConcaveScan:
     """8 views of the concave rig, registered (from the table's erroneous angles) and
     meshed by its stages."""
-    cfg = window_rig("sim-turntable-concave.yaml")
-    return ConcaveScan(cfg, tmp_path_factory.mktemp("concave") / "s")
+    data = window_rig("sim-turntable-concave.yaml").model_dump(mode="json")
+    data["scan"]["mesh"].update(formats=["ply"], preview=False)  # the mesh is all the tests read
+    return ConcaveScan(RigConfig.model_validate(data), tmp_path_factory.mktemp("concave") / "s")
 
 
 def merged(scan: Scan, what: str, poses: dict[int, np.ndarray], anchor: int) -> dict[str, float]:
