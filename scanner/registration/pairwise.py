@@ -125,9 +125,17 @@ def point_to_plane_icp(source: np.ndarray, target: IcpTarget, init: np.ndarray, 
     schedule = distance_schedule(first_mm, last_mm)
     for k, dist in enumerate(schedule):
         tol = tolerance_mm if k == len(schedule) - 1 else max(tolerance_mm, COARSE_STEP_TOLERANCE_MM)
-        for _ in range(iterations):
-            q = src @ t[:3, :3].T + t[:3, 3]
-            gap, idx = target.tree.query(q, distance_upper_bound=dist, workers=WORKERS)
+        active = src
+        for it in range(iterations):
+            q = active @ t[:3, :3].T + t[:3, 3]
+            # the distance's first iteration looks twice as far, and its later ones only at the
+            # points that found a target there: the rest cannot come within reach unless the
+            # pose moves by more than the distance (half the queries, on views that half overlap)
+            gap, idx = target.tree.query(q, distance_upper_bound=dist * (2 if it == 0 else 1), workers=WORKERS)
+            if it == 0:
+                near = np.isfinite(gap)
+                active, q, gap, idx = active[near], q[near], gap[near], idx[near]
+                gap[gap >= dist] = np.inf
             ok = np.flatnonzero(np.isfinite(gap))
             if len(ok) < MIN_MATCHES:
                 return t, rmse, runs
