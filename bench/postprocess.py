@@ -1,7 +1,7 @@
 """The whole post-capture pipeline for the 8-view sim turntable session: how long each
 step takes against the issue's target of 30 s for 8 views on this 2-core machine.
 
-Run: .venv/bin/python bench/postprocess.py [--session DIR] [--repeats 1]
+Run: .venv/bin/python bench/postprocess.py [--session DIR] [--repeats 1] [--omp-threads N]
 
 Without --session, the shipped ``sim-turntable`` rig (1280x1024 camera, 8 views) is
 scanned once into a temporary folder first (not timed; about 1-2 minutes). Then the
@@ -17,9 +17,13 @@ post-capture steps run on a copy of the session, each timed:
     export     the plan's formats (sim-turntable: PLY, OBJ + MTL + texture, STL)
     preview    the 2x2 off-screen render
 
-Prints each step's seconds, the total and its ratio to the 30 s target, the mesh's
+Prints each step's seconds (and the registration's and the mesh stage's parts: the
+candidate and registered pairs, the first and final ICP passes, Poisson and its trims),
+the total and its ratio to the 30 s target, the CPU seconds of the process, the mesh's
 accuracy against the sim's true surface (mean / p99 / max, both ways), the machine and
-its load; ends with one JSON line. A benchmark: it asserts nothing.
+its load; ends with one JSON line. ``--omp-threads N`` sets OMP_NUM_THREADS for Open3D's
+OpenMP parts (normals, Poisson) before anything loads it: on an oversubscribed machine
+fewer threads can be faster. A benchmark: it asserts nothing.
 """
 
 from __future__ import annotations
@@ -41,11 +45,14 @@ from bench.common import cpu_name  # noqa: E402
 TARGET_S = 30.0
 
 
+REPORTS: dict[str, dict] = {}
+
+
 def register(session: Path) -> None:
     """The registration stage on a saved session (as ``scanner register`` runs it)."""
     from scanner.register_session import register_session
 
-    register_session(session)
+    REPORTS["register"] = register_session(session).report
 
 
 # The steps before the mesh stage, each (name, callable(session_dir) -> None): the
@@ -93,7 +100,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--session", type=Path, help="an 8-view session to mesh (default: scan one)")
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--omp-threads", type=int, help="OMP_NUM_THREADS for Open3D (default: as set, else every core)")
     args = ap.parse_args()
+    if args.omp_threads is not None:  # before Open3D loads (the scanner imports below)
+        os.environ["OMP_NUM_THREADS"] = str(args.omp_threads)
     from scanner.mesh_session import mesh_session
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-postprocess-"))
@@ -108,6 +118,7 @@ def main() -> int:
             work = tmp / f"run-{r}"
             shutil.copytree(source, work, ignore=shutil.ignore_patterns("mesh*", "preview*", "frames.npy"))
             times: dict[str, float] = {}
+            cpu0 = time.process_time()
             for name, step in STEPS:
                 t0 = time.perf_counter()
                 step(work)
@@ -118,7 +129,8 @@ def main() -> int:
             times.update({k[:-2]: v for k, v in result.record["timings"].items()})
             times["mesh stage (wall)"] = wall
             total = wall + sum(times[name] for name, _ in STEPS)
-            runs.append({"times": times, "total_s": total, "record": result.record})
+            runs.append({"times": times, "total_s": total, "record": result.record,
+                         "cpu_s": time.process_time() - cpu0, "register": REPORTS.get("register")})
         best = min(runs, key=lambda r: r["total_s"])
         rec = best["record"]
         print(f"session: {sum(1 for _ in source.glob('view-*'))} views, "
@@ -127,6 +139,16 @@ def main() -> int:
               f"({rec['surface']['boundary_edges']} boundary edges, closed: {rec['surface']['closed']})")
         for name, seconds in best["times"].items():
             print(f"  {name:<18} {seconds:6.2f} s")
+        reg = best["register"]
+        if reg is not None:
+            t = reg["timings"]
+            print(f"  register parts: {len(reg['candidates'])} candidate pairs, "
+                  f"{len(reg['pairs_first_round'])} registered, {len(reg['pairs'])} kept; outside the ICP passes "
+                  f"(normals, downsampling, coarse, global step, scan.ply) {reg['seconds'] - t['pairs_s'] - t['final_pass_s']:.2f} s, first pass "
+                  f"{t['pairs_s']:.2f} s, final pass {t['final_pass_s']:.2f} s, frame {reg['frame']}")
+        m, sf = rec["merge"]["timings"], rec["surface"]["timings"]
+        print("  mesh parts: " + ", ".join(f"{k[:-2]} {v:.2f} s" for k, v in {**m, **sf}.items()))
+        print(f"  CPU time of the process {best['cpu_s']:.1f} s (all threads)")
         print(f"total {best['total_s']:.2f} s = {best['total_s'] / TARGET_S:.2f} x the {TARGET_S:.0f} s "
               f"target (best of {len(runs)})")
         acc = accuracy(tmp / f"run-{runs.index(best)}")
@@ -135,7 +157,9 @@ def main() -> int:
         load = os.getloadavg()
         print(f"machine: {cpu_name()}, {os.cpu_count()} CPUs, {platform.python_implementation()} "
               f"{platform.python_version()}, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
-        print(json.dumps({"times_s": best["times"], "total_s": best["total_s"],
+        print(json.dumps({"times_s": best["times"], "total_s": best["total_s"], "cpu_s": best["cpu_s"],
+                          "omp_threads": os.environ.get("OMP_NUM_THREADS"),
+                          "register_timings": reg["timings"] if reg else None,
                           "ratio_to_target": best["total_s"] / TARGET_S, "accuracy_mm": acc,
                           "mesh": rec["surface"], "merge": rec["merge"], "cpu": cpu_name(),
                           "cpus": os.cpu_count(), "load": load}))

@@ -358,19 +358,36 @@ def test_cli_register_refuses_too_little_overlap_and_one_view(turntable, tmp_pat
 def test_two_sets_upright_and_turned_over(tmp_path):
     """The object scanned upright, then turned over by the sim's hand: the sets are
     aligned to each other by features (no prior between them), then every view by ICP
-    and Pulli's global step, by the rig's own register stage."""
+    and Pulli's global step, by the rig's own register stage. The turned-over set has
+    more views (its views are the most connected, and it is the larger group), yet the
+    scan frame is the first set's table frame: the object stands upright in it."""
     angles = [0.0, 60.0, 120.0, 180.0, 240.0, 300.0]
+    over = [0.0, 50.0, 100.0, 150.0, 200.0, 250.0, 300.0]
     base = load_rig(CONFIGS / "sim-turntable-sets.yaml").scan
-    sets = [s.model_copy(update={"angles_deg": angles}).model_dump() for s in base.sets]
-    cfg = small_rig("sim-turntable-sets.yaml", sets=sets, angles_deg=angles + angles)
+    sets = [s.model_copy(update={"angles_deg": a}).model_dump() for s, a in zip(base.sets, (angles, over))]
+    cfg = small_rig("sim-turntable-sets.yaml", sets=sets, angles_deg=angles + over)
     scan = Scan(cfg, tmp_path / "sets")
-    assert [m.scan_set for m in scan.moves] == ["upright"] * 6 + ["turned-over"] * 6
+    assert [m.scan_set for m in scan.moves] == ["upright"] * 6 + ["turned-over"] * 7
     rep = scan.result.stage_reports["register"]
     assert len(rep["coarse"]) == 1 and rep["table_left_out"]
     m = json.loads((tmp_path / "sets" / "session.json").read_text())
-    assert [r["set"] for r in m["views"]] == [0] * 6 + [1] * 6
+    assert [r["set"] for r in m["views"]] == [0] * 6 + [1] * 7
     poses = {r["index"]: np.array(r["scan_from_view"]) for r in m["views"]}
     deg, mm = report("two sets", scan.pose_errors(poses, rep["anchor"]))
+    # the scan frame against the truth's (set 0's table frame at angle 0), no best fit: the
+    # tilt of each view's up axis (the turntable's z), and how far set 0's views moved from
+    # their turntable priors (the table's angle errors and the registration's correction)
+    z = np.array([0.0, 0.0, 1.0])
+    tilt = {v: float(np.degrees(np.arccos(np.clip((p[:3, :3] @ np.linalg.inv(scan.true_pose(v))[:3, :3] @ z) @ z,
+                                                  -1, 1)))) for v, p in poses.items()}
+    moved = [(r["change_deg"], r["change_mm"]) for r in rep["views"] if r["set"] == 0]
+    print(f"two sets: anchor view {rep['anchor']}, frame {rep['frame']}; up-axis tilt per view "
+          + ", ".join(f"{v}: {t:.3f}" for v, t in sorted(tilt.items()))
+          + f" deg; set 0 moved from its priors by at most {max(d for d, _ in moved):.3f} deg, "
+          f"{max(mm for _, mm in moved):.3f} mm")
+    assert rep["frame"]["set"] == 0 and rep["frame"]["views"] == list(range(6))
+    assert max(tilt.values()) < 1.0  # upright; the frame of a turned-over view: about 180
+    assert max(d for d, _ in moved) < 1.0 and max(mm for _, mm in moved) < 1.0
     cross = [p for p in rep["pairs"] if (p["target"] < 6) != (p["source"] < 6)]
     print(f"two sets: coarse {rep['coarse']}; {len(cross)} pairs across the sets; loop {rep['loop_closure']}")
     keep = {}  # the object's points: above the table, in the table's frame at the true angle

@@ -13,7 +13,7 @@ import open3d as o3d
 from scipy.spatial import cKDTree
 
 from ..errors import RegistrationError
-from ..geometry import rotation_angle_deg
+from ..geometry import rigid_fit, rotation_angle_deg
 from ..stage_config import RegistrationConfig
 from .clouds import RegView, downsampled, transform_points
 from .coarse import coarse_align, fpfh
@@ -123,7 +123,9 @@ def _edge_error(p: PairResult, poses: dict[int, np.ndarray]) -> tuple[float, flo
 def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: bool) -> RegistrationResult:
     """Register ``views``: from their priors (``use_prior``: the turntable's, exact up to
     its errors within a scan set; sets aligned to each other by features), else each
-    view coarse-aligned by features; then pairwise ICP and the global step."""
+    view coarse-aligned by features; then pairwise ICP and the global step. With priors
+    the poses end in the first set's turntable frame (its views best fit their priors),
+    else in the global step's anchor view's."""
     t0 = time.perf_counter()
     if len(views) < 2:
         raise RegistrationError(f"registration needs at least two views (got {len(views)})")
@@ -169,11 +171,14 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
     pairs, final, extra, dropped = _drop_inconsistent(ids, pairs, final, extra, anchor, cfg)
     tree = spanning_tree(anchor, pairs)
     chained = chained_poses(poses[anchor], anchor, tree)
+    t_final = time.perf_counter()
     for _ in range(cfg.refine_rounds):  # the final pass: fine pairwise ICP from the global poses, then global
         pairs = [_pair(prepared, p.target, p.source, np.linalg.inv(final[p.target]) @ final[p.source],
                        cfg, 0.0, rng, final=True) for p in pairs]
         tree = spanning_tree(anchor, pairs)
         final, extra = _global(final, pairs, anchor, tree, cfg)
+    t_final = time.perf_counter() - t_final
+    final, frame = _first_set_frame(prepared, final, prior, views) if use_prior else (final, {"set": None})
     samples = [_s(p) for p in pairs]
     tree_keys = {(p.target, p.source) for p in tree}
     loops = [p for p in pairs if (p.target, p.source) not in tree_keys]
@@ -198,7 +203,7 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
                              "change_deg": round(rotation_angle_deg(d[:3, :3]), 5),
                              "change_mm": round(float(np.linalg.norm(transform_points(d, c[None])[0] - c)), 5)})
     report = {
-        "method": cfg.method, "prior": "turntable" if use_prior else "none", "anchor": anchor,
+        "method": cfg.method, "prior": "turntable" if use_prior else "none", "anchor": anchor, "frame": frame,
         "pairs": pair_records, "candidates": candidates, "coarse": coarse,
         "loop_closure": {"edges": len(loops), "chained": worst(chained, loops),
                          "registered": worst(final, loops)},
@@ -207,10 +212,29 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
                           "registered": round(sample_rms(final, samples), 5)},
         "views": view_records, **extra, "pairs_first_round": [p.record() for p in first_pairs],
         "dropped": dropped,
-        "timings": {"coarse_s": round(t_coarse, 3), "pairs_s": round(t_pairs, 3),
+        "timings": {"coarse_s": round(t_coarse, 3), "pairs_s": round(t_pairs, 3), "final_pass_s": round(t_final, 3),
                     "total_s": round(time.perf_counter() - t0, 3)},
     }
     return RegistrationResult(final, pairs, report)
+
+
+def _first_set_frame(prepared: dict[int, _Prepared], poses: dict[int, np.ndarray], prior: dict[int, np.ndarray],
+                     views: list[RegView]) -> tuple[dict[int, np.ndarray], dict]:
+    """``poses`` moved as one so that the first scan set's views best fit their turntable
+    priors (their downsampled points, Kabsch): the scan frame is the first set's table
+    frame, upright, whichever view anchored the global step (the most connected one can
+    lie in a set turned over by hand, which tipped the mesh and the preview over). The
+    poses, and what was moved for the report."""
+    first = min(v.set_index for v in views)
+    members = [v.index for v in views if v.set_index == first]
+    pts = [prepared[v].small_points for v in members]
+    src = np.concatenate([transform_points(poses[v], p) for v, p in zip(members, pts)])
+    dst = np.concatenate([transform_points(prior[v], p) for v, p in zip(members, pts)])
+    g = rigid_fit(src, dst)
+    moved = transform_points(g, src) - src
+    return {v: g @ m for v, m in poses.items()}, {
+        "set": first, "views": members, "correction_deg": round(rotation_angle_deg(g[:3, :3]), 5),
+        "correction_mm": round(float(np.sqrt(np.mean((moved**2).sum(axis=1)))), 5)}
 
 
 def _pair(prepared: dict[int, _Prepared], i: int, j: int, init: np.ndarray, cfg: RegistrationConfig,
