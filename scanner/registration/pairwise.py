@@ -112,25 +112,24 @@ def _step(p: np.ndarray, n: np.ndarray, r: np.ndarray, w: np.ndarray) -> tuple[n
 
 def point_to_plane_icp(source: np.ndarray, target: IcpTarget, init: np.ndarray, first_mm: float,
                        last_mm: float, iterations: int = 40,
-                       tolerance_mm: float = STEP_TOLERANCE_MM) -> tuple[np.ndarray, float, int]:
+                       tolerance_mm: float = STEP_TOLERANCE_MM) -> tuple[np.ndarray, float, int, np.ndarray]:
     """Point-to-plane ICP of ``source`` points (own frame) onto ``target`` from ``init``,
     the correspondence distance and the Tukey kernel's width halved from ``first_mm`` to
     ``last_mm``; each distance until an iteration moves the matched points less than
     ``tolerance_mm`` (RMS; ten times that before the last distance), or ``iterations``.
     Returns the 4x4 target_from_source, the inlier RMS (point to point, as Open3D's) at
-    the last distance and the iterations run."""
+    the last distance, the iterations run and the target points (indices) matched in the
+    last one. The points that find no target within twice a distance in its first
+    iteration are not queried again (they cannot come within reach unless the pose moves
+    by more than the distance): half the queries on views that half overlap."""
     t = np.asarray(init, np.float64).copy()
-    src = np.asarray(source, np.float64)
-    rmse, runs = float("nan"), 0
+    active = np.asarray(source, np.float64)
+    rmse, runs, matched = float("nan"), 0, np.zeros(0, np.int64)
     schedule = distance_schedule(first_mm, last_mm)
     for k, dist in enumerate(schedule):
         tol = tolerance_mm if k == len(schedule) - 1 else max(tolerance_mm, COARSE_STEP_TOLERANCE_MM)
-        active = src
         for it in range(iterations):
             q = active @ t[:3, :3].T + t[:3, 3]
-            # the distance's first iteration looks twice as far, and its later ones only at the
-            # points that found a target there: the rest cannot come within reach unless the
-            # pose moves by more than the distance (half the queries, on views that half overlap)
             gap, idx = target.tree.query(q, distance_upper_bound=dist * (2 if it == 0 else 1), workers=WORKERS)
             if it == 0:
                 near = np.isfinite(gap)
@@ -138,8 +137,9 @@ def point_to_plane_icp(source: np.ndarray, target: IcpTarget, init: np.ndarray, 
                 gap[gap >= dist] = np.inf
             ok = np.flatnonzero(np.isfinite(gap))
             if len(ok) < MIN_MATCHES:
-                return t, rmse, runs
+                return t, rmse, runs, matched
             runs += 1
+            matched = idx[ok]
             p, n = q[ok], target.normals[idx[ok]]
             r = np.einsum("ij,ij->i", p - target.points[idx[ok]], n)
             w = np.where(np.abs(r) < dist, (1.0 - (r / dist) ** 2) ** 2, 0.0)  # Tukey's biweight
@@ -147,21 +147,18 @@ def point_to_plane_icp(source: np.ndarray, target: IcpTarget, init: np.ndarray, 
             try:
                 update, move = _step(p, n, r, w)
             except np.linalg.LinAlgError:  # degenerate: too few weighted matches
-                return t, rmse, runs
+                return t, rmse, runs, matched
             t = update @ t
             if move < tol:
                 break
-    return t, rmse, runs
+    return t, rmse, runs, matched
 
 
-def information_matrix(source: np.ndarray, target: IcpTarget, target_from_source: np.ndarray,
-                       distance_mm: float) -> np.ndarray:
-    """Open3D's information matrix of a registered pair (6x6, for the pose graph): the
-    sum of G^T G over the target points matched to a source point within
-    ``distance_mm``, G = [-[t]x | I] (get_information_matrix_from_point_clouds)."""
-    gap, idx = target.tree.query(transform_points(target_from_source, np.asarray(source, np.float64)),
-                                 distance_upper_bound=distance_mm, workers=WORKERS)
-    t = target.points[idx[np.isfinite(gap)]]
+def information_matrix(matched: np.ndarray) -> np.ndarray:
+    """Open3D's information matrix of a registered pair (6x6, for the pose graph) from the
+    target points ``matched`` (K, 3) to the source: the sum of G^T G over them, G = [-[t]x | I]
+    (get_information_matrix_from_point_clouds, at the ICP's last correspondences)."""
+    t = np.asarray(matched, np.float64)
     g = np.zeros((len(t), 3, 6))
     g[:, 0, 1], g[:, 0, 2], g[:, 0, 3] = t[:, 2], -t[:, 1], 1.0
     g[:, 1, 0], g[:, 1, 2], g[:, 1, 4] = -t[:, 2], t[:, 0], 1.0
@@ -221,9 +218,9 @@ def register_pair(target_id: int, source_id: int, target: IcpTarget, source: np.
     afterwards, and ``samples`` source points of the overlap (seeded by ``rng``) with
     their target-frame positions. ``tolerance_mm``: the ICP's (point_to_plane_icp)."""
     src = np.asarray(source, np.float64)
-    t, rmse, _ = point_to_plane_icp(src, target, init, first_mm, last_mm, tolerance_mm=tolerance_mm)
+    t, rmse, _, matched = point_to_plane_icp(src, target, init, first_mm, last_mm, tolerance_mm=tolerance_mm)
     if reverse is not None:  # and the other way round, from there: the two averaged
-        back, _, _ = point_to_plane_icp(reverse[0], reverse[1], np.linalg.inv(t), 2 * last_mm, last_mm,
+        back, _, _, _ = point_to_plane_icp(reverse[0], reverse[1], np.linalg.inv(t), 2 * last_mm, last_mm,
                                         tolerance_mm=tolerance_mm)
         t = mean_transform(t, np.linalg.inv(back))
     tt, ts = trees if trees is not None else (cKDTree(target_small), cKDTree(src))
@@ -231,6 +228,6 @@ def register_pair(target_id: int, source_id: int, target: IcpTarget, source: np.
     f_t, _ = near_fraction(transform_points(np.linalg.inv(t), target_small), ts, overlap_mm)
     inside = np.flatnonzero(near)
     pick = np.sort(rng.choice(inside, min(samples, len(inside)), replace=False)) if len(inside) else inside
-    info = information_matrix(src, target, t, last_mm)
+    info = information_matrix(target.points[matched])
     return PairResult(target_id, source_id, t, max(f_s, f_t), rmse, transform_points(t, src[pick]),
                       src[pick], info, float(last_mm))
