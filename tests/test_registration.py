@@ -385,7 +385,7 @@ def test_two_sets_upright_and_turned_over(tmp_path):
           + ", ".join(f"{v}: {t:.3f}" for v, t in sorted(tilt.items()))
           + f" deg; set 0 moved from its priors by at most {max(d for d, _ in moved):.3f} deg, "
           f"{max(mm for _, mm in moved):.3f} mm")
-    assert rep["frame"]["set"] == 0 and rep["frame"]["views"] == list(range(6))
+    assert rep["frame"]["set"] == 0 and rep["frame"]["view"] in range(6)
     assert max(tilt.values()) < 1.0  # upright; the frame of a turned-over view: about 180
     assert max(d for d, _ in moved) < 1.0 and max(mm for _, mm in moved) < 1.0
     cross = [p for p in rep["pairs"] if (p["target"] < 6) != (p["source"] < 6)]

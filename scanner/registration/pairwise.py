@@ -25,7 +25,7 @@ from ..geometry import make_transform, rotation_from_rotvec, rotvec_from_rotatio
 from .clouds import transform_points
 
 reg = o3d.pipelines.registration
-STEP_TOLERANCE_MM = 1e-4  # an ICP's last distance stops when an iteration moves the matched points less (RMS)
+STEP_TOLERANCE_MM = 3e-4  # an ICP's last distance stops when an iteration moves the matched points less (RMS)
 COARSE_STEP_TOLERANCE_MM = 1e-2  # the same for the distances before it (the next one goes on), and
 # for the first pass's pairs (their result only seeds the global step and the final pass)
 MIN_MATCHES = 6  # fewer correspondences leave the pose undetermined: the ICP stops there

@@ -13,7 +13,7 @@ import open3d as o3d
 from scipy.spatial import cKDTree
 
 from ..errors import RegistrationError
-from ..geometry import rigid_fit, rotation_angle_deg
+from ..geometry import rotation_angle_deg
 from ..stage_config import RegistrationConfig
 from .clouds import RegView, downsampled, transform_points
 from .coarse import coarse_align, fpfh
@@ -124,7 +124,7 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
     """Register ``views``: from their priors (``use_prior``: the turntable's, exact up to
     its errors within a scan set; sets aligned to each other by features), else each
     view coarse-aligned by features; then pairwise ICP and the global step. With priors
-    the poses end in the first set's turntable frame (its views best fit their priors),
+    the poses end in the first set's turntable frame (one of its views keeps its prior),
     else in the global step's anchor view's."""
     t0 = time.perf_counter()
     if len(views) < 2:
@@ -178,7 +178,8 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
         tree = spanning_tree(anchor, pairs)
         final, extra = _global(final, pairs, anchor, tree, cfg)
     t_final = time.perf_counter() - t_final
-    final, frame = _first_set_frame(prepared, final, prior, views) if use_prior else (final, {"set": None})
+    final, frame = (_first_set_frame(final, prior, views, pairs, anchor) if use_prior
+                    else (final, {"set": None, "view": anchor}))
     samples = [_s(p) for p in pairs]
     tree_keys = {(p.target, p.source) for p in tree}
     loops = [p for p in pairs if (p.target, p.source) not in tree_keys]
@@ -218,23 +219,23 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
     return RegistrationResult(final, pairs, report)
 
 
-def _first_set_frame(prepared: dict[int, _Prepared], poses: dict[int, np.ndarray], prior: dict[int, np.ndarray],
-                     views: list[RegView]) -> tuple[dict[int, np.ndarray], dict]:
-    """``poses`` moved as one so that the first scan set's views best fit their turntable
-    priors (their downsampled points, Kabsch): the scan frame is the first set's table
-    frame, upright, whichever view anchored the global step (the most connected one can
-    lie in a set turned over by hand, which tipped the mesh and the preview over). The
-    poses, and what was moved for the report."""
+def _first_set_frame(poses: dict[int, np.ndarray], prior: dict[int, np.ndarray], views: list[RegView],
+                     pairs: list[PairResult], anchor: int) -> tuple[dict[int, np.ndarray], dict]:
+    """``poses`` moved as one so that a view of the first scan set keeps its turntable
+    prior: the global step's anchor where it lies in that set (then nothing moves), else
+    the set's most connected view. The scan frame is then the first set's table frame,
+    upright, whichever view anchored the global step (the most connected one can lie in a
+    set turned over by hand, and the mesh and the preview lay on their side in its
+    frame). The poses, and what was moved for the report."""
     first = min(v.set_index for v in views)
     members = [v.index for v in views if v.set_index == first]
-    pts = [prepared[v].small_points for v in members]
-    src = np.concatenate([transform_points(poses[v], p) for v, p in zip(members, pts)])
-    dst = np.concatenate([transform_points(prior[v], p) for v, p in zip(members, pts)])
-    g = rigid_fit(src, dst)
-    moved = transform_points(g, src) - src
+    ref = anchor if anchor in members else anchor_view(members, [p for p in pairs if p.target in members
+                                                                   and p.source in members])
+    g = prior[ref] @ np.linalg.inv(poses[ref])
+    c = transform_points(poses[ref], next(v.centroid for v in views if v.index == ref)[None])
     return {v: g @ m for v, m in poses.items()}, {
-        "set": first, "views": members, "correction_deg": round(rotation_angle_deg(g[:3, :3]), 5),
-        "correction_mm": round(float(np.sqrt(np.mean((moved**2).sum(axis=1)))), 5)}
+        "set": first, "view": ref, "correction_deg": round(rotation_angle_deg(g[:3, :3]), 5),
+        "correction_mm": round(float(np.linalg.norm(transform_points(g, c) - c)), 5)}  # at the view's centroid
 
 
 def _pair(prepared: dict[int, _Prepared], i: int, j: int, init: np.ndarray, cfg: RegistrationConfig,
