@@ -15,10 +15,11 @@ from scipy.spatial import cKDTree
 from ..errors import RegistrationError
 from ..geometry import rotation_angle_deg
 from ..stage_config import RegistrationConfig
-from .clouds import RegView, downsampled, o3d_cloud, transform_points
+from .clouds import RegView, downsampled, transform_points
 from .coarse import coarse_align, fpfh
 from .graph import anchor_view, chained_poses, components, spanning_tree
-from .pairwise import PairResult, icp, overlap, plane_residual, register_pair
+from .pairwise import (COARSE_STEP_TOLERANCE_MM, STEP_TOLERANCE_MM, IcpTarget, PairResult, icp, overlap,
+                       plane_residual, register_pair)
 from .posegraph import posegraph
 from .pulli import Samples, pulli, sample_rms
 
@@ -38,15 +39,14 @@ class RegistrationResult:
 class _Prepared:
     view: RegView
     small: o3d.geometry.PointCloud  # downsampled: ICP source, overlap
-    target: o3d.geometry.PointCloud  # every point: ICP target
     tree: cKDTree  # of the downsampled points
-    fine: o3d.geometry.PointCloud  # downsampled finer: the final pass's ICP source
-    full_tree: cKDTree | None = None  # of every point, made when the final pass first needs it
+    fine: IcpTarget  # downsampled finer: the first pass's ICP target, the final pass's source
+    full: IcpTarget | None = None  # every point: the final pass's target, made when it first needs it
 
-    def every_point_tree(self) -> cKDTree:
-        if self.full_tree is None:
-            self.full_tree = cKDTree(self.view.points)
-        return self.full_tree
+    def every_point(self) -> IcpTarget:
+        if self.full is None:
+            self.full = IcpTarget.of(self.view.points, self.view.normals)
+        return self.full
 
     @property
     def small_points(self) -> np.ndarray:
@@ -58,8 +58,9 @@ def _prepare(view: RegView, voxel_mm: float, final_voxel_mm: float) -> _Prepared
     if len(small.points) < MIN_POINTS:
         raise RegistrationError(f"view {view.index:03d}: too few points to register "
                                 f"({len(view.points)}; at least {MIN_POINTS} voxels of {voxel_mm:g} mm)")
-    return _Prepared(view, small, o3d_cloud(view.points, view.normals), cKDTree(np.asarray(small.points)),
-                     downsampled(view.points, view.normals, final_voxel_mm))
+    fine = downsampled(view.points, view.normals, final_voxel_mm)
+    return _Prepared(view, small, cKDTree(np.asarray(small.points)),
+                     IcpTarget.of(np.asarray(fine.points), np.asarray(fine.normals)))
 
 
 def _group_cloud(members: list[_Prepared], poses: dict[int, np.ndarray], voxel_mm: float) -> o3d.geometry.PointCloud:
@@ -122,7 +123,9 @@ def _edge_error(p: PairResult, poses: dict[int, np.ndarray]) -> tuple[float, flo
 def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: bool) -> RegistrationResult:
     """Register ``views``: from their priors (``use_prior``: the turntable's, exact up to
     its errors within a scan set; sets aligned to each other by features), else each
-    view coarse-aligned by features; then pairwise ICP and the global step."""
+    view coarse-aligned by features; then pairwise ICP and the global step. With priors
+    the poses end in the first set's turntable frame (one of its views keeps its prior),
+    else in the global step's anchor view's."""
     t0 = time.perf_counter()
     if len(views) < 2:
         raise RegistrationError(f"registration needs at least two views (got {len(views)})")
@@ -168,11 +171,15 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
     pairs, final, extra, dropped = _drop_inconsistent(ids, pairs, final, extra, anchor, cfg)
     tree = spanning_tree(anchor, pairs)
     chained = chained_poses(poses[anchor], anchor, tree)
+    t_final = time.perf_counter()
     for _ in range(cfg.refine_rounds):  # the final pass: fine pairwise ICP from the global poses, then global
         pairs = [_pair(prepared, p.target, p.source, np.linalg.inv(final[p.target]) @ final[p.source],
                        cfg, 0.0, rng, final=True) for p in pairs]
         tree = spanning_tree(anchor, pairs)
         final, extra = _global(final, pairs, anchor, tree, cfg)
+    t_final = time.perf_counter() - t_final
+    final, frame = (_first_set_frame(final, prior, views, pairs, anchor) if use_prior
+                    else (final, {"set": None, "view": anchor}))
     samples = [_s(p) for p in pairs]
     tree_keys = {(p.target, p.source) for p in tree}
     loops = [p for p in pairs if (p.target, p.source) not in tree_keys]
@@ -197,7 +204,7 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
                              "change_deg": round(rotation_angle_deg(d[:3, :3]), 5),
                              "change_mm": round(float(np.linalg.norm(transform_points(d, c[None])[0] - c)), 5)})
     report = {
-        "method": cfg.method, "prior": "turntable" if use_prior else "none", "anchor": anchor,
+        "method": cfg.method, "prior": "turntable" if use_prior else "none", "anchor": anchor, "frame": frame,
         "pairs": pair_records, "candidates": candidates, "coarse": coarse,
         "loop_closure": {"edges": len(loops), "chained": worst(chained, loops),
                          "registered": worst(final, loops)},
@@ -206,10 +213,29 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
                           "registered": round(sample_rms(final, samples), 5)},
         "views": view_records, **extra, "pairs_first_round": [p.record() for p in first_pairs],
         "dropped": dropped,
-        "timings": {"coarse_s": round(t_coarse, 3), "pairs_s": round(t_pairs, 3),
+        "timings": {"coarse_s": round(t_coarse, 3), "pairs_s": round(t_pairs, 3), "final_pass_s": round(t_final, 3),
                     "total_s": round(time.perf_counter() - t0, 3)},
     }
     return RegistrationResult(final, pairs, report)
+
+
+def _first_set_frame(poses: dict[int, np.ndarray], prior: dict[int, np.ndarray], views: list[RegView],
+                     pairs: list[PairResult], anchor: int) -> tuple[dict[int, np.ndarray], dict]:
+    """``poses`` moved as one so that a view of the first scan set keeps its turntable
+    prior: the global step's anchor where it lies in that set (then nothing moves), else
+    the set's most connected view. The scan frame is then the first set's table frame,
+    upright, whichever view anchored the global step (the most connected one can lie in a
+    set turned over by hand, and the mesh and the preview lay on their side in its
+    frame). The poses, and what was moved for the report."""
+    first = min(v.set_index for v in views)
+    members = [v.index for v in views if v.set_index == first]
+    ref = anchor if anchor in members else anchor_view(members, [p for p in pairs if p.target in members
+                                                                   and p.source in members])
+    g = prior[ref] @ np.linalg.inv(poses[ref])
+    c = transform_points(poses[ref], next(v.centroid for v in views if v.index == ref)[None])
+    return {v: g @ m for v, m in poses.items()}, {
+        "set": first, "view": ref, "correction_deg": round(rotation_angle_deg(g[:3, :3]), 5),
+        "correction_mm": round(float(np.linalg.norm(transform_points(g, c) - c)), 5)}  # at the view's centroid
 
 
 def _pair(prepared: dict[int, _Prepared], i: int, j: int, init: np.ndarray, cfg: RegistrationConfig,
@@ -220,16 +246,18 @@ def _pair(prepared: dict[int, _Prepared], i: int, j: int, init: np.ndarray, cfg:
     point-to-plane distance at ``init``), whichever is larger, from twice that."""
     a, b = prepared[i], prepared[j]
     if final:  # the finer source onto every point of the target, as tight as the pair's noise allows
-        noise = plane_residual(np.asarray(b.fine.points), a.view.points, a.view.normals, a.every_point_tree(),
-                               init, cfg.fine_distance_mm)
+        target = a.every_point()
+        noise = plane_residual(b.fine.points, target.points, target.normals, target.tree, init,
+                               cfg.fine_distance_mm)
         last = max(cfg.final_distance_mm, cfg.final_noise_factor * noise) if np.isfinite(noise) else cfg.fine_distance_mm
         first_mm = 2 * last
-        source, target, rev, rev_target = b.fine, a.target, a.fine, b.target
+        source, rev, rev_target = b.fine.points, a.fine.points, b.every_point()
     else:  # the 2 mm source onto the finer target: 3-5 times faster than onto every point
-        source, target, rev, rev_target, last = b.small, a.fine, a.small, b.fine, cfg.fine_distance_mm
+        target, source, rev, rev_target, last = a.fine, b.small_points, a.small_points, b.fine, cfg.fine_distance_mm
     return register_pair(i, j, target, source, a.small_points, init, first_mm, min(first_mm, last),
                          cfg.overlap_distance_mm, cfg.samples_per_pair, rng, (a.tree, b.tree),
-                         (rev, rev_target) if cfg.both_ways else None)
+                         (rev, rev_target) if cfg.both_ways else None,
+                         STEP_TOLERANCE_MM if final else COARSE_STEP_TOLERANCE_MM)
 
 
 def _drop_inconsistent(ids: list[int], pairs: list[PairResult], final: dict[int, np.ndarray], extra: dict,
