@@ -15,11 +15,10 @@ from scipy.spatial import cKDTree
 from ..errors import RegistrationError
 from ..geometry import rotation_angle_deg
 from ..stage_config import RegistrationConfig
-from .clouds import RegView, downsampled, transform_points
+from .clouds import RegView, downsampled, o3d_cloud, transform_points
 from .coarse import coarse_align, fpfh
 from .graph import anchor_view, chained_poses, components, spanning_tree
-from .pairwise import (COARSE_STEP_TOLERANCE_MM, STEP_TOLERANCE_MM, IcpTarget, PairResult, icp, overlap,
-                       plane_residual, register_pair)
+from .pairwise import PairResult, icp, overlap, plane_residual, register_pair
 from .posegraph import posegraph
 from .pulli import Samples, pulli, sample_rms
 
@@ -39,14 +38,15 @@ class RegistrationResult:
 class _Prepared:
     view: RegView
     small: o3d.geometry.PointCloud  # downsampled: ICP source, overlap
+    target: o3d.geometry.PointCloud  # every point: ICP target
     tree: cKDTree  # of the downsampled points
-    fine: IcpTarget  # downsampled finer: the first pass's ICP target, the final pass's source
-    full: IcpTarget | None = None  # every point: the final pass's target, made when it first needs it
+    fine: o3d.geometry.PointCloud  # downsampled finer: the final pass's ICP source
+    full_tree: cKDTree | None = None  # of every point, made when the final pass first needs it
 
-    def every_point(self) -> IcpTarget:
-        if self.full is None:
-            self.full = IcpTarget.of(self.view.points, self.view.normals)
-        return self.full
+    def every_point_tree(self) -> cKDTree:
+        if self.full_tree is None:
+            self.full_tree = cKDTree(self.view.points)
+        return self.full_tree
 
     @property
     def small_points(self) -> np.ndarray:
@@ -58,9 +58,8 @@ def _prepare(view: RegView, voxel_mm: float, final_voxel_mm: float) -> _Prepared
     if len(small.points) < MIN_POINTS:
         raise RegistrationError(f"view {view.index:03d}: too few points to register "
                                 f"({len(view.points)}; at least {MIN_POINTS} voxels of {voxel_mm:g} mm)")
-    fine = downsampled(view.points, view.normals, final_voxel_mm)
-    return _Prepared(view, small, cKDTree(np.asarray(small.points)),
-                     IcpTarget.of(np.asarray(fine.points), np.asarray(fine.normals)))
+    return _Prepared(view, small, o3d_cloud(view.points, view.normals), cKDTree(np.asarray(small.points)),
+                     downsampled(view.points, view.normals, final_voxel_mm))
 
 
 def _group_cloud(members: list[_Prepared], poses: dict[int, np.ndarray], voxel_mm: float) -> o3d.geometry.PointCloud:
@@ -246,18 +245,16 @@ def _pair(prepared: dict[int, _Prepared], i: int, j: int, init: np.ndarray, cfg:
     point-to-plane distance at ``init``), whichever is larger, from twice that."""
     a, b = prepared[i], prepared[j]
     if final:  # the finer source onto every point of the target, as tight as the pair's noise allows
-        target = a.every_point()
-        noise = plane_residual(b.fine.points, target.points, target.normals, target.tree, init,
-                               cfg.fine_distance_mm)
+        noise = plane_residual(np.asarray(b.fine.points), a.view.points, a.view.normals, a.every_point_tree(),
+                               init, cfg.fine_distance_mm)
         last = max(cfg.final_distance_mm, cfg.final_noise_factor * noise) if np.isfinite(noise) else cfg.fine_distance_mm
         first_mm = 2 * last
-        source, rev, rev_target = b.fine.points, a.fine.points, b.every_point()
+        source, target, rev, rev_target = b.fine, a.target, a.fine, b.target
     else:  # the 2 mm source onto the finer target: 3-5 times faster than onto every point
-        target, source, rev, rev_target, last = a.fine, b.small_points, a.small_points, b.fine, cfg.fine_distance_mm
+        source, target, rev, rev_target, last = b.small, a.fine, a.small, b.fine, cfg.fine_distance_mm
     return register_pair(i, j, target, source, a.small_points, init, first_mm, min(first_mm, last),
                          cfg.overlap_distance_mm, cfg.samples_per_pair, rng, (a.tree, b.tree),
-                         (rev, rev_target) if cfg.both_ways else None,
-                         STEP_TOLERANCE_MM if final else COARSE_STEP_TOLERANCE_MM)
+                         (rev, rev_target) if cfg.both_ways else None)
 
 
 def _drop_inconsistent(ids: list[int], pairs: list[PairResult], final: dict[int, np.ndarray], extra: dict,
