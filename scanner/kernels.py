@@ -201,9 +201,21 @@ def _cell32(n, x):
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def _bilinear_ray(rays, x, y):
+def _ray(x, y, lens):
+    """The projector ray (float64, camera frame, unit projector depth) of projector-frame
+    coordinates (x', y'): x' times the projector's x axis plus y' times its y axis plus
+    its z axis (the rows of proj_from_cam's rotation, ``lens[:9]``). The one form both
+    triangulation paths use, so they round alike."""
+    return (x * lens[0] + y * lens[3] + lens[6], x * lens[1] + y * lens[4] + lens[7],
+            x * lens[2] + y * lens[5] + lens[8])
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _bilinear_ray(rays, x, y, lens):
     """Projector ray (float64; only its direction matters) at sub-pixel (x, y) of an
-    (H, W, 3) ray table; rays of unit projector depth make this exact for a pinhole."""
+    (H, W, 2) table of (x', y') (``_ray``); rays of unit projector depth make this exact
+    for a pinhole (the ray is affine in (x', y'), so interpolating them is interpolating
+    the rays)."""
     h, w = rays.shape[0], rays.shape[1]
     x0, fx = _cell(w, x)
     y0, fy = _cell(h, y)
@@ -211,11 +223,9 @@ def _bilinear_ray(rays, x, y):
     y1 = min(y0 + 1, h - 1)
     r0 = np.float64(rays[y0, x0, 0]) * (1 - fx) + np.float64(rays[y0, x1, 0]) * fx
     r1 = np.float64(rays[y0, x0, 1]) * (1 - fx) + np.float64(rays[y0, x1, 1]) * fx
-    r2 = np.float64(rays[y0, x0, 2]) * (1 - fx) + np.float64(rays[y0, x1, 2]) * fx
     q0 = np.float64(rays[y1, x0, 0]) * (1 - fx) + np.float64(rays[y1, x1, 0]) * fx
     q1 = np.float64(rays[y1, x0, 1]) * (1 - fx) + np.float64(rays[y1, x1, 1]) * fx
-    q2 = np.float64(rays[y1, x0, 2]) * (1 - fx) + np.float64(rays[y1, x1, 2]) * fx
-    return r0 + (q0 - r0) * fy, r1 + (q1 - r1) * fy, r2 + (q2 - r2) * fy
+    return _ray(r0 + (q0 - r0) * fy, r1 + (q1 - r1) * fy, lens)
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
@@ -303,10 +313,11 @@ def _meet(w, method, cam0, cam1, cam2, proj, proj_rays, planes, center, lens, u,
                 x, y = ur[j], vr[j]
                 if ok[j] & (abs(x - u_mid) <= u_half) & (abs(y - v_mid) <= v_half):
                     if subpixel:
-                        p[0, j], p[1, j], p[2, j] = _bilinear_ray(proj_rays, x, y)
+                        p[0, j], p[1, j], p[2, j] = _bilinear_ray(proj_rays, x, y, lens)
                     else:  # truncation maps -0.5 .. size - 0.5 onto 0 .. size - 1
                         k = np.int64(y) * wp + np.int64(x)
-                        p[0, j], p[1, j], p[2, j] = proj[k, 0], proj[k, 1], proj[k, 2]
+                        p[0, j], p[1, j], p[2, j] = _ray(np.float64(proj[k, 0]),
+                                                         np.float64(proj[k, 1]), lens)
             p0, p1, p2 = p[0], p[1], p[2]
             for j in range(w):
                 s, num, den = _closest(np.float64(d0[j]), np.float64(d1[j]), np.float64(d2[j]),
@@ -366,9 +377,9 @@ def triangulate_pixels(width: int, method: int, cam: np.ndarray, proj: np.ndarra
     """Points (n, 3) float32, colours (n, 3) uint8, int32 camera pixel indices and ray
     gaps, in pixel order.
 
-    ``cam`` (3, H*W): unit camera ray per pixel; ``proj`` (Hp*Wp, 4): projector ray per
-    integer pixel, of unit depth along the projector's optical axis (padded to four
-    floats); ``proj_rays`` (Hp, Wp, 3) the same rays, for sub-pixel codes; ``planes``
+    ``cam`` (3, H*W): unit camera ray per pixel; ``proj`` (Hp*Wp, 2): projector ray per
+    integer pixel, of unit depth along the projector's optical axis, as its (x', y') in
+    the projector frame (``_ray``); ``proj_rays`` (Hp, Wp, 2) the same, for sub-pixel codes; ``planes``
     (4, Wp): plane (n, -n . C) of each projector column, oriented and scaled alike;
     ``center`` C (float64), the projector centre; all in the camera frame. ``curved``:
     the projector lens distorts, so ray-plane corrects the plane's point onto the
@@ -385,7 +396,7 @@ def triangulate_pixels(width: int, method: int, cam: np.ndarray, proj: np.ndarra
                          f"camera rays {cam.shape}, texture {texture.shape} do not fit width {width}")
     if size > MAX_PIXELS:
         raise ValueError(f"triangulate_pixels: {size} camera pixels; at most {MAX_PIXELS} (int32 pixel indices)")
-    if proj.shape != (hp * wp, 4) or planes.shape != (4, wp):
+    if proj.shape != (hp * wp, 2) or planes.shape != (4, wp):
         raise ValueError(f"triangulate_pixels: projector tables {proj.shape} and {planes.shape} "
                          f"do not fit its {wp}x{hp} rays")
     gap2 = np.float64(max_gap_mm) ** 2
@@ -540,22 +551,25 @@ def _meet_row(method, a, ok, cu, index, cam0, cam1, cam2, proj, planes, c0, c1, 
     is kept, its distance along the camera ray and its gap; returns the kept count. An
     invalid pixel gets a zero projector ray (ray-ray: den = 0, no point) or no plane
     (ray-plane), as in ``_meet``; the lookups read index 0 for it, so the loops have no
-    branch and vectorise."""
+    branch and vectorise. Ray-ray reads the two floats (x', y') of each pixel's entry
+    and forms the ray in the vectorised loop (``_ray``), as ``_meet`` does."""
     w = ok.shape[0]
     d0, d1, d2 = cam0[a:a + w], cam1[a:a + w], cam2[a:a + w]
     zero = np.float32(0.0)
     m = 0
     if method == RAY_RAY:
+        one = np.float32(1.0)
         for x in range(w):
             good = ok[x]
             k = index[x] if good else 0
-            q0[x] = proj[k, 0] if good else zero
-            q1[x] = proj[k, 1] if good else zero
-            q2[x] = proj[k, 2] if good else zero
+            q0[x] = proj[k, 0]
+            q1[x] = proj[k, 1]
+            q2[x] = one if good else zero
         for x in range(w):
+            p0, p1, p2 = _ray(np.float64(q0[x]), np.float64(q1[x]), lens)
+            g = np.float64(q2[x])  # 1 or 0: an invalid pixel's ray is zero (exactly)
             s, num, den = _closest(np.float64(d0[x]), np.float64(d1[x]), np.float64(d2[x]),
-                                   np.float64(q0[x]), np.float64(q1[x]), np.float64(q2[x]),
-                                   c0, c1, c2)
+                                   p0 * g, p1 * g, p2 * g, c0, c1, c2)
             k = (den > 0.0) & (num * num <= max_gap2 * den) & (s > 0.0)
             kv[x] = k
             sv[x] = np.float32(s)
@@ -798,7 +812,7 @@ def gray_points(frames: np.ndarray, pair_frame: np.ndarray, pair_axis: np.ndarra
     wp = planes.shape[1]
     if frames.dtype != np.uint8 or not frames.flags.c_contiguous or n_img < 2 \
             or cam.shape != (3, size) or texture.shape != (size, 3) \
-            or proj.shape[1] != 4 or wp == 0 or proj.shape[0] % wp or planes.shape[0] != 4 \
+            or proj.shape[1] != 2 or wp == 0 or proj.shape[0] % wp or planes.shape[0] != 4 \
             or lit_lut.shape != (256,) or thr_lut.shape != (256,) or size > MAX_PIXELS:
         raise ValueError(f"gray_points: frames {frames.shape} {frames.dtype}, camera rays "
                          f"{cam.shape}, texture {texture.shape}, projector tables {proj.shape} "

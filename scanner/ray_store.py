@@ -22,8 +22,8 @@ import numpy as np
 from .errors import StorageError
 from .files import write_file_atomic
 
-FORMAT = 1  # bump when the tables' layout or meaning changes
-KEEP = 4  # calibrations kept on disk (about 31 MB each at 1280x1024 + 1280x800)
+FORMAT = 2  # bump when the tables' layout or meaning changes
+KEEP = 4  # calibrations kept on disk (about 24 MB each at 1280x1024 + 1280x800)
 
 
 def cache_dir() -> Path | None:

@@ -51,8 +51,8 @@ class RayTables:
         cam_rays = np.ascontiguousarray(cam.rays(cam.pixel_grid()).T, np.float32)
         pw, ph = proj.size_wh
         rays = proj.rays(proj.pixel_grid()) @ axes.T  # unit rays in the camera frame
-        table = np.zeros((ph * pw, 4), np.float32)  # one cache line per lookup
-        table[:, :3] = rays / (rays @ axes[:, 2])[:, None]  # unit projector depth
+        # each ray at unit projector depth is x' * axis x + y' * axis y + axis z: keep (x', y')
+        table = np.ascontiguousarray((rays @ axes[:, :2]) / (rays @ axes[:, 2])[:, None], np.float32)
         planes = np.ascontiguousarray(column_planes(rays.reshape(ph, pw, 3), c, axes[:, 0]).T,
                                       np.float32)
         return cls.from_arrays(cam_rays, table, planes, c.astype(np.float64), np.array(lens),
@@ -63,11 +63,20 @@ class RayTables:
                     lens: np.ndarray, curved: np.ndarray) -> "RayTables":
         """The tables from what ``arrays`` gives (as the disk cache stores them)."""
         pw = planes.shape[1]
-        out = cls(cam, proj, proj[:, :3].reshape(-1, pw, 3), planes, center,
+        out = cls(cam, proj, proj.reshape(-1, pw, 2), planes, center,
                   tuple(float(x) for x in lens), bool(curved))
         for a in (out.cam, out.proj, out.proj_rays, out.planes, out.center):
             a.flags.writeable = False  # shared by every triangulator of equal calibrations
         return out
+
+    def projector_rays(self, index: np.ndarray) -> np.ndarray:
+        """(n, 3) float64 rays in the camera frame, of unit projector depth, of the
+        projector pixels with flat indices ``index`` (row * width + column), as the
+        kernels form them from ``proj``: x' times the projector's x axis plus y' times
+        its y axis plus its z axis (the rows of proj_from_cam's rotation, ``lens[:9]``)."""
+        xy = self.proj[np.asarray(index)].astype(np.float64)
+        axes = np.array(self.lens[:9], np.float64).reshape(3, 3)
+        return xy[:, :1] * axes[0] + xy[:, 1:] * axes[1] + axes[2]
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The tables as named arrays (``from_arrays`` takes them back)."""
@@ -75,7 +84,7 @@ class RayTables:
                 "lens": np.array(self.lens, np.float64), "curved": np.bool_(self.curved)}
 
 
-RAY_CACHE_SIZE = 2  # calibrations whose ray tables are kept (~31 MB each at 1280x1024 + 1280x800)
+RAY_CACHE_SIZE = 2  # calibrations whose ray tables are kept (~24 MB each at 1280x1024 + 1280x800)
 _ray_cache: OrderedDict[tuple[str, str, str], RayTables] = OrderedDict()
 _ray_lock = threading.Lock()
 
@@ -108,7 +117,7 @@ def _stored_tables(cal: Calibration, key: tuple[str, str, str]) -> RayTables:
     """The tables of ``cal`` from the disk cache, else built (and stored there)."""
     cw, ch = cal.camera.size_wh
     pw, ph = cal.projector.size_wh
-    expected = {"cam": ((3, cw * ch), "float32"), "proj": ((ph * pw, 4), "float32"),
+    expected = {"cam": ((3, cw * ch), "float32"), "proj": ((ph * pw, 2), "float32"),
                 "planes": ((4, pw), "float32"), "center": ((3,), "float64"),
                 "lens": ((9 + 3 + 2 + len(cal.projector.dist),), "float64"), "curved": ((), "bool")}
     stored = ray_store.load(key, expected)
@@ -131,8 +140,10 @@ class Triangulator:
     Tables are float32, in the camera frame: per camera pixel its unit ray (structure of
     arrays, read in order); per projector pixel its ray scaled to unit depth along the
     projector's optical axis (so a pinhole's rays are linear in the pixel coordinates
-    and interpolate exactly; padded to four floats, so a lookup never straddles a cache
-    line); per projector column its plane through the projector centre C. The compiled
+    and interpolate exactly), stored as its two coordinates (x', y') in the projector
+    frame, the ray being x' * axis x + y' * axis y + axis z (8 bytes a lookup instead
+    of a padded 16: half the table's memory traffic, ``projector_rays``); per projector
+    column its plane through the projector centre C. The compiled
     kernels of ``scanner.kernels`` do the geometry in float64 where it cancels. The
     tables come from ``ray_tables``: triangulators of equal calibrations share them.
 

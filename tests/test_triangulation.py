@@ -134,7 +134,7 @@ def test_nearly_parallel_rays_match_a_high_precision_reference():
     pixels = np.flatnonzero(lit)
     d = tri.tables.cam[:, pixels].T.astype(np.float64)
     k = (np.rint(uv[pixels, 1]) * cal.projector.size_wh[0] + np.rint(uv[pixels, 0])).astype(np.int64)
-    p = tri.tables.proj[k, :3].astype(np.float64)
+    p = tri.tables.projector_rays(k)
     c = tri.tables.center
     s_ref, gap_ref = closest_reference(d, p, c)
     ahead = s_ref > 0  # rounded to whole pixels, some rays meet behind the camera
