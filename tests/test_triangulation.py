@@ -208,3 +208,22 @@ def test_grid_normals_equal_the_numpy_form_and_face_the_camera():
     assert (np.einsum("ij,ij->i", got[nonzero], pts[keep][nonzero]) < 0).all()
     with pytest.raises(ValueError, match="grid_normals"):
         grid_normals(pts[:3], np.array([0, 1, h * w]), (h, w))
+
+
+@pytest.mark.parametrize("dist", [PINHOLE, STRONG])
+def test_projector_table_rays_project_onto_their_pixels(dist):
+    """The 2-float projector table, (x', y') per projector pixel, as the kernels turn it
+    into rays (``RayTables.projector_rays``): every ray, taken into the projector frame
+    and through the projector's own (distorting) model, lands on its pixel's centre, at
+    unit depth along the projector's axis."""
+    cal = synthetic_calibration(80.0, dist)
+    tables = Triangulator(cal, "ray-ray").tables
+    pw, ph = cal.projector.size_wh
+    assert tables.proj.shape == (pw * ph, 2) and tables.proj.dtype == np.float32
+    rays = tables.projector_rays(np.arange(pw * ph))
+    pfc = cal.proj_from_cam.matrix()
+    in_proj = rays @ pfc[:3, :3].T  # directions: the rotation only
+    np.testing.assert_allclose(in_proj[:, 2], 1.0, atol=1e-12)
+    uv = cal.projector.lens().project(in_proj)
+    err = np.abs(uv - cal.projector.lens().pixel_grid())
+    assert err.max() < 5e-5  # float32 (x', y'): 6e-6 px on this projector
