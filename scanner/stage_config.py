@@ -57,8 +57,20 @@ class RegistrationConfig(StrictModel):
                                          "point-to-plane distance (noisier views: wider)")
     feature_voxel_mm: Positive = Field(3.0, description="coarse alignment (no prior): FPFH "
                                        "features on a cloud downsampled to this voxel")
-    coarse: Literal["ransac", "fgr"] = Field("ransac", description="coarse alignment: RANSAC "
-                                             "on FPFH matches, or Fast Global Registration")
+    coarse: Literal["ransac", "fgr"] = Field("ransac", description="coarse alignment: Open3D's "
+                                             "RANSAC on FPFH matches, or Fast Global Registration, "
+                                             "adds its candidate to the verified ones")
+    coarse_starts: int = Field(24, ge=0, le=1000, description="coarse alignment: ICP from this "
+                               "many rotations (spread over all orientations) about each cloud's "
+                               "centroid and best-fit sphere centre, as more candidates")
+    verify_candidates: int = Field(8, ge=1, le=100, description="coarse alignment: the distinct "
+                                   "candidates refined at the fine voxel and scored")
+    verify_distance_mm: Positive = Field(0.5, description="coarse alignment: a candidate's score "
+                                         "is the fraction of source points within this of the "
+                                         "target after a fine ICP; the best wins")
+    min_verified: float = Field(0.1, ge=0, le=1, description="coarse alignment: a winner scoring "
+                                "less does not place a view (or set); a view left unplaced, or "
+                                "after registration nearer none of its pairs, is an error")
     table_clearance_mm: float | None = Field(
         None, ge=-1e4, le=1e4, description="with a turntable: points less than this high "
         "above the calibrated axis point (along the axis, toward the object) are the table: "

@@ -16,11 +16,11 @@ from ..errors import RegistrationError
 from ..geometry import rotation_angle_deg
 from ..stage_config import RegistrationConfig
 from .clouds import RegView, downsampled, o3d_cloud, transform_points
-from .coarse import coarse_align, fpfh
 from .graph import anchor_view, chained_poses, components, spanning_tree
-from .pairwise import PairResult, icp, overlap, plane_residual, register_pair
+from .pairwise import PairResult, near_fraction, overlap, plane_residual, register_pair
 from .posegraph import posegraph
 from .pulli import Samples, pulli, sample_rms
+from .verify import Levels, levels, pair_hypotheses, verify_alignment
 
 MIN_POINTS = 100  # a view with fewer (after downsampling) cannot be registered
 
@@ -62,48 +62,51 @@ def _prepare(view: RegView, voxel_mm: float, final_voxel_mm: float) -> _Prepared
                      downsampled(view.points, view.normals, final_voxel_mm))
 
 
-def _group_cloud(members: list[_Prepared], poses: dict[int, np.ndarray], voxel_mm: float) -> o3d.geometry.PointCloud:
-    """A set's views in the scan frame (their current poses), downsampled."""
-    pts = [transform_points(poses[m.view.index], m.small_points) for m in members]
-    nrm = [np.asarray(m.small.normals) @ poses[m.view.index][:3, :3].T for m in members]
-    return downsampled(np.concatenate(pts), np.concatenate(nrm), voxel_mm)
+def _group_levels(members: list[_Prepared], poses: dict[int, np.ndarray], cfg: RegistrationConfig) -> Levels:
+    """A set's views in the scan frame (their current poses), at verification's voxels."""
+    pts = [transform_points(poses[m.view.index], m.view.points) for m in members]
+    nrm = [m.view.normals @ poses[m.view.index][:3, :3].T for m in members]
+    return levels(np.concatenate(pts), np.concatenate(nrm), cfg)
 
 
 def _align_groups(prepared: dict[int, _Prepared], poses: dict[int, np.ndarray], groups: list[list[int]],
                   cfg: RegistrationConfig) -> list[dict]:
-    """Coarse-align the groups (scan sets, or single free-hand views) to each other by
-    features, refined by ICP; joins them along a maximum spanning tree of their overlaps
-    from the largest group and moves every view's pose with its group. The pairs tried."""
-    fv = cfg.feature_voxel_mm
-    clouds = [_group_cloud([prepared[v] for v in g], poses, fv) for g in groups]
-    feats = [fpfh(c, fv) for c in clouds]
-    fine = [_group_cloud([prepared[v] for v in g], poses, cfg.voxel_mm) for g in groups]
-    links: dict[tuple[int, int], tuple[np.ndarray, float]] = {}
-    tried = []
-    for a in range(len(groups)):
-        for b in range(a + 1, len(groups)):
-            t, _ = coarse_align(clouds[b], clouds[a], fv, cfg.coarse, cfg.seed + 7919 * a + b,
-                                (feats[b], feats[a]))
-            t, rmse = icp(fine[b], fine[a], t, 3 * fv, cfg.fine_distance_mm)
-            ov = overlap(np.asarray(fine[a].points), np.asarray(fine[b].points), t, cfg.overlap_distance_mm)
-            links[(a, b)] = (t, ov)
-            tried.append({"groups": [groups[a], groups[b]], "overlap": round(ov, 4), "rmse_mm": round(rmse, 4)})
-    root = max(range(len(groups)), key=lambda g: (len(groups[g]), -g))
+    """Coarse-align the groups (scan sets, or single free-hand views) to each other with
+    no prior and move every view's pose with its group. A tree grows from the largest
+    group: each step the untried link between a placed and an unplaced group whose best
+    feature hypothesis has the most inliers is verified (``verify.verify_alignment``:
+    candidates refined by ICP and scored by their near fraction), and places its group
+    when the winner scores at least ``min_verified``. The links tried, in order."""
+    clouds = [_group_levels([prepared[v] for v in g], poses, cfg) for g in groups]
+    hyps = {(a, b): pair_hypotheses(clouds[b], clouds[a], cfg, cfg.seed + 7919 * a + b)
+            for a in range(len(groups)) for b in range(a + 1, len(groups))}
+
+    def inliers(k: tuple[int, int]) -> int:
+        return hyps[k][0][1] if hyps[k] else 0
+
+    root = max(range(len(groups)), key=lambda g: (len(groups[g]), sum(inliers(k) for k in hyps if g in k), -g))
     correction = {root: np.eye(4)}
+    tried: list[dict] = []
+    failed: set[tuple[int, int]] = set()
     while len(correction) < len(groups):
-        edges = [(ov, a, b) for (a, b), (_, ov) in links.items() if (a in correction) != (b in correction)]
-        ov, a, b = max(edges)
-        if ov < cfg.min_overlap:
+        frontier = [k for k in hyps if (k[0] in correction) != (k[1] in correction) and k not in failed]
+        if not frontier:
             left = sorted(v for g in range(len(groups)) if g not in correction for v in groups[g])
+            best = max((t["score"] for t in tried), default=0.0)
             raise RegistrationError(
-                f"views {', '.join(f'{v:03d}' for v in left)}: too little overlap with the other "
-                f"views to align them without a prior (best {ov:.2f}, needs min_overlap "
-                f"{cfg.min_overlap:g})")
-        t = links[(a, b)][0]  # a_from_b
-        if a in correction:
-            correction[b] = correction[a] @ t
+                f"views {', '.join(f'{v:03d}' for v in left)}: no verified alignment to the other views "
+                f"without a prior (best near fraction {best:.3f}, needs min_verified {cfg.min_verified:g})")
+        a, b = max(frontier, key=lambda k: (inliers(k), -k[0], -k[1]))
+        res = verify_alignment(clouds[b], clouds[a], cfg, cfg.seed + 7919 * a + b, hyps[(a, b)])  # a_from_b
+        ov = overlap(clouds[a].mid_points, clouds[b].mid_points, res.transform, cfg.overlap_distance_mm)
+        tried.append({"groups": [groups[a], groups[b]], "inliers": inliers((a, b)), "overlap": round(ov, 4),
+                      **res.record(), "placed": res.score >= cfg.min_verified})
+        if res.score < cfg.min_verified:
+            failed.add((a, b))
+        elif a in correction:
+            correction[b] = correction[a] @ res.transform
         else:
-            correction[a] = correction[b] @ np.linalg.inv(t)
+            correction[a] = correction[b] @ np.linalg.inv(res.transform)
     for g, members in enumerate(groups):
         for v in members:
             poses[v] = correction[g] @ poses[v]
@@ -173,6 +176,7 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
                        cfg, 0.0, rng, final=True) for p in pairs]
         tree = spanning_tree(anchor, pairs)
         final, extra = _global(final, pairs, anchor, tree, cfg)
+    verified = _verified_views(prepared, final, pairs, cfg) if coarse else {}
     samples = [_s(p) for p in pairs]
     tree_keys = {(p.target, p.source) for p in tree}
     loops = [p for p in pairs if (p.target, p.source) not in tree_keys]
@@ -205,11 +209,33 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
                           "chained": round(sample_rms(chained, samples), 5),
                           "registered": round(sample_rms(final, samples), 5)},
         "views": view_records, **extra, "pairs_first_round": [p.record() for p in first_pairs],
-        "dropped": dropped,
+        "dropped": dropped, "verified": {str(v): round(f, 4) for v, f in verified.items()},
         "timings": {"coarse_s": round(t_coarse, 3), "pairs_s": round(t_pairs, 3),
                     "total_s": round(time.perf_counter() - t0, 3)},
     }
     return RegistrationResult(final, pairs, report)
+
+
+def _verified_views(prepared: dict[int, _Prepared], poses: dict[int, np.ndarray], pairs: list[PairResult],
+                    cfg: RegistrationConfig) -> dict[int, float]:
+    """After a coarse alignment without a prior: per view, its best near fraction over its
+    pairs at the registered poses (its fine points within ``verify_distance_mm`` of the
+    other view's points). A view under ``min_verified`` sits on a wrong coarse alignment
+    the global step could not undo: an error, rather than a silently wrong merge."""
+    best = {v: 0.0 for v in prepared}
+    for p in pairs:
+        for i, j in ((p.target, p.source), (p.source, p.target)):
+            m = np.linalg.inv(poses[i]) @ poses[j]
+            f, _ = near_fraction(transform_points(m, np.asarray(prepared[j].fine.points)),
+                                 prepared[i].every_point_tree(), cfg.verify_distance_mm)
+            best[j] = max(best[j], f)
+    low = [v for v, f in sorted(best.items()) if f < cfg.min_verified]
+    if low:
+        raise RegistrationError(
+            f"view(s) {', '.join(f'{v:03d}' for v in low)}: do not fit the other views after registration "
+            f"without a prior (near fraction {min(best[v] for v in low):.3f}, needs min_verified "
+            f"{cfg.min_verified:g}): the coarse alignment was wrong")
+    return best
 
 
 def _pair(prepared: dict[int, _Prepared], i: int, j: int, init: np.ndarray, cfg: RegistrationConfig,

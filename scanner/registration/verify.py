@@ -1,0 +1,148 @@
+"""Coarse alignment verified: for two clouds with no prior (free-hand views, or scan
+sets), several candidate alignments (the best distinct hypotheses of a RANSAC on FPFH
+matches, Open3D's RANSAC or FGR, and ICP from rotations sampled about two pivots), each
+refined by ICP, then at a fine voxel, and scored by the fraction of source points within
+``verify_distance_mm`` of the target: the near fraction. Coarse scores (RANSAC's fitness,
+the overlap at a few mm) prefer wrong alignments of a lumpy, near-spherical object; the
+near fraction after a fine ICP does not. Seeded, deterministic."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+from scipy.spatial import cKDTree
+
+from ..geometry import make_transform, rotation_angle_deg
+from ..stage_config import RegistrationConfig
+from .clouds import downsampled, transform_points
+from .coarse import coarse_align, feature_hypotheses, fpfh
+from .pairwise import icp, near_fraction
+
+
+@dataclass
+class Levels:
+    """One cloud at the three voxels verification uses: ``coarse`` (feature_voxel_mm,
+    with FPFH features), ``mid`` (voxel_mm) and ``fine`` (final_voxel_mm, with its tree)."""
+
+    coarse: o3d.geometry.PointCloud
+    features: o3d.pipelines.registration.Feature
+    mid: o3d.geometry.PointCloud
+    fine: o3d.geometry.PointCloud
+    tree: cKDTree
+
+    @property
+    def coarse_points(self) -> np.ndarray:
+        return np.asarray(self.coarse.points)
+
+    @property
+    def mid_points(self) -> np.ndarray:
+        return np.asarray(self.mid.points)
+
+
+def levels(points: np.ndarray, normals: np.ndarray, cfg: RegistrationConfig) -> Levels:
+    """A cloud (points with unit normals) downsampled for verification."""
+    coarse = downsampled(points, normals, cfg.feature_voxel_mm)
+    fine = downsampled(points, normals, cfg.final_voxel_mm)
+    return Levels(coarse, fpfh(coarse, cfg.feature_voxel_mm), downsampled(points, normals, cfg.voxel_mm),
+                  fine, cKDTree(np.asarray(fine.points)))
+
+
+@dataclass(frozen=True)
+class Verified:
+    """The winning target_from_source, its near fraction, the runner-up's (the best
+    distinct candidate's after it), where it came from, and how many were tried."""
+
+    transform: np.ndarray
+    score: float
+    runner_up: float
+    winner: str
+    candidates: int
+    verified: int
+    seconds: float
+
+    def record(self) -> dict:
+        return {"score": round(self.score, 4), "runner_up": round(self.runner_up, 4), "winner": self.winner,
+                "candidates": self.candidates, "verified": self.verified, "seconds": round(self.seconds, 3)}
+
+
+def rotation_samples(n: int) -> np.ndarray:
+    """``n`` rotations (n, 3, 3) spread evenly over SO(3): Alexa's super-Fibonacci
+    spiral (2022), deterministic."""
+    s = np.arange(n) + 0.5
+    r, big_r = np.sqrt(s / n), np.sqrt(1 - s / n)
+    a, b = 2 * np.pi * s / np.sqrt(2), 2 * np.pi * s / 1.533751168755204288118041
+    x, y, z, w = r * np.sin(a), r * np.cos(a), big_r * np.sin(b), big_r * np.cos(b)
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+                     np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+                     np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], 1)
+
+
+def pivots(points: np.ndarray) -> list[np.ndarray]:
+    """Points to turn a cloud about: its centroid, and the centre of the sphere that best
+    fits it (algebraic fit) where that is within 2 cloud extents (a curved surface)."""
+    c = points.mean(axis=0)
+    out = [c]
+    a = np.c_[2 * points, np.ones(len(points))]
+    x = np.linalg.lstsq(a, (points**2).sum(axis=1), rcond=None)[0]
+    extent = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+    if np.isfinite(x).all() and np.linalg.norm(x[:3] - c) < 2 * extent:
+        out.append(x[:3])
+    return out
+
+
+def _distinct(m: np.ndarray, others: list[np.ndarray], deg: float = 2.0, mm: float = 2.0) -> bool:
+    return all(rotation_angle_deg(m[:3, :3] @ o[:3, :3].T) > deg or np.linalg.norm(m[:3, 3] - o[:3, 3]) > mm
+               for o in others)
+
+
+def verify_alignment(source: Levels, target: Levels, cfg: RegistrationConfig, seed: int,
+                     hypotheses: list[tuple[np.ndarray, int]] | None = None) -> Verified:
+    """The best verified target_from_source of ``source`` onto ``target`` (``hypotheses``:
+    feature_hypotheses already made for this pair, else made here)."""
+    t0 = time.perf_counter()
+    fv = cfg.feature_voxel_mm
+    if hypotheses is None:
+        hypotheses = pair_hypotheses(source, target, cfg, seed)
+    starts: list[tuple[str, np.ndarray]] = [("features", m) for m, _ in hypotheses]
+    starts.append((cfg.coarse, coarse_align(source.coarse, target.coarse, fv, cfg.coarse, seed,
+                                            (source.features, target.features))[0]))
+    if cfg.coarse_starts:
+        ps, pt = pivots(source.coarse_points), pivots(target.coarse_points)
+        for rot in rotation_samples(cfg.coarse_starts):
+            for a, b in zip(ps, pt):
+                starts.append(("starts", make_transform(rot, b - rot @ a)))
+    # every start by ICP at the coarse voxel; the distinct results, in the order above
+    # (feature hypotheses by inliers first; multi-start ones by their coarse near fraction)
+    refined: list[tuple[str, np.ndarray, float]] = []
+    for name, m in starts:
+        m, _ = icp(source.coarse, target.mid, m, 3 * fv, cfg.voxel_mm, 30)
+        near, _ = near_fraction(transform_points(m, source.coarse_points), target.tree, cfg.voxel_mm)
+        refined.append((name, m, near))
+    head = [r for r in refined if r[0] != "starts"]
+    tail = sorted((r for r in refined if r[0] == "starts"), key=lambda r: -r[2])
+    chosen: list[tuple[str, np.ndarray]] = []
+    for name, m, _ in head + tail:
+        if len(chosen) >= cfg.verify_candidates:
+            break
+        if _distinct(m, [c[1] for c in chosen], 5.0, 5.0):
+            chosen.append((name, m))
+    scored: list[tuple[float, str, np.ndarray]] = []
+    for name, m in chosen:  # fine: the voxel_mm source onto the final_voxel_mm target
+        m, _ = icp(source.mid, target.fine, m, 2 * cfg.voxel_mm, cfg.verify_distance_mm)
+        if not _distinct(m, [s[2] for s in scored]):
+            continue
+        near, _ = near_fraction(transform_points(m, source.mid_points), target.tree, cfg.verify_distance_mm)
+        scored.append((near, name, m))
+    scored.sort(key=lambda s: -s[0])
+    best = scored[0]
+    return Verified(best[2], best[0], scored[1][0] if len(scored) > 1 else 0.0, best[1], len(starts),
+                    len(chosen), time.perf_counter() - t0)
+
+
+def pair_hypotheses(source: Levels, target: Levels, cfg: RegistrationConfig, seed: int) -> list[tuple[np.ndarray, int]]:
+    """feature_hypotheses for ``source`` onto ``target`` at the feature voxel."""
+    return feature_hypotheses(source.coarse_points, target.coarse_points, np.asarray(source.features.data).T,
+                              np.asarray(target.features.data).T, cfg.feature_voxel_mm, seed)
