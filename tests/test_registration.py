@@ -266,6 +266,58 @@ def test_free_hand_coarse_alignment_by_features():
     assert deg < 0.1 and mm < 0.2  # the free-hand target
 
 
+def test_verification_picks_the_candidate_that_fits_not_the_first():
+    """Two views of the sampled blob, 40 deg apart about its centre: handed a wrong
+    hypothesis (70 deg off) with more inliers before a rough right one (5 deg, 3 mm off),
+    verification scores each by its near fraction after a fine ICP and picks the right
+    one; a min_verified no alignment reaches refuses the views in one line."""
+    import open3d as o3d
+
+    from scanner.registration.clouds import estimate_normals
+    from scanner.registration.verify import levels, verify_alignment
+
+    mesh = o3d.io.read_triangle_mesh(str(CONFIGS / "objects" / "blob.ply"))
+    o3d.utility.random.seed(2)
+    pts = np.asarray(mesh.sample_points_uniformly(40000).points)
+    turn = make_transform(rotation_from_rotvec(np.radians([0.0, 40.0, 0.0])), [0.0, 0.0, 0.0])
+    turned = np.asarray(mesh.sample_points_uniformly(40000).points) @ turn[:3, :3].T  # other samples
+    a, b = pts[pts[:, 2] < 5], turned[turned[:, 2] < 5]  # the blob, and turned 40 deg, from one side
+    cfg = RegistrationConfig(prior="none", coarse_starts=0)
+    la, lb = (levels(p, estimate_normals(p), cfg) for p in (a, b))
+    true = np.linalg.inv(turn)  # a_from_b
+    rough = make_transform(rotation_from_rotvec(np.radians([3.0, -4.0, 0.0])), [2.0, -2.0, 1.0]) @ true
+    wrong = make_transform(rotation_from_rotvec(np.radians([0.0, 70.0, 0.0])), [0.0, 0.0, 0.0]) @ true
+    res = verify_alignment(lb, la, cfg, 0, [(wrong, 900), (rough, 100)])
+    e = np.linalg.inv(true) @ res.transform
+    print(f"verified: {res.record()}; {rotation_angle_deg(e[:3, :3]):.4f} deg off")
+    assert res.winner == "features" and res.rank == 1  # the second hypothesis, not the first
+    assert rotation_angle_deg(e[:3, :3]) < 0.1 and np.linalg.norm(e[:3, 3]) < 0.2
+    assert res.score > 0.5 and res.runner_up < 0.5 * res.score  # the right one by far
+    views = [reg_view(0, 0, a + [0, 0, 600], np.eye(4)), reg_view(1, 0, b + [0, 0, 600], np.eye(4))]
+    with pytest.raises(RegistrationError, match="no verified alignment.*min_verified 0.99"):
+        register_views(views, RegistrationConfig(prior="none", min_verified=0.99), use_prior=False)
+
+
+@pytest.mark.slow
+def test_free_hand_registration_of_the_turntable_scan(turntable):
+    """No prior at all (every view starts at the identity, table points in): the scan's 8
+    views are coarse-aligned by verified candidates along a tree, then registered as from
+    a prior (pairwise ICP, Pulli, the final pass); every view's pose against the truth."""
+    views = turntable.reg_views({v: np.eye(4) for v in range(8)})
+    res = register_views(views, RegistrationConfig(prior="none"), use_prior=False)
+    deg, mm = report("free-hand", turntable.pose_errors(res.poses, res.report["anchor"]))
+    fit_deg, fit_mm = report("free-hand, best-fit frame", turntable.pose_errors(res.poses, None))
+    coarse = res.report["coarse"]
+    for c in coarse:
+        print(f"  coarse {c}")
+    print(f"free-hand: verified {res.report['verified']}; {res.report['timings']}")
+    assert res.report["prior"] == "none" and sum(c["placed"] for c in coarse) == 7  # a tree over 8 views
+    assert all(c["score"] >= 0.3 for c in coarse if c["placed"])
+    assert min(res.report["verified"].values()) >= 0.3
+    assert deg <= 0.1 and mm <= 0.2  # the issue's free-hand target, relative to the anchor view
+    assert fit_deg <= 0.1 and fit_mm <= 0.2
+
+
 @pytest.mark.slow
 def test_register_stage_in_a_scan(turntable):
     result = turntable.result

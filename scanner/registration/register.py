@@ -72,41 +72,51 @@ def _group_levels(members: list[_Prepared], poses: dict[int, np.ndarray], cfg: R
 def _align_groups(prepared: dict[int, _Prepared], poses: dict[int, np.ndarray], groups: list[list[int]],
                   cfg: RegistrationConfig) -> list[dict]:
     """Coarse-align the groups (scan sets, or single free-hand views) to each other with
-    no prior and move every view's pose with its group. A tree grows from the largest
-    group: each step the untried link between a placed and an unplaced group whose best
-    feature hypothesis has the most inliers is verified (``verify.verify_alignment``:
-    candidates refined by ICP and scored by their near fraction), and places its group
-    when the winner scores at least ``min_verified``. The links tried, in order."""
+    no prior and move every view's pose with its group. From the largest group, one group
+    at a time joins the placed ones: the unplaced group whose best feature hypothesis to a
+    placed group has the most inliers is verified against all placed groups together
+    (``verify.verify_alignment``: its hypotheses to each placed group, best first, and
+    more candidates, refined by ICP and scored by their near fraction), and joins when
+    the winner scores at least ``min_verified``. Against the union, an alignment that fits
+    one placed view but not its neighbours loses to the one that fits them all (pairwise,
+    a view 90 degrees from its partner was placed 69 degrees off on the sim blob). The
+    groups tried, in order."""
     clouds = [_group_levels([prepared[v] for v in g], poses, cfg) for g in groups]
     hyps = {(a, b): pair_hypotheses(clouds[b], clouds[a], cfg, cfg.seed + 7919 * a + b)
             for a in range(len(groups)) for b in range(a + 1, len(groups))}
+    hyps.update({(b, a): [(np.linalg.inv(m), k) for m, k in h] for (a, b), h in list(hyps.items())})
 
-    def inliers(k: tuple[int, int]) -> int:
-        return hyps[k][0][1] if hyps[k] else 0
+    def inliers(a: int, b: int) -> int:
+        return hyps[(a, b)][0][1] if hyps[(a, b)] else 0
 
-    root = max(range(len(groups)), key=lambda g: (len(groups[g]), sum(inliers(k) for k in hyps if g in k), -g))
+    root = max(range(len(groups)), key=lambda g: (len(groups[g]), sum(inliers(a, g) for a in range(len(groups))
+                                                                        if a != g), -g))
     correction = {root: np.eye(4)}
     tried: list[dict] = []
-    failed: set[tuple[int, int]] = set()
+    failed: set[int] = set()
     while len(correction) < len(groups):
-        frontier = [k for k in hyps if (k[0] in correction) != (k[1] in correction) and k not in failed]
-        if not frontier:
+        todo = [g for g in range(len(groups)) if g not in correction and g not in failed]
+        if not todo:
             left = sorted(v for g in range(len(groups)) if g not in correction for v in groups[g])
             best = max((t["score"] for t in tried), default=0.0)
             raise RegistrationError(
                 f"views {', '.join(f'{v:03d}' for v in left)}: no verified alignment to the other views "
                 f"without a prior (best near fraction {best:.3f}, needs min_verified {cfg.min_verified:g})")
-        a, b = max(frontier, key=lambda k: (inliers(k), -k[0], -k[1]))
-        res = verify_alignment(clouds[b], clouds[a], cfg, cfg.seed + 7919 * a + b, hyps[(a, b)])  # a_from_b
-        ov = overlap(clouds[a].mid_points, clouds[b].mid_points, res.transform, cfg.overlap_distance_mm)
-        tried.append({"groups": [groups[a], groups[b]], "inliers": inliers((a, b)), "overlap": round(ov, 4),
+        g = max(todo, key=lambda g: (max(inliers(p, g) for p in correction), -g))
+        placed = sorted(correction)
+        union = _group_levels([prepared[v] for p in placed for v in groups[p]],
+                              {v: correction[p] @ poses[v] for p in placed for v in groups[p]}, cfg)
+        cands = sorted(((correction[p] @ m, k) for p in placed for m, k in hyps[(p, g)][:3]), key=lambda h: -h[1])
+        res = verify_alignment(clouds[g], union, cfg, cfg.seed + 7919 * g, cands)  # placed frame from g's
+        ov = overlap(union.mid_points, clouds[g].mid_points, res.transform, cfg.overlap_distance_mm)
+        tried.append({"groups": [[v for p in placed for v in groups[p]], groups[g]],
+                      "inliers": max(inliers(p, g) for p in placed), "overlap": round(ov, 4),
                       **res.record(), "placed": res.score >= cfg.min_verified})
         if res.score < cfg.min_verified:
-            failed.add((a, b))
-        elif a in correction:
-            correction[b] = correction[a] @ res.transform
+            failed.add(g)
         else:
-            correction[a] = correction[b] @ np.linalg.inv(res.transform)
+            correction[g] = res.transform
+            failed.clear()  # a larger union may verify them now
     for g, members in enumerate(groups):
         for v in members:
             poses[v] = correction[g] @ poses[v]

@@ -1,6 +1,6 @@
 """Coarse alignment verified: for two clouds with no prior (free-hand views, or scan
 sets), several candidate alignments (the best distinct hypotheses of a RANSAC on FPFH
-matches, Open3D's RANSAC or FGR, and ICP from rotations sampled about two pivots), each
+matches, Open3D's RANSAC or FGR, and ICP from rotations sampled about a pivot), each
 refined by ICP, then at a fine voxel, and scored by the fraction of source points within
 ``verify_distance_mm`` of the target: the near fraction. Coarse scores (RANSAC's fitness,
 the overlap at a few mm) prefer wrong alignments of a lumpy, near-spherical object; the
@@ -53,19 +53,21 @@ def levels(points: np.ndarray, normals: np.ndarray, cfg: RegistrationConfig) -> 
 @dataclass(frozen=True)
 class Verified:
     """The winning target_from_source, its near fraction, the runner-up's (the best
-    distinct candidate's after it), where it came from, and how many were tried."""
+    distinct candidate's after it), where it came from and its place among the verified
+    (0: the first), and how many candidates there were and how many were verified."""
 
     transform: np.ndarray
     score: float
     runner_up: float
     winner: str
+    rank: int
     candidates: int
     verified: int
     seconds: float
 
     def record(self) -> dict:
         return {"score": round(self.score, 4), "runner_up": round(self.runner_up, 4), "winner": self.winner,
-                "candidates": self.candidates, "verified": self.verified, "seconds": round(self.seconds, 3)}
+                "rank": self.rank, "candidates": self.candidates, "verified": self.verified, "seconds": round(self.seconds, 3)}
 
 
 def rotation_samples(n: int) -> np.ndarray:
@@ -80,17 +82,16 @@ def rotation_samples(n: int) -> np.ndarray:
                      np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], 1)
 
 
-def pivots(points: np.ndarray) -> list[np.ndarray]:
-    """Points to turn a cloud about: its centroid, and the centre of the sphere that best
-    fits it (algebraic fit) where that is within 2 cloud extents (a curved surface)."""
+def pivot(points: np.ndarray) -> np.ndarray:
+    """The point to turn a cloud about: the centre of the sphere that best fits it
+    (algebraic fit) where that lies within one cloud extent of the centroid (a curved
+    surface), else the centroid. Two views of the sim blob 45 degrees apart put their
+    centroids 24 mm apart in the object, their sphere centres 6 mm apart."""
     c = points.mean(axis=0)
-    out = [c]
     a = np.c_[2 * points, np.ones(len(points))]
     x = np.linalg.lstsq(a, (points**2).sum(axis=1), rcond=None)[0]
     extent = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
-    if np.isfinite(x).all() and np.linalg.norm(x[:3] - c) < 2 * extent:
-        out.append(x[:3])
-    return out
+    return x[:3] if np.isfinite(x).all() and np.linalg.norm(x[:3] - c) < extent else c
 
 
 def _distinct(m: np.ndarray, others: list[np.ndarray], deg: float = 2.0, mm: float = 2.0) -> bool:
@@ -110,10 +111,8 @@ def verify_alignment(source: Levels, target: Levels, cfg: RegistrationConfig, se
     starts.append((cfg.coarse, coarse_align(source.coarse, target.coarse, fv, cfg.coarse, seed,
                                             (source.features, target.features))[0]))
     if cfg.coarse_starts:
-        ps, pt = pivots(source.coarse_points), pivots(target.coarse_points)
-        for rot in rotation_samples(cfg.coarse_starts):
-            for a, b in zip(ps, pt):
-                starts.append(("starts", make_transform(rot, b - rot @ a)))
+        ps, pt = pivot(source.coarse_points), pivot(target.coarse_points)
+        starts += [("starts", make_transform(rot, pt - rot @ ps)) for rot in rotation_samples(cfg.coarse_starts)]
     # every start by ICP at the coarse voxel; the distinct results, in the order above
     # (feature hypotheses by inliers first; multi-start ones by their coarse near fraction)
     refined: list[tuple[str, np.ndarray, float]] = []
@@ -131,14 +130,14 @@ def verify_alignment(source: Levels, target: Levels, cfg: RegistrationConfig, se
             chosen.append((name, m))
     scored: list[tuple[float, str, np.ndarray]] = []
     for name, m in chosen:  # fine: the voxel_mm source onto the final_voxel_mm target
-        m, _ = icp(source.mid, target.fine, m, 2 * cfg.voxel_mm, cfg.verify_distance_mm)
-        if not _distinct(m, [s[2] for s in scored]):
+        m, _ = icp(source.mid, target.fine, m, 2 * cfg.voxel_mm, cfg.verify_distance_mm, 20)
+        if not _distinct(m, [s[3] for s in scored]):
             continue
         near, _ = near_fraction(transform_points(m, source.mid_points), target.tree, cfg.verify_distance_mm)
-        scored.append((near, name, m))
+        scored.append((near, len(scored), name, m))
     scored.sort(key=lambda s: -s[0])
     best = scored[0]
-    return Verified(best[2], best[0], scored[1][0] if len(scored) > 1 else 0.0, best[1], len(starts),
+    return Verified(best[3], best[0], scored[1][0] if len(scored) > 1 else 0.0, best[2], best[1], len(starts),
                     len(chosen), time.perf_counter() - t0)
 
 
