@@ -63,7 +63,7 @@ class RegistrationConfig(StrictModel):
     coarse_starts: int = Field(24, ge=0, le=1000, description="coarse alignment: ICP from this "
                                "many rotations (spread over all orientations) about each cloud's "
                                "best-fit sphere centre (else centroid), as more candidates")
-    verify_candidates: int = Field(6, ge=1, le=100, description="coarse alignment: the distinct "
+    verify_candidates: int = Field(8, ge=1, le=100, description="coarse alignment: the distinct "
                                    "candidates refined at the fine voxel and scored")
     verify_distance_mm: Positive = Field(0.5, description="coarse alignment: a candidate's score "
                                          "is the fraction of source points within this of the "

@@ -300,10 +300,12 @@ def test_verification_picks_the_candidate_that_fits_not_the_first():
 
 @pytest.mark.slow
 def test_free_hand_registration_of_the_turntable_scan(turntable):
-    """No prior at all (every view starts at the identity, table points in): the scan's 8
-    views are coarse-aligned by verified candidates along a tree, then registered as from
-    a prior (pairwise ICP, Pulli, the final pass); every view's pose against the truth."""
-    views = turntable.reg_views({v: np.eye(4) for v in range(8)})
+    """No prior at all (every view starts at the identity): the scan's 8 views, the
+    object's points alone (moved by hand, the object has no table turning with it; the
+    table's plane would also verify wrong turns about it), are coarse-aligned by verified
+    candidates one view at a time, then registered as from a prior (pairwise ICP, Pulli,
+    the final pass); every view's pose against the truth."""
+    views = turntable.reg_views({v: np.eye(4) for v in range(8)}, clearance=TABLE_CLEARANCE_MM)
     res = register_views(views, RegistrationConfig(prior="none"), use_prior=False)
     deg, mm = report("free-hand", turntable.pose_errors(res.poses, res.report["anchor"]))
     fit_deg, fit_mm = report("free-hand, best-fit frame", turntable.pose_errors(res.poses, None))

@@ -106,7 +106,11 @@ def _align_groups(prepared: dict[int, _Prepared], poses: dict[int, np.ndarray], 
         placed = sorted(correction)
         union = _group_levels([prepared[v] for p in placed for v in groups[p]],
                               {v: correction[p] @ poses[v] for p in placed for v in groups[p]}, cfg)
-        cands = sorted(((correction[p] @ m, k) for p in placed for m, k in hyps[(p, g)][:3]), key=lambda h: -h[1])
+        # each placed group's best hypothesis first (by inliers), then each one's second, ...:
+        # a far group's wrong hypothesis can have more inliers than a neighbour's right one
+        per = sorted(([(correction[p] @ m, k) for m, k in hyps[(p, g)][:3]] for p in placed), key=lambda h: -h[0][1]
+                     if h else 0)
+        cands = [h[r] for r in range(3) for h in per if r < len(h)]
         res = verify_alignment(clouds[g], union, cfg, cfg.seed + 7919 * g, cands)  # placed frame from g's
         ov = overlap(union.mid_points, clouds[g].mid_points, res.transform, cfg.overlap_distance_mm)
         tried.append({"groups": [[v for p in placed for v in groups[p]], groups[g]],
