@@ -21,7 +21,8 @@ class RegistrationConfig(StrictModel):
         "set by ~200 sample pairs per overlapping pair) or posegraph (Open3D's pose graph)")
     prior: Literal["auto", "none"] = Field(
         "auto", description="auto: start each set from the turntable's axis and angles where "
-        "the calibration has an axis; none: free-hand, every view coarse-aligned by features")
+        "the calibration has an axis; none: free-hand, every view placed by verified "
+        "coarse alignment")
     voxel_mm: Positive = Field(2.0, description="ICP source points: one per voxel of this size")
     max_distance_mm: Positive = Field(6.0, description="first ICP correspondence distance; "
                                       "halved down to fine_distance_mm")

@@ -293,6 +293,8 @@ def test_verification_picks_the_candidate_that_fits_not_the_first():
     assert res.winner == "features" and res.rank == 1  # the second hypothesis, not the first
     assert rotation_angle_deg(e[:3, :3]) < 0.1 and np.linalg.norm(e[:3, 3]) < 0.2
     assert res.score > 0.5 and res.runner_up < 0.5 * res.score  # the right one by far
+    again = verify_alignment(lb, la, cfg, 0, [(wrong, 900), (rough, 100)])
+    assert np.allclose(again.transform, res.transform, rtol=0, atol=1e-9) and again.score == res.score  # seeded
     views = [reg_view(0, 0, a + [0, 0, 600], np.eye(4)), reg_view(1, 0, b + [0, 0, 600], np.eye(4))]
     with pytest.raises(RegistrationError, match="no verified alignment.*min_verified 0.99"):
         register_views(views, RegistrationConfig(prior="none", min_verified=0.99), use_prior=False)

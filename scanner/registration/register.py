@@ -138,8 +138,8 @@ def _edge_error(p: PairResult, poses: dict[int, np.ndarray]) -> tuple[float, flo
 
 def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: bool) -> RegistrationResult:
     """Register ``views``: from their priors (``use_prior``: the turntable's, exact up to
-    its errors within a scan set; sets aligned to each other by features), else each
-    view coarse-aligned by features; then pairwise ICP and the global step."""
+    its errors within a scan set; the sets placed by verified coarse alignment), else
+    every view so placed (``_align_groups``); then pairwise ICP and the global step."""
     t0 = time.perf_counter()
     if len(views) < 2:
         raise RegistrationError(f"registration needs at least two views (got {len(views)})")

@@ -117,7 +117,7 @@ def verify_alignment(source: Levels, target: Levels, cfg: RegistrationConfig, se
     # (feature hypotheses by inliers first; multi-start ones by their coarse near fraction)
     refined: list[tuple[str, np.ndarray, float]] = []
     for name, m in starts:
-        m, _ = icp(source.coarse, target.mid, m, 3 * fv, cfg.voxel_mm, 30)
+        m, _ = icp(source.coarse, target.mid, m, 3 * fv, fv, 20)  # 9, 4.5, 3 mm at the defaults
         near, _ = near_fraction(transform_points(m, source.coarse_points), target.tree, cfg.voxel_mm)
         refined.append((name, m, near))
     head = [r for r in refined if r[0] != "starts"]
@@ -130,7 +130,7 @@ def verify_alignment(source: Levels, target: Levels, cfg: RegistrationConfig, se
             chosen.append((name, m))
     scored: list[tuple[float, str, np.ndarray]] = []
     for name, m in chosen:  # fine: the voxel_mm source onto the final_voxel_mm target
-        m, _ = icp(source.mid, target.fine, m, 2 * cfg.voxel_mm, cfg.verify_distance_mm, 20)
+        m, _ = icp(source.mid, target.fine, m, cfg.voxel_mm, cfg.verify_distance_mm, 20)  # 2, 1, 0.5 mm
         if not _distinct(m, [s[3] for s in scored]):
             continue
         near, _ = near_fraction(transform_points(m, source.mid_points), target.tree, cfg.verify_distance_mm)
