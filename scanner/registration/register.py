@@ -73,11 +73,11 @@ def _align_groups(prepared: dict[int, _Prepared], poses: dict[int, np.ndarray], 
                   cfg: RegistrationConfig) -> list[dict]:
     """Coarse-align the groups (scan sets, or single free-hand views) to each other with
     no prior and move every view's pose with its group. From the largest group, one group
-    at a time joins the placed ones: the unplaced group whose best feature hypothesis to a
-    placed group has the most inliers is verified against all placed groups together
-    (``verify.verify_alignment``: its hypotheses to each placed group, best first, and
-    more candidates, refined by ICP and scored by their near fraction), and joins when
-    the winner scores at least ``min_verified``. Against the union, an alignment that fits
+    at a time joins the placed ones: the two unplaced groups whose best feature hypotheses
+    to a placed group have the most inliers are verified against all placed groups
+    together (``verify.verify_alignment``: their hypotheses to each placed group, best
+    first, and more candidates, refined by ICP and scored by their near fraction), and
+    the better joins when its winner scores at least ``min_verified``. Against the union, an alignment that fits
     one placed view but not its neighbours loses to the one that fits them all (pairwise,
     a view 90 degrees from its partner was placed 69 degrees off on the sim blob). The
     groups tried, in order."""
@@ -102,24 +102,30 @@ def _align_groups(prepared: dict[int, _Prepared], poses: dict[int, np.ndarray], 
             raise RegistrationError(
                 f"views {', '.join(f'{v:03d}' for v in left)}: no verified alignment to the other views "
                 f"without a prior (best near fraction {best:.3f}, needs min_verified {cfg.min_verified:g})")
-        g = max(todo, key=lambda g: (max(inliers(p, g) for p in correction), -g))
         placed = sorted(correction)
         union = _group_levels([prepared[v] for p in placed for v in groups[p]],
                               {v: correction[p] @ poses[v] for p in placed for v in groups[p]}, cfg)
-        # each placed group's best hypothesis first (by inliers), then each one's second, ...:
-        # a far group's wrong hypothesis can have more inliers than a neighbour's right one
-        per = sorted(([(correction[p] @ m, k) for m, k in hyps[(p, g)][:3]] for p in placed), key=lambda h: -h[0][1]
-                     if h else 0)
-        cands = [h[r] for r in range(3) for h in per if r < len(h)]
-        res = verify_alignment(clouds[g], union, cfg, cfg.seed + 7919 * g, cands)  # placed frame from g's
-        ov = overlap(union.mid_points, clouds[g].mid_points, res.transform, cfg.overlap_distance_mm)
-        tried.append({"groups": [[v for p in placed for v in groups[p]], groups[g]],
-                      "inliers": max(inliers(p, g) for p in placed), "overlap": round(ov, 4),
-                      **res.record(), "placed": res.score >= cfg.min_verified})
-        if res.score < cfg.min_verified:
-            failed.add(g)
-        else:
-            correction[g] = res.transform
+        # the two unplaced groups with most inliers are verified; the better scoring joins
+        # (a view whose placed neighbours are few scores low, and may do better later)
+        step = []
+        for g in sorted(todo, key=lambda g: (-max(inliers(p, g) for p in placed), g))[:2]:
+            # each placed group's best hypothesis first (by inliers), then each one's second, ...:
+            # a far group's wrong hypothesis can have more inliers than a neighbour's right one
+            per = sorted(([(correction[p] @ m, k) for m, k in hyps[(p, g)][:3]] for p in placed),
+                         key=lambda h: -h[0][1] if h else 0)
+            cands = [h[r] for r in range(3) for h in per if r < len(h)]
+            res = verify_alignment(clouds[g], union, cfg, cfg.seed + 7919 * g, cands)  # placed frame from g's
+            ov = overlap(union.mid_points, clouds[g].mid_points, res.transform, cfg.overlap_distance_mm)
+            tried.append({"groups": [[v for p in placed for v in groups[p]], groups[g]],
+                          "inliers": max(inliers(p, g) for p in placed), "overlap": round(ov, 4),
+                          **res.record(), "placed": False})
+            step.append((res.score, -g, g, res.transform, len(tried) - 1))
+            if res.score < cfg.min_verified:
+                failed.add(g)
+        score, _, g, transform, k = max(step)
+        if score >= cfg.min_verified:
+            correction[g] = transform
+            tried[k]["placed"] = True
             failed.clear()  # a larger union may verify them now
     for g, members in enumerate(groups):
         for v in members:
