@@ -16,11 +16,11 @@ from ..errors import RegistrationError
 from ..geometry import rotation_angle_deg
 from ..stage_config import RegistrationConfig
 from .clouds import RegView, downsampled, o3d_cloud, transform_points
-from .coarse import coarse_align, fpfh
 from .graph import anchor_view, chained_poses, components, spanning_tree
-from .pairwise import PairResult, icp, overlap, plane_residual, register_pair
+from .pairwise import PairResult, near_fraction, overlap, plane_residual, register_pair
 from .posegraph import posegraph
 from .pulli import Samples, pulli, sample_rms
+from .verify import Levels, levels, pair_hypotheses, verify_alignment
 
 MIN_POINTS = 100  # a view with fewer (after downsampling) cannot be registered
 
@@ -62,48 +62,71 @@ def _prepare(view: RegView, voxel_mm: float, final_voxel_mm: float) -> _Prepared
                      downsampled(view.points, view.normals, final_voxel_mm))
 
 
-def _group_cloud(members: list[_Prepared], poses: dict[int, np.ndarray], voxel_mm: float) -> o3d.geometry.PointCloud:
-    """A set's views in the scan frame (their current poses), downsampled."""
-    pts = [transform_points(poses[m.view.index], m.small_points) for m in members]
-    nrm = [np.asarray(m.small.normals) @ poses[m.view.index][:3, :3].T for m in members]
-    return downsampled(np.concatenate(pts), np.concatenate(nrm), voxel_mm)
+def _group_levels(members: list[_Prepared], poses: dict[int, np.ndarray], cfg: RegistrationConfig) -> Levels:
+    """A set's views in the scan frame (their current poses), at verification's voxels."""
+    pts = [transform_points(poses[m.view.index], m.view.points) for m in members]
+    nrm = [m.view.normals @ poses[m.view.index][:3, :3].T for m in members]
+    return levels(np.concatenate(pts), np.concatenate(nrm), cfg)
 
 
 def _align_groups(prepared: dict[int, _Prepared], poses: dict[int, np.ndarray], groups: list[list[int]],
                   cfg: RegistrationConfig) -> list[dict]:
-    """Coarse-align the groups (scan sets, or single free-hand views) to each other by
-    features, refined by ICP; joins them along a maximum spanning tree of their overlaps
-    from the largest group and moves every view's pose with its group. The pairs tried."""
-    fv = cfg.feature_voxel_mm
-    clouds = [_group_cloud([prepared[v] for v in g], poses, fv) for g in groups]
-    feats = [fpfh(c, fv) for c in clouds]
-    fine = [_group_cloud([prepared[v] for v in g], poses, cfg.voxel_mm) for g in groups]
-    links: dict[tuple[int, int], tuple[np.ndarray, float]] = {}
-    tried = []
-    for a in range(len(groups)):
-        for b in range(a + 1, len(groups)):
-            t, _ = coarse_align(clouds[b], clouds[a], fv, cfg.coarse, cfg.seed + 7919 * a + b,
-                                (feats[b], feats[a]))
-            t, rmse = icp(fine[b], fine[a], t, 3 * fv, cfg.fine_distance_mm)
-            ov = overlap(np.asarray(fine[a].points), np.asarray(fine[b].points), t, cfg.overlap_distance_mm)
-            links[(a, b)] = (t, ov)
-            tried.append({"groups": [groups[a], groups[b]], "overlap": round(ov, 4), "rmse_mm": round(rmse, 4)})
-    root = max(range(len(groups)), key=lambda g: (len(groups[g]), -g))
+    """Coarse-align the groups (scan sets, or single free-hand views) to each other with
+    no prior and move every view's pose with its group. From the largest group, one group
+    at a time joins the placed ones: the two unplaced groups whose best feature hypotheses
+    to a placed group have the most inliers are verified against all placed groups
+    together (``verify.verify_alignment``: their hypotheses to each placed group, best
+    first, and more candidates, refined by ICP and scored by their near fraction), and
+    the better joins when its winner scores at least ``min_verified``. Against the union, an alignment that fits
+    one placed view but not its neighbours loses to the one that fits them all (pairwise,
+    a view 90 degrees from its partner was placed 69 degrees off on the sim blob). The
+    groups tried, in order."""
+    clouds = [_group_levels([prepared[v] for v in g], poses, cfg) for g in groups]
+    hyps = {(a, b): pair_hypotheses(clouds[b], clouds[a], cfg, cfg.seed + 7919 * a + b)
+            for a in range(len(groups)) for b in range(a + 1, len(groups))}
+    hyps.update({(b, a): [(np.linalg.inv(m), k) for m, k in h] for (a, b), h in list(hyps.items())})
+
+    def inliers(a: int, b: int) -> int:
+        return hyps[(a, b)][0][1] if hyps[(a, b)] else 0
+
+    root = max(range(len(groups)), key=lambda g: (len(groups[g]), sum(inliers(a, g) for a in range(len(groups))
+                                                                        if a != g), -g))
     correction = {root: np.eye(4)}
+    tried: list[dict] = []
+    failed: set[int] = set()
     while len(correction) < len(groups):
-        edges = [(ov, a, b) for (a, b), (_, ov) in links.items() if (a in correction) != (b in correction)]
-        ov, a, b = max(edges)
-        if ov < cfg.min_overlap:
+        todo = [g for g in range(len(groups)) if g not in correction and g not in failed]
+        if not todo:
             left = sorted(v for g in range(len(groups)) if g not in correction for v in groups[g])
+            best = max((t["score"] for t in tried), default=0.0)
             raise RegistrationError(
-                f"views {', '.join(f'{v:03d}' for v in left)}: too little overlap with the other "
-                f"views to align them without a prior (best {ov:.2f}, needs min_overlap "
-                f"{cfg.min_overlap:g})")
-        t = links[(a, b)][0]  # a_from_b
-        if a in correction:
-            correction[b] = correction[a] @ t
-        else:
-            correction[a] = correction[b] @ np.linalg.inv(t)
+                f"views {', '.join(f'{v:03d}' for v in left)}: no verified alignment to the other views "
+                f"without a prior (best near fraction {best:.3f}, needs min_verified {cfg.min_verified:g})")
+        placed = sorted(correction)
+        union = _group_levels([prepared[v] for p in placed for v in groups[p]],
+                              {v: correction[p] @ poses[v] for p in placed for v in groups[p]}, cfg)
+        # the two unplaced groups with most inliers are verified; the better scoring joins
+        # (a view whose placed neighbours are few scores low, and may do better later)
+        step = []
+        for g in sorted(todo, key=lambda g: (-max(inliers(p, g) for p in placed), g))[:2]:
+            # each placed group's best hypothesis first (by inliers), then each one's second, ...:
+            # a far group's wrong hypothesis can have more inliers than a neighbour's right one
+            per = sorted(([(correction[p] @ m, k) for m, k in hyps[(p, g)][:3]] for p in placed),
+                         key=lambda h: -h[0][1] if h else 0)
+            cands = [h[r] for r in range(3) for h in per if r < len(h)]
+            res = verify_alignment(clouds[g], union, cfg, cfg.seed + 7919 * g, cands)  # placed frame from g's
+            ov = overlap(union.mid_points, clouds[g].mid_points, res.transform, cfg.overlap_distance_mm)
+            tried.append({"groups": [[v for p in placed for v in groups[p]], groups[g]],
+                          "inliers": max(inliers(p, g) for p in placed), "overlap": round(ov, 4),
+                          **res.record(), "placed": False})
+            step.append((res.score, -g, g, res.transform, len(tried) - 1))
+            if res.score < cfg.min_verified:
+                failed.add(g)
+        score, _, g, transform, k = max(step)
+        if score >= cfg.min_verified:
+            correction[g] = transform
+            tried[k]["placed"] = True
+            failed.clear()  # a larger union may verify them now
     for g, members in enumerate(groups):
         for v in members:
             poses[v] = correction[g] @ poses[v]
@@ -121,10 +144,10 @@ def _edge_error(p: PairResult, poses: dict[int, np.ndarray]) -> tuple[float, flo
 
 def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: bool) -> RegistrationResult:
     """Register ``views``: from their priors (``use_prior``: the turntable's, exact up to
-    its errors within a scan set; sets aligned to each other by features), else each
-    view coarse-aligned by features; then pairwise ICP and the global step. With priors
-    the poses end in the first set's turntable frame (one of its views keeps its prior),
-    else in the global step's anchor view's."""
+    its errors within a scan set; the sets placed by verified coarse alignment), else
+    every view so placed (``_align_groups``); then pairwise ICP and the global step. With
+    priors the poses end in the first set's turntable frame (one of its views keeps its
+    prior), else in the global step's anchor view's."""
     t0 = time.perf_counter()
     if len(views) < 2:
         raise RegistrationError(f"registration needs at least two views (got {len(views)})")
@@ -177,6 +200,7 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
         tree = spanning_tree(anchor, pairs)
         final, extra = _global(final, pairs, anchor, tree, cfg)
     t_final = time.perf_counter() - t_final
+    verified = _verified_views(prepared, final, pairs, cfg) if coarse else {}
     final, frame = (_first_set_frame(final, prior, views, pairs, anchor) if use_prior
                     else (final, {"set": None, "view": anchor}))
     samples = [_s(p) for p in pairs]
@@ -211,7 +235,7 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
                           "chained": round(sample_rms(chained, samples), 5),
                           "registered": round(sample_rms(final, samples), 5)},
         "views": view_records, **extra, "pairs_first_round": [p.record() for p in first_pairs],
-        "dropped": dropped,
+        "dropped": dropped, "verified": {str(v): round(f, 4) for v, f in verified.items()},
         "timings": {"coarse_s": round(t_coarse, 3), "pairs_s": round(t_pairs, 3), "final_pass_s": round(t_final, 3),
                     "total_s": round(time.perf_counter() - t0, 3)},
     }
@@ -235,6 +259,28 @@ def _first_set_frame(poses: dict[int, np.ndarray], prior: dict[int, np.ndarray],
     return {v: g @ m for v, m in poses.items()}, {
         "set": first, "view": ref, "correction_deg": round(rotation_angle_deg(g[:3, :3]), 5),
         "correction_mm": round(float(np.linalg.norm(transform_points(g, c) - c)), 5)}  # at the view's centroid
+
+
+def _verified_views(prepared: dict[int, _Prepared], poses: dict[int, np.ndarray], pairs: list[PairResult],
+                    cfg: RegistrationConfig) -> dict[int, float]:
+    """After a coarse alignment without a prior: per view, its best near fraction over its
+    pairs at the registered poses (its fine points within ``verify_distance_mm`` of the
+    other view's points). A view under ``min_verified`` sits on a wrong coarse alignment
+    the global step could not undo: an error, rather than a silently wrong merge."""
+    best = {v: 0.0 for v in prepared}
+    for p in pairs:
+        for i, j in ((p.target, p.source), (p.source, p.target)):
+            m = np.linalg.inv(poses[i]) @ poses[j]
+            f, _ = near_fraction(transform_points(m, np.asarray(prepared[j].fine.points)),
+                                 prepared[i].every_point_tree(), cfg.verify_distance_mm)
+            best[j] = max(best[j], f)
+    low = [v for v, f in sorted(best.items()) if f < cfg.min_verified]
+    if low:
+        raise RegistrationError(
+            f"view(s) {', '.join(f'{v:03d}' for v in low)}: do not fit the other views after registration "
+            f"without a prior (near fraction {min(best[v] for v in low):.3f}, needs min_verified "
+            f"{cfg.min_verified:g}): the coarse alignment was wrong")
+    return best
 
 
 def _pair(prepared: dict[int, _Prepared], i: int, j: int, init: np.ndarray, cfg: RegistrationConfig,
