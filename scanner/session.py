@@ -294,6 +294,13 @@ class FrameStoreFields(_Loose):
     written: dict[str, int] = Field(default_factory=dict)
 
 
+class FrameFormatFields(_Loose):
+    """What the camera delivered (sessions before frame formats have none: grey 8-bit)."""
+
+    channels: Literal[1, 3] = 1
+    dtype: Literal["uint8", "uint16"] = "uint8"
+
+
 class ManifestFields(_Loose):
     """What offline processing needs of session.json, checked before anything is read."""
 
@@ -306,6 +313,7 @@ class ManifestFields(_Loose):
     projector_size_wh: PositiveSize
     save_frames: bool = True
     frame_store: FrameStoreFields | None = None
+    frame_format: FrameFormatFields | None = None
 
 
 @dataclass
@@ -351,7 +359,8 @@ class SavedSession:
         """What the camera delivered (sessions from before frame formats: grey 8-bit)."""
         f = self.manifest.get("frame_format") or {}
         try:
-            fmt = FrameFormat(int(f.get("channels", 1)), str(f.get("dtype", "uint8")))
+            fmt = FrameFormat(int(f.get("channels", 1)), str(f.get("dtype", "uint8"))) \
+                if isinstance(f, dict) else None
         except (TypeError, ValueError):
             fmt = None
         if fmt is None or fmt.channels not in (1, 3) or fmt.dtype not in ("uint8", "uint16"):

@@ -441,6 +441,8 @@ def test_process_marks_a_stopped_session_complete_when_it_holds_every_view(tmp_p
     (lambda p: _edit_json(p, views=[{"index": 0}]), "views.0.angle_deg"),
     (lambda p: _edit_json(p, views=[{"index": 0, "angle_deg": "left"}]), "views.0.angle_deg"),
     (lambda p: _edit_json(p, pattern_names=[]), "pattern_names"),
+    (lambda p: _edit_json(p, frame_format=True), "frame_format"),  # found by the fuzz test
+    (lambda p: _edit_json(p, frame_format={"channels": 2}), "frame_format.channels"),
     (lambda p: p.write_text("[" * 100000), "nested too deeply"),
 ])
 def test_damaged_session_json_is_one_line_exit_2(tmp_path, captured, damage, words):
