@@ -356,17 +356,10 @@ class SavedSession:
 
     @property
     def frame_format(self) -> FrameFormat:
-        """What the camera delivered (sessions from before frame formats: grey 8-bit)."""
+        """What the camera delivered (sessions from before frame formats: grey 8-bit);
+        ``open`` has checked it (ManifestFields.frame_format)."""
         f = self.manifest.get("frame_format") or {}
-        try:
-            fmt = FrameFormat(int(f.get("channels", 1)), str(f.get("dtype", "uint8"))) \
-                if isinstance(f, dict) else None
-        except (TypeError, ValueError):
-            fmt = None
-        if fmt is None or fmt.channels not in (1, 3) or fmt.dtype not in ("uint8", "uint16"):
-            raise SessionError(f"{self.root / MANIFEST}: frame_format: expected channels 1 or 3 "
-                               f"and dtype uint8 or uint16 (got {f!r})")
-        return fmt
+        return FrameFormat(int(f.get("channels", 1)), str(f.get("dtype", "uint8")))
 
     @property
     def layout(self) -> Literal["npy", "png"]:
