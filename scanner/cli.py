@@ -86,7 +86,6 @@ def _shipped_help(what: str, kind: str = "rig", default: bool = True) -> str:
 
 def cmd_capture(args: argparse.Namespace) -> int:
     from .config import load_rig
-    from .memory_budget import check_memory
     from .resources import find_config
 
     if args.resume:
@@ -102,6 +101,8 @@ def cmd_capture(args: argparse.Namespace) -> int:
     if (out_dir / "session.json").exists():
         raise ConfigError(f"{out_dir}: already holds a session (choose another --out, or "
                           f"--resume {out_dir} to carry it on)")
+    from .memory_budget import check_memory  # the codecs (and numba): after the rig file's checks
+
     check_memory(config, rig_path)
     if args.plan == "auto":
         if config.turntable is None:
@@ -566,11 +567,12 @@ def _codec_settings(items: list[str]) -> dict:
 def cmd_check(args: argparse.Namespace) -> int:
     from .config import load_rig
     from .resources import find_config
-    from .memory_budget import check_memory
-    from .rig import build_device, device_sections
 
     rig_path = find_config(args.rig)
     config = load_rig(rig_path)
+    from .memory_budget import check_memory
+    from .rig import build_device, device_sections
+
     check_memory(config, rig_path)  # before a device allocates for an absurd size
     out.print(f"{rig_path}: valid rig file '{config.name}'")
     backends: dict = {}  # shared by the devices, as in a rig
@@ -1041,8 +1043,14 @@ def _stop_on(signum: int, frame: object) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import faulthandler
     import signal
 
+    if not faulthandler.is_enabled():
+        try:  # a crash in compiled code (a bug, never a user's mistake) says where it happened
+            faulthandler.enable()
+        except (AttributeError, OSError, ValueError):  # no stderr with a file descriptor
+            pass
     args = build_parser().parse_args(argv)
     before = {}
     if threading_is_main():

@@ -1,22 +1,27 @@
 """Calibration: the data model, board files and detection, lens / projector / stereo
 solvers, and OpenCV FileStorage import and export. The step-by-step wizard that builds
-on these is scanner.calibration.wizard (a workflow, imported only where it is run)."""
+on these is scanner.calibration.wizard (a workflow, imported only where it is run).
 
-from .boards import CheckerboardConfig, load_board
-from .detection import BoardDetection, detect_board, read_board_image
-from .model import Calibration, LensParams, RigidTransform, StrictModel, TurntableAxis
-from .opencv_io import export_opencv, import_opencv
-from .solve import (
-    CAMERA_GATE,
-    PROJECTOR_GATE,
-    LensCalibration,
-    ProjectorSamples,
-    QualityGate,
-    StereoCalibration,
-    calibrate_lens,
-    calibrate_stereo,
-    projector_samples,
-)
+The names below load on first use (PEP 562): a rig file's ``calibration.model`` (what
+every config load needs) then costs no OpenCV import, and a mistyped rig file's error
+line comes sooner."""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+# Re-exported names and the module each lives in.
+_EXPORTS = {
+    "CheckerboardConfig": "boards", "load_board": "boards",
+    "BoardDetection": "detection", "detect_board": "detection", "read_board_image": "detection",
+    "Calibration": "model", "LensParams": "model", "RigidTransform": "model", "StrictModel": "model",
+    "TurntableAxis": "model",
+    "export_opencv": "opencv_io", "import_opencv": "opencv_io",
+    "CAMERA_GATE": "solve", "PROJECTOR_GATE": "solve", "LensCalibration": "solve",
+    "ProjectorSamples": "solve", "QualityGate": "solve", "StereoCalibration": "solve",
+    "calibrate_lens": "solve", "calibrate_stereo": "solve", "projector_samples": "solve",
+}
 
 __all__ = [
     "CAMERA_GATE", "PROJECTOR_GATE", "QualityGate", "BoardDetection", "Calibration", "CheckerboardConfig", "LensCalibration", "LensParams",
@@ -24,3 +29,25 @@ __all__ = [
     "calibrate_lens", "calibrate_stereo", "detect_board", "export_opencv", "import_opencv",
     "load_board", "projector_samples", "read_board_image",
 ]
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+if TYPE_CHECKING:
+    from .boards import CheckerboardConfig, load_board
+    from .detection import BoardDetection, detect_board, read_board_image
+    from .model import Calibration, LensParams, RigidTransform, StrictModel, TurntableAxis
+    from .opencv_io import export_opencv, import_opencv
+    from .solve import (CAMERA_GATE, PROJECTOR_GATE, LensCalibration, ProjectorSamples, QualityGate,
+                        StereoCalibration, calibrate_lens, calibrate_stereo, projector_samples)
