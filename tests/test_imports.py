@@ -276,7 +276,10 @@ def test_the_package_reexports_load_on_first_use():
             "print(loaded); assert loaded == ['scanner.version'], loaded;"
             "import importlib; [getattr(scanner, n) for n in scanner.__all__];"
             "assert scanner.ScanController is importlib.import_module('scanner.controller').ScanController;"
-            "assert set(scanner.__all__) == set(scanner._EXPORTS) | {'__version__'}")
+            "assert set(scanner.__all__) == set(scanner._EXPORTS) | {'__version__'};"
+            "import scanner.calibration as cal; [getattr(cal, n) for n in cal.__all__];"
+            "assert set(cal.__all__) == set(cal._EXPORTS);"
+            "assert cal.load_board is importlib.import_module('scanner.calibration.boards').load_board")
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
