@@ -132,3 +132,11 @@ def test_untextured_glb_shares_vertices_with_linear_colours(tmp_path):
     doc, blob = read_glb(tmp_path / "g.glb")
     check_glb(doc, blob)
     assert set(doc["meshes"][0]["primitives"][0]["attributes"]) == {"POSITION", "NORMAL"}
+    # either way one matte white material (glTF's default, no material, is a metal), which
+    # COLOR_0 multiplies
+    for name in ("v.glb", "g.glb"):
+        doc, _ = read_glb(tmp_path / name)
+        (prim,) = doc["meshes"][0]["primitives"]
+        assert doc["materials"] == [{"name": "scan", "pbrMetallicRoughness": {
+            "baseColorFactor": [1, 1, 1, 1], "metallicFactor": 0.0, "roughnessFactor": 1.0}}]
+        assert prim["material"] == 0

@@ -96,6 +96,10 @@ def write_glb(path: Path, mesh: TriangleMesh, up: tuple[float, float, float] = (
         if mesh.colors is not None:
             linear = srgb_to_linear(np.asarray(mesh.colors, np.float64) / 255.0)
             arrays.append(("COLOR_0", linear.astype("<f4"), ARRAY_BUFFER, "VEC3"))
+        if not materials:  # glTF's default material is metallic: a scan is a matte dielectric
+            materials = [{"name": "scan", "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, 1.0],
+                                                                   **MATTE}}]
+            triangle_material = np.zeros(len(tri), np.int64)
     if materials:
         label = np.asarray(triangle_material, np.int64)
         groups = [(k, vertex_of[label == k]) for k in range(len(materials))]
