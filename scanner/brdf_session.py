@@ -31,7 +31,7 @@ from .errors import ConfigError, SessionError, storage_error
 from .export.glb import write_glb
 from .files import write_file_atomic, write_json_atomic
 from .frames import encode_png, read_image
-from .mesh_session import scan_up, view_poses
+from .mesh_session import colour_source, scan_up, view_poses
 from .ply import read_ply
 from .session import MANIFEST, SavedSession, frame_path, frame_stack_path, view_dir
 from .types import TriangleMesh
@@ -260,8 +260,11 @@ def brdf_session(root: str | Path, overrides: dict | None = None) -> BrdfResult:
                                    "shininess": mt.shininess}}} for r, mt in enumerate(materials)]
     render8 = np.rint(np.nan_to_num(rendered, nan=0.0)).astype(np.uint8)
     try:
+        # the mesh's colours as base colour only where they are albedo: the white frame's
+        # grey levels hold the shading the materials render themselves
+        colours = mesh.colors if colour_source(m) == "albedo" else None
         write_glb(root / GLB, TriangleMesh(mesh.vertices, mesh.triangles,
-                                           caster.normals.astype(np.float32), mesh.colors),
+                                           caster.normals.astype(np.float32), colours),
                   up, materials=gltf, triangle_material=regions.triangle_label)
         write_file_atomic(root / ERROR_PNG, encode_png(error_image(comparison.error,
                                                                    config.error_range_dn)))

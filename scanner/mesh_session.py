@@ -165,7 +165,7 @@ def mesh_session(root: str | Path, overrides: dict | None = None,
     if len(mesh) == 0:
         raise SessionError(f"{root}: the reconstruction left no triangle (loosen the trim)")
     blend = None
-    if _colour(m) == "albedo":
+    if colour_source(m) == "albedo":
         t0 = time.perf_counter()
         mesh, blend = blend_albedo(root, m, mesh, calibration, view_poses(m, calibration, where),
                                    config.voxel_mm)
@@ -199,7 +199,9 @@ def mesh_session(root: str | Path, overrides: dict | None = None,
     return MeshResult(mesh, merge_stats, surface_stats, files, preview, warning, record)
 
 
-def _colour(manifest: dict) -> str:
+def colour_source(manifest: dict) -> str:
+    """What the session's mesh colours are: the scan plan's ``colour`` (white: the white
+    frame's grey levels, shading and all; albedo: the reflectance)."""
     scan = manifest.get("rig", {}).get("scan", {})
     return scan.get("colour", "white") if isinstance(scan, dict) else "white"
 

@@ -313,6 +313,12 @@ def test_brdf_of_a_glossy_ball_and_a_matte_cap(sphere):
     assert "total_s" in rec["timings"]
     assert "region 0: albedo" in stdout and "photometric check, held-out view 3" in stdout
     doc, _ = read_glb(root / "mesh.glb")
+    # colour: white (the mesh's colours are shaded grey levels): the regions' albedo is the
+    # base colour, no texture
+    assert "images" not in doc and "COLOR_0" not in doc["meshes"][0]["primitives"][0]["attributes"]
+    for r in report["regions"]:
+        assert doc["materials"][r["index"]]["pbrMetallicRoughness"]["baseColorFactor"] == pytest.approx(
+            [r["albedo"]] * 3 + [1.0])
     mat = doc["materials"][glossy["index"]]
     assert mat["pbrMetallicRoughness"]["roughnessFactor"] == pytest.approx(
         roughness_from_shininess(glossy["shininess"]))
