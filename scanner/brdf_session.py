@@ -164,10 +164,7 @@ def brdf_session(root: str | Path, overrides: dict | None = None) -> BrdfResult:
     root, m = session.root, session.manifest
     where = root / MANIFEST
     config = brdf_config(m, overrides, where)
-    try:
-        calibration = Calibration.model_validate(m["calibration"])
-    except ValidationError as exc:
-        raise SessionError(format_validation_error(where, exc, m)) from None
+    calibration = session.calibration()
     names = list(m["pattern_names"])
     if "white" not in names or "black" not in names:
         raise SessionError(f"{root}: the codec ({m.get('codec', {}).get('kind', '?')}) projects no "

@@ -200,7 +200,6 @@ def _resume(args: argparse.Namespace) -> int:
     unfinished view; refused when its rig file has since changed in a way that matters."""
     from pydantic import ValidationError
 
-    from .calibration.model import Calibration
     from .config import RigConfig, load_rig
     from .memory_budget import check_memory
     from .resources import find_config
@@ -214,9 +213,9 @@ def _resume(args: argparse.Namespace) -> int:
         raise ConfigError(f"--resume {session.root}: the session is complete; nothing to carry on")
     try:
         stored = RigConfig.model_validate(m["rig"])
-        calibration = Calibration.model_validate(m["calibration"])
     except ValidationError as exc:
         raise SessionError(format_validation_error(where, exc, m)) from None
+    calibration = session.calibration()
     rig_file = args.rig or m.get("rig_file")
     if rig_file is not None and (args.rig or Path(rig_file).is_file()):
         path = find_config(rig_file)

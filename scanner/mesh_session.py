@@ -124,10 +124,7 @@ def mesh_session(root: str | Path, overrides: dict | None = None,
     m = session.manifest
     where = root / MANIFEST
     config = mesh_config(m, overrides, where)
-    try:
-        calibration = Calibration.model_validate(m["calibration"])
-    except ValidationError as exc:
-        raise SessionError(format_validation_error(where, exc, m)) from None
+    calibration = session.calibration()
     scan_path = root / "scan.ply"
     if not m["views"]:
         raise SessionError(f"{root}: the session holds no finished view; nothing to mesh")

@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from .calibration.model import Calibration
 from .codecs.base import make_codec
 from .config import ScanPlan, TriangulationConfig
 from .errors import ConfigError, ScannerError, SessionError, storage_error
@@ -56,9 +55,9 @@ def process_session(
     if not m["views"]:
         raise SessionError(f"{root}: the session holds no finished view; nothing to process")
     where = Path(root) / "session.json"
+    calibration = session.calibration()
     try:
         make_codec(m["codec"])  # what the session stored must be valid on its own
-        calibration = Calibration.model_validate(m["calibration"])
     except ValidationError as exc:
         raise SessionError(format_validation_error(where, exc, m)) from None
     except (ValueError, TypeError, ScannerError) as exc:

@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from .calibration.model import Calibration
 from .config import TriangulationConfig
 from .errors import ConfigError, ScannerError, SessionError
 from .pipeline import ScanPipeline
@@ -42,10 +41,7 @@ def register_session(root: str | Path, overrides: dict | None = None) -> Registe
     if len(m["views"]) < 2:
         raise SessionError(f"{root}: registration needs at least two finished views "
                            f"(the session holds {len(m['views'])})")
-    try:
-        calibration = Calibration.model_validate(m["calibration"])
-    except ValidationError as exc:
-        raise SessionError(format_validation_error(where, exc, m)) from None
+    calibration = session.calibration()
     plan = saved_plan(m, where)
     wanted = {**plan.registration.model_dump(), **(overrides or {})}
     try:

@@ -22,7 +22,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .appearance.albedo_png import ALBEDO_PNG, write_albedo_png
-from .calibration.model import PositiveSize
+from .calibration.model import Calibration, PositiveSize
 from .errors import SessionError, StorageError, storage_error
 from .files import discard, write_file_atomic, write_json_atomic
 from .framefile import FrameFileInfo, FrameFileWriter, read_frames, read_info
@@ -349,6 +349,20 @@ class SavedSession:
         if len(set(indices)) != len(indices):
             raise SessionError(f"{path}: views: an index appears twice ({indices})")
         return cls(root, manifest)
+
+    def calibration(self) -> Calibration:
+        """The calibration the session was captured with, validated; SessionError naming
+        session.json when it is damaged, or holds no projector with one camera (what such
+        a session was triangulated with: two-camera stereo needs none)."""
+        where = self.root / MANIFEST
+        try:
+            cal = Calibration.model_validate(self.manifest["calibration"])
+        except ValidationError as exc:
+            raise SessionError(format_validation_error(where, exc, self.manifest)) from None
+        if not cal.has_projector and len(cal.cameras) < 2:
+            raise SessionError(f"{where}: calibration: holds no projector (a one-camera session "
+                               "is triangulated with it): the file is damaged")
+        return cal
 
     @property
     def view_indices(self) -> list[int]:

@@ -444,12 +444,20 @@ def test_process_marks_a_stopped_session_complete_when_it_holds_every_view(tmp_p
     (lambda p: _edit_json(p, frame_format=True), "frame_format"),  # found by the fuzz test
     (lambda p: _edit_json(p, frame_format={"channels": 2}), "frame_format.channels"),
     (lambda p: p.write_text("[" * 100000), "nested too deeply"),
+    (lambda p: _drop_projector(p), "calibration: holds no projector"),  # found by the fuzz test
 ])
 def test_damaged_session_json_is_one_line_exit_2(tmp_path, captured, damage, words):
     session = copy_session(captured, tmp_path / "s")
     damage(session / "session.json")
     one_line_error(run_cli("process", session), 2, str(session / "session.json"), words)
     one_line_error(run_cli("capture", "--resume", session), 2, words)
+
+
+def _drop_projector(path: Path) -> None:
+    m = json.loads(path.read_text())
+    m["calibration"].pop("projector")
+    m["status"] = "aborted by user"  # so that --resume reads the calibration too
+    path.write_text(json.dumps(m))
 
 
 def _edit_json(path: Path, **fields) -> None:

@@ -169,6 +169,5 @@ def test_mutated_session_json_processes_or_fails_in_one_line(tmp_path, capsys, t
     (session / "session.json").write_text(json.dumps(tree))
     capsys.readouterr()
     code, line = run_main(capsys, ["process", session])
-    # 2: the manifest; 4: a calibration in it that cannot triangulate (no projector left)
-    assert code in (0, 2, 4) and (code != 4 or "calibration" in line), line
+    assert code in (0, 2), line  # 2: the manifest (a calibration left without its projector too)
     json.loads((session / "session.json").read_text())  # whatever happened, it still parses
