@@ -20,6 +20,8 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from .point_buffers import PointBuffers
+
 if "NUMBA_THREADING_LAYER_PRIORITY" not in os.environ:
     # OpenMP (libgomp, installed by setup) first: a bundled older TBB only earns a warning
     numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
@@ -790,7 +792,7 @@ def gray_points(frames: np.ndarray, pair_frame: np.ndarray, pair_axis: np.ndarra
                 reference: tuple[bool, int, bool, float, np.ndarray, float, int, np.ndarray],
                 method: int, cam: np.ndarray, proj: np.ndarray, planes: np.ndarray,
                 center: np.ndarray, lens: tuple[float, ...], max_gap_mm: float, curved: bool,
-                texture: np.ndarray
+                texture: np.ndarray, outputs: PointBuffers | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Decode a plain Gray code stack and triangulate it in one pass: points (n, 3)
     float32, colours (n, 3) uint8, int32 camera pixel indices, ray gaps and confidences of the
@@ -804,8 +806,10 @@ def gray_points(frames: np.ndarray, pair_frame: np.ndarray, pair_axis: np.ndarra
     contrast; lit_rel; lit_lut: OpenCV's uint8 lit_rel x level for every level;
     thr_rel, thr_min, thr_lut: the bit threshold max(thr_rel x contrast, thr_min), the
     products likewise). The triangulation arguments are ``triangulate_pixels``' for
-    integer codes. Outputs are allocated for every pixel and trimmed in place (untouched
-    pages of the tail are never mapped)."""
+    integer codes. Outputs hold every pixel and are trimmed in place to the points
+    written (the tail goes back; pages of it never written are never mapped): fresh
+    arrays, or ``outputs`` (``scanner.point_buffers``: arrays mapped ahead, off the
+    pass's path; the returned arrays are those, trimmed)."""
     absdiff, shadow_min, neighbours, lit_rel, lit_lut, thr_rel, thr_min, thr_lut = reference
     n_img, h, w = frames.shape
     size = h * w
@@ -824,11 +828,9 @@ def gray_points(frames: np.ndarray, pair_frame: np.ndarray, pair_axis: np.ndarra
     groups, group_bits, group_plane = byte_groups(pair_frame, pair_axis, pair_bit)
     # grey (a broadcast view) as one level a pixel, colour as it is: both C-contiguous
     texture = np.ascontiguousarray(texture[:, :1] if texture.strides[1] == 0 else texture)
-    points = np.empty((size, 3), np.float32)
-    colors = np.empty((size, 3), np.uint8)
-    pixels = np.empty(size, np.int32)
-    gaps = np.empty(size, np.float32)
-    confidence = np.empty(size, np.float32)
+    if outputs is not None and outputs.size != size:
+        raise ValueError(f"gray_points: outputs for {outputs.size} pixels, the camera has {size}")
+    points, colors, pixels, gaps, confidence = (outputs or PointBuffers.empty(size)).arrays()
     with _LOCK:
         n, valid = _gray_points(
             frames, groups, group_bits, group_plane, sizes, robust, absdiff, np.uint8(shadow_min),

@@ -20,6 +20,7 @@ from .calibration.model import Calibration
 from .codecs.base import Codec, with_projector_size
 from .config import TriangulationConfig
 from .errors import SceneMotionError
+from . import point_buffers
 from .stereo import StereoPair, triangulate_stereo
 from .geometry import invert_transform, make_transform, rotation_about_axis
 from .triangulation import Triangulator, organized_normals, triangulate
@@ -205,7 +206,9 @@ class ScanPipeline:
         either method), that replaces decoding and the triangulate stage; the timings then
         hold its seconds as ``fused_s``, and as ``decode_s`` (decoding and triangulation
         together) with ``triangulate_s`` 0, so decode_s + triangulate_s is the same sum
-        either way. Otherwise the codec decodes and every stage runs on the map.
+        either way. Otherwise the codec decodes and every stage runs on the map. After a
+        one-pass view, the next view's output arrays are mapped in a background thread
+        (``scanner.point_buffers``: off the next pass's path, while its frames come in).
 
         First the codec's still-scene test (``Codec.stillness``, its seconds as
         ``stillness_s``): a view whose frames show the scene moving is refused with
@@ -240,6 +243,8 @@ class ScanPipeline:
                                         projector_size_wh)
             result = replace(result, cloud=cloud, albedo=albedo)
             result.timings["albedo_s"] = time.perf_counter() - t0
+        if done is not None:  # the next view's outputs, mapped while its frames come in
+            point_buffers.POOL.prepare(stack.shape[0] * stack.shape[1])
         return result
 
     def decode_stereo_view(self, index: int, angle_rad: float, codec: Codec,
@@ -289,6 +294,7 @@ class ScanPipeline:
         stages left them are kept in ``merged_views``, each stage's report (a stage's
         ``report`` attribute, a JSON-ready dict) in ``reports`` by stage name, and each
         stage's time in ``stage_timings``."""
+        point_buffers.POOL.release()  # the scan's views are decoded: no next view's outputs
         views = sorted(views, key=lambda v: v.index)
         self.reports: dict[str, dict] = {}
         self.stage_timings: dict[str, float] = {}

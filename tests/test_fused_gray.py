@@ -8,12 +8,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from scanner import kernels
+from scanner import kernels, point_buffers
 from scanner.codecs import GrayCodeCodec
+from scanner.codecs.graycode import GrayCodeDecoder
 from scanner.config import TriangulationConfig
 from scanner.controller import capture_frames
 from scanner.errors import ConfigError
 from scanner.pipeline import ScanPipeline
+from scanner.point_buffers import OutputPool, PointBuffers
 from scanner.rig import build_rig
 from scanner.triangulation import Triangulator
 from scanner.types import CaptureStack
@@ -128,3 +130,72 @@ def test_one_pass_writes_broken_runs_as_the_two_steps(tiny):
     edges = np.diff(np.pad(kept, ((0, 0), (1, 1))), axis=1)
     lengths = np.flatnonzero(edges.ravel() == -1) - np.flatnonzero(edges.ravel() == 1)
     assert (lengths < kernels.RUN).sum() > 5000 and (lengths >= kernels.RUN).sum() > 300
+
+
+def test_one_pass_fills_prepared_outputs_as_fresh_ones(tiny):
+    """Outputs mapped ahead (``point_buffers``) hold the fresh pass's cloud bit for bit,
+    trimmed in place to it; outputs of another size are refused."""
+    stack, size, calibration = tiny
+    codec = GrayCodeCodec()
+    tri = Triangulator(calibration, "ray-ray", 1.5)
+    n = stack.shape[0] * stack.shape[1]
+    decoder = GrayCodeDecoder(codec, size, stack.shape)
+    fresh = decoder.decode_points(stack.frames, stack.frames[0], tri, PointBuffers.empty(n)).cloud
+    buffers = PointBuffers.mapped(n)
+    done = GrayCodeDecoder(codec, size, stack.shape).decode_points(stack.frames, stack.frames[0],
+                                                                   tri, buffers)
+    cloud = done.cloud
+    assert cloud.points is buffers.points and cloud.confidence is buffers.confidence
+    assert buffers.size == len(cloud) == len(fresh) > n // 4  # trimmed to the points
+    for name in ("points", "colors", "pixels", "gaps", "confidence"):
+        np.testing.assert_array_equal(getattr(cloud, name), getattr(fresh, name))
+    assert_same_cloud(cloud, tri(codec.decode(stack, size)))
+    with pytest.raises(ValueError, match="outputs for"):
+        GrayCodeDecoder(codec, size, stack.shape).decode_points(
+            stack.frames, stack.frames[0], tri, PointBuffers.empty(n - 1))
+
+
+def test_output_pool_hands_each_prepared_set_over_once():
+    pool = OutputPool()
+    assert pool.take(1000) is None
+    pool.prepare(1000)
+    pool.prepare(1000)  # one is on its way: no second
+    got = pool.take(1000)
+    assert got is not None and got.size == 1000 and got.points.shape == (1000, 3)
+    assert pool.take(1000) is None  # given once
+    pool.prepare(1000)
+    assert pool.take(999) is None and pool.take(1000) is None  # another size: dropped
+    pool.prepare(1000)
+    pool.release()
+    assert pool.take(1000) is None
+
+
+class RecordingPool(OutputPool):
+    def __init__(self) -> None:
+        super().__init__()
+        self.given: list = []
+
+    def take(self, size):
+        out = super().take(size)
+        self.given.append(out)
+        return out
+
+
+def test_decode_view_maps_the_next_views_outputs_ahead(tiny, monkeypatch):
+    """decode_view prepares the next view's outputs after a one-pass view; the next view
+    is written into them, its cloud bit for bit the first one's; merge drops the set."""
+    stack, size, calibration = tiny
+    pool = RecordingPool()
+    monkeypatch.setattr(point_buffers, "POOL", pool)
+    pipeline = ScanPipeline.for_scan(calibration, TriangulationConfig())
+    codec = GrayCodeCodec()
+    first = pipeline.decode_view(0, 0.0, codec, stack, size)
+    second = pipeline.decode_view(1, 0.0, codec, stack, size)
+    assert pool.given[0] is None and pool.given[1] is not None
+    assert second.cloud.points is pool.given[1].points
+    assert second.cloud.pixels is pool.given[1].pixels
+    for name in ("points", "colors", "pixels", "gaps", "confidence", "normals"):
+        np.testing.assert_array_equal(getattr(second.cloud, name), getattr(first.cloud, name))
+    assert_same_cloud(second.cloud, pipeline.view(1, 0.0, codec.decode(stack, size)).cloud)
+    pipeline.merge([first, second])
+    assert pool.take(stack.shape[0] * stack.shape[1]) is None

@@ -24,7 +24,7 @@ PACKAGES = ("scanner", "drivers", "sim")
 # may import its own layer or lower ones. drivers/ and sim/ are devices (layer 3).
 LAYERS = {
     1: ["scanner.errors", "scanner.version", "scanner.types", "scanner.clock", "scanner.geometry",
-        "scanner.optics", "scanner.optics_kernels", "scanner.ply", "scanner.files", "scanner.frames", "scanner.resources", "scanner.yamlio",
+        "scanner.optics", "scanner.optics_kernels", "scanner.ply", "scanner.files", "scanner.frames", "scanner.point_buffers", "scanner.resources", "scanner.yamlio",
         "scanner.plugins", "scanner.calibration.model",
         "scanner.calibration.boards", "scanner.calibration.opencv_io", "scanner.config",
         "scanner.calibration.calibration_names", "scanner.calibration.calibration_files",

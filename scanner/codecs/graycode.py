@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 from pydantic import Field
 
-from .. import kernels
+from .. import kernels, point_buffers
 from ..codec_config import CodecConfig
 from ..frames import check_image, color_rows, to_grey8
 from ..types import CaptureStack, CorrespondenceMap, DecodedCloud, PatternSequence, PointCloud
@@ -246,18 +246,24 @@ class GrayCodeDecoder:
         return self._refined(out)
 
     def decode_points(self, frames: np.ndarray, texture: np.ndarray,
-                      triangulator: "Triangulator") -> DecodedCloud:
+                      triangulator: "Triangulator",
+                      outputs: point_buffers.PointBuffers | None = None) -> DecodedCloud:
         """Decode an (N, H, W) uint8 stack and triangulate it in one pass; ``texture`` (the
-        white frame as captured: grey or colour) gives the point colours."""
+        white frame as captured: grey or colour) gives the point colours. The cloud's
+        arrays are ``outputs`` (trimmed), else the process's prepared set where
+        ``ScanPipeline.decode_view`` had one of this size mapped ahead
+        (``point_buffers.POOL``), else fresh ones."""
         if frames.shape != (len(self.names),) + tuple(self.shape) or frames.dtype != np.uint8:
             raise ValueError(f"expected a ({len(self.names)}, {self.shape[0]}, {self.shape[1]}) "
                              f"uint8 stack, got {frames.shape} {frames.dtype}")
         t = triangulator.tables
+        if outputs is None:
+            outputs = point_buffers.POOL.take(self.shape[0] * self.shape[1])
         points, colors, pixels, gaps, confidence, valid = kernels.gray_points(
             np.ascontiguousarray(frames), self._pair_frame, self._pair_axis, self._pair_bit,
             self._sizes, self.config.rule == "robust", self._reference_rules(),
             triangulator.kernel_method, t.cam, t.proj, t.planes, t.center, t.lens,
-            triangulator.max_gap_mm, t.curved, color_rows(texture))
+            triangulator.max_gap_mm, t.curved, color_rows(texture), outputs)
         self._done.update(range(len(self.names)))
         cloud = PointCloud(points, colors, None, pixels, gaps, confidence)
         return DecodedCloud(cloud, tuple(self.shape), valid / (self.shape[0] * self.shape[1]))
