@@ -527,10 +527,11 @@ def _accumulate_group(frames, group, bits, y0, n, thr, code, unrel, minc):
 
 @njit(cache=True, inline="always")
 def _codes_row(lo0, hi0, ulo0, uhi0, lo1, hi1, ulo1, uhi1, two_axes, size0, size1, wp, robust,
-               lit, minc, contrast, ok, cu, index, conf):
+               lit, ok, cu, index):
     """``_finish_row`` from byte planes, with integer codes: per pixel whether it is
-    valid, its column code and its projector pixel index (row * ``wp`` + column), and
-    its confidence; returns the count of valid pixels."""
+    valid, its column code and its projector pixel index (row * ``wp`` + column);
+    returns the count of valid pixels (confidences are worked out for kept pixels only,
+    as they are written: ``_write_row``)."""
     nvalid = 0
     for x in range(lit.shape[0]):
         b0, good = _binary_code((np.int64(hi0[x]) << 8) | lo0[x], (np.int64(uhi0[x]) << 8) | ulo0[x],
@@ -541,82 +542,20 @@ def _codes_row(lo0, hi0, ulo0, uhi0, lo1, hi1, ulo1, uhi1, two_axes, size0, size
         ok[x] = good
         cu[x] = b0
         index[x] = (b1 * wp if two_axes else 0) + b0
-        conf[x] = min(np.float32(minc[x]) / np.float32(max(contrast[x], 1)), np.float32(1.0))
         nvalid += good
     return nvalid
 
 
-@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def _meet_row(method, a, ok, cu, index, cam0, cam1, cam2, proj, planes, c0, c1, c2, lens,
-              max_gap2, curved, q0, q1, q2, s0, sv, gv, kv):
-    """``_meet`` for one row of integer codes (flat offset ``a``): per pixel whether it
-    is kept, its distance along the camera ray and its gap; returns the kept count. An
-    invalid pixel gets a zero projector ray (ray-ray: den = 0, no point) or no plane
-    (ray-plane), as in ``_meet``; the lookups read index 0 for it, so the loops have no
-    branch and vectorise. Ray-ray reads the two floats (x', y') of each pixel's entry
-    and forms the ray in the vectorised loop (``_ray``), as ``_meet`` does."""
-    w = ok.shape[0]
-    d0, d1, d2 = cam0[a:a + w], cam1[a:a + w], cam2[a:a + w]
-    zero = np.float32(0.0)
-    m = 0
-    if method == RAY_RAY:
-        one = np.float32(1.0)
-        for x in range(w):
-            good = ok[x]
-            k = index[x] if good else 0
-            q0[x] = proj[k, 0]
-            q1[x] = proj[k, 1]
-            q2[x] = one if good else zero
-        for x in range(w):
-            p0, p1, p2 = _ray(np.float64(q0[x]), np.float64(q1[x]), lens)
-            g = np.float64(q2[x])  # 1 or 0: an invalid pixel's ray is zero (exactly)
-            s, num, den = _closest(np.float64(d0[x]), np.float64(d1[x]), np.float64(d2[x]),
-                                   p0 * g, p1 * g, p2 * g, c0, c1, c2)
-            k = (den > 0.0) & (num * num <= max_gap2 * den) & (s > 0.0)
-            kv[x] = k
-            sv[x] = np.float32(s)
-            gv[x] = np.float32(abs(num) / np.sqrt(den)) if k else zero
-            m += k
-    else:
-        for x in range(w):
-            s0[x] = _plane(d0[x], d1[x], d2[x], planes, np.float32(cu[x])) if ok[x] else -1.0
-        if curved:
-            for x in range(w):
-                sv[x] = np.float32(_column_newton(np.float64(d0[x]), np.float64(d1[x]),
-                                                  np.float64(d2[x]), s0[x],
-                                                  np.float64(np.float32(cu[x])), lens))
-        else:
-            for x in range(w):
-                sv[x] = np.float32(s0[x])
-        for x in range(w):
-            k = (s0[x] > 0.0) & (sv[x] > 0.0) & (abs(sv[x]) < np.inf)
-            kv[x] = k
-            gv[x] = zero
-            m += k
-    return m
-
-
-RUN = 16  # kept runs at least this long are written by vectorised loops, shorter point by point
-
-
 @njit(cache=True, inline="always")
-def _write_row(a, kv, sv, gv, conf, cam0, cam1, cam2, texture, runs, points, colors, pixels,
-               gaps, confidence, o):
-    """``_compact`` for one row (flat offset ``a``): its kept pixels' points, colours,
-    pixels, gaps and confidences written straight to the outputs from index ``o``;
-    returns the new end. Kept pixels come in runs (a surface seen without a break: on the
-    sim scene some 640 pixels long), so the row is cut into its runs first (``runs``:
-    their start and end columns) and each long run is written by one loop per output over
-    contiguous slices, which vectorise; a short run point by point. ``texture``: (H*W, 3)
-    colours, or (H*W, 1) grey levels, each repeated three times."""
-    w = kv.shape[0]
-    d0, d1, d2 = cam0[a:a + w], cam1[a:a + w], cam2[a:a + w]
-    grey = texture.shape[1] == 1
-    k1, k2 = (0, 0) if grey else (1, 2)
+def _row_runs(flags, runs):
+    """Cut a row of flags into its runs of set ones: their start and end columns in
+    ``runs`` (start, end, start, end, ...); returns how many entries. Changes are rare on
+    a scanned surface, so the branch is predicted."""
+    w = flags.shape[0]
     nr = 0
     prev = False
-    for x in range(w):  # changes are rare: the branch is predicted
-        k = kv[x]
+    for x in range(w):
+        k = flags[x]
         if k != prev:
             runs[nr] = x
             nr += 1
@@ -624,13 +563,97 @@ def _write_row(a, kv, sv, gv, conf, cam0, cam1, cam2, texture, runs, points, col
     if prev:
         runs[nr] = w
         nr += 1
+    return nr
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _meet_row(method, a, ok, cu, index, cam0, cam1, cam2, proj, planes, c0, c1, c2, lens,
+              max_gap2, curved, q0, q1, runs, s0, sv, gv, kv):
+    """``_meet`` for one row of integer codes (flat offset ``a``): per pixel whether it
+    is kept, its distance along the camera ray and its gap (only kept pixels' are
+    written); returns the kept count. Only the row's valid pixels are worked on, run by
+    run (``runs``: scratch for ``_row_runs``; valid pixels come in long runs, a quarter
+    of a view's pixels are not valid): within a run, table lookups (scalar: they
+    gather) into scratch, then the float64 geometry over contiguous slices, branch-free,
+    so that it vectorises. Ray-ray reads the two floats (x', y') of each pixel's entry
+    and forms the ray in the vectorised loop (``_ray``), as ``_meet`` does; the
+    arithmetic is ``_meet``'s, so both give the same points."""
+    zero = np.float32(0.0)
+    kv[:] = False
+    m = 0
+    nr = _row_runs(ok, runs)
+    for r in range(0, nr, 2):
+        x0, x1 = runs[r], runs[r + 1]
+        n = x1 - x0
+        e0, e1, e2 = cam0[a + x0:a + x1], cam1[a + x0:a + x1], cam2[a + x0:a + x1]
+        sr, gr, kr, cr = sv[x0:x1], gv[x0:x1], kv[x0:x1], cu[x0:x1]
+        if method == RAY_RAY:
+            ir, r0, r1 = index[x0:x1], q0[:n], q1[:n]
+            for j in range(n):
+                k = ir[j]
+                r0[j] = proj[k, 0]
+                r1[j] = proj[k, 1]
+            for j in range(n):
+                p0, p1, p2 = _ray(np.float64(r0[j]), np.float64(r1[j]), lens)
+                s, num, den = _closest(np.float64(e0[j]), np.float64(e1[j]), np.float64(e2[j]),
+                                       p0, p1, p2, c0, c1, c2)
+                k = (den > 0.0) & (num * num <= max_gap2 * den) & (s > 0.0)
+                kr[j] = k
+                sr[j] = np.float32(s)
+                gr[j] = np.float32(abs(num) / np.sqrt(den)) if k else zero
+                m += k
+        else:
+            t0 = s0[:n]
+            for j in range(n):
+                t0[j] = _plane(e0[j], e1[j], e2[j], planes, np.float32(cr[j]))
+            if curved:
+                for j in range(n):
+                    sr[j] = np.float32(_column_newton(np.float64(e0[j]), np.float64(e1[j]),
+                                                      np.float64(e2[j]), t0[j],
+                                                      np.float64(np.float32(cr[j])), lens))
+            else:
+                for j in range(n):
+                    sr[j] = np.float32(t0[j])
+            for j in range(n):
+                k = (t0[j] > 0.0) & (sr[j] > 0.0) & (abs(sr[j]) < np.inf)
+                kr[j] = k
+                gr[j] = zero
+                m += k
+    return m
+
+
+@njit(cache=True, inline="always")
+def _confidence(minc, contrast):
+    """The weakest bit's contrast over white - black, at most 1 (``_finish_row``'s)."""
+    return min(np.float32(minc) / np.float32(max(contrast, 1)), np.float32(1.0))
+
+
+RUN = 16  # kept runs at least this long are written by vectorised loops, shorter point by point
+
+
+@njit(cache=True, inline="always")
+def _write_row(a, kv, sv, gv, minc, contrast, cam0, cam1, cam2, texture, runs, points, colors,
+               pixels, gaps, confidence, o):
+    """``_compact`` for one row (flat offset ``a``): its kept pixels' points, colours,
+    pixels, gaps and confidences written straight to the outputs from index ``o``;
+    returns the new end. Kept pixels come in runs (a surface seen without a break: on the
+    sim scene some 640 pixels long), so the row is cut into its runs first (``runs``:
+    their start and end columns) and each long run is written by one loop per output over
+    contiguous slices, which vectorise; a short run point by point. Confidences come from
+    the band's weakest-contrast and contrast rows (``minc``, ``contrast``). ``texture``: (H*W, 3)
+    colours, or (H*W, 1) grey levels, each repeated three times."""
+    w = kv.shape[0]
+    d0, d1, d2 = cam0[a:a + w], cam1[a:a + w], cam2[a:a + w]
+    grey = texture.shape[1] == 1
+    k1, k2 = (0, 0) if grey else (1, 2)
+    nr = _row_runs(kv, runs)
     for r in range(0, nr, 2):
         x0, x1 = runs[r], runs[r + 1]
         m = x1 - x0
         pts, col, pix = points[o:o + m], colors[o:o + m], pixels[o:o + m]
         gap, cf = gaps[o:o + m], confidence[o:o + m]
         s, e0, e1, e2 = sv[x0:x1], d0[x0:x1], d1[x0:x1], d2[x0:x1]
-        g, c, tex = gv[x0:x1], conf[x0:x1], texture[a + x0:a + x1]
+        g, mn, cn, tex = gv[x0:x1], minc[x0:x1], contrast[x0:x1], texture[a + x0:a + x1]
         first = np.int32(a + x0)
         if m >= RUN:
             for j in range(m):
@@ -642,7 +665,7 @@ def _write_row(a, kv, sv, gv, conf, cam0, cam1, cam2, texture, runs, points, col
             for j in range(m):
                 gap[j] = g[j]
             for j in range(m):
-                cf[j] = c[j]
+                cf[j] = _confidence(mn[j], cn[j])
             if grey:
                 for j in range(m):
                     col[j, 0] = tex[j, 0]
@@ -660,7 +683,7 @@ def _write_row(a, kv, sv, gv, conf, cam0, cam1, cam2, texture, runs, points, col
                 pts[j, 2] = e2[j] * s[j]
                 pix[j] = first + np.int32(j)
                 gap[j] = g[j]
-                cf[j] = c[j]
+                cf[j] = _confidence(mn[j], cn[j])
                 col[j, 0] = tex[j, 0]
                 col[j, 1] = tex[j, k1]
                 col[j, 2] = tex[j, k2]
@@ -700,10 +723,9 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
     ok = np.empty((tasks, w), np.bool_)
     cu = np.empty((tasks, w), np.int64)
     index = np.empty((tasks, w), np.int64)
-    q = np.zeros((tasks, 3, w), np.float32)
+    q = np.empty((tasks, 2, w), np.float32)
     s0 = np.empty((tasks, w))
     runs = np.empty((tasks, w + 1), np.int64)
-    conf = np.empty((tasks, BAND, w), np.float32)
     sv = np.empty((tasks, BAND, w), np.float32)
     gv = np.empty((tasks, BAND, w), np.float32)
     kv = np.empty((tasks, BAND, w), np.bool_)
@@ -736,11 +758,10 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
                     nvalid += _codes_row(codet[0, r], codet[1, r], unrelt[0, r], unrelt[1, r],
                                          codet[a1, r], codet[a1 + 1, r], unrelt[a1, r],
                                          unrelt[a1 + 1, r], two_axes, size0, size1, wp, robust,
-                                         lt[r], mt[r], ct[r + 1], ok[t], cu[t], index[t],
-                                         conf[t, r])
+                                         lt[r], ok[t], cu[t], index[t])
                     kept += _meet_row(method, (y0 + r) * w, ok[t], cu[t], index[t], cam0, cam1,
                                       cam2, proj, planes, c0, c1, c2, lens, max_gap2, curved,
-                                      q[t, 0], q[t, 1], q[t, 2], s0[t], sv[t, r], gv[t, r],
+                                      q[t, 0], q[t, 1], runs[t], s0[t], sv[t, r], gv[t, r],
                                       kv[t, r])
                 counts[t] = kept
                 valid_counts[t] += nvalid
@@ -753,9 +774,9 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
                 y0 = band * BAND
                 o = offsets[t]
                 for r in range(min(h, y0 + BAND) - y0):
-                    o = _write_row((y0 + r) * w, kv[t, r], sv[t, r], gv[t, r], conf[t, r], cam0,
-                                   cam1, cam2, texture, runs[t], points, colors, pixels, gaps,
-                                   confidence, o)
+                    o = _write_row((y0 + r) * w, kv[t, r], sv[t, r], gv[t, r], minc[t, r],
+                                   contrast[t, r + 1], cam0, cam1, cam2, texture, runs[t], points,
+                                   colors, pixels, gaps, confidence, o)
     return written, valid_counts.sum()
 
 
