@@ -11,8 +11,11 @@ decoding alone over the floor (``decode_ratio``; issue 10 asks at most 3 for pha
 shifting), decoding and triangulation over the floor (``floor_ratio``) and peak extra
 memory as a multiple of the raw frame stack; for a codec with a one-pass decode and
 triangulation (plain Gray code: ``Codec.decode_points``, what ``ScanPipeline.decode_view``
-runs), that pass too (``fused_s``, ``fused_floor_ratio``, both methods) beside the two
-steps; then the same for phase shifting (51 frames: 16 steps of 8 pixels and a
+runs), that pass too, both methods, beside the two steps: into fresh outputs as a scan's
+views get them (``fused_s``, ``fused_floor_ratio``), into outputs mapped ahead as
+``decode_view`` prepares them for each next view (``fused_prepared_s``,
+``fused_prepared_floor_ratio``), and the cost of mapping them (``prepare_s``, off the
+pass's path); then the same for phase shifting (51 frames: 16 steps of 8 pixels and a
 complementary Gray code per axis; and the multi-frequency variant, 50 frames). Then the
 ray tables' cost: building them cold for the default calibration, and a view's
 decode_view in a fresh process (first view: tables from the disk cache or built, kernels
@@ -38,7 +41,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from scanner import kernels  # noqa: E402
+from scanner import kernels, point_buffers  # noqa: E402
 from scanner.codecs.base import Codec, make_codec  # noqa: E402
 from scanner.config import parse_rig  # noqa: E402
 from scanner import warmup  # noqa: E402
@@ -86,6 +89,33 @@ def best(fn, repeats=REPEATS) -> float:
     return min(times)
 
 
+def fused_times(codec: Codec, stack: CaptureStack, proj: tuple[int, int], tri: Triangulator,
+                repeats: int | None = None) -> tuple[float, float, float]:
+    """The one pass (``codec.decode_points``), best of ``repeats``, interleaved: into
+    fresh outputs as a scan's views get them (every cloud held, so that no freed memory
+    is handed out again: the pages are new, the kernel zeroes them inside the pass);
+    into outputs mapped ahead (``point_buffers.POOL``, what ``ScanPipeline.decode_view``
+    prepares for each next view: its steady state); and the preparing of one set
+    (off the pass's path in a scan, while the next view's frames come in)."""
+    repeats = repeats or REPEATS
+    size = stack.shape[0] * stack.shape[1]
+    held, fresh, prepared, prepare = [], [], [], []
+    point_buffers.POOL.release()
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        held.append(codec.decode_points(stack, proj, tri))
+        fresh.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        point_buffers.POOL.prepare(size)
+        point_buffers.POOL.wait()
+        prepare.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        held.append(codec.decode_points(stack, proj, tri))
+        prepared.append(time.perf_counter() - t0)
+    point_buffers.POOL.release()
+    return min(fresh), min(prepared), min(prepare)
+
+
 def codec_variants() -> list[tuple[dict, str]]:
     """(codec parameters, triangulation) of every built-in codec, plus Gray code's edges."""
     out = []
@@ -123,7 +153,7 @@ def measure(width: int, height: int, params: dict, method: str) -> dict:
         ftri = Triangulator(world.true_calibration(), fmethod, 1.5)
         if codec.decode_points(stack, proj, ftri) is None:
             break  # no one-pass decode for this codec
-        t_fused = best(lambda: codec.decode_points(stack, proj, ftri))
+        t_fused, t_prepared, t_prepare = fused_times(codec, stack, proj, ftri)
         t_two = t_both if fmethod == method else best(lambda: ftri(codec.decode(stack, proj)))
         tracemalloc.start()
         done = codec.decode_points(stack, proj, ftri)
@@ -131,6 +161,8 @@ def measure(width: int, height: int, params: dict, method: str) -> dict:
         tracemalloc.stop()
         fused[fmethod] = {"fused_s": t_fused, "two_step_s": t_two, "points": len(done.cloud),
                           "fused_floor_ratio": t_fused / t_floor,
+                          "fused_prepared_s": t_prepared, "prepare_s": t_prepare,
+                          "fused_prepared_floor_ratio": t_prepared / t_floor,
                           "two_step_floor_ratio": t_two / t_floor,
                           "fused_peak_extra_mb": fpeak / 1e6}
     t_floor_after = best(lambda: flat.max(), repeats=40)  # the floor again: how noisy
@@ -240,10 +272,13 @@ def main() -> None:
               f"= {r['megapixels_per_s']:.0f} MP/s, floor_ratio {r['floor_ratio']:.1f} | peak extra memory "
               f"{r['peak_extra_mb']:.0f} MB = {r['peak_mem_ratio']:.2f}x the {r['stack_mb']:.0f} MB stack")
         for fmethod, f in r["fused"].items():
-            print(f"    one pass ({fmethod}): {1e3 * f['fused_s']:.1f} ms, fused_floor_ratio "
-                  f"{f['fused_floor_ratio']:.1f} (decode then triangulate {1e3 * f['two_step_s']:.1f} ms, "
-                  f"{f['two_step_floor_ratio']:.1f}) | {f['points']:,} points | peak extra memory "
-                  f"{f['fused_peak_extra_mb']:.0f} MB")
+            print(f"    one pass ({fmethod}): {1e3 * f['fused_s']:.1f} ms into fresh outputs, "
+                  f"fused_floor_ratio {f['fused_floor_ratio']:.2f}; {1e3 * f['fused_prepared_s']:.1f} ms "
+                  f"into outputs mapped ahead (a scan's steady state), fused_prepared_floor_ratio "
+                  f"{f['fused_prepared_floor_ratio']:.2f}, mapping them ahead "
+                  f"{1e3 * f['prepare_s']:.1f} ms off the pass's path (decode then triangulate "
+                  f"{1e3 * f['two_step_s']:.1f} ms, {f['two_step_floor_ratio']:.1f}) | "
+                  f"{f['points']:,} points | peak extra memory {f['fused_peak_extra_mb']:.0f} MB")
     fv = None
     if only in (None, "graycode"):
         fv = first_view()

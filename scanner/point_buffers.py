@@ -80,21 +80,22 @@ class OutputPool:
             self._ready = buffers
             self._thread = None
 
-    def _wait(self) -> None:
+    def wait(self) -> None:
+        """Until a preparation under way is done."""
         thread = self._thread
         if thread is not None:
             thread.join()
 
     def take(self, size: int) -> PointBuffers | None:
         """The prepared set for ``size`` points (no other caller gets it), or None."""
-        self._wait()
+        self.wait()
         with self._lock:
             ready, self._ready = self._ready, None
         return ready if ready is not None and ready.size == size else None
 
     def release(self) -> None:
         """Drop the prepared set (a scan's last view is done: its memory goes back)."""
-        self._wait()
+        self.wait()
         with self._lock:
             self._ready = None
 
