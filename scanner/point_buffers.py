@@ -49,7 +49,9 @@ class PointBuffers:
         pass that fills them)."""
         out = cls.empty(size)
         for a in out.arrays():
-            a.reshape(-1).view(np.uint8)[::PAGE] = 0
+            flat = a.reshape(-1).view(np.uint8)
+            flat[::PAGE] = 0  # one byte in every page (numpy lets the GIL go meanwhile)
+            flat[-1:] = 0  # and the last page, where the array ends past the last stride
         return out
 
 
