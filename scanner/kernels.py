@@ -699,10 +699,12 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
     """Points of a plain Gray code stack; returns (points written, pixels decoded valid).
 
     Each step takes ``tasks`` bands (one per thread) in parallel through decoding and
-    the ray geometry into per-band planes of each pixel's keep flag, distance, gap and
-    confidence (about half a megabyte, in cache), counting the kept points; the counts
-    in band order give each band its offset, and the bands then write their kept points
-    straight into the outputs, in parallel (no intermediate lists, no copy). Group ``g``
+    the ray geometry into per-band planes of each pixel's keep flag, distance and gap
+    (with the band's reference and code planes, about a megabyte, in cache), counting
+    the kept points; the counts in band order give each band its offset, and the bands
+    then write their kept points, with their confidences from the band's weakest-contrast
+    and contrast planes, straight into the outputs, in parallel (no intermediate lists,
+    no copy). Group ``g``
     holds four bit pairs of byte plane ``group_plane[g]`` (axis * 2 + high byte)."""
     _, h, w = frames.shape
     two_axes = sizes.shape[0] > 1
