@@ -47,6 +47,12 @@ class RegistrationConfig(StrictModel):
     refine_rounds: int = Field(1, ge=0, le=10, description="the final pass: pairwise ICP "
                                "again from the global poses (sources at final_voxel_mm, down to "
                                "final_distance_mm), then the global step again, this many times")
+    turntable_model: Literal["free", "axis"] = Field(
+        "free", description="free: every view moves in 6 dof in the global step; axis: after "
+        "the global step and the final pass, each turntable scan set's views are re-solved as "
+        "turns about one axis line (shared by all sets, fitted) by one angle each, over the "
+        "same sample pairs (the report gives the fitted axis against the calibrated one and "
+        "each view's angle against the commanded one); views without a prior stay free")
     final_voxel_mm: Positive = Field(0.5, description="final pass: ICP source points, one per "
                                      "voxel of this size (finer than voxel_mm)")
     final_distance_mm: Positive = Field(0.15, description="final pass: last correspondence "

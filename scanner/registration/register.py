@@ -18,6 +18,7 @@ from ..stage_config import RegistrationConfig
 from .clouds import RegView, downsampled, o3d_cloud, transform_points
 from .graph import anchor_view, chained_poses, components, spanning_tree
 from .pairwise import PairResult, near_fraction, overlap, plane_residual, register_pair
+from .axis_model import Axis, turntable_model
 from .posegraph import posegraph
 from .pulli import Samples, pulli, sample_rms
 from .verify import Levels, levels, pair_hypotheses, verify_alignment
@@ -142,12 +143,15 @@ def _edge_error(p: PairResult, poses: dict[int, np.ndarray]) -> tuple[float, flo
     return rotation_angle_deg(e[:3, :3]), float(np.sqrt(np.mean((d**2).sum(axis=1)))) if len(d) else 0.0
 
 
-def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: bool) -> RegistrationResult:
+def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: bool,
+                   axis: Axis | None = None) -> RegistrationResult:
     """Register ``views``: from their priors (``use_prior``: the turntable's, exact up to
     its errors within a scan set; the sets placed by verified coarse alignment), else
     every view so placed (``_align_groups``); then pairwise ICP and the global step. With
     priors the poses end in the first set's turntable frame (one of its views keeps its
-    prior), else in the global step's anchor view's."""
+    prior), else in the global step's anchor view's. ``turntable_model: axis`` (with
+    priors): each set's views re-solved as turns about one axis (``axis_model``; ``axis``
+    is the calibrated one, camera frame, which the report compares the fitted one with)."""
     t0 = time.perf_counter()
     if len(views) < 2:
         raise RegistrationError(f"registration needs at least two views (got {len(views)})")
@@ -200,6 +204,9 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
         tree = spanning_tree(anchor, pairs)
         final, extra = _global(final, pairs, anchor, tree, cfg)
     t_final = time.perf_counter() - t_final
+    model = {"model": "free"}
+    if cfg.turntable_model == "axis" and use_prior:  # each set's views about one axis, from the free poses
+        final, model = turntable_model(final, [_s(p) for p in pairs], views, prior, anchor, axis)
     verified = _verified_views(prepared, final, pairs, cfg) if coarse else {}
     final, frame = (_first_set_frame(final, prior, views, pairs, anchor) if use_prior
                     else (final, {"set": None, "view": anchor}))
@@ -234,7 +241,7 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
         "sample_rms_mm": {"prior": round(sample_rms(prior, samples), 5),
                           "chained": round(sample_rms(chained, samples), 5),
                           "registered": round(sample_rms(final, samples), 5)},
-        "views": view_records, **extra, "pairs_first_round": [p.record() for p in first_pairs],
+        "views": view_records, "turntable_model": model, **extra, "pairs_first_round": [p.record() for p in first_pairs],
         "dropped": dropped, "verified": {str(v): round(f, 4) for v, f in verified.items()},
         "timings": {"coarse_s": round(t_coarse, 3), "pairs_s": round(t_pairs, 3), "final_pass_s": round(t_final, 3),
                     "total_s": round(time.perf_counter() - t0, 3)},

@@ -11,6 +11,7 @@ from ..calibration.model import Calibration
 from ..pipeline import ViewResult
 from ..stage_config import RegistrationConfig
 from ..types import PointCloud
+from .axis_model import Axis
 from .clouds import reg_view, transform_points
 from .register import register_views
 
@@ -56,7 +57,9 @@ class Register:
         masks = {v.index: object_mask(v, self.calibration, cfg.table_clearance_mm) for v in views}
         reg_views = [reg_view(v.index, v.set_index, v.cloud.points, v.scan_from_view, masks[v.index])
                      for v in views]
-        result = register_views(reg_views, cfg, use_prior)
+        tt = self.calibration.turntable
+        axis = None if tt is None else Axis(np.asarray(tt.point_mm, np.float64), np.asarray(tt.direction, np.float64))
+        result = register_views(reg_views, cfg, use_prior, axis)
         several_sets = len({v.set_index for v in views}) > 1
         out = []
         for v in views:
