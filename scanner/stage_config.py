@@ -53,6 +53,11 @@ class RegistrationConfig(StrictModel):
         "turns about one axis line (shared by all sets, fitted) by one angle each, over the "
         "same sample pairs (the report gives the fitted axis against the calibrated one and "
         "each view's angle against the commanded one); views without a prior stay free")
+    max_incidence_deg: float | None = Field(
+        None, gt=0, le=90, description="points whose normal turns more than this from their "
+        "line of sight to the camera (seen at grazing incidence: the least accurate, and what "
+        "neighbouring views overlap in) are left out of registration (not of the merge); "
+        "none: every point")
     final_voxel_mm: Positive = Field(0.5, description="final pass: ICP source points, one per "
                                      "voxel of this size (finer than voxel_mm)")
     final_distance_mm: Positive = Field(0.15, description="final pass: last correspondence "

@@ -40,6 +40,15 @@ def reg_view(index: int, set_index: int, points: np.ndarray, prior: np.ndarray,
     return RegView(index, set_index, pts, nrm, np.asarray(prior, np.float64))
 
 
+def facing(view: RegView, max_incidence_deg: float) -> RegView:
+    """``view`` without the points whose normal turns more than ``max_incidence_deg``
+    from the line of sight to its camera (the origin): those seen at grazing incidence,
+    whose triangulation error is largest (and most systematic)."""
+    dist = np.linalg.norm(view.points, axis=1)
+    keep = -(view.points * view.normals).sum(axis=1) > np.cos(np.radians(max_incidence_deg)) * np.maximum(dist, 1e-12)
+    return RegView(view.index, view.set_index, view.points[keep], view.normals[keep], view.prior)
+
+
 def estimate_normals(points: np.ndarray, neighbours: int = 20) -> np.ndarray:
     """Unit normals by PCA of each point's neighbours, turned toward the camera (origin)."""
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))

@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 from ..errors import RegistrationError
 from ..geometry import rotation_angle_deg
 from ..stage_config import RegistrationConfig
-from .clouds import RegView, downsampled, o3d_cloud, transform_points
+from .clouds import RegView, downsampled, facing, o3d_cloud, transform_points
 from .graph import anchor_view, chained_poses, components, spanning_tree
 from .pairwise import PairResult, near_fraction, overlap, plane_residual, register_pair
 from .axis_model import Axis, turntable_model
@@ -155,6 +155,8 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
     t0 = time.perf_counter()
     if len(views) < 2:
         raise RegistrationError(f"registration needs at least two views (got {len(views)})")
+    if cfg.max_incidence_deg is not None:  # the points seen at grazing incidence left out
+        views = [facing(v, cfg.max_incidence_deg) for v in views]
     prepared = {v.index: _prepare(v, cfg.voxel_mm, cfg.final_voxel_mm) for v in views}
     ids = sorted(prepared)
     prior = {v.index: (v.prior if use_prior else np.eye(4)) for v in views}
