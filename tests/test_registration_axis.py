@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from scanner.geometry import make_transform, rotation_angle_deg, rotation_from_rotvec, turntable_transform
-from scanner.registration.axis_model import Axis, fit_axis, signed_angle, turntable_model
+from scanner.registration.axis_model import Axis, angle_between_deg, fit_axis, signed_angle, turntable_model
 from scanner.registration.clouds import RegView, transform_points
 from scanner.registration.pulli import Samples, pulli
 
@@ -77,30 +77,36 @@ def test_fit_axis_of_turns_about_a_line():
     assert signed_angle(motions[1][:3, :3], AXIS.direction) == pytest.approx(np.radians(-75), abs=1e-12)
 
 
-@pytest.mark.parametrize("sets", [1, 2])
-def test_axis_model_recovers_axis_and_angles_where_free_poses_tilt(sets):
-    """Pair errors of 0.15 deg tilt (0.01 deg about the axis): the free solution's views
-    are 0.1-0.2 deg off; on the axis model within 0.03 deg, the axis within 0.05 deg and
-    0.05 mm of the truth (the calibration 0.3 deg and 1 mm off: the report shows it) and
-    every angle within 0.03 deg of the true one (the commanded ones are 0.3 deg off)."""
-    syn = Synthetic(sets=sets, per_set=8 if sets == 1 else 6)
-    free = pulli(syn.prior, syn.samples, 0, 1e-7).poses
-    poses, rep = turntable_model(free, syn.samples, syn.views, syn.prior, 0, syn.calibrated)
-    free_deg, axis_deg = syn.errors_deg(free), syn.errors_deg(poses)
-    fitted = Axis(np.array(rep["point_mm"]), np.array(rep["direction"]))
-    tilt = np.degrees(np.arccos(fitted.direction @ AXIS.direction))
-    angle_err = max(abs((x["fitted_deg"] - np.degrees(syn.angle[x["index"]]) + 180) % 360 - 180) for x in rep["views"])
-    commanded_err = max(abs(x["error_deg"]) for x in rep["views"])
-    print(f"{sets} set(s): worst view free {free_deg:.4f} deg, axis {axis_deg:.4f} deg; axis off the truth "
-          f"{tilt:.4f} deg, {AXIS.distance(fitted.point):.4f} mm; vs calibrated {rep['vs_calibrated_deg']} deg, "
-          f"{rep['offset_mm']} mm; angles vs true {angle_err:.4f} deg, vs commanded {commanded_err:.3f} deg")
-    assert free_deg > 0.1
-    assert axis_deg <= 0.03
-    assert tilt <= 0.05 and AXIS.distance(fitted.point) <= 0.05
-    assert rep["vs_calibrated_deg"] == pytest.approx(0.3, abs=0.05)
-    assert rep["offset_mm"] == pytest.approx(1.0, abs=0.1)  # the calibration's shift, across the axis
-    assert angle_err <= 0.03 and commanded_err > 0.3
-    assert rep["sample_rms_mm"]["axis"] >= rep["sample_rms_mm"]["free"]  # the model has fewer dof
+@pytest.mark.parametrize("per_set, sets, worst_deg", [(12, 1, 0.055), (6, 2, 0.075)])
+def test_axis_model_recovers_axis_and_angles_where_free_poses_tilt(per_set, sets, worst_deg):
+    """Pair errors of 0.15 deg tilt and 0.01 deg about the axis, three seeds: the free
+    solution's worst view is 0.10-0.28 deg off; on the axis model at most 0.05 deg (one
+    set of 12 views; 0.015-0.050 measured) or 0.07 deg (two sets of 6, the second set's
+    placement from cross-set pairs alone; 0.022-0.067), the axis within 0.03 deg and
+    0.01 mm of the truth (the calibration 0.3 deg and 1 mm off, which the report shows)
+    and every angle within 0.02 deg of the true one (the commanded ones 0.3 deg off)."""
+    for seed in (1, 2, 3):
+        syn = Synthetic(sets=sets, per_set=per_set, seed=seed)
+        free = pulli(syn.prior, syn.samples, 0, 1e-7).poses
+        poses, rep = turntable_model(free, syn.samples, syn.views, syn.prior, 0, syn.calibrated)
+        free_deg, axis_deg = syn.errors_deg(free), syn.errors_deg(poses)
+        fitted = fit_axis([np.linalg.inv(poses[0]) @ poses[v] for v in range(1, per_set)],
+                          like=AXIS.direction, near=CENTRE)  # the model's poses turn about it exactly
+        tilt = angle_between_deg(fitted.direction, AXIS.direction)
+        angle_err = max(abs((x["fitted_deg"] - np.degrees(syn.angle[x["index"]]) + 180) % 360 - 180)
+                        for x in rep["views"])
+        commanded_err = max(abs(x["error_deg"]) for x in rep["views"])
+        print(f"{sets} set(s) of {per_set}, seed {seed}: worst view free {free_deg:.4f} deg, axis "
+              f"{axis_deg:.4f} deg; axis off the truth {tilt:.4f} deg, {AXIS.distance(fitted.point):.4f} mm; "
+              f"vs calibrated {rep['vs_calibrated_deg']} deg, {rep['offset_mm']} mm; angles vs true "
+              f"{angle_err:.4f} deg, vs commanded {commanded_err:.3f} deg")
+        assert free_deg > 0.1
+        assert axis_deg <= worst_deg and axis_deg < 0.6 * free_deg
+        assert tilt <= 0.03 and AXIS.distance(fitted.point) <= 0.01
+        assert rep["vs_calibrated_deg"] == pytest.approx(0.3, abs=0.04)
+        assert rep["offset_mm"] == pytest.approx(1.04, abs=0.02)  # the shift and the tilt, at the object
+        assert angle_err <= 0.02 and commanded_err > 0.3
+        assert rep["sample_rms_mm"]["axis"] >= rep["sample_rms_mm"]["free"]  # fewer dof than free
     again, _ = turntable_model(free, syn.samples, syn.views, syn.prior, 0, syn.calibrated)
     assert all(np.array_equal(again[v], poses[v]) for v in poses)  # deterministic
 

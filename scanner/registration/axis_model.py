@@ -54,6 +54,11 @@ def signed_angle(rot: np.ndarray, direction: np.ndarray) -> float:
     return float(np.arctan2(0.5 * vee @ direction, 0.5 * (np.trace(rot) - 1.0)))
 
 
+def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """The angle (deg) between two lines' directions (unit vectors; either sign)."""
+    return float(np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b)), abs(float(a @ b)))))
+
+
 def fit_axis(motions: list[np.ndarray], like: np.ndarray | None = None, near: np.ndarray | None = None) -> Axis | None:
     """The axis line of rigid motions that turn about one line (4x4, camera frame):
     the direction from their rotation vectors (each turned to agree with ``like``, else
@@ -166,10 +171,10 @@ def axis_check(fitted: AxisResult, calibrated: Axis, commanded: dict[int, float]
         err = (got - asked + 180.0) % 360.0 - 180.0
         views.append({"index": v, "commanded_deg": round(asked % 360.0, 4),
                       "fitted_deg": round((asked + err) % 360.0, 4), "error_deg": round(err, 4)})
-    return {"point_mm": [round(float(x), 4) for x in foot], "direction": [round(float(x), 6) for x in d],
+    return {"point_mm": [round(float(x), 4) for x in foot], "direction": [round(float(x), 8) for x in d],
             "calibrated": {"point_mm": [round(float(x), 4) for x in calibrated.foot(at)],
-                           "direction": [round(float(x), 6) for x in calibrated.direction]},
-            "vs_calibrated_deg": round(float(np.degrees(np.arccos(np.clip(abs(d @ calibrated.direction), 0, 1)))), 5),
+                           "direction": [round(float(x), 8) for x in calibrated.direction]},
+            "vs_calibrated_deg": round(angle_between_deg(d, calibrated.direction), 5),
             "offset_mm": round(calibrated.distance(foot), 4), "views": views}
 
 
