@@ -63,6 +63,9 @@ scan:
   registration:
     method: pulli
     table_clearance_mm: 8.0     # the table top spans -4..+5 mm about the axis point (it is tilted)
+    turntable_model: axis       # the views turn about one fitted axis, one angle each (the object
+                                # alone is near round: free 6-dof poses tilt, 0.070 deg worst view)
+    max_incidence_deg: 70       # grazing points, what neighbours overlap in, left out of ICP
   mesh:
     voxel_mm: 0.5
     crop:                       # turntable frame: z along the axis, 0 on the axis at the

@@ -509,7 +509,9 @@ def cmd_register(args: argparse.Namespace) -> int:
 
     overrides = {k: v for k, v in {"method": args.method, "prior": args.prior,
                                    "min_overlap": args.min_overlap, "seed": args.seed,
-                                   "table_clearance_mm": args.table_clearance_mm}.items()
+                                   "table_clearance_mm": args.table_clearance_mm,
+                                   "turntable_model": args.turntable_model,
+                                   "max_incidence_deg": args.max_incidence_deg}.items()
                  if v is not None}
     result = register_session(args.session, overrides)
     r = result.report
@@ -528,6 +530,12 @@ def cmd_register(args: argparse.Namespace) -> int:
               f"{loop['registered']['deg']:.3f} deg / {loop['registered']['mm']:.3f} mm", soft_wrap=True)
     changes = ", ".join(f"{v['index']:03d} {v['change_deg']:.3f} deg {v['change_mm']:.2f} mm" for v in r["views"])
     out.print(f"pose change from the prior: {changes}", soft_wrap=True)
+    model = r.get("turntable_model", {})
+    if "vs_calibrated_deg" in model:  # the turntable check: the fitted axis and angles
+        worst = max((abs(v["error_deg"]) for v in model["views"]), default=0.0)
+        out.print(f"turntable axis fitted: {model['vs_calibrated_deg']:.3f} deg and {model['offset_mm']:.2f} mm "
+                  f"(at the object) from the calibrated one; view angles vs commanded: worst "
+                  f"{worst:.3f} deg", soft_wrap=True)
     out.print(f"wrote {Path(args.session) / 'session.json'} (transforms, registration report) "
               f"and {Path(args.session) / 'scan.ply'} ({len(result.cloud):,} points)", soft_wrap=True)
     return 0
@@ -936,6 +944,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--min-overlap", type=float, help="least overlap of a pair that is registered (0-1)")
     g.add_argument("--table-clearance-mm", type=float, help="points lower than this above the "
                    "turntable's axis point are the table (left out)")
+    g.add_argument("--turntable-model", choices=["free", "axis"], help="free: every view 6 dof; "
+                   "axis: each turntable set's views turn about one fitted axis, one angle each")
+    g.add_argument("--max-incidence-deg", type=float, help="leave points seen more obliquely than "
+                   "this out of registration")
     g.add_argument("--seed", type=int, help="seed of the sampling and the coarse alignment")
     g.set_defaults(func=cmd_register)
 

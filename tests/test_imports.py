@@ -52,7 +52,7 @@ LAYERS = {
         "scanner.calibration.report", "scanner.calibration.pose_solver", "scanner.meshing",
         "scanner.export", "scanner.registration", "scanner.registration.clouds",
         "scanner.registration.pairwise", "scanner.registration.coarse", "scanner.registration.verify",
-        "scanner.registration.pulli",
+        "scanner.registration.pulli", "scanner.registration.axis_model",
         "scanner.registration.posegraph", "scanner.registration.graph", "scanner.registration.register",
         "scanner.registration.stage", "scanner.scan_stages",
         "scanner.appearance.brdf", "scanner.appearance.material_regions", "scanner.appearance.photometric", "scanner.appearance.view_cast",

@@ -87,8 +87,9 @@ def test_phase_shift_merged_cloud_on_the_turntable(phase):
 @pytest.mark.slow
 def test_concave_object_registered_from_a_prior_off_by_2_degrees_and_2_mm(concave):
     """Per-view pose error and merged RMS (target 0.15 mm): from a prior 2 deg and 2 mm off
-    with every point (the table turns with the object), and the rig's register stage from
-    the table's angles with the table left out (``table_clearance_mm``: the object alone)."""
+    with every point (the table turns with the object), free and on the rig's turntable
+    model, and the rig's register stage from the table's angles with the table left out
+    (``table_clearance_mm``: the object alone)."""
     rng = np.random.default_rng(5)
     priors = {v: perturbed(concave.true_pose(v), rng) for v in concave.result.view_clouds}
     before = report("concave: prior", concave.pose_errors(priors, 0))
@@ -97,6 +98,12 @@ def test_concave_object_registered_from_a_prior_off_by_2_degrees_and_2_mm(concav
     deg, mm = report("concave: registered", concave.pose_errors(res.poses, anchor))
     fit_deg, fit_mm = report("concave: registered, best-fit frame", concave.pose_errors(res.poses, None))
     rms = merged(concave, "concave, from 2 deg / 2 mm", res.poses, anchor)
+    # the rig's own settings (the turntable model, grazing points left out), the table in
+    rig = concave.ctl.plan.registration.model_copy(update={"table_clearance_mm": None})
+    on_axis = register_views(concave.reg_views(priors), rig, use_prior=True)
+    adeg, amm = report("concave: registered on the axis model", concave.pose_errors(on_axis.poses, on_axis.report["anchor"]))
+    afit = report("concave: registered on the axis model, best-fit frame", concave.pose_errors(on_axis.poses, None))
+    arms = merged(concave, "concave, from 2 deg / 2 mm, axis model", on_axis.poses, on_axis.report["anchor"])
     stage, stage_anchor = concave.registered(), concave.result.stage_reports["register"]["anchor"]
     sdeg, smm = report("concave: register stage, object alone", concave.pose_errors(stage, stage_anchor))
     sfit = report("concave: register stage, object alone, best-fit frame", concave.pose_errors(stage, None))
@@ -105,10 +112,15 @@ def test_concave_object_registered_from_a_prior_off_by_2_degrees_and_2_mm(concav
     assert deg <= 0.05 and mm <= 0.1 and fit_deg <= 0.05 and fit_mm <= 0.1
     assert rms["registered"] <= 0.15 and srms["registered"] <= 0.15
     assert rms["true poses"] <= 0.07
-    # the object alone: 0.05 deg not met (measured 0.070 deg / 0.088 mm worst view vs the
-    # anchor, 0.054 deg / 0.056 mm in the best-fit frame: rotations about the near-round
-    # blob's centre are weakly held); the millimetre target is
-    assert sdeg <= 0.1 and smm <= 0.1 and sfit[0] <= 0.08 and sfit[1] <= 0.1
+    # on the axis model from 2 deg / 2 mm, table in: measured 0.024 deg / 0.032 mm worst view
+    # vs the anchor, 0.012 / 0.015 in the best-fit frame, merged 0.055 mm (free: 0.034 / 0.047)
+    assert adeg <= 0.05 and amm <= 0.1 and afit[0] <= 0.05 and afit[1] <= 0.1 and arms["registered"] <= 0.15
+    # the object alone, the rig's register stage (turntable_model axis, max_incidence_deg 70):
+    # measured 0.032 deg / 0.043 mm worst view vs the anchor, 0.025 / 0.026 in the best-fit
+    # frame, merged 0.057 mm (free 6-dof poses, every point: 0.070 / 0.089 and 0.054 / 0.056,
+    # rotations about the near-round blob's centre weakly held; axis, every point: 0.052 deg)
+    assert rig.turntable_model == "axis"
+    assert sdeg <= 0.05 and smm <= 0.1 and sfit[0] <= 0.05 and sfit[1] <= 0.1
 
 
 @pytest.mark.slow

@@ -169,8 +169,8 @@ def axis_check(fitted: AxisResult, calibrated: Axis, commanded: dict[int, float]
     for v in sorted(fitted.angles):
         got, asked = np.degrees(fitted.angles[v]), np.degrees(commanded.get(v, 0.0))
         err = (got - asked + 180.0) % 360.0 - 180.0
-        views.append({"index": v, "commanded_deg": round(asked % 360.0, 4),
-                      "fitted_deg": round((asked + err) % 360.0, 4), "error_deg": round(err, 4)})
+        views.append({"index": v, "commanded_deg": _deg360(asked), "fitted_deg": _deg360(asked + err),
+                      "error_deg": round(float(err), 4)})
     return {"point_mm": [round(float(x), 4) for x in foot], "direction": [round(float(x), 8) for x in d],
             "calibrated": {"point_mm": [round(float(x), 4) for x in calibrated.foot(at)],
                            "direction": [round(float(x), 8) for x in calibrated.direction]},
@@ -209,6 +209,11 @@ def turntable_model(poses: dict[int, np.ndarray], samples: list[Samples], views:
     commanded = {v: -signed_angle((np.linalg.inv(prior[refs[s]]) @ prior[v])[:3, :3], calibrated.direction)
                  for s, m in sets.items() for v in m}
     return res.poses, {"model": "axis", **res.report, **axis_check(res, calibrated, commanded, at)}
+
+
+def _deg360(deg: float) -> float:
+    """``deg`` in [0, 360), to 4 decimals (a hair under 0 is 0, not 360)."""
+    return round(float(deg) % 360.0, 4) % 360.0
 
 
 def _backward(prior: dict[int, np.ndarray], sets: dict[int, list[int]], axis: Axis) -> bool:
