@@ -206,9 +206,10 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
         tree = spanning_tree(anchor, pairs)
         final, extra = _global(final, pairs, anchor, tree, cfg)
     t_final = time.perf_counter() - t_final
-    model = {"model": "free"}
+    model, t_model = {"model": "free"}, time.perf_counter()
     if cfg.turntable_model == "axis" and use_prior:  # each set's views about one axis, from the free poses
         final, model = turntable_model(final, [_s(p) for p in pairs], views, prior, anchor, axis)
+    t_model = time.perf_counter() - t_model
     verified = _verified_views(prepared, final, pairs, cfg) if coarse else {}
     final, frame = (_first_set_frame(final, prior, views, pairs, anchor) if use_prior
                     else (final, {"set": None, "view": anchor}))
@@ -246,6 +247,7 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
         "views": view_records, "turntable_model": model, **extra, "pairs_first_round": [p.record() for p in first_pairs],
         "dropped": dropped, "verified": {str(v): round(f, 4) for v, f in verified.items()},
         "timings": {"coarse_s": round(t_coarse, 3), "pairs_s": round(t_pairs, 3), "final_pass_s": round(t_final, 3),
+                    "turntable_model_s": round(t_model, 3),
                     "total_s": round(time.perf_counter() - t0, 3)},
     }
     return RegistrationResult(final, pairs, report)
