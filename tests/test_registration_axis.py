@@ -118,3 +118,16 @@ def test_axis_model_skips_sets_that_do_not_turn():
     free = pulli(syn.prior, syn.samples, 0, 1e-7).poses
     poses, rep = turntable_model(free, syn.samples, views, syn.prior, 0)
     assert "skipped" in rep and all(np.array_equal(poses[v], free[v]) for v in free)
+
+
+def test_without_a_calibrated_axis_the_priors_give_it():
+    """No calibrated axis given (``register_views`` called without one): the priors' own
+    axis is the reference, turned so the views turn forward (view 1 commanded at 45 deg,
+    not 315); the poses are the same as with the calibration's."""
+    syn = Synthetic(per_set=8)
+    free = pulli(syn.prior, syn.samples, 0, 1e-7).poses
+    poses, rep = turntable_model(free, syn.samples, syn.views, syn.prior, 0)
+    given, rep_given = turntable_model(free, syn.samples, syn.views, syn.prior, 0, syn.calibrated)
+    assert [x["commanded_deg"] for x in rep["views"]] == pytest.approx([45.0 * k for k in range(8)], abs=1e-6)
+    assert rep["vs_calibrated_deg"] == pytest.approx(rep_given["vs_calibrated_deg"], abs=1e-4)
+    assert all(np.allclose(poses[v], given[v], atol=1e-9) for v in poses)
