@@ -117,8 +117,8 @@ def test_concave_object_registered_from_a_prior_off_by_2_degrees_and_2_mm(concav
     assert adeg <= 0.05 and amm <= 0.1 and afit[0] <= 0.05 and afit[1] <= 0.1 and arms["registered"] <= 0.15
     # the object alone, the rig's register stage (turntable_model axis, max_incidence_deg 70):
     # measured 0.032 deg / 0.043 mm worst view vs the anchor, 0.025 / 0.026 in the best-fit
-    # frame, merged 0.057 mm (free 6-dof poses, every point: 0.070 / 0.089 and 0.054 / 0.056,
-    # rotations about the near-round blob's centre weakly held; axis, every point: 0.052 deg)
+    # frame, merged 0.057 mm (free 6-dof poses, no grazing cut: 0.070 / 0.089 and 0.054 / 0.056,
+    # rotations about the near-round blob's centre weakly held; axis, no grazing cut: 0.052 deg)
     assert rig.turntable_model == "axis"
     assert sdeg <= 0.05 and smm <= 0.1 and sfit[0] <= 0.05 and sfit[1] <= 0.1
 
