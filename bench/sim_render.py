@@ -1,12 +1,20 @@
-"""Sim render speed: one view of the default rig and one turntable view, as a scan takes them.
+"""Sim render speed: per frame of a cast view, and views as a scan takes them.
 
-Run: .venv/bin/python bench/sim_render.py [--save OUT.npz] [--compare REF.npz]
-Captures each view through the sim devices (``capture_frames``, as the test fixture
-does) and prints the first frame (which casts the view's geometry), the mean of the
-other frames (one pattern each: lookup, shading, noise), the view's total and the
-ground truth's time. ``--save`` writes the frames and ground truth of both views;
-``--compare`` reports, against such a file, whether the frames are bit-identical
-(else the largest grey-level difference) and the largest ground-truth difference.
+Run: .venv/bin/python bench/sim_render.py [--repeat N] [--views default turntable]
+    [--save OUT.npz] [--compare REF.npz]
+First, per frame of a view whose cast is cached (what every pattern after a view's first
+costs): the fused path (the emission from sim.emission_cache, the lit samples' lookup,
+sim.sensor.lit_signal) against the full planes' numpy/cv2 path it replaces (the emission
+computed afresh, cv2.remap of every sub-sample, sim.sensor.signal, cv2.resize) as the
+peer, interleaved, best of ``--repeat`` over a Gray code's patterns, for the turntable rig
+and the desk rig (grey) and the colour Gray code rig, at full and half size (2x2
+sub-samples); each pair's frames are checked bit-identical.
+Then, with ``--views``, captures each view through the sim devices (``capture_frames``,
+as the test fixture does) and prints the first frame (which casts the view's geometry),
+the mean of the other frames (one pattern each: lookup, shading, noise), the view's total
+and the ground truth's time. ``--save`` writes the frames and ground truth of the views;
+``--compare`` reports, against such a file, whether the frames are bit-identical (else the
+largest grey-level difference) and the largest ground-truth difference.
 Ends with one JSON line of all figures.
 """
 
@@ -27,13 +35,68 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.common import cpu_name  # noqa: E402
 from scanner import build_rig, load_rig  # noqa: E402
 from scanner.codecs import GrayCodeCodec  # noqa: E402
+from scanner.codecs.base import make_codec  # noqa: E402
+from scanner.config import RigConfig  # noqa: E402
 from scanner.controller import capture_frames  # noqa: E402
 from sim.world import SimWorld  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 VIEWS = {"default": ("sim-rig.yaml", 0.0), "turntable": ("sim-turntable.yaml", 45.0)}
+# per-frame cases: (label, rig, camera width or None for the full 1280)
+FRAME_CASES = [("turntable grey full", "sim-turntable.yaml", None),
+               ("turntable grey half", "sim-turntable.yaml", 640),
+               ("desk grey full", "sim-rig.yaml", None),
+               ("colour full", "sim-rig-colorgray.yaml", None),
+               ("colour half", "sim-rig-colorgray.yaml", 640)]
+
+
+def sized_rig(config: str, width: int | None) -> RigConfig:
+    """A shipped rig, its camera scaled to ``width`` pixels (same field of view)."""
+    data = load_rig(ROOT / "configs" / config).model_dump(mode="json")
+    if width is not None:
+        lens = data["cameras"]["camera"]["lens"]
+        k = width / lens["size_wh"][0]
+        lens.update(size_wh=[width, round(lens["size_wh"][1] * k)], fx=lens["fx"] * k,
+                    fy=lens["fy"] * k, cx=lens["cx"] * k, cy=lens["cy"] * k)
+    return RigConfig.model_validate(data)
+
+
+def frame_times(config: str, width: int | None, repeat: int, patterns: int = 8) -> dict:
+    """Per-frame ms of a cast view (turntable at 45 degrees where there is one): the
+    fused path and the full planes' path, interleaved, best of ``repeat`` per pattern,
+    summed over ``patterns`` of the rig's codec; and whether every pair is bit-identical."""
+    cfg = sized_rig(config, width)
+    world = SimWorld(cfg)
+    world.set_turntable_angle(np.radians(45.0))
+    eye = world.eye()
+    codec = make_codec(cfg.scan.codec.model_dump(mode="json"))
+    images = codec.generate(world.projector_lens.size_wh).images
+    images = images[np.linspace(0, len(images) - 1, patterns).astype(int)]
+    cast = world._view(eye)
+    tints = world._tints(eye) if eye.cfg.color else None
+    for p in images:  # warm: kernels compiled, emissions cached (as every view after a scan's first)
+        world.emission(p)
+    world._expose(cast, world.emission(images[0]), np.random.default_rng(0), tints, eye)
+    old_ms = new_ms = 0.0
+    identical = True
+    for p in images:
+        best_old = best_new = np.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            a = world._expose(cast, world._emission_of(p), np.random.default_rng(1), tints, eye, fused=False)
+            t1 = time.perf_counter()
+            b = world._expose(cast, world.emission(p), np.random.default_rng(1), tints, eye, fused=True)
+            t2 = time.perf_counter()
+            best_old, best_new = min(best_old, t1 - t0), min(best_new, t2 - t1)
+            identical &= bool(np.array_equal(a, b))
+        old_ms += 1e3 * best_old / len(images)
+        new_ms += 1e3 * best_new / len(images)
+    w, h = eye.lens.size_wh
+    return {"size": [w, h], "supersampling": eye.cfg.supersampling, "lit_fraction": float(cast.lit.mean()),
+            "old_ms": old_ms, "new_ms": new_ms, "speedup": old_ms / new_ms, "identical": identical}
 
 
 def capture_view(config: str, angle_deg: float) -> tuple[dict, dict]:
@@ -97,14 +160,26 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--save", type=Path)
     ap.add_argument("--compare", type=Path)
-    ap.add_argument("--views", nargs="*", default=list(VIEWS))
+    ap.add_argument("--views", nargs="*", default=[], choices=list(VIEWS))
+    ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
-    machine = {"machine": platform.machine(), "cpus": os.cpu_count(), "python": platform.python_version(),
+    if (args.save or args.compare) and not args.views:
+        args.views = list(VIEWS)
+    machine = {"machine": platform.machine(), "cpu": cpu_name(), "cpus": os.cpu_count(),
+               "python": platform.python_version(),
                "numpy": np.__version__, "opencv": cv2.__version__, "opencv_threads": cv2.getNumThreads(),
                "numba": numba.__version__}
     print("machine: " + ", ".join(f"{k} {v}" for k, v in machine.items()))
     ref = np.load(args.compare) if args.compare else None
     saved, results = {}, {}
+    per_frame = {}
+    for label, config, width in FRAME_CASES:
+        r = frame_times(config, width, args.repeat)
+        per_frame[label] = r
+        print(f"{label} ({r['size'][0]}x{r['size'][1]}, {r['supersampling']}x{r['supersampling']} sub-samples, "
+              f"{100 * r['lit_fraction']:.0f} % lit): per frame {r['new_ms']:.1f} ms fused | "
+              f"{r['old_ms']:.1f} ms full planes (peer) | {r['speedup']:.2f}x | identical {r['identical']}")
+    results["per_frame"] = per_frame
     for name in args.views:
         config, angle = VIEWS[name]
         data, timing = capture_view(config, angle)

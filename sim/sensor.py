@@ -41,6 +41,87 @@ def _grey(signal, z, read2, per_dn, analog_gain, out):
             out[y, x] = np.uint8(min(max(g, np.float32(0.0)), np.float32(255.0)))
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _lit_one(lit, light, gain, ambient, r, c, k, scale):
+    """One sub-sample's signal, as ``_signal`` computes it from the full lookup (an unlit
+    sample's light and gain are 0), and the index of the next lit sample."""
+    if lit[r, c]:
+        return (light[k] * gain[k] + ambient[r, c]) * scale, k + 1
+    return (np.float32(0.0) * np.float32(0.0) + ambient[r, c]) * scale, k
+
+
+@njit(cache=True, nogil=True)
+def _lit_grey(lit, light, gain, ambient, row_start, scale, s, out):
+    h, w = out.shape
+    quarter = np.float32(0.25)
+    vec = (w // 4) * 4  # cv2.resize's 4-lane part: (a + b) + (c + d); its scalar tail: in order
+    for y in range(h):
+        k = row_start[y]
+        for x in range(w):
+            if s == 1:
+                out[y, x], k = _lit_one(lit, light, gain, ambient, y, x, k, scale)
+                continue
+            r, c = 2 * y, 2 * x
+            a, k = _lit_one(lit, light, gain, ambient, r, c, k, scale)
+            b, k = _lit_one(lit, light, gain, ambient, r, c + 1, k, scale)
+            e, k = _lit_one(lit, light, gain, ambient, r + 1, c, k, scale)
+            d, k = _lit_one(lit, light, gain, ambient, r + 1, c + 1, k, scale)
+            if x < vec:
+                out[y, x] = ((a + b) + (e + d)) * quarter
+            else:
+                out[y, x] = (((a + b) + e) + d) * quarter
+
+
+@njit(cache=True, nogil=True)
+def _lit_rgb(lit, light, gain, ambient, ambient_rgb, row_start, scale, s, out):
+    h, w, _ = out.shape
+    quarter = np.float32(0.25)
+    zero = np.float32(0.0)
+    for y in range(h):
+        k = row_start[y]
+        for x in range(w):
+            for c in range(3):
+                out[y, x, c] = zero
+            for i in range(s):
+                for j in range(s):
+                    r, q = s * y + i, s * x + j
+                    if lit[r, q]:
+                        for c in range(3):
+                            v = (light[k, c] * gain[k] + ambient[r, q] * ambient_rgb[c]) * scale
+                            out[y, x, c] = v if i + j == 0 else out[y, x, c] + v
+                        k += 1
+                    else:
+                        for c in range(3):
+                            v = (zero * zero + ambient[r, q] * ambient_rgb[c]) * scale
+                            out[y, x, c] = v if i + j == 0 else out[y, x, c] + v
+            if s == 2:  # cv2.resize INTER_AREA of three channels: ((a + b) + c) + d
+                for c in range(3):
+                    out[y, x, c] = out[y, x, c] * quarter
+
+
+def lit_signal(lit: np.ndarray, light: np.ndarray, gain: np.ndarray, ambient: np.ndarray,
+               row_start: np.ndarray, scale: float, s: int) -> np.ndarray:
+    """(h, w) float32 pixel signal (DN) from the light of the lit sub-samples only: ``signal``
+    per sub-sample (``lit`` (h*s, w*s); ``light`` and ``gain`` (n,) of the lit ones in pixel
+    order, ``row_start`` (h + 1,) the first of each pixel row) then, for s = 2, the 2x2
+    mean as cv2.resize INTER_AREA sums it: bit-identical to the full planes' path, in one
+    pass without a sub-sample plane. s is 1 or 2."""
+    h, w = lit.shape[0] // s, lit.shape[1] // s
+    out = np.empty((h, w), np.float32)
+    _lit_grey(lit, light, gain, ambient, row_start, np.float32(scale), s, out)
+    return out
+
+
+def lit_signal_rgb(lit: np.ndarray, light: np.ndarray, gain: np.ndarray, ambient: np.ndarray,
+                   ambient_rgb: np.ndarray, row_start: np.ndarray, scale: float, s: int) -> np.ndarray:
+    """``lit_signal`` of RGB light ((n, 3) float32), per channel as ``signal_rgb``: (h, w, 3)."""
+    h, w = lit.shape[0] // s, lit.shape[1] // s
+    out = np.empty((h, w, 3), np.float32)
+    _lit_rgb(lit, light, gain, ambient, np.asarray(ambient_rgb, np.float32), row_start,
+             np.float32(scale), s, out)
+    return out
+
+
 def signal(light: np.ndarray, gain: np.ndarray, ambient: np.ndarray, scale: float) -> np.ndarray:
     """``(light * gain + ambient) * float32(scale)``, float32 planes of one shape (DN)."""
     out = np.empty(light.shape, np.float32)

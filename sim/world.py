@@ -29,8 +29,9 @@ from scanner.config import RigConfig
 from scanner.device_config import SimCameraConfig, SimProjectorConfig, SimTurntableConfig
 from scanner.geometry import invert_transform, turntable_transform
 
-from . import defocus, sensor
+from . import defocus, emission_cache, sensor
 from .lens import sim_lens
+from .lit_samples import LitSamples, lit_samples, lookup
 from .raycast import CastBlock, Optics, camera_rays, cast_block, pack
 from .scene import SceneBody, build_body
 
@@ -93,6 +94,7 @@ class _Cast:
     inv_proj_depth: np.ndarray | None = None  # float32 1 / projector z of lit samples, else 0
     camera_bank: defocus.BlurBank | None = None  # per pixel (camera defocus)
     projector_bank: defocus.BlurBank | None = None  # per sample (projector defocus)
+    lit_samples: LitSamples | None = None  # the lit ones listed (the fused path; s 1 or 2)
 
 
 class _Eye:
@@ -292,7 +294,16 @@ class SimWorld:
         """Linear light leaving the projector for a uint8 pattern ((Hp, Wp) grey or
         (Hp, Wp, 3) RGB), after its fixed blur (with ``defocus`` configured, the blur is
         applied per sample when rendering): (Hp, Wp), or for a colour camera seeing RGB
-        light (Hp, Wp, 3) in the camera's channels, through the colour mixing matrix."""
+        light (Hp, Wp, 3) in the camera's channels, through the colour mixing matrix.
+        Read-only, from sim.emission_cache when the same pattern was shown before."""
+        cfg = self.proj_cfg
+        settings = (cfg.black_level, cfg.gamma, cfg.blur_sigma_px, cfg.defocus is None,
+                    self.mixing.tobytes(), self.cam_cfg.color, self._rgb_light, cfg.mixing_is_identity)
+        return emission_cache.cached(emission_cache.pattern_key(settings, pattern),
+                                     lambda: self._emission_of(pattern))
+
+    def _emission_of(self, pattern: np.ndarray) -> np.ndarray:
+        """``emission`` computed afresh."""
         cfg = self.proj_cfg
         lut = (cfg.black_level + (1 - cfg.black_level) * (np.arange(256) / 255.0) ** cfg.gamma)
         out = lut.astype(np.float32)[pattern]  # per primary for RGB patterns
@@ -399,7 +410,11 @@ class SimWorld:
                 rays = self._rays((np.arange(s) + 0.5) / s - 0.5, eye)
                 wanted = eye.cfg.defocus is not None or self.proj_cfg.defocus is not None
                 cast = self._cast_rays(rays, keep_points=False, depths=wanted, eye=eye)
-                eye.cast = self._with_banks(cast, eye) if wanted else cast
+                cast = self._with_banks(cast, eye) if wanted else cast
+                if s <= 2 and cast.projector_bank is None:
+                    cast = replace(cast, lit_samples=lit_samples(cast.lit, cast.map_u, cast.map_v,
+                                                                 cast.gain, s))
+                eye.cast = cast
             return eye.cast
 
     # ------------------------------------------------------------ rendering
@@ -419,11 +434,13 @@ class SimWorld:
         return self._expose(cast, emission, rng, tints, eye)
 
     def _expose(self, cast: _Cast, emission: np.ndarray, rng: np.random.Generator,
-                tints: np.ndarray | None = None, eye: _Eye | None = None) -> np.ndarray:
+                tints: np.ndarray | None = None, eye: _Eye | None = None,
+                fused: bool = True) -> np.ndarray:
         """One frame of a view: the emission looked up and shaded per sub-sample, averaged
         over each pixel, blurred by the camera lens, with noise. The noise draws are made
         on another thread meanwhile (numpy fills them without the GIL; same stream).
-        ``tints``: a colour camera's RGB reflectance shares per pixel."""
+        ``tints``: a colour camera's RGB reflectance shares per pixel. ``fused``: the lit
+        samples' path where the cast has one (False: the full planes', the same frame)."""
         eye = eye or self._eye
         w, h = eye.lens.size_wh
         cfg = eye.cfg
@@ -431,9 +448,9 @@ class SimWorld:
         draws = _noise_pool().submit(rng.standard_normal, shape, dtype=np.float32)
         try:
             if emission.ndim == 3:
-                signal = self._rgb_signal(cast, emission, eye)
+                signal = self._rgb_signal(cast, emission, eye, fused)
             else:
-                signal = self._grey_signal(cast, emission, eye)
+                signal = self._grey_signal(cast, emission, eye, fused)
             if cfg.color:  # each body reflects its own share of red, green and blue
                 signal = (signal[:, :, None] if signal.ndim == 2 else signal) * tints
         finally:
@@ -446,44 +463,59 @@ class SimWorld:
         return sensor.grey_levels(signal, draws.result(), cfg.read_noise_dn, cfg.full_well_e,
                                   eye.analog_gain)
 
-    def _grey_signal(self, cast: _Cast, emission: np.ndarray, eye: _Eye | None = None) -> np.ndarray:
+    def _grey_signal(self, cast: _Cast, emission: np.ndarray, eye: _Eye | None = None,
+                     fused: bool = True) -> np.ndarray:
         """(H, W) float32 signal (DN) of a one-plane emission: looked up per sub-sample,
-        shaded, averaged per pixel, blurred by the camera."""
+        shaded, averaged per pixel, blurred by the camera. ``fused`` (with the cast's lit
+        samples listed): looked up at the lit samples only and shaded and averaged in one
+        compiled pass (sim.sensor.lit_signal), bit-identical to the full planes' path."""
         eye = eye or self._eye
         w, h = eye.lens.size_wh
         cfg = eye.cfg
-        if cast.projector_bank is not None:
-            light = defocus.remap_per_sample(emission, cast.map_u, cast.map_v, cast.projector_bank)
+        ls = cast.lit_samples if fused else None
+        if ls is not None:
+            signal = sensor.lit_signal(cast.lit, lookup(emission, ls), ls.gain, cast.ambient,
+                                       ls.row_start, eye.exposure_scale, cfg.supersampling)
         else:
-            light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
-                              borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        signal = sensor.signal(light, cast.gain, cast.ambient, eye.exposure_scale)
-        if signal.shape != (h, w):
-            signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)
+            if cast.projector_bank is not None:
+                light = defocus.remap_per_sample(emission, cast.map_u, cast.map_v, cast.projector_bank)
+            else:
+                light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            signal = sensor.signal(light, cast.gain, cast.ambient, eye.exposure_scale)
+            if signal.shape != (h, w):
+                signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)
         if cast.camera_bank is not None:
             signal = defocus.blur_per_pixel(signal, cast.camera_bank)
         elif cfg.blur_sigma_px > 0:
             signal = cv2.GaussianBlur(signal, (0, 0), cfg.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
         return signal
 
-    def _rgb_signal(self, cast: _Cast, emission: np.ndarray, eye: _Eye | None = None) -> np.ndarray:
+    def _rgb_signal(self, cast: _Cast, emission: np.ndarray, eye: _Eye | None = None,
+                    fused: bool = True) -> np.ndarray:
         """(H, W, 3) float32 signal (DN) of an emission in the camera's three channels,
         as ``_grey_signal`` per channel, with the ambient light's colour (before the
         bodies' tints)."""
         eye = eye or self._eye
         w, h = eye.lens.size_wh
         cfg = eye.cfg
-        if cast.projector_bank is not None:  # the defocus kernels take one plane
-            light = np.stack([defocus.remap_per_sample(np.ascontiguousarray(emission[:, :, c]),
-                                                       cast.map_u, cast.map_v, cast.projector_bank)
-                              for c in range(3)], axis=2)
+        ls = cast.lit_samples if fused else None
+        if ls is not None:
+            signal = sensor.lit_signal_rgb(cast.lit, lookup(emission, ls), ls.gain, cast.ambient,
+                                           self.ambient_color, ls.row_start, eye.exposure_scale,
+                                           cfg.supersampling)
         else:
-            light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
-                              borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        signal = sensor.signal_rgb(light, cast.gain, cast.ambient, self.ambient_color,
-                                   eye.exposure_scale)
-        if signal.shape[:2] != (h, w):
-            signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)
+            if cast.projector_bank is not None:  # the defocus kernels take one plane
+                light = np.stack([defocus.remap_per_sample(np.ascontiguousarray(emission[:, :, c]),
+                                                           cast.map_u, cast.map_v, cast.projector_bank)
+                                  for c in range(3)], axis=2)
+            else:
+                light = cv2.remap(emission, cast.map_u, cast.map_v, cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            signal = sensor.signal_rgb(light, cast.gain, cast.ambient, self.ambient_color,
+                                       eye.exposure_scale)
+            if signal.shape[:2] != (h, w):
+                signal = cv2.resize(signal, (w, h), interpolation=cv2.INTER_AREA)
         if cast.camera_bank is not None:
             signal = np.stack([defocus.blur_per_pixel(np.ascontiguousarray(signal[:, :, c]),
                                                       cast.camera_bank) for c in range(3)], axis=2)
