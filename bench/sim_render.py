@@ -80,23 +80,30 @@ def frame_times(config: str, width: int | None, repeat: int, patterns: int = 8) 
     for p in images:  # warm: kernels compiled, emissions cached (as every view after a scan's first)
         world.emission(p)
     world._expose(cast, world.emission(images[0]), np.random.default_rng(0), tints, eye)
-    old_ms = new_ms = 0.0
+    wall = {"old": 0.0, "new": 0.0}
+    cpu = {"old": 0.0, "new": 0.0}
     identical = True
     for p in images:
-        best_old = best_new = np.inf
+        best_wall = {"old": np.inf, "new": np.inf}
+        best_cpu = {"old": np.inf, "new": np.inf}
         for _ in range(repeat):
-            t0 = time.perf_counter()
-            a = world._expose(cast, world._emission_of(p), np.random.default_rng(1), tints, eye, fused=False)
-            t1 = time.perf_counter()
-            b = world._expose(cast, world.emission(p), np.random.default_rng(1), tints, eye, fused=True)
-            t2 = time.perf_counter()
-            best_old, best_new = min(best_old, t1 - t0), min(best_new, t2 - t1)
-            identical &= bool(np.array_equal(a, b))
-        old_ms += 1e3 * best_old / len(images)
-        new_ms += 1e3 * best_new / len(images)
+            frames = {}
+            for path in ("old", "new"):
+                t0, c0 = time.perf_counter(), time.process_time()
+                emission = world._emission_of(p) if path == "old" else world.emission(p)
+                frames[path] = world._expose(cast, emission, np.random.default_rng(1), tints, eye,
+                                             fused=path == "new")
+                best_wall[path] = min(best_wall[path], time.perf_counter() - t0)
+                best_cpu[path] = min(best_cpu[path], time.process_time() - c0)
+            identical &= bool(np.array_equal(frames["old"], frames["new"]))
+        for path in wall:
+            wall[path] += 1e3 * best_wall[path] / len(images)
+            cpu[path] += 1e3 * best_cpu[path] / len(images)
     w, h = eye.lens.size_wh
     return {"size": [w, h], "supersampling": eye.cfg.supersampling, "lit_fraction": float(cast.lit.mean()),
-            "old_ms": old_ms, "new_ms": new_ms, "speedup": old_ms / new_ms, "identical": identical}
+            "old_ms": wall["old"], "new_ms": wall["new"], "speedup": wall["old"] / wall["new"],
+            "old_cpu_ms": cpu["old"], "new_cpu_ms": cpu["new"], "cpu_ratio": cpu["old"] / cpu["new"],
+            "identical": identical}
 
 
 def capture_view(config: str, angle_deg: float) -> tuple[dict, dict]:
@@ -178,7 +185,8 @@ def main() -> None:
         per_frame[label] = r
         print(f"{label} ({r['size'][0]}x{r['size'][1]}, {r['supersampling']}x{r['supersampling']} sub-samples, "
               f"{100 * r['lit_fraction']:.0f} % lit): per frame {r['new_ms']:.1f} ms fused | "
-              f"{r['old_ms']:.1f} ms full planes (peer) | {r['speedup']:.2f}x | identical {r['identical']}")
+              f"{r['old_ms']:.1f} ms full planes (peer) | {r['speedup']:.2f}x; CPU (all threads) "
+              f"{r['new_cpu_ms']:.1f} | {r['old_cpu_ms']:.1f} ms, {r['cpu_ratio']:.2f}x | identical {r['identical']}")
     results["per_frame"] = per_frame
     for name in args.views:
         config, angle = VIEWS[name]

@@ -122,6 +122,31 @@ def lit_signal_rgb(lit: np.ndarray, light: np.ndarray, gain: np.ndarray, ambient
     return out
 
 
+@njit(cache=True, nogil=True)
+def _tinted(signal, tint, z, read2, per_dn, analog_gain, out):
+    for y in range(out.shape[0]):
+        for x in range(out.shape[1]):
+            for c in range(3):
+                s = max(signal[y, x, c] * tint[y, x, c], np.float32(0.0))
+                sigma = np.sqrt(read2 + s * per_dn)
+                g = np.rint((s + sigma * z[y, x, c]) * analog_gain)
+                out[y, x, c] = np.uint8(min(max(g, np.float32(0.0)), np.float32(255.0)))
+
+
+def tinted_levels(signal: np.ndarray, tint: np.ndarray, z: np.ndarray, read_noise_dn: float,
+                  full_well_e: float, analog_gain: float) -> np.ndarray:
+    """8-bit RGB frame (h, w, 3) of a colour camera: ``grey_levels`` of ``signal * tint``
+    (signal (h, w) or (h, w, 3), tint (h, w, 3) float32: the surfaces' reflectance shares)
+    in one pass, as numpy computes the product and ``sensor_levels`` its levels."""
+    shape = tint.shape
+    if signal.ndim == 2:
+        signal = np.broadcast_to(signal[:, :, None], shape)
+    out = np.empty(shape, np.uint8)
+    _tinted(signal, tint, z, np.float32(read_noise_dn**2), np.float32(255.0 / full_well_e),
+            np.float32(analog_gain), out)
+    return out
+
+
 def signal(light: np.ndarray, gain: np.ndarray, ambient: np.ndarray, scale: float) -> np.ndarray:
     """``(light * gain + ambient) * float32(scale)``, float32 planes of one shape (DN)."""
     out = np.empty(light.shape, np.float32)

@@ -451,10 +451,14 @@ class SimWorld:
                 signal = self._rgb_signal(cast, emission, eye, fused)
             else:
                 signal = self._grey_signal(cast, emission, eye, fused)
-            if cfg.color:  # each body reflects its own share of red, green and blue
+            tinted_8bit = fused and cfg.color and cfg.bayer is None and cfg.bit_depth == 8
+            if cfg.color and not tinted_8bit:  # each body reflects its own share of R, G and B
                 signal = (signal[:, :, None] if signal.ndim == 2 else signal) * tints
         finally:
             wait([draws])  # the caller's generator is its own again, also when this failed
+        if tinted_8bit:  # the tints and the levels in one pass
+            return sensor.tinted_levels(signal, tints, draws.result(), cfg.read_noise_dn,
+                                        cfg.full_well_e, eye.analog_gain)
         if cfg.bayer is not None:
             return self._demosaiced(signal, draws.result(), eye)
         if cfg.color or cfg.bit_depth != 8:

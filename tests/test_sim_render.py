@@ -41,6 +41,8 @@ CASES = [  # rig, camera width, camera settings, table angle (rad), exposure sca
     ("sim-rig-colorgray.yaml", 203, {}, 0.0, 1.0),
     ("sim-rig-salvi1998.yaml", 161, {}, 0.0, 0.8),
     ("sim-rig-colorgray.yaml", 150, {"bayer": "RGGB"}, 0.0, 1.0),
+    ("sim-rig-colorgray.yaml", 130, {"bit_depth": 12}, 0.0, 1.0),
+    ("sim-rig-bcsl.yaml", 141, {}, 0.0, 1.0),
 ]
 
 
@@ -54,7 +56,8 @@ def test_fused_frames_are_bit_identical(name, width, camera, angle, scale):
     seq = make_codec(cfg.scan.codec.model_dump(mode="json")).generate(world.projector_lens.size_wh)
     picks = list(seq.images[np.linspace(0, len(seq.images) - 1, 4).astype(int)])
     shape = picks[0].shape
-    picks += [np.full(shape, 255, np.uint8), np.zeros(shape, np.uint8)]
+    picks += [np.full(shape, 255, np.uint8), np.zeros(shape, np.uint8),
+              np.full(shape[:2], 200, np.uint8)]  # grey light (a colour camera: one plane or three)
     lit = None
     for pattern in picks:
         world.set_pattern(pattern)
