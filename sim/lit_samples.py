@@ -8,17 +8,24 @@ coordinates and gains; per frame cv2.remap looks up just those. cv2.remap comput
 output element from its own map entry alone, so these values are bit-identical to the
 full lookup's (the tests check it); the compact maps are rows of a width that is a
 multiple of every SIMD width, so no element goes through a scalar tail.
+The signal of a view's pixels comes from sim.sensor's fused kernels; where few pixels
+have a lit sample, the pixels without one are the same in every frame of an exposure:
+that plane is kept per view and exposure, and per frame only the lit pixels are computed.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
+from . import sensor
+
 ROW = 1024  # lookups per row of the compact maps (cv2.remap takes fewer than 32767 a side)
 UNLIT = np.float32(-1e4)  # the casts' map value of an unlit sample (cv2.remap gives 0 there)
+SPARSE = 0.5  # below this fraction of pixels with a lit sample, only those are computed per frame
+BASES = 8  # unlit planes kept per view (one per exposure scale and ambient colour)
 
 
 @dataclass(frozen=True)
@@ -30,6 +37,9 @@ class LitSamples:
     gain: np.ndarray  # (n,) float32 DN per unit projector emission
     row_start: np.ndarray  # (h + 1,) int64: index of each pixel row's first lit sample
     count: int
+    pixels: np.ndarray  # (p,) int64 flat index of each pixel with a lit sample
+    starts: np.ndarray  # (p,) int64 index of its first lit sample
+    bases: dict = field(default_factory=dict, compare=False, repr=False)  # the unlit planes
 
 
 def lit_samples(lit: np.ndarray, map_u: np.ndarray, map_v: np.ndarray, gain: np.ndarray,
@@ -52,8 +62,12 @@ def lit_samples(lit: np.ndarray, map_u: np.ndarray, map_v: np.ndarray, gain: np.
     mv[:n] = map_v.reshape(-1)[index]
     row_start = np.zeros(h + 1, np.int64)
     np.cumsum(lit.reshape(h, s * ws).sum(axis=1), out=row_start[1:])
+    per_pixel = lit.reshape(h, s, w, s).sum(axis=(1, 3)).reshape(-1)
+    pixels = np.flatnonzero(per_pixel)
+    starts = (np.cumsum(per_pixel) - per_pixel)[pixels]
     return LitSamples(mu.reshape(m, ROW), mv.reshape(m, ROW),
-                      np.ascontiguousarray(gain.reshape(-1)[index], np.float32), row_start, n)
+                      np.ascontiguousarray(gain.reshape(-1)[index], np.float32), row_start, n,
+                      pixels.astype(np.int64), starts.astype(np.int64))
 
 
 def lookup(emission: np.ndarray, samples: LitSamples) -> np.ndarray:
@@ -65,3 +79,45 @@ def lookup(emission: np.ndarray, samples: LitSamples) -> np.ndarray:
     out = cv2.remap(emission, samples.map_u, samples.map_v, cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     return out.reshape(-1, *channels)[:samples.count]
+
+
+def _base(samples: LitSamples, key: tuple, make) -> np.ndarray:
+    """The view's plane of every pixel as if unlit (right where no sample is lit), per key."""
+    plane = samples.bases.get(key)
+    if plane is None:
+        if len(samples.bases) >= BASES:
+            samples.bases.clear()
+        plane = samples.bases[key] = make()
+    return plane
+
+
+def grey_signal(samples: LitSamples, emission: np.ndarray, lit: np.ndarray, ambient: np.ndarray,
+                scale: float, s: int) -> np.ndarray:
+    """(h, w) float32 pixel signal of a one-plane emission (sim.sensor.lit_signal): where
+    few pixels have a lit sample, the view's unlit plane with just those computed."""
+    light = lookup(emission, samples)
+    if samples.pixels.size > SPARSE * (lit.size // (s * s)):
+        return sensor.lit_signal(lit, light, samples.gain, ambient, samples.row_start, scale, s)
+    dark = np.zeros(samples.count, np.float32)
+    out = _base(samples, ("grey", float(scale)), lambda: sensor.lit_signal(
+        lit, dark, samples.gain, ambient, samples.row_start, scale, s)).copy()
+    sensor.lit_signal_pixels(lit, light, samples.gain, ambient, samples.pixels, samples.starts,
+                             scale, s, out)
+    return out
+
+
+def rgb_signal(samples: LitSamples, emission: np.ndarray, lit: np.ndarray, ambient: np.ndarray,
+               ambient_rgb: np.ndarray, scale: float, s: int) -> np.ndarray:
+    """(h, w, 3) float32 pixel signal of a three-plane emission (sim.sensor.lit_signal_rgb),
+    as ``grey_signal``."""
+    light = lookup(emission, samples)
+    if samples.pixels.size > SPARSE * (lit.size // (s * s)):
+        return sensor.lit_signal_rgb(lit, light, samples.gain, ambient, ambient_rgb,
+                                     samples.row_start, scale, s)
+    dark = np.zeros((samples.count, 3), np.float32)
+    key = ("rgb", float(scale), np.asarray(ambient_rgb, np.float32).tobytes())
+    out = _base(samples, key, lambda: sensor.lit_signal_rgb(
+        lit, dark, samples.gain, ambient, ambient_rgb, samples.row_start, scale, s)).copy()
+    sensor.lit_signal_rgb_pixels(lit, light, samples.gain, ambient, ambient_rgb, samples.pixels,
+                                 samples.starts, scale, s, out)
+    return out

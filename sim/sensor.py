@@ -50,53 +50,78 @@ def _lit_one(lit, light, gain, ambient, r, c, k, scale):
     return (np.float32(0.0) * np.float32(0.0) + ambient[r, c]) * scale, k
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _lit_pixel(lit, light, gain, ambient, y, x, k, scale, s, vec):
+    """One pixel's signal (its s x s sub-samples' mean as cv2.resize INTER_AREA sums
+    them: (a + b) + (c + d) in its 4-lane part, x < vec, in order in its scalar tail)."""
+    if s == 1:
+        return _lit_one(lit, light, gain, ambient, y, x, k, scale)
+    r, c = 2 * y, 2 * x
+    a, k = _lit_one(lit, light, gain, ambient, r, c, k, scale)
+    b, k = _lit_one(lit, light, gain, ambient, r, c + 1, k, scale)
+    e, k = _lit_one(lit, light, gain, ambient, r + 1, c, k, scale)
+    d, k = _lit_one(lit, light, gain, ambient, r + 1, c + 1, k, scale)
+    if x < vec:
+        return ((a + b) + (e + d)) * np.float32(0.25), k
+    return (((a + b) + e) + d) * np.float32(0.25), k
+
+
 @njit(cache=True, nogil=True)
 def _lit_grey(lit, light, gain, ambient, row_start, scale, s, out):
     h, w = out.shape
-    quarter = np.float32(0.25)
-    vec = (w // 4) * 4  # cv2.resize's 4-lane part: (a + b) + (c + d); its scalar tail: in order
+    vec = (w // 4) * 4  # cv2.resize's 4 lanes
     for y in range(h):
         k = row_start[y]
         for x in range(w):
-            if s == 1:
-                out[y, x], k = _lit_one(lit, light, gain, ambient, y, x, k, scale)
-                continue
-            r, c = 2 * y, 2 * x
-            a, k = _lit_one(lit, light, gain, ambient, r, c, k, scale)
-            b, k = _lit_one(lit, light, gain, ambient, r, c + 1, k, scale)
-            e, k = _lit_one(lit, light, gain, ambient, r + 1, c, k, scale)
-            d, k = _lit_one(lit, light, gain, ambient, r + 1, c + 1, k, scale)
-            if x < vec:
-                out[y, x] = ((a + b) + (e + d)) * quarter
-            else:
-                out[y, x] = (((a + b) + e) + d) * quarter
+            out[y, x], k = _lit_pixel(lit, light, gain, ambient, y, x, k, scale, s, vec)
+
+
+@njit(cache=True, nogil=True)
+def _lit_grey_pixels(lit, light, gain, ambient, pixels, starts, scale, s, out):
+    w = out.shape[1]
+    vec = (w // 4) * 4
+    for p in range(pixels.shape[0]):
+        y, x = pixels[p] // w, pixels[p] % w
+        out[y, x], _ = _lit_pixel(lit, light, gain, ambient, y, x, starts[p], scale, s, vec)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _lit_rgb_pixel(lit, light, gain, ambient, ambient_rgb, y, x, k, scale, s, out):
+    """One pixel's RGB signal into ``out[y, x]`` (the mean as cv2.resize INTER_AREA sums
+    three channels: ((a + b) + c) + d); the index of the next lit sample."""
+    zero = np.float32(0.0)
+    for i in range(s):
+        for j in range(s):
+            r, q = s * y + i, s * x + j
+            on = lit[r, q]
+            for c in range(3):
+                if on:
+                    v = (light[k, c] * gain[k] + ambient[r, q] * ambient_rgb[c]) * scale
+                else:
+                    v = (zero * zero + ambient[r, q] * ambient_rgb[c]) * scale
+                out[y, x, c] = v if i + j == 0 else out[y, x, c] + v
+            if on:
+                k += 1
+    if s == 2:
+        for c in range(3):
+            out[y, x, c] = out[y, x, c] * np.float32(0.25)
+    return k
 
 
 @njit(cache=True, nogil=True)
 def _lit_rgb(lit, light, gain, ambient, ambient_rgb, row_start, scale, s, out):
-    h, w, _ = out.shape
-    quarter = np.float32(0.25)
-    zero = np.float32(0.0)
-    for y in range(h):
+    for y in range(out.shape[0]):
         k = row_start[y]
-        for x in range(w):
-            for c in range(3):
-                out[y, x, c] = zero
-            for i in range(s):
-                for j in range(s):
-                    r, q = s * y + i, s * x + j
-                    if lit[r, q]:
-                        for c in range(3):
-                            v = (light[k, c] * gain[k] + ambient[r, q] * ambient_rgb[c]) * scale
-                            out[y, x, c] = v if i + j == 0 else out[y, x, c] + v
-                        k += 1
-                    else:
-                        for c in range(3):
-                            v = (zero * zero + ambient[r, q] * ambient_rgb[c]) * scale
-                            out[y, x, c] = v if i + j == 0 else out[y, x, c] + v
-            if s == 2:  # cv2.resize INTER_AREA of three channels: ((a + b) + c) + d
-                for c in range(3):
-                    out[y, x, c] = out[y, x, c] * quarter
+        for x in range(out.shape[1]):
+            k = _lit_rgb_pixel(lit, light, gain, ambient, ambient_rgb, y, x, k, scale, s, out)
+
+
+@njit(cache=True, nogil=True)
+def _lit_rgb_pixels(lit, light, gain, ambient, ambient_rgb, pixels, starts, scale, s, out):
+    w = out.shape[1]
+    for p in range(pixels.shape[0]):
+        _lit_rgb_pixel(lit, light, gain, ambient, ambient_rgb, pixels[p] // w, pixels[p] % w,
+                       starts[p], scale, s, out)
 
 
 def lit_signal(lit: np.ndarray, light: np.ndarray, gain: np.ndarray, ambient: np.ndarray,
@@ -110,6 +135,22 @@ def lit_signal(lit: np.ndarray, light: np.ndarray, gain: np.ndarray, ambient: np
     out = np.empty((h, w), np.float32)
     _lit_grey(lit, light, gain, ambient, row_start, np.float32(scale), s, out)
     return out
+
+
+def lit_signal_pixels(lit: np.ndarray, light: np.ndarray, gain: np.ndarray, ambient: np.ndarray,
+                      pixels: np.ndarray, starts: np.ndarray, scale: float, s: int,
+                      out: np.ndarray) -> None:
+    """``lit_signal`` of the listed pixels only (``pixels`` (p,) flat indices, ``starts``
+    the index of each one's first lit sample), written into ``out`` (h, w)."""
+    _lit_grey_pixels(lit, light, gain, ambient, pixels, starts, np.float32(scale), s, out)
+
+
+def lit_signal_rgb_pixels(lit: np.ndarray, light: np.ndarray, gain: np.ndarray,
+                          ambient: np.ndarray, ambient_rgb: np.ndarray, pixels: np.ndarray,
+                          starts: np.ndarray, scale: float, s: int, out: np.ndarray) -> None:
+    """``lit_signal_rgb`` of the listed pixels only, written into ``out`` (h, w, 3)."""
+    _lit_rgb_pixels(lit, light, gain, ambient, np.asarray(ambient_rgb, np.float32), pixels,
+                    starts, np.float32(scale), s, out)
 
 
 def lit_signal_rgb(lit: np.ndarray, light: np.ndarray, gain: np.ndarray, ambient: np.ndarray,

@@ -31,7 +31,9 @@ from scanner.geometry import invert_transform, turntable_transform
 
 from . import defocus, emission_cache, sensor
 from .lens import sim_lens
-from .lit_samples import LitSamples, lit_samples, lookup
+from .lit_samples import LitSamples, lit_samples
+from .lit_samples import grey_signal as lit_grey_signal
+from .lit_samples import rgb_signal as lit_rgb_signal
 from .raycast import CastBlock, Optics, camera_rays, cast_block, pack
 from .scene import SceneBody, build_body
 
@@ -478,8 +480,8 @@ class SimWorld:
         cfg = eye.cfg
         ls = cast.lit_samples if fused else None
         if ls is not None:
-            signal = sensor.lit_signal(cast.lit, lookup(emission, ls), ls.gain, cast.ambient,
-                                       ls.row_start, eye.exposure_scale, cfg.supersampling)
+            signal = lit_grey_signal(ls, emission, cast.lit, cast.ambient, eye.exposure_scale,
+                                     cfg.supersampling)
         else:
             if cast.projector_bank is not None:
                 light = defocus.remap_per_sample(emission, cast.map_u, cast.map_v, cast.projector_bank)
@@ -505,9 +507,8 @@ class SimWorld:
         cfg = eye.cfg
         ls = cast.lit_samples if fused else None
         if ls is not None:
-            signal = sensor.lit_signal_rgb(cast.lit, lookup(emission, ls), ls.gain, cast.ambient,
-                                           self.ambient_color, ls.row_start, eye.exposure_scale,
-                                           cfg.supersampling)
+            signal = lit_rgb_signal(ls, emission, cast.lit, cast.ambient, self.ambient_color,
+                                    eye.exposure_scale, cfg.supersampling)
         else:
             if cast.projector_bank is not None:  # the defocus kernels take one plane
                 light = np.stack([defocus.remap_per_sample(np.ascontiguousarray(emission[:, :, c]),

@@ -12,6 +12,7 @@ from scanner import load_rig
 from scanner.codecs.base import make_codec
 from scanner.config import RigConfig
 from sim import emission_cache, sensor
+from sim import lit_samples as lit_samples_module
 from sim.lit_samples import lit_samples, lookup
 from sim.world import SimWorld
 
@@ -47,7 +48,7 @@ CASES = [  # rig, camera width, camera settings, table angle (rad), exposure sca
 
 
 @pytest.mark.parametrize("name,width,camera,angle,scale", CASES)
-def test_fused_frames_are_bit_identical(name, width, camera, angle, scale):
+def test_fused_frames_are_bit_identical(name, width, camera, angle, scale, monkeypatch):
     cfg = small_rig(name, width, **camera)
     world = SimWorld(cfg)
     world.set_turntable_angle(angle)
@@ -68,12 +69,18 @@ def test_fused_frames_are_bit_identical(name, width, camera, angle, scale):
         fresh = world._emission_of(pattern)
         assert np.array_equal(world._emission, fresh)  # the cached emission
         signal = world._rgb_signal if fresh.ndim == 3 else world._grey_signal
-        old, new = signal(cast, fresh, eye, False), signal(cast, world._emission, eye, True)
-        assert old.shape == new.shape and np.array_equal(old, new)
+        old = signal(cast, fresh, eye, False)
+        for sparse in (0.0, 1.1):  # every pixel computed; only those with a lit sample
+            monkeypatch.setattr(lit_samples_module, "SPARSE", sparse)
+            new = signal(cast, world._emission, eye, True)
+            assert old.shape == new.shape and np.array_equal(old, new)
         a = world._expose(cast, fresh, np.random.default_rng(7), tints, eye, fused=False)
         b = world.render(np.random.default_rng(7))
         assert a.dtype == b.dtype and np.array_equal(a, b)
     assert 0.01 < lit < 0.99  # both lit and unlit samples were rendered
+    world.exposure_scale = scale * 0.6  # another exposure: another unlit plane
+    a = world._expose(cast, fresh, np.random.default_rng(8), tints, eye, fused=False)
+    assert np.array_equal(a, world.render(np.random.default_rng(8)))
 
 
 def test_lookup_matches_full_remap_at_borders():
