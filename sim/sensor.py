@@ -50,78 +50,100 @@ def _lit_one(lit, light, gain, ambient, r, c, k, scale):
     return (np.float32(0.0) * np.float32(0.0) + ambient[r, c]) * scale, k
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _lit_pixel(lit, light, gain, ambient, y, x, k, scale, s, vec):
-    """One pixel's signal (its s x s sub-samples' mean as cv2.resize INTER_AREA sums
-    them: (a + b) + (c + d) in its 4-lane part, x < vec, in order in its scalar tail)."""
-    if s == 1:
-        return _lit_one(lit, light, gain, ambient, y, x, k, scale)
-    r, c = 2 * y, 2 * x
-    a, k = _lit_one(lit, light, gain, ambient, r, c, k, scale)
-    b, k = _lit_one(lit, light, gain, ambient, r, c + 1, k, scale)
-    e, k = _lit_one(lit, light, gain, ambient, r + 1, c, k, scale)
-    d, k = _lit_one(lit, light, gain, ambient, r + 1, c + 1, k, scale)
-    if x < vec:
-        return ((a + b) + (e + d)) * np.float32(0.25), k
-    return (((a + b) + e) + d) * np.float32(0.25), k
-
-
 @njit(cache=True, nogil=True)
 def _lit_grey(lit, light, gain, ambient, row_start, scale, s, out):
     h, w = out.shape
-    vec = (w // 4) * 4  # cv2.resize's 4 lanes
+    vec = (w // 4) * 4  # cv2.resize's 4-lane part: (a + b) + (c + d); its scalar tail: in order
     for y in range(h):
         k = row_start[y]
         for x in range(w):
-            out[y, x], k = _lit_pixel(lit, light, gain, ambient, y, x, k, scale, s, vec)
+            if s == 1:
+                out[y, x], k = _lit_one(lit, light, gain, ambient, y, x, k, scale)
+                continue
+            r, c = 2 * y, 2 * x
+            a, k = _lit_one(lit, light, gain, ambient, r, c, k, scale)
+            b, k = _lit_one(lit, light, gain, ambient, r, c + 1, k, scale)
+            e, k = _lit_one(lit, light, gain, ambient, r + 1, c, k, scale)
+            d, k = _lit_one(lit, light, gain, ambient, r + 1, c + 1, k, scale)
+            if x < vec:
+                out[y, x] = ((a + b) + (e + d)) * np.float32(0.25)
+            else:
+                out[y, x] = (((a + b) + e) + d) * np.float32(0.25)
 
 
 @njit(cache=True, nogil=True)
 def _lit_grey_pixels(lit, light, gain, ambient, pixels, starts, scale, s, out):
     w = out.shape[1]
-    vec = (w // 4) * 4
+    vec = (w // 4) * 4  # as _lit_grey
     for p in range(pixels.shape[0]):
         y, x = pixels[p] // w, pixels[p] % w
-        out[y, x], _ = _lit_pixel(lit, light, gain, ambient, y, x, starts[p], scale, s, vec)
+        k = starts[p]
+        if s == 1:
+            out[y, x], k = _lit_one(lit, light, gain, ambient, y, x, k, scale)
+            continue
+        r, c = 2 * y, 2 * x
+        a, k = _lit_one(lit, light, gain, ambient, r, c, k, scale)
+        b, k = _lit_one(lit, light, gain, ambient, r, c + 1, k, scale)
+        e, k = _lit_one(lit, light, gain, ambient, r + 1, c, k, scale)
+        d, k = _lit_one(lit, light, gain, ambient, r + 1, c + 1, k, scale)
+        if x < vec:
+            out[y, x] = ((a + b) + (e + d)) * np.float32(0.25)
+        else:
+            out[y, x] = (((a + b) + e) + d) * np.float32(0.25)
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _lit_rgb_pixel(lit, light, gain, ambient, ambient_rgb, y, x, k, scale, s, out):
-    """One pixel's RGB signal into ``out[y, x]`` (the mean as cv2.resize INTER_AREA sums
-    three channels: ((a + b) + c) + d); the index of the next lit sample."""
-    zero = np.float32(0.0)
-    for i in range(s):
-        for j in range(s):
-            r, q = s * y + i, s * x + j
-            on = lit[r, q]
-            for c in range(3):
-                if on:
-                    v = (light[k, c] * gain[k] + ambient[r, q] * ambient_rgb[c]) * scale
-                else:
-                    v = (zero * zero + ambient[r, q] * ambient_rgb[c]) * scale
-                out[y, x, c] = v if i + j == 0 else out[y, x, c] + v
-            if on:
-                k += 1
-    if s == 2:
-        for c in range(3):
-            out[y, x, c] = out[y, x, c] * np.float32(0.25)
-    return k
+def _lit_rgb_one(lit, light, gain, ambient, ambient_rgb, r, q, k, scale):
+    """``_lit_one`` of RGB light, as ``_signal_rgb`` computes it: three values and k."""
+    amb = ambient[r, q]
+    if lit[r, q]:
+        g = gain[k]
+        return ((light[k, 0] * g + amb * ambient_rgb[0]) * scale,
+                (light[k, 1] * g + amb * ambient_rgb[1]) * scale,
+                (light[k, 2] * g + amb * ambient_rgb[2]) * scale, k + 1)
+    zero = np.float32(0.0) * np.float32(0.0)
+    return ((zero + amb * ambient_rgb[0]) * scale, (zero + amb * ambient_rgb[1]) * scale,
+            (zero + amb * ambient_rgb[2]) * scale, k)
 
 
 @njit(cache=True, nogil=True)
 def _lit_rgb(lit, light, gain, ambient, ambient_rgb, row_start, scale, s, out):
+    # each pixel's mean as cv2.resize INTER_AREA sums three channels: ((a + b) + c) + d
     for y in range(out.shape[0]):
         k = row_start[y]
         for x in range(out.shape[1]):
-            k = _lit_rgb_pixel(lit, light, gain, ambient, ambient_rgb, y, x, k, scale, s, out)
+            if s == 1:
+                out[y, x, 0], out[y, x, 1], out[y, x, 2], k = _lit_rgb_one(
+                    lit, light, gain, ambient, ambient_rgb, y, x, k, scale)
+                continue
+            r, q = 2 * y, 2 * x
+            r0, g0, b0, k = _lit_rgb_one(lit, light, gain, ambient, ambient_rgb, r, q, k, scale)
+            r1, g1, b1, k = _lit_rgb_one(lit, light, gain, ambient, ambient_rgb, r, q + 1, k, scale)
+            r2, g2, b2, k = _lit_rgb_one(lit, light, gain, ambient, ambient_rgb, r + 1, q, k, scale)
+            r3, g3, b3, k = _lit_rgb_one(lit, light, gain, ambient, ambient_rgb, r + 1, q + 1, k, scale)
+            out[y, x, 0] = (((r0 + r1) + r2) + r3) * np.float32(0.25)
+            out[y, x, 1] = (((g0 + g1) + g2) + g3) * np.float32(0.25)
+            out[y, x, 2] = (((b0 + b1) + b2) + b3) * np.float32(0.25)
 
 
 @njit(cache=True, nogil=True)
 def _lit_rgb_pixels(lit, light, gain, ambient, ambient_rgb, pixels, starts, scale, s, out):
     w = out.shape[1]
     for p in range(pixels.shape[0]):
-        _lit_rgb_pixel(lit, light, gain, ambient, ambient_rgb, pixels[p] // w, pixels[p] % w,
-                       starts[p], scale, s, out)
+        y, x = pixels[p] // w, pixels[p] % w
+        k = starts[p]
+        if s == 1:
+            out[y, x, 0], out[y, x, 1], out[y, x, 2], k = _lit_rgb_one(
+                lit, light, gain, ambient, ambient_rgb, y, x, k, scale)
+            continue
+        r, q = 2 * y, 2 * x
+        r0, g0, b0, k = _lit_rgb_one(lit, light, gain, ambient, ambient_rgb, r, q, k, scale)
+        r1, g1, b1, k = _lit_rgb_one(lit, light, gain, ambient, ambient_rgb, r, q + 1, k, scale)
+        r2, g2, b2, k = _lit_rgb_one(lit, light, gain, ambient, ambient_rgb, r + 1, q, k, scale)
+        r3, g3, b3, k = _lit_rgb_one(lit, light, gain, ambient, ambient_rgb, r + 1, q + 1, k, scale)
+        out[y, x, 0] = (((r0 + r1) + r2) + r3) * np.float32(0.25)
+        out[y, x, 1] = (((g0 + g1) + g2) + g3) * np.float32(0.25)
+        out[y, x, 2] = (((b0 + b1) + b2) + b3) * np.float32(0.25)
 
 
 def lit_signal(lit: np.ndarray, light: np.ndarray, gain: np.ndarray, ambient: np.ndarray,
