@@ -109,6 +109,9 @@ def warm_up(say=print, part: int = 0, parts: int = 1) -> float:
             say(f"warm-up: albedo: {warm_albedo(config, calibration, codec, stack, size)} pixels")
         say(f"warm-up: {params} took {time.perf_counter() - t_variant:.1f} s")
     if part == 0:
+        from sim.lit_samples import warm as warm_sim_render
+
+        warm_sim_render()  # the sim's fused render kernels, every variant
         stored = store_default_ray_tables()
         if stored is not None:
             say(f"warm-up: the shipped sim rig's ray tables stored in {stored}")

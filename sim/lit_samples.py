@@ -121,3 +121,28 @@ def rgb_signal(samples: LitSamples, emission: np.ndarray, lit: np.ndarray, ambie
     sensor.lit_signal_rgb_pixels(lit, light, samples.gain, ambient, ambient_rgb, samples.pixels,
                                  samples.starts, scale, s, out)
     return out
+
+
+def warm() -> None:
+    """Compile the fused render kernels for every array layout a render passes them (both
+    ways of computing a frame, grey and RGB, one and 2x2 sub-samples, the tints and levels
+    of a colour camera of one-plane and three-plane signal): ``scanner.warmup`` calls it,
+    so set-up compiles them (a tiny scan's desk view takes only the every-pixel way)."""
+    global SPARSE
+    rng = np.random.default_rng(0)
+    keep = SPARSE
+    try:
+        for s in (1, 2):
+            lit = rng.random((4 * s, 6 * s)) < 0.5
+            mu = np.where(lit, 1.5, UNLIT).astype(np.float32)
+            samples = lit_samples(lit, mu, mu, np.ones(lit.shape, np.float32), s)
+            ambient = np.ones(lit.shape, np.float32)
+            for SPARSE in (0.0, 1.1):
+                grey_signal(samples, np.ones((3, 3), np.float32), lit, ambient, 1.0, s)
+                rgb = rgb_signal(samples, np.ones((3, 3, 3), np.float32), lit, ambient,
+                                 np.ones(3, np.float32), 1.0, s)
+        z = np.zeros(rgb.shape, np.float32)
+        for signal in (rgb, rgb[:, :, 0].copy()):
+            sensor.tinted_levels(signal, np.ones(rgb.shape, np.float32), z, 1.0, 1e4, 1.0)
+    finally:
+        SPARSE = keep
