@@ -100,7 +100,14 @@ def frame_times(config: str, width: int | None, repeat: int, patterns: int = 8) 
             wall[path] += 1e3 * best_wall[path] / len(images)
             cpu[path] += 1e3 * best_cpu[path] / len(images)
     w, h = eye.lens.size_wh
+    shape = (h, w, 3) if eye.cfg.color else (h, w)
+    draws = []  # the floor: the frame's noise draws alone (the same stream must be drawn)
+    for _ in range(repeat):
+        c0 = time.process_time()
+        np.random.default_rng(1).standard_normal(shape, dtype=np.float32)
+        draws.append(time.process_time() - c0)
     return {"size": [w, h], "supersampling": eye.cfg.supersampling, "lit_fraction": float(cast.lit.mean()),
+            "draws_cpu_ms": 1e3 * min(draws),
             "old_ms": wall["old"], "new_ms": wall["new"], "speedup": wall["old"] / wall["new"],
             "old_cpu_ms": cpu["old"], "new_cpu_ms": cpu["new"], "cpu_ratio": cpu["old"] / cpu["new"],
             "identical": identical}
@@ -186,7 +193,8 @@ def main() -> None:
         print(f"{label} ({r['size'][0]}x{r['size'][1]}, {r['supersampling']}x{r['supersampling']} sub-samples, "
               f"{100 * r['lit_fraction']:.0f} % lit): per frame {r['new_ms']:.1f} ms fused | "
               f"{r['old_ms']:.1f} ms full planes (peer) | {r['speedup']:.2f}x; CPU (all threads) "
-              f"{r['new_cpu_ms']:.1f} | {r['old_cpu_ms']:.1f} ms, {r['cpu_ratio']:.2f}x | identical {r['identical']}")
+              f"{r['new_cpu_ms']:.1f} | {r['old_cpu_ms']:.1f} ms, {r['cpu_ratio']:.2f}x (floor: the noise draws "
+              f"{r['draws_cpu_ms']:.1f} ms) | identical {r['identical']}")
     results["per_frame"] = per_frame
     for name in args.views:
         config, angle = VIEWS[name]
