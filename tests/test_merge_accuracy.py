@@ -6,7 +6,8 @@ that sees object and table, test_registration.window_rig), against the sim's tru
   per-view pose error and the merged cloud's RMS to the true surface (target 0.05 mm);
 - the concave object (configs/sim-turntable-concave.yaml, Gray code with stripe edges):
   per-view pose error from a prior 2 deg and 2 mm off, the merged RMS (target 0.15 mm)
-  and the mesh's Hausdorff distances to the true surface (target p99 0.5 mm).
+  and the mesh's Hausdorff distances to the true surface (target p99 0.5 mm); free-hand
+  (no prior) registration of its views, the object alone.
 
 One 8-view scan per rig, shared by the asserts of each (module fixtures), no frames saved."""
 
@@ -150,3 +151,21 @@ def test_concave_mesh_lies_on_the_true_surface(concave):
           f"{100 * seen[inside].mean():.1f} % of the pocket; boundary edges "
           f"{boundary_edge_count(faces)}, closed {surface['closed']}")
     assert to_truth.p99 <= 0.5 and seen_d.p99 <= 0.5 and pocket_d.p99 <= 0.5
+
+
+@pytest.mark.slow
+def test_free_hand_registration_of_the_concave_object(concave):
+    """No prior (every view at the identity), the object's points alone (the table left
+    out by clearance): verified coarse alignment, then ICP and Pulli; every view against
+    the truth (the issue's free-hand target 0.1 deg / 0.2 mm)."""
+    from .test_registration import TABLE_CLEARANCE_MM
+
+    views = concave.reg_views({v: np.eye(4) for v in concave.result.view_clouds}, clearance=TABLE_CLEARANCE_MM)
+    res = register_views(views, RegistrationConfig(prior="none"), use_prior=False)
+    deg, mm = report("concave free-hand", concave.pose_errors(res.poses, res.report["anchor"]))
+    fit = report("concave free-hand, best-fit frame", concave.pose_errors(res.poses, None))
+    print(f"concave free-hand: verified {res.report['verified']}; {res.report['timings']}")
+    assert sum(c["placed"] for c in res.report["coarse"]) == len(views) - 1
+    assert min(res.report["verified"].values()) >= 0.3
+    # measured: 0.068 deg / 0.087 mm (best-fit frame 0.052 / 0.054)
+    assert deg <= 0.1 and mm <= 0.2 and fit[0] <= 0.1 and fit[1] <= 0.2
