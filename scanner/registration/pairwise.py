@@ -33,7 +33,7 @@ class PairResult:
     rmse_mm: float
     samples_target: np.ndarray  # (K, 3)
     samples_source: np.ndarray  # (K, 3)
-    information: np.ndarray  # (6, 6) Open3D's, for the pose graph
+    information: np.ndarray | None  # (6, 6) Open3D's, for the pose graph (None: not asked for)
     distance_mm: float = 0.0  # the ICP's last correspondence distance
 
     def record(self) -> dict:
@@ -154,13 +154,15 @@ def register_pair(target_id: int, source_id: int, target: o3d.geometry.PointClou
                   source: o3d.geometry.PointCloud, target_small: np.ndarray, init: np.ndarray,
                   first_mm: float, last_mm: float, overlap_mm: float, samples: int,
                   rng: np.random.Generator, trees: tuple[cKDTree, cKDTree] | None = None,
-                  reverse: tuple[o3d.geometry.PointCloud, o3d.geometry.PointCloud] | None = None) -> PairResult:
+                  reverse: tuple[o3d.geometry.PointCloud, o3d.geometry.PointCloud] | None = None,
+                  information: bool = True) -> PairResult:
     """ICP of the downsampled ``source`` onto the full ``target`` from ``init`` (and, with
     ``reverse`` = (downsampled target, full source), back the other way, the two results
     averaged: each direction's bias from its own sampling and normals halves); the
     overlap between the downsampled clouds (``target_small``, source) afterwards, and
     ``samples`` source points of the overlap (seeded by ``rng``) with their target-frame
-    positions."""
+    positions; ``information``: with Open3D's information matrix (only the pose graph
+    uses it; on the full-size session it took 8 % of the registration)."""
     t, rmse = icp(source, target, init, first_mm, last_mm)
     if reverse is not None:  # and the other way round, from there: the two averaged
         back, _ = icp(reverse[0], reverse[1], np.linalg.inv(t), 2 * last_mm, last_mm)
@@ -171,6 +173,6 @@ def register_pair(target_id: int, source_id: int, target: o3d.geometry.PointClou
     f_t, _ = near_fraction(transform_points(np.linalg.inv(t), target_small), ts, overlap_mm)
     inside = np.flatnonzero(near)
     pick = np.sort(rng.choice(inside, min(samples, len(inside)), replace=False)) if len(inside) else inside
-    info = reg.get_information_matrix_from_point_clouds(source, target, last_mm, t)
+    info = np.asarray(reg.get_information_matrix_from_point_clouds(source, target, last_mm, t)) if information else None
     return PairResult(target_id, source_id, t, max(f_s, f_t), rmse, transform_points(t, src[pick]),
-                      src[pick], np.asarray(info), float(last_mm))
+                      src[pick], info, float(last_mm))

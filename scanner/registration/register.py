@@ -311,7 +311,7 @@ def _pair(prepared: dict[int, _Prepared], i: int, j: int, init: np.ndarray, cfg:
         source, target, rev, rev_target, last = b.small, a.fine, a.small, b.fine, cfg.fine_distance_mm
     return register_pair(i, j, target, source, a.small_points, init, first_mm, min(first_mm, last),
                          cfg.overlap_distance_mm, cfg.samples_per_pair, rng, (a.tree, b.tree),
-                         (rev, rev_target) if cfg.both_ways else None)
+                         (rev, rev_target) if cfg.both_ways else None, information=cfg.method == "posegraph")
 
 
 def _drop_inconsistent(ids: list[int], pairs: list[PairResult], final: dict[int, np.ndarray], extra: dict,
