@@ -59,43 +59,6 @@ COARSE_RELATIVE = 1e-4
 LAST_RELATIVE = 1e-5
 
 
-# Open3D's tensor ICP (o3d.t.pipelines.registration.icp) is the same point-to-plane
-# maths with a Tukey kernel as the legacy one (the same poses to 1e-12 mm on the saved
-# full-size session) but searches the target by radius (hybrid search, one neighbour):
-# about twice as fast as the legacy KD-tree search at the final pass's distances and
-# slower at wider ones, where a radius holds many target points (0.5 mm voxel source onto
-# a full-size view's 74k points, per iteration under load: 0.15 mm 33 vs 62 ms, 0.3 mm
-# 37 vs 67, 0.6 mm 58 vs 61, 1 mm 100 vs 65, 3 mm 508 vs 83). Levels at or below this
-# distance run on the tensor API, wider ones on the legacy.
-TENSOR_BELOW_MM = 0.5
-
-treg = o3d.t.pipelines.registration
-
-
-def _tensor(cloud: o3d.geometry.PointCloud) -> o3d.t.geometry.PointCloud:
-    return o3d.t.geometry.PointCloud.from_legacy(cloud, o3d.core.float64)
-
-
-def _icp_level(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, tensors: list,
-               d: float, t: np.ndarray, rel: float, iterations: int) -> tuple[np.ndarray, float]:
-    """One distance of ``icp``: on the tensor API at or below TENSOR_BELOW_MM (the two
-    clouds converted once into ``tensors``), else (or where the tensor ICP finds no
-    correspondence, which it raises on) on the legacy one."""
-    if d <= TENSOR_BELOW_MM:
-        if not tensors:
-            tensors.extend((_tensor(source), _tensor(target)))
-        kernel = treg.robust_kernel.RobustKernel(treg.robust_kernel.RobustKernelMethod.TukeyLoss, d)
-        try:
-            res = treg.icp(tensors[0], tensors[1], d, o3d.core.Tensor(t), treg.TransformationEstimationPointToPlane(kernel),
-                           treg.ICPConvergenceCriteria(rel, rel, iterations))
-            return res.transformation.numpy(), float(res.inlier_rmse)
-        except RuntimeError:  # no correspondence within d: the legacy ICP keeps the start
-            pass
-    est = reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=d))
-    res = reg.registration_icp(source, target, d, t, est, reg.ICPConvergenceCriteria(rel, rel, iterations))
-    return np.asarray(res.transformation), float(res.inlier_rmse)
-
-
 def icp(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, init: np.ndarray,
         first_mm: float, last_mm: float, iterations: int = 40) -> tuple[np.ndarray, float]:
     """Point-to-plane ICP of ``source`` onto ``target`` (which needs normals), the
@@ -104,10 +67,12 @@ def icp(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, init: 
     t = np.asarray(init, np.float64)
     rmse = float("nan")
     schedule = distance_schedule(first_mm, last_mm)
-    tensors: list = []
     for k, d in enumerate(schedule):
         rel = LAST_RELATIVE if k == len(schedule) - 1 else COARSE_RELATIVE
-        t, rmse = _icp_level(source, target, tensors, d, t, rel, iterations)
+        est = reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=d))
+        res = reg.registration_icp(source, target, d, t, est,
+                                   reg.ICPConvergenceCriteria(rel, rel, iterations))
+        t, rmse = np.asarray(res.transformation), float(res.inlier_rmse)
     return t, rmse
 
 
