@@ -77,6 +77,10 @@ class RegistrationConfig(StrictModel):
                                "best-fit sphere centre (else centroid), as more candidates")
     verify_candidates: int = Field(8, ge=1, le=100, description="coarse alignment: the distinct "
                                    "candidates refined at the fine voxel and scored")
+    verify_accept: float | None = Field(None, gt=0, le=1, description="coarse alignment: when a "
+                                        "feature candidate (FPFH hypotheses, RANSAC / FGR) verifies at "
+                                        "this score or better, the coarse_starts candidates are not "
+                                        "tried; none: they are tried while verify_candidates has room")
     verify_distance_mm: Positive = Field(0.5, description="coarse alignment: a candidate's score "
                                          "is the fraction of source points within this of the "
                                          "target after a fine ICP; the best wins")

@@ -300,6 +300,47 @@ def test_verification_picks_the_candidate_that_fits_not_the_first():
         register_views(views, RegistrationConfig(prior="none", min_verified=0.99), use_prior=False)
 
 
+def test_verification_tries_the_starts_only_while_they_can_matter():
+    """The sampled blob's two views 40 deg apart, with a wrong and a rough right feature
+    hypothesis: the coarse_starts are refined only while verify_candidates has room after
+    the feature candidates, and not once one verifies at verify_accept; skipping them
+    keeps the same winner (to Open3D's parallel sums); with them the right alignment still wins."""
+    import open3d as o3d
+
+    from scanner.registration.clouds import estimate_normals
+    from scanner.registration.verify import levels, verify_alignment
+
+    mesh = o3d.io.read_triangle_mesh(str(CONFIGS / "objects" / "blob.ply"))
+    o3d.utility.random.seed(2)
+    pts = np.asarray(mesh.sample_points_uniformly(20000).points)
+    turn = make_transform(rotation_from_rotvec(np.radians([0.0, 40.0, 0.0])), [0.0, 0.0, 0.0])
+    turned = np.asarray(mesh.sample_points_uniformly(20000).points) @ turn[:3, :3].T
+    a, b = pts[pts[:, 2] < 5], turned[turned[:, 2] < 5]
+    base = RegistrationConfig(prior="none", coarse_starts=0)
+    la, lb = (levels(p, estimate_normals(p), base) for p in (a, b))
+    true = np.linalg.inv(turn)
+    rough = make_transform(rotation_from_rotvec(np.radians([3.0, -4.0, 0.0])), [2.0, -2.0, 1.0]) @ true
+    wrong = make_transform(rotation_from_rotvec(np.radians([0.0, 70.0, 0.0])), [0.0, 0.0, 0.0]) @ true
+    hyps = [(wrong, 900), (rough, 100)]
+
+    def run(**kw):
+        res = verify_alignment(lb, la, base.model_copy(update=kw), 0, hyps)
+        e = np.linalg.inv(true) @ res.transform
+        return res, rotation_angle_deg(e[:3, :3]), float(np.linalg.norm(e[:3, 3]))
+
+    without, deg0, mm0 = run()
+    assert without.candidates == 3 and deg0 < 0.1 and mm0 < 0.2  # two hypotheses and Open3D's RANSAC
+    full, _, _ = run(coarse_starts=24, verify_candidates=2)  # the feature candidates fill both places
+    assert full.candidates == 3 and full.verified == 2
+    assert without.score > 0.3 and without.runner_up < 0.5 * without.score
+    accepted, _, _ = run(coarse_starts=24, verify_accept=round(without.score - 0.01, 2))  # reached
+    assert accepted.candidates == 3 and np.allclose(accepted.transform, without.transform, rtol=0, atol=1e-9)
+    tried, deg, mm = run(coarse_starts=24, verify_accept=0.99)  # none reaches 0.99: the starts too
+    print(f"without starts {without.record()}, with {tried.record()}: {deg:.4f} deg, {mm:.4f} mm")
+    assert tried.candidates == 27 and tried.verified == 8 and deg < 0.1 and mm < 0.2
+    assert tried.score >= without.score
+
+
 @pytest.mark.slow
 def test_free_hand_registration_of_the_turntable_scan(turntable):
     """No prior at all (every view starts at the identity): the scan's 8 views, the

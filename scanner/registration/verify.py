@@ -107,38 +107,60 @@ def verify_alignment(source: Levels, target: Levels, cfg: RegistrationConfig, se
     fv = cfg.feature_voxel_mm
     if hypotheses is None:
         hypotheses = pair_hypotheses(source, target, cfg, seed)
-    starts: list[tuple[str, np.ndarray]] = [("features", m) for m, _ in hypotheses]
-    starts.append((cfg.coarse, coarse_align(source.coarse, target.coarse, fv, cfg.coarse, seed,
-                                            (source.features, target.features))[0]))
-    if cfg.coarse_starts:
+    head: list[tuple[str, np.ndarray]] = [("features", m) for m, _ in hypotheses]
+    head.append((cfg.coarse, coarse_align(source.coarse, target.coarse, fv, cfg.coarse, seed,
+                                           (source.features, target.features))[0]))
+    chosen: list[tuple[str, np.ndarray]] = []
+    scored: list[tuple[float, int, str, np.ndarray]] = []
+    tried = len(head)
+    # the feature candidates first, by inliers: refined at the coarse voxel, the distinct
+    # ones (up to verify_candidates) verified
+    _verify_more(source, target, cfg, _coarse_refined(source, target, cfg, head), chosen, scored)
+    best = max((s[0] for s in scored), default=0.0)
+    if cfg.coarse_starts and len(chosen) < cfg.verify_candidates and (cfg.verify_accept is None or best < cfg.verify_accept):
+        # then the multi-start ones, by their coarse near fraction: only while places are
+        # left among the verified (else none of them would be) and no feature candidate
+        # verified at verify_accept or better
         ps, pt = pivot(source.coarse_points), pivot(target.coarse_points)
-        starts += [("starts", make_transform(rot, pt - rot @ ps)) for rot in rotation_samples(cfg.coarse_starts)]
-    # every start by ICP at the coarse voxel; the distinct results, in the order above
-    # (feature hypotheses by inliers first; multi-start ones by their coarse near fraction)
-    refined: list[tuple[str, np.ndarray, float]] = []
+        tail = [("starts", make_transform(rot, pt - rot @ ps)) for rot in rotation_samples(cfg.coarse_starts)]
+        tried += len(tail)
+        refined = sorted(_coarse_refined(source, target, cfg, tail), key=lambda r: -r[2])
+        _verify_more(source, target, cfg, refined, chosen, scored)
+    scored.sort(key=lambda s: -s[0])
+    best = scored[0]
+    return Verified(best[3], best[0], scored[1][0] if len(scored) > 1 else 0.0, best[2], best[1], tried,
+                    len(chosen), time.perf_counter() - t0)
+
+
+def _coarse_refined(source: Levels, target: Levels, cfg: RegistrationConfig,
+                    starts: list[tuple[str, np.ndarray]]) -> list[tuple[str, np.ndarray, float]]:
+    """Each start refined by ICP at the coarse voxel, with its near fraction at voxel_mm."""
+    fv = cfg.feature_voxel_mm
+    out = []
     for name, m in starts:
         m, _ = icp(source.coarse, target.mid, m, 3 * fv, fv, 20)  # 9, 4.5, 3 mm at the defaults
         near, _ = near_fraction(transform_points(m, source.coarse_points), target.tree, cfg.voxel_mm)
-        refined.append((name, m, near))
-    head = [r for r in refined if r[0] != "starts"]
-    tail = sorted((r for r in refined if r[0] == "starts"), key=lambda r: -r[2])
-    chosen: list[tuple[str, np.ndarray]] = []
-    for name, m, _ in head + tail:
+        out.append((name, m, near))
+    return out
+
+
+def _verify_more(source: Levels, target: Levels, cfg: RegistrationConfig, refined: list[tuple[str, np.ndarray, float]],
+                 chosen: list[tuple[str, np.ndarray]], scored: list[tuple[float, int, str, np.ndarray]]) -> None:
+    """Add the ``refined`` candidates distinct from the ``chosen`` ones (5 deg or 5 mm
+    apart) to them, up to verify_candidates in all, and score each (a fine ICP, the
+    voxel_mm source onto the final_voxel_mm target, then its near fraction at
+    verify_distance_mm) into ``scored`` unless it lands on one scored already."""
+    for name, m, _ in refined:
         if len(chosen) >= cfg.verify_candidates:
             break
-        if _distinct(m, [c[1] for c in chosen], 5.0, 5.0):
-            chosen.append((name, m))
-    scored: list[tuple[float, str, np.ndarray]] = []
-    for name, m in chosen:  # fine: the voxel_mm source onto the final_voxel_mm target
+        if not _distinct(m, [c[1] for c in chosen], 5.0, 5.0):
+            continue
+        chosen.append((name, m))
         m, _ = icp(source.mid, target.fine, m, cfg.voxel_mm, cfg.verify_distance_mm, 20)  # 2, 1, 0.5 mm
         if not _distinct(m, [s[3] for s in scored]):
             continue
         near, _ = near_fraction(transform_points(m, source.mid_points), target.tree, cfg.verify_distance_mm)
         scored.append((near, len(scored), name, m))
-    scored.sort(key=lambda s: -s[0])
-    best = scored[0]
-    return Verified(best[3], best[0], scored[1][0] if len(scored) > 1 else 0.0, best[2], best[1], len(starts),
-                    len(chosen), time.perf_counter() - t0)
 
 
 def pair_hypotheses(source: Levels, target: Levels, cfg: RegistrationConfig, seed: int) -> list[tuple[np.ndarray, int]]:
