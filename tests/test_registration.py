@@ -413,33 +413,20 @@ def scanner(*args: str) -> subprocess.CompletedProcess:
 
 @pytest.mark.slow
 def test_cli_register_writes_transforms_and_scan(turntable, tmp_path):
+    """``scanner register --method posegraph --turntable-model axis`` (one run for both
+    options): the transforms and the scan written; the views turn about one fitted axis
+    (the sim's calibration is its truth: the fitted axis within 0.05 deg and 0.1 mm of
+    it), each view's angle against the commanded one shows the table's backlash (0.5
+    deg), and the poses are better than free ones (pulli, on the full-resolution window
+    scan: axis 0.014 deg / 0.020 mm worst view vs the anchor, free 0.035 / 0.043)."""
     root = tmp_path / "copy"
     shutil.copytree(turntable.root, root)
     (root / "scan.ply").unlink()
-    run = scanner("register", str(root), "--method", "posegraph")
+    run = scanner("register", str(root), "--method", "posegraph", "--turntable-model", "axis")
     assert run.returncode == 0, run.stderr
-    assert "loop closure" in run.stdout and "wrote" in run.stdout
+    assert "loop closure" in run.stdout and "wrote" in run.stdout and "turntable axis fitted" in run.stdout
     m = json.loads((root / "session.json").read_text())
     assert m["register"]["method"] == "posegraph" and m["register"]["by"] == "scanner register"
-    poses = {r["index"]: np.array(r["scan_from_view"]) for r in m["views"]}
-    deg, mm = report("scanner register --method posegraph", turntable.pose_errors(poses, m["register"]["anchor"]))
-    assert deg <= 0.05 and mm <= 0.1
-    assert len(read_ply(root / "scan.ply")) == sum(r["points"] for r in m["views"])
-
-
-@pytest.mark.slow
-def test_cli_register_on_the_turntable_model(turntable, tmp_path):
-    """``--turntable-model axis``: the views turn about one fitted axis (the sim's
-    calibration is its truth: the fitted axis within 0.05 deg and 0.1 mm of it), each
-    view's angle against the commanded one shows the table's backlash (0.5 deg), and the
-    poses are at least as good as free (measured 0.014 deg / 0.020 mm worst view vs the
-    anchor on the full-resolution window scan, free 0.035 / 0.043)."""
-    root = tmp_path / "copy"
-    shutil.copytree(turntable.root, root)
-    run = scanner("register", str(root), "--turntable-model", "axis")
-    assert run.returncode == 0, run.stderr
-    assert "turntable axis fitted" in run.stdout
-    m = json.loads((root / "session.json").read_text())
     model = m["register"]["turntable_model"]
     assert model["model"] == "axis" and m["register"]["config"]["turntable_model"] == "axis"
     assert model["vs_calibrated_deg"] <= 0.05 and model["offset_mm"] <= 0.1
@@ -451,8 +438,10 @@ def test_cli_register_on_the_turntable_model(turntable, tmp_path):
     assert max(np.abs(off)) <= 0.03
     assert max(abs(x["error_deg"]) for x in model["views"]) > 0.3  # backlash: off the commanded
     poses = {r["index"]: np.array(r["scan_from_view"]) for r in m["views"]}
-    deg, mm = report("scanner register --turntable-model axis", turntable.pose_errors(poses, m["register"]["anchor"]))
+    deg, mm = report("scanner register --method posegraph --turntable-model axis",
+                     turntable.pose_errors(poses, m["register"]["anchor"]))
     assert deg <= 0.03 and mm <= 0.05
+    assert len(read_ply(root / "scan.ply")) == sum(r["points"] for r in m["views"])
 
 
 def test_cli_register_errors_are_one_line(tmp_path):
