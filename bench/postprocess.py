@@ -151,8 +151,14 @@ def main() -> int:
         print(f"  CPU time of the process {best['cpu_s']:.1f} s (all threads)")
         print(f"total {best['total_s']:.2f} s = {best['total_s'] / TARGET_S:.2f} x the {TARGET_S:.0f} s "
               f"target (best of {len(runs)})")
-        acc = accuracy(tmp / f"run-{runs.index(best)}")
-        for name, d in acc.items():
+        from scanner.errors import ScannerError
+
+        try:
+            acc = accuracy(tmp / f"run-{runs.index(best)}")
+        except ScannerError as exc:  # e.g. a session whose rig names a scene mesh since moved
+            acc = None
+            print(f"  accuracy: not measured, the sim's truth cannot be loaded ({exc})")
+        for name, d in (acc or {}).items():
             print(f"  {name:<20} mean {d['mean']:.3f}  p99 {d['p99']:.3f}  max {d['max']:.3f} mm")
         load = os.getloadavg()
         print(f"machine: {cpu_name()}, {os.cpu_count()} CPUs, {platform.python_implementation()} "
