@@ -531,6 +531,9 @@ def cmd_register(args: argparse.Namespace) -> int:
     changes = ", ".join(f"{v['index']:03d} {v['change_deg']:.3f} deg {v['change_mm']:.2f} mm" for v in r["views"])
     out.print(f"pose change from the prior: {changes}", soft_wrap=True)
     model = r.get("turntable_model", {})
+    if "skipped" in model:
+        console.print(f"scanner: warning: --turntable-model axis not used: {model['skipped']}",
+                      markup=False, highlight=False, soft_wrap=True)
     if "vs_calibrated_deg" in model:  # the turntable check: the fitted axis and angles
         worst = max((abs(v["error_deg"]) for v in model["views"]), default=0.0)
         out.print(f"turntable axis fitted: {model['vs_calibrated_deg']:.3f} deg and {model['offset_mm']:.2f} mm "

@@ -29,6 +29,16 @@ class PointBuffers:
     gaps: np.ndarray
     confidence: np.ndarray
 
+    def __post_init__(self) -> None:
+        n = self.pixels.shape[0]
+        want = ((self.points, (n, 3), np.float32), (self.colors, (n, 3), np.uint8),
+                (self.pixels, (n,), np.int32), (self.gaps, (n,), np.float32),
+                (self.confidence, (n,), np.float32))
+        for a, shape, dtype in want:  # the pass writes them unchecked, then trims them in place
+            if a.shape != shape or a.dtype != dtype or not a.flags.c_contiguous or not a.flags.owndata:
+                raise ValueError(f"PointBuffers: expected {shape} {np.dtype(dtype)} arrays owning "
+                                 f"their data, got {a.shape} {a.dtype}")
+
     @property
     def size(self) -> int:
         return int(self.pixels.shape[0])
@@ -65,22 +75,32 @@ class OutputPool:
         self._lock = threading.Lock()
         self._ready: PointBuffers | None = None
         self._thread: threading.Thread | None = None
+        self._pending = 0  # the size being mapped
 
     def prepare(self, size: int) -> None:
-        """Start mapping a set for ``size`` points unless one is ready or on its way."""
+        """Start mapping a set for ``size`` points unless one is ready or on its way (a
+        set of another size under way is waited for, then replaced)."""
+        if self._thread is not None and self._pending != size:
+            self.wait()
         with self._lock:
             if self._thread is not None or (self._ready is not None and self._ready.size == size):
                 return
             self._ready = None
+            self._pending = size
             self._thread = threading.Thread(target=self._fill, args=(size,), daemon=True,
                                             name="point-buffers")
             self._thread.start()
 
     def _fill(self, size: int) -> None:
-        buffers = PointBuffers.mapped(size)
-        with self._lock:
-            self._ready = buffers
-            self._thread = None
+        buffers = None
+        try:
+            buffers = PointBuffers.mapped(size)
+        except MemoryError:  # nothing prepared: the pass allocates its own arrays
+            pass
+        finally:
+            with self._lock:
+                self._ready = buffers
+                self._thread = None
 
     def wait(self) -> None:
         """Until a preparation under way is done."""

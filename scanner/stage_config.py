@@ -52,7 +52,8 @@ class RegistrationConfig(StrictModel):
         "the global step and the final pass, each turntable scan set's views are re-solved as "
         "turns about one axis line (shared by all sets, fitted) by one angle each, over the "
         "same sample pairs (the report gives the fitted axis against the calibrated one and "
-        "each view's angle against the commanded one); views without a prior stay free")
+        "each view's angle against the commanded one); without turntable priors (prior: none, or "
+        "no turntable axis calibrated) every view stays free, and the report says so")
     max_incidence_deg: float | None = Field(
         None, gt=0, le=90, description="points whose normal turns more than this from their "
         "line of sight to the camera (seen at grazing incidence: the least accurate, and what "

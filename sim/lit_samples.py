@@ -23,6 +23,7 @@ import numpy as np
 from . import sensor
 
 ROW = 1024  # lookups per row of the compact maps (cv2.remap takes fewer than 32767 a side)
+BLOCK_ROWS = 32_000  # rows of the compact maps per cv2.remap call (the same limit)
 UNLIT = np.float32(-1e4)  # the casts' map value of an unlit sample (cv2.remap gives 0 there)
 SPARSE = 0.5  # below this fraction of pixels with a lit sample, only those are computed per frame
 BASES = 8  # unlit planes kept per view (one per exposure scale and ambient colour)
@@ -76,8 +77,10 @@ def lookup(emission: np.ndarray, samples: LitSamples) -> np.ndarray:
     channels = emission.shape[2:]
     if samples.count == 0:
         return np.zeros((0, *channels), np.float32)
-    out = cv2.remap(emission, samples.map_u, samples.map_v, cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    blocks = [cv2.remap(emission, samples.map_u[r:r + BLOCK_ROWS], samples.map_v[r:r + BLOCK_ROWS],
+                        cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+              for r in range(0, samples.map_u.shape[0], BLOCK_ROWS)]  # large cameras: several calls
+    out = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
     return out.reshape(-1, *channels)[:samples.count]
 
 

@@ -168,6 +168,30 @@ def test_output_pool_hands_each_prepared_set_over_once():
     pool.prepare(1000)
     pool.release()
     assert pool.take(1000) is None
+    pool.prepare(500)
+    pool.prepare(1000)  # another size asked while one is under way: that one replaces it
+    assert pool.take(1000).size == 1000
+
+
+def test_output_pool_survives_a_failed_mapping_and_buffers_are_checked(monkeypatch):
+    """A set that cannot be mapped (no memory) leaves nothing prepared, no traceback, and
+    the pool prepares again afterwards; arrays that do not fit the pass are refused."""
+    pool = OutputPool()
+
+    def no_memory(size):
+        raise MemoryError
+
+    monkeypatch.setattr(PointBuffers, "mapped", staticmethod(no_memory))
+    pool.prepare(100)
+    assert pool.take(100) is None
+    monkeypatch.undo()
+    pool.prepare(100)
+    assert pool.take(100).size == 100
+    ok = PointBuffers.empty(10)
+    with pytest.raises(ValueError, match="PointBuffers"):
+        PointBuffers(ok.points[:9].copy(), ok.colors, ok.pixels, ok.gaps, ok.confidence)
+    with pytest.raises(ValueError, match="owning"):
+        PointBuffers(np.empty((20, 3), np.float32)[:10], ok.colors, ok.pixels, ok.gaps, ok.confidence)
 
 
 class RecordingPool(OutputPool):

@@ -417,8 +417,8 @@ def test_cli_register_writes_transforms_and_scan(turntable, tmp_path):
     options): the transforms and the scan written; the views turn about one fitted axis
     (the sim's calibration is its truth: the fitted axis within 0.05 deg and 0.1 mm of
     it), each view's angle against the commanded one shows the table's backlash (0.5
-    deg), and the poses are better than free ones (pulli, on the full-resolution window
-    scan: axis 0.014 deg / 0.020 mm worst view vs the anchor, free 0.035 / 0.043)."""
+    deg), and the worst view within 0.03 deg / 0.05 mm of its true pose vs the anchor
+    (measured 0.0135 / 0.0196; free poses, pulli, on this scan: 0.035 / 0.043)."""
     root = tmp_path / "copy"
     shutil.copytree(turntable.root, root)
     (root / "scan.ply").unlink()

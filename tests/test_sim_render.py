@@ -4,6 +4,8 @@ replaces, on grey, colour, Bayer, 12-bit and one-sample cameras, odd and even wi
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -103,6 +105,16 @@ def test_lookup_matches_full_remap_at_borders():
         got = lookup(emission, samples)
         assert np.array_equal(got, full.reshape(-1, *emission.shape[2:])[order])
         assert np.count_nonzero(full.reshape(hs * ws, -1)[~lit.reshape(-1)]) == 0  # unlit: 0
+        # maps of more rows than one cv2.remap call takes (32767 a side): several calls, same values
+        ls = lit_samples_module
+        small = dataclasses.replace(samples, map_u=samples.map_u.reshape(-1, 4), map_v=samples.map_v.reshape(-1, 4))
+        keep = ls.BLOCK_ROWS
+        try:
+            ls.BLOCK_ROWS = 3
+            assert small.map_u.shape[0] > 3 * ls.BLOCK_ROWS
+            assert np.array_equal(lookup(emission, small), got)
+        finally:
+            ls.BLOCK_ROWS = keep
 
 
 @pytest.mark.parametrize("s,width", [(2, 1), (2, 3), (2, 6), (2, 9), (2, 64), (1, 7)])

@@ -209,6 +209,9 @@ def register_views(views: list[RegView], cfg: RegistrationConfig, use_prior: boo
     model, t_model = {"model": "free"}, time.perf_counter()
     if cfg.turntable_model == "axis" and use_prior:  # each set's views about one axis, from the free poses
         final, model = turntable_model(final, [_s(p) for p in pairs], views, prior, anchor, axis)
+    elif cfg.turntable_model == "axis":
+        model = {"model": "free", "skipped": "no turntable prior (prior: none, or no turntable "
+                 "axis in the calibration): every view is placed freely"}
     t_model = time.perf_counter() - t_model
     verified = _verified_views(prepared, final, pairs, cfg) if coarse else {}
     final, frame = (_first_set_frame(final, prior, views, pairs, anchor) if use_prior
