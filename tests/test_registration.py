@@ -349,7 +349,10 @@ def test_free_hand_registration_of_the_turntable_scan(turntable):
     candidates one view at a time, then registered as from a prior (pairwise ICP, Pulli,
     the final pass); every view's pose against the truth."""
     views = turntable.reg_views({v: np.eye(4) for v in range(8)}, clearance=TABLE_CLEARANCE_MM)
-    res = register_views(views, RegistrationConfig(prior="none"), use_prior=False)
+    # turntable_model axis asks for priors this has not: skipped, and the report says so
+    res = register_views(views, RegistrationConfig(prior="none", turntable_model="axis"), use_prior=False)
+    assert res.report["turntable_model"]["model"] == "free" and "no turntable prior" in \
+        res.report["turntable_model"]["skipped"]
     deg, mm = report("free-hand", turntable.pose_errors(res.poses, res.report["anchor"]))
     fit_deg, fit_mm = report("free-hand, best-fit frame", turntable.pose_errors(res.poses, None))
     coarse = res.report["coarse"]
