@@ -159,7 +159,9 @@ def test_output_pool_hands_each_prepared_set_over_once():
     pool = OutputPool()
     assert pool.take(1000) is None
     pool.prepare(1000)
-    pool.prepare(1000)  # one is on its way: no second
+    first = pool._thread
+    pool.prepare(1000)  # one is on its way, or ready: no second
+    assert pool._thread in (first, None)
     got = pool.take(1000)
     assert got is not None and got.size == 1000 and got.points.shape == (1000, 3)
     assert pool.take(1000) is None  # given once
