@@ -11,9 +11,9 @@ The Python API mirrors the command line::
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
 
+from .lazy_exports import lazy_attributes
 from .version import __version__
 
 # Re-exported names and the module each lives in: imported on first use (PEP 562), so
@@ -38,17 +38,8 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'scanner' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_attributes(__name__, _EXPORTS, globals())
+del lazy_attributes
 
 
 if TYPE_CHECKING:

@@ -23,7 +23,7 @@ PACKAGES = ("scanner", "drivers", "sim")
 # DESIGN.md's layers: 1 models, 2 algorithms, 3 devices, 4 workflows, 5 the CLI. A module
 # may import its own layer or lower ones. drivers/ and sim/ are devices (layer 3).
 LAYERS = {
-    1: ["scanner.errors", "scanner.version", "scanner.types", "scanner.clock", "scanner.geometry",
+    1: ["scanner.errors", "scanner.version", "scanner.lazy_exports", "scanner.types", "scanner.clock", "scanner.geometry",
         "scanner.optics", "scanner.optics_kernels", "scanner.ply", "scanner.files", "scanner.frames", "scanner.point_buffers", "scanner.resources", "scanner.yamlio",
         "scanner.plugins", "scanner.calibration.model",
         "scanner.calibration.boards", "scanner.calibration.opencv_io", "scanner.config",
@@ -269,11 +269,11 @@ def test_every_module_imports_alone(tmp_path, inits):
 
 
 def test_the_package_reexports_load_on_first_use():
-    """``import scanner`` loads none of its modules but the version (the CLI and every
+    """``import scanner`` loads none of its modules but the version and the lazy loader (the CLI and every
     ``import scanner.x`` pay only for what x needs); each name in ``__all__`` resolves to
     the object of the module it lives in."""
     code = ("import sys, scanner; loaded = sorted(m for m in sys.modules if m.startswith('scanner.'));"
-            "print(loaded); assert loaded == ['scanner.version'], loaded;"
+            "print(loaded); assert loaded == ['scanner.lazy_exports', 'scanner.version'], loaded;"
             "import importlib; [getattr(scanner, n) for n in scanner.__all__];"
             "assert scanner.ScanController is importlib.import_module('scanner.controller').ScanController;"
             "assert set(scanner.__all__) == set(scanner._EXPORTS) | {'__version__'};"
