@@ -48,20 +48,24 @@ def _accumulate_row(pat, inv, thr, code, unrel, minc, one):
 
 @njit(cache=True, inline="always")
 def _binary_code(gray, unrel, size, robust):
-    """Binary code of a Gray code and whether the pixel is kept by the reliability rule.
+    """Binary code of a Gray code (16 bits: the code planes are uint16, ``size`` too) and
+    whether the pixel is kept by the reliability rule.
 
     ``robust``: a pixel whose only unreliable bit is the one that flips between its code
     and the neighbouring code (a stripe-boundary pixel) is kept, as either value of that
-    bit gives one of the two; otherwise any unreliable bit rejects it (OpenCV's rule)."""
-    g = np.int64(gray)
-    b = g ^ (g >> 1)
-    b ^= b >> 2
-    b ^= b >> 4
-    b ^= b >> 8
-    m = np.int64(unrel)
-    low = b & (2 * m - 1)
-    boundary = robust & ((m & (m - 1)) == 0) & ((low == m - 1) | (low == m))
-    return b, ((m == 0) | boundary) & (b < size)
+    bit gives one of the two; otherwise any unreliable bit rejects it (OpenCV's rule).
+    Every step is cast back to uint16 (numba widens integer arithmetic to 64 bits), so
+    that a row of these vectorises in 16-bit lanes, four times as many a vector."""
+    u16 = np.uint16
+    b = u16(gray)
+    b = u16(b ^ u16(b >> u16(1)))
+    b = u16(b ^ u16(b >> u16(2)))
+    b = u16(b ^ u16(b >> u16(4)))
+    b = u16(b ^ u16(b >> u16(8)))
+    m = u16(unrel)
+    low = u16(b & u16(u16(m + m) - u16(1)))  # m = 0: all ones
+    boundary = robust & (u16(m & u16(m - u16(1))) == u16(0)) & ((low == u16(m - u16(1))) | (low == m))
+    return b, ((m == u16(0)) | boundary) & (b < size)
 
 
 @njit(cache=True, inline="always")
@@ -70,8 +74,8 @@ def _finish_row(code, unrel, minc, lit, contrast, sizes, robust, u, v, valid, co
     weakest bit's contrast over white - black) of one row."""
     nan = np.float32(np.nan)
     two_axes = sizes.shape[0] > 1
-    size0 = sizes[0]
-    size1 = sizes[1] if two_axes else 0
+    size0 = np.uint16(sizes[0])
+    size1 = np.uint16(sizes[1] if two_axes else 0)
     for x in range(code.shape[1]):
         b0, ok = _binary_code(code[0, x], unrel[0, x], size0, robust)
         ok &= lit[x]
@@ -167,13 +171,17 @@ NEWTON_STEPS = 2  # ray-plane on a curved column, see _column_newton
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def _closest(d0, d1, d2, p0, p1, p2, c0, c1, c2):
+def _closest(d0, d1, d2, p0, p1, p2, c0, c1, c2, max_gap2):
     """Camera ray d (from the origin, unit) against the projector ray p from C (any
-    length): (s, num, den) with s the distance along d of its point closest to the
-    projector ray, num = C . (d x p) and den = |d x p|^2 (gap = |num| / sqrt(den)).
+    length): (kept, s, gap) with s the distance along d of its point closest to the
+    projector ray (float32) and gap the rays' distance there, |C . (d x p)| / |d x p|
+    (float32, 0 where not kept); kept where the rays cross (d x p != 0: p = 0 is no
+    ray), ahead of the camera and within ``max_gap2`` (the squared largest gap).
 
     Cross-product form, s = ((C x p) . (d x p)) / |d x p|^2, float64: no 1 - (d . p)^2
-    cancellation for nearly parallel rays."""
+    cancellation for nearly parallel rays. One division a point (the reciprocal of
+    |d x p|^2, for s and the squared gap) and the gap's root in float32, where it ends:
+    division and root are the slow vector operations of this loop."""
     x0 = d1 * p2 - d2 * p1
     x1 = d2 * p0 - d0 * p2
     x2 = d0 * p1 - d1 * p0
@@ -181,7 +189,13 @@ def _closest(d0, d1, d2, p0, p1, p2, c0, c1, c2):
     w1 = c2 * p0 - c0 * p2
     w2 = c0 * p1 - c1 * p0
     den = x0 * x0 + x1 * x1 + x2 * x2
-    return (w0 * x0 + w1 * x1 + w2 * x2) / den, c0 * x0 + c1 * x1 + c2 * x2, den
+    num = c0 * x0 + c1 * x1 + c2 * x2
+    num2 = num * num
+    inv = 1.0 / den
+    s = (w0 * x0 + w1 * x1 + w2 * x2) * inv
+    kept = (den > 0.0) & (num2 <= max_gap2 * den) & (s > 0.0)
+    gap = np.sqrt(np.float32(num2 * inv)) if kept else np.float32(0.0)
+    return kept, np.float32(s), gap
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
@@ -322,12 +336,9 @@ def _meet(w, method, cam0, cam1, cam2, proj, proj_rays, planes, center, lens, u,
                                                          np.float64(proj[k, 1]), lens)
             p0, p1, p2 = p[0], p[1], p[2]
             for j in range(w):
-                s, num, den = _closest(np.float64(d0[j]), np.float64(d1[j]), np.float64(d2[j]),
-                                       p0[j], p1[j], p2[j], c0, c1, c2)
-                k = (den > 0.0) & (num * num <= max_gap2 * den) & (s > 0.0)  # p = 0: den = 0
+                k, sr[j], gr[j] = _closest(np.float64(d0[j]), np.float64(d1[j]), np.float64(d2[j]),
+                                           p0[j], p1[j], p2[j], c0, c1, c2, max_gap2)
                 kr[j] = k
-                sr[j] = np.float32(s)
-                gr[j] = np.float32(abs(num) / np.sqrt(den)) if k else np.float32(0.0)
                 n += k
         else:
             s0 = np.empty(w)  # where the camera ray meets the column's plane
@@ -529,78 +540,83 @@ def _accumulate_group(frames, group, bits, y0, n, thr, code, unrel, minc):
 def _codes_row(lo0, hi0, ulo0, uhi0, lo1, hi1, ulo1, uhi1, two_axes, size0, size1, wp, robust,
                lit, ok, cu, index):
     """``_finish_row`` from byte planes, with integer codes: per pixel whether it is
-    valid, its column code and its projector pixel index (row * ``wp`` + column);
-    returns the count of valid pixels (confidences are worked out for kept pixels only,
-    as they are written: ``_write_row``)."""
-    nvalid = 0
+    valid, its uint16 column code and its int32 projector pixel index (row * ``wp`` +
+    column; ``wp`` int32, ``size0`` and ``size1`` uint16). No count here (``_meet_row``
+    counts the valid pixels by their runs): a sum would hold the loop to 64-bit lanes,
+    and the codes run in 16-bit ones (``_binary_code``). Confidences are worked out for
+    kept pixels only, as they are written (``_write_row``)."""
+    u16, eight = np.uint16, np.uint16(8)
     for x in range(lit.shape[0]):
-        b0, good = _binary_code((np.int64(hi0[x]) << 8) | lo0[x], (np.int64(uhi0[x]) << 8) | ulo0[x],
-                                size0, robust)
-        b1, good1 = _binary_code((np.int64(hi1[x]) << 8) | lo1[x], (np.int64(uhi1[x]) << 8) | ulo1[x],
-                                 size1, robust)
+        b0, good = _binary_code(u16(u16(u16(hi0[x]) << eight) | u16(lo0[x])),
+                                u16(u16(u16(uhi0[x]) << eight) | u16(ulo0[x])), size0, robust)
+        b1, good1 = _binary_code(u16(u16(u16(hi1[x]) << eight) | u16(lo1[x])),
+                                 u16(u16(u16(uhi1[x]) << eight) | u16(ulo1[x])), size1, robust)
         good &= (lit[x] != 0) & (good1 | (not two_axes))
         ok[x] = good
         cu[x] = b0
-        index[x] = (b1 * wp if two_axes else 0) + b0
-        nvalid += good
-    return nvalid
+        index[x] = np.int32(np.int32(b1) * wp if two_axes else np.int32(0)) + np.int32(b0)
 
 
 @njit(cache=True, inline="always")
 def _row_runs(flags, runs):
     """Cut a row of flags into its runs of set ones: their start and end columns in
-    ``runs`` (start, end, start, end, ...); returns how many entries. Changes are rare on
-    a scanned surface, so the branch is predicted."""
-    w = flags.shape[0]
+    ``runs`` (start, end, start, end, ...); returns how many entries. ``flags``: a bool
+    row padded with False to a whole number of 8-byte words, read a word at a time:
+    runs on a scanned surface are long, so most words hold no change and are skipped
+    whole (byte by byte this was a sixth of the pass)."""
+    words = flags.view(np.uint64)
+    ones, zero = np.uint64(0x0101010101010101), np.uint64(0)
     nr = 0
     prev = False
-    for x in range(w):
-        k = flags[x]
-        if k != prev:
-            runs[nr] = x
-            nr += 1
-            prev = k
+    for i in range(words.shape[0]):
+        if words[i] == (ones if prev else zero):
+            continue
+        for x in range(8 * i, 8 * i + 8):
+            k = flags[x]
+            if k != prev:
+                runs[nr] = x
+                nr += 1
+                prev = k
     if prev:
-        runs[nr] = w
+        runs[nr] = flags.shape[0]
         nr += 1
     return nr
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _meet_row(method, a, ok, cu, index, cam0, cam1, cam2, proj, planes, c0, c1, c2, lens,
-              max_gap2, curved, q0, q1, runs, s0, sv, gv, kv):
+              max_gap2, curved, q, runs, s0, sv, gv, kv):
     """``_meet`` for one row of integer codes (flat offset ``a``): per pixel whether it
     is kept, its distance along the camera ray and its gap (only kept pixels' are
-    written); returns the kept count. Only the row's valid pixels are worked on, run by
+    written); returns the kept and the valid counts. ``proj``: the (x', y') table with
+    each float32 pair as one float64 (moved by one load and one store into ``q``).
+    Only the row's valid pixels are worked on, run by
     run (``runs``: scratch for ``_row_runs``; valid pixels come in long runs, a quarter
     of a view's pixels are not valid): within a run, table lookups (scalar: they
     gather) into scratch, then the float64 geometry over contiguous slices, branch-free,
     so that it vectorises. Ray-ray reads the two floats (x', y') of each pixel's entry
     and forms the ray in the vectorised loop (``_ray``), as ``_meet`` does; the
     arithmetic is ``_meet``'s, so both give the same points."""
-    zero = np.float32(0.0)
     kv[:] = False
     m = 0
+    nvalid = 0
     nr = _row_runs(ok, runs)
     for r in range(0, nr, 2):
         x0, x1 = runs[r], runs[r + 1]
         n = x1 - x0
+        nvalid += n
         e0, e1, e2 = cam0[a + x0:a + x1], cam1[a + x0:a + x1], cam2[a + x0:a + x1]
         sr, gr, kr, cr = sv[x0:x1], gv[x0:x1], kv[x0:x1], cu[x0:x1]
         if method == RAY_RAY:
-            ir, r0, r1 = index[x0:x1], q0[:n], q1[:n]
+            ir, qr = index[x0:x1], q[:n]
             for j in range(n):
-                k = ir[j]
-                r0[j] = proj[k, 0]
-                r1[j] = proj[k, 1]
+                qr[j] = proj[ir[j]]
+            xy = q.view(np.float32)
             for j in range(n):
-                p0, p1, p2 = _ray(np.float64(r0[j]), np.float64(r1[j]), lens)
-                s, num, den = _closest(np.float64(e0[j]), np.float64(e1[j]), np.float64(e2[j]),
-                                       p0, p1, p2, c0, c1, c2)
-                k = (den > 0.0) & (num * num <= max_gap2 * den) & (s > 0.0)
+                p0, p1, p2 = _ray(np.float64(xy[2 * j]), np.float64(xy[2 * j + 1]), lens)
+                k, sr[j], gr[j] = _closest(np.float64(e0[j]), np.float64(e1[j]), np.float64(e2[j]),
+                                           p0, p1, p2, c0, c1, c2, max_gap2)
                 kr[j] = k
-                sr[j] = np.float32(s)
-                gr[j] = np.float32(abs(num) / np.sqrt(den)) if k else zero
                 m += k
         else:
             t0 = s0[:n]
@@ -617,9 +633,9 @@ def _meet_row(method, a, ok, cu, index, cam0, cam1, cam2, proj, planes, c0, c1, 
             for j in range(n):
                 k = (t0[j] > 0.0) & (sr[j] > 0.0) & (abs(sr[j]) < np.inf)
                 kr[j] = k
-                gr[j] = zero
+                gr[j] = np.float32(0.0)
                 m += k
-    return m
+    return m, nvalid
 
 
 @njit(cache=True, inline="always")
@@ -642,7 +658,7 @@ def _write_row(a, kv, sv, gv, minc, contrast, cam0, cam1, cam2, texture, runs, p
     contiguous slices, which vectorise; a short run point by point. Confidences come from
     the band's weakest-contrast and contrast rows (``minc``, ``contrast``). ``texture``: (H*W, 3)
     colours, or (H*W, 1) grey levels, each repeated three times."""
-    w = kv.shape[0]
+    w = sv.shape[0]  # kv is padded (_row_runs)
     d0, d1, d2 = cam0[a:a + w], cam1[a:a + w], cam2[a:a + w]
     grey = texture.shape[1] == 1
     k1, k2 = (0, 0) if grey else (1, 2)
@@ -708,9 +724,9 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
     holds four bit pairs of byte plane ``group_plane[g]`` (axis * 2 + high byte)."""
     _, h, w = frames.shape
     two_axes = sizes.shape[0] > 1
-    size0 = sizes[0]
-    size1 = sizes[1] if two_axes else 1
-    wp = planes.shape[1]
+    size0 = np.uint16(sizes[0])
+    size1 = np.uint16(sizes[1] if two_axes else 1)
+    wp = np.int32(planes.shape[1])
     c0, c1, c2 = center[0], center[1], center[2]
     white, black = frames[0], frames[1]
     nbands = (h + BAND - 1) // BAND
@@ -722,15 +738,16 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
     unrel = np.empty((tasks, 4, BAND, w), np.uint8)
     minc = np.empty((tasks, BAND, w), np.uint8)
     bright = np.empty((tasks, w), np.uint8)
-    ok = np.empty((tasks, w), np.bool_)
-    cu = np.empty((tasks, w), np.int64)
-    index = np.empty((tasks, w), np.int64)
-    q = np.empty((tasks, 2, w), np.float32)
+    wpad = (w + 7) // 8 * 8  # flag rows in whole 8-byte words (_row_runs), the pad False
+    ok = np.zeros((tasks, wpad), np.bool_)
+    cu = np.empty((tasks, w), np.uint16)
+    index = np.empty((tasks, w), np.int32)
+    q = np.empty((tasks, w), np.float64)
     s0 = np.empty((tasks, w))
     runs = np.empty((tasks, w + 1), np.int64)
     sv = np.empty((tasks, BAND, w), np.float32)
     gv = np.empty((tasks, BAND, w), np.float32)
-    kv = np.empty((tasks, BAND, w), np.bool_)
+    kv = np.zeros((tasks, BAND, wpad), np.bool_)
     counts = np.zeros(tasks, np.int64)
     valid_counts = np.zeros(tasks, np.int64)
     offsets = np.zeros(tasks, np.int64)
@@ -757,14 +774,14 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
                 kept = 0
                 nvalid = 0
                 for r in range(n):
-                    nvalid += _codes_row(codet[0, r], codet[1, r], unrelt[0, r], unrelt[1, r],
-                                         codet[a1, r], codet[a1 + 1, r], unrelt[a1, r],
-                                         unrelt[a1 + 1, r], two_axes, size0, size1, wp, robust,
-                                         lt[r], ok[t], cu[t], index[t])
-                    kept += _meet_row(method, (y0 + r) * w, ok[t], cu[t], index[t], cam0, cam1,
-                                      cam2, proj, planes, c0, c1, c2, lens, max_gap2, curved,
-                                      q[t, 0], q[t, 1], runs[t], s0[t], sv[t, r], gv[t, r],
-                                      kv[t, r])
+                    _codes_row(codet[0, r], codet[1, r], unrelt[0, r], unrelt[1, r],
+                               codet[a1, r], codet[a1 + 1, r], unrelt[a1, r], unrelt[a1 + 1, r],
+                               two_axes, size0, size1, wp, robust, lt[r], ok[t], cu[t], index[t])
+                    kr, vr = _meet_row(method, (y0 + r) * w, ok[t], cu[t], index[t], cam0, cam1,
+                                       cam2, proj, planes, c0, c1, c2, lens, max_gap2, curved,
+                                       q[t], runs[t], s0[t], sv[t, r], gv[t, r], kv[t, r])
+                    kept += kr
+                    nvalid += vr
                 counts[t] = kept
                 valid_counts[t] += nvalid
         for t in range(tasks):
@@ -859,7 +876,8 @@ def gray_points(frames: np.ndarray, pair_frame: np.ndarray, pair_axis: np.ndarra
             frames, groups, group_bits, group_plane, sizes, robust, absdiff, np.uint8(shadow_min),
             neighbours, float(lit_rel), _exact_scaling(lit_rel, lit_lut), lit_lut, float(thr_rel),
             np.uint8(thr_min), _exact_scaling(thr_rel, thr_lut), thr_lut, method, cam[0], cam[1],
-            cam[2], proj, planes, center, lens, np.float64(max_gap_mm) ** 2, curved, texture,
+            cam[2], proj.view(np.float64).reshape(-1), planes, center, lens,
+            np.float64(max_gap_mm) ** 2, curved, texture,
             numba.get_num_threads(), points, colors, pixels, gaps, confidence)
     n = int(n)
     for a in (points, colors, pixels, gaps, confidence):
