@@ -261,7 +261,8 @@ def _column_newton(d0, d1, d2, s, u, lens):
     q1 = lens[3] * d0 + lens[4] * d1 + lens[5] * d2
     q2 = lens[6] * d0 + lens[7] * d1 + lens[8] * d2
     k1, k2, p1, p2, k3 = lens[14], lens[15], lens[16], lens[17], lens[18]
-    xu = (u - lens[13]) / lens[12]  # the column's distorted normalised x
+    xu = (u - lens[13]) * (1.0 / lens[12])  # the column's distorted normalised x (the
+    # reciprocal is the same for every pixel: a loop computes it once, no division a pixel)
     for _ in range(NEWTON_STEPS):
         iz = 1.0 / (s * q2 + lens[11])
         x = (s * q0 + lens[9]) * iz
@@ -291,6 +292,12 @@ def _plane(d0, d1, d2, planes, u):
     n1 = planes[1, i0] * e + planes[1, i1] * f
     n2 = planes[2, i0] * e + planes[2, i1] * f
     n3 = planes[3, i0] * e + planes[3, i1] * f
+    return _plane_distance(d0, d1, d2, n0, n1, n2, n3)
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _plane_distance(d0, d1, d2, n0, n1, n2, n3):
+    """Distance along the camera ray d (float32) to the plane n . x + n3 = 0."""
     return -n3 / (d0 * n0 + d1 * n1 + d2 * n2)
 
 
@@ -584,12 +591,14 @@ def _row_runs(flags, runs):
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def _meet_row(method, a, ok, cu, index, cam0, cam1, cam2, proj, planes, c0, c1, c2, lens,
+def _meet_row(method, a, ok, cu, index, cam0, cam1, cam2, proj, plane_cols, c0, c1, c2, lens,
               max_gap2, curved, q, runs, s0, sv, gv, kv):
     """``_meet`` for one row of integer codes (flat offset ``a``): per pixel whether it
     is kept, its distance along the camera ray and its gap (only kept pixels' are
     written); returns the kept and the valid counts. ``proj``: the (x', y') table with
-    each float32 pair as one float64 (moved by one load and one store into ``q``).
+    each float32 pair as one float64 (moved by one load and one store into ``q``);
+    ``plane_cols``: the column planes, a column's four float32 as two float64 (the
+    plane of an integer code is its column's: ``_plane`` with no fraction).
     Only the row's valid pixels are worked on, run by
     run (``runs``: scratch for ``_row_runs``; valid pixels come in long runs, a quarter
     of a view's pixels are not valid): within a run, table lookups (scalar: they
@@ -619,9 +628,15 @@ def _meet_row(method, a, ok, cu, index, cam0, cam1, cam2, proj, planes, c0, c1, 
                 kr[j] = k
                 m += k
         else:
-            t0 = s0[:n]
+            t0, qr = s0[:n], q[:2 * n]
             for j in range(n):
-                t0[j] = _plane(e0[j], e1[j], e2[j], planes, np.float32(cr[j]))
+                k = cr[j]
+                qr[2 * j] = plane_cols[k, 0]
+                qr[2 * j + 1] = plane_cols[k, 1]
+            nv = q.view(np.float32)
+            for j in range(n):
+                t0[j] = _plane_distance(e0[j], e1[j], e2[j], nv[4 * j], nv[4 * j + 1], nv[4 * j + 2],
+                                        nv[4 * j + 3])
             if curved:
                 for j in range(n):
                     sr[j] = np.float32(_column_newton(np.float64(e0[j]), np.float64(e1[j]),
@@ -710,7 +725,7 @@ def _write_row(a, kv, sv, gv, minc, contrast, cam0, cam1, cam2, texture, runs, p
 @njit(cache=True, nogil=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff, shadow_min,
                  neighbours, lit_rel, lit_exact, lit_lut, thr_rel, thr_min, thr_exact, thr_lut,
-                 method, cam0, cam1, cam2, proj, planes, center, lens, max_gap2, curved, texture,
+                 method, cam0, cam1, cam2, proj, plane_cols, center, lens, max_gap2, curved, texture,
                  tasks, points, colors, pixels, gaps, confidence):
     """Points of a plain Gray code stack; returns (points written, pixels decoded valid).
 
@@ -726,7 +741,7 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
     two_axes = sizes.shape[0] > 1
     size0 = np.uint16(sizes[0])
     size1 = np.uint16(sizes[1] if two_axes else 1)
-    wp = np.int32(planes.shape[1])
+    wp = np.int32(plane_cols.shape[0])
     c0, c1, c2 = center[0], center[1], center[2]
     white, black = frames[0], frames[1]
     nbands = (h + BAND - 1) // BAND
@@ -742,7 +757,7 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
     ok = np.zeros((tasks, wpad), np.bool_)
     cu = np.empty((tasks, w), np.uint16)
     index = np.empty((tasks, w), np.int32)
-    q = np.empty((tasks, w), np.float64)
+    q = np.empty((tasks, 2 * w), np.float64)  # a pixel's (x', y') or column plane
     s0 = np.empty((tasks, w))
     runs = np.empty((tasks, w + 1), np.int64)
     sv = np.empty((tasks, BAND, w), np.float32)
@@ -778,7 +793,7 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
                                codet[a1, r], codet[a1 + 1, r], unrelt[a1, r], unrelt[a1 + 1, r],
                                two_axes, size0, size1, wp, robust, lt[r], ok[t], cu[t], index[t])
                     kr, vr = _meet_row(method, (y0 + r) * w, ok[t], cu[t], index[t], cam0, cam1,
-                                       cam2, proj, planes, c0, c1, c2, lens, max_gap2, curved,
+                                       cam2, proj, plane_cols, c0, c1, c2, lens, max_gap2, curved,
                                        q[t], runs[t], s0[t], sv[t, r], gv[t, r], kv[t, r])
                     kept += kr
                     nvalid += vr
@@ -876,7 +891,8 @@ def gray_points(frames: np.ndarray, pair_frame: np.ndarray, pair_axis: np.ndarra
             frames, groups, group_bits, group_plane, sizes, robust, absdiff, np.uint8(shadow_min),
             neighbours, float(lit_rel), _exact_scaling(lit_rel, lit_lut), lit_lut, float(thr_rel),
             np.uint8(thr_min), _exact_scaling(thr_rel, thr_lut), thr_lut, method, cam[0], cam[1],
-            cam[2], proj.view(np.float64).reshape(-1), planes, center, lens,
+            cam[2], proj.view(np.float64).reshape(-1),
+            np.ascontiguousarray(planes.T).view(np.float64), center, lens,
             np.float64(max_gap_mm) ** 2, curved, texture,
             numba.get_num_threads(), points, colors, pixels, gaps, confidence)
     n = int(n)
