@@ -427,7 +427,16 @@ def _report_mesh(result) -> None:
                       highlight=False, soft_wrap=True)
 
 
+def _open_session_first(root: str) -> None:
+    """A session command's first check (the folder holds a readable session.json) before
+    it loads Open3D and the pipeline, so that a mistyped path is reported at once."""
+    from .session import SavedSession
+
+    SavedSession.open(root)
+
+
 def cmd_mesh(args: argparse.Namespace) -> int:
+    _open_session_first(args.session)
     from .mesh_session import mesh_session
 
     _report_mesh(mesh_session(args.session, _mesh_overrides(args), args.out))
@@ -451,6 +460,7 @@ def _report_brdf(result, root) -> None:
 
 
 def cmd_brdf(args: argparse.Namespace) -> int:
+    _open_session_first(args.session)
     from .brdf_session import brdf_session
 
     overrides = {k: v for k, v in {"holdout_view": args.holdout_view,
@@ -505,6 +515,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_register(args: argparse.Namespace) -> int:
+    _open_session_first(args.session)
     from .register_session import register_session
 
     overrides = {k: v for k, v in {"method": args.method, "prior": args.prior,

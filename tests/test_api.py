@@ -26,6 +26,18 @@ def test_import_scanner_pulls_in_no_sim_window_or_open3d():
     assert res.returncode == 0, res.stdout + res.stderr
 
 
+@pytest.mark.parametrize("command", ["register", "mesh", "brdf"])
+def test_a_session_command_checks_its_folder_before_loading_open3d(tmp_path, command):
+    """A mistyped session path is one error line without Open3D and the pipeline loaded
+    (they took 1.1-1.7 s before the error)."""
+    code = (f"import sys; from scanner.cli import main; rc = main([{command!r}, {str(tmp_path / 'nope')!r}]); "
+            "print([m for m in ('open3d', 'numba', 'scanner.pipeline') if m in sys.modules]); sys.exit(rc)")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert res.stdout.strip().splitlines()[-1] == "[]", res.stdout
+    assert res.stderr.strip() == f"scanner: error: {tmp_path / 'nope'}: no session.json (not a scan session folder)"
+
+
 def test_lens_projection_matches_opencv_and_rays_invert_it():
     lens = Lens.from_params((1280, 1024), 1800, 1795, 644.2, 508.7, [-0.1, 0.05, 0.0008, -0.0005, 0.01])
     rng = np.random.default_rng(0)
