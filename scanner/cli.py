@@ -12,6 +12,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import NoReturn
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -514,6 +515,16 @@ def cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _float_or_none(text: str) -> float | str:
+    """A number, or ``none`` (kept as that word: the setting is set to none)."""
+    if text.strip().lower() == "none":
+        return "none"
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or none, got {text!r}") from None
+
+
 def cmd_register(args: argparse.Namespace) -> int:
     _open_session_first(args.session)
     from .register_session import register_session
@@ -524,6 +535,8 @@ def cmd_register(args: argparse.Namespace) -> int:
                                    "turntable_model": args.turntable_model,
                                    "max_incidence_deg": args.max_incidence_deg}.items()
                  if v is not None}
+    if overrides.get("max_incidence_deg") == "none":
+        overrides["max_incidence_deg"] = None
     result = register_session(args.session, overrides)
     r = result.report
     table = Table(title=f"registered {args.session} ({r['method']}, prior: {r['prior']}, "
@@ -869,9 +882,17 @@ class _HelpFormatter(argparse.HelpFormatter):
         return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a mistyped flag or value reported as one line (argparse prints the
+    whole usage first) that points to the command's --help."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see: {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="scanner", description="Structured-light 3D scanner.",
-                                formatter_class=_HelpFormatter)
+    p = _Parser(prog="scanner", description="Structured-light 3D scanner.",
+                formatter_class=_HelpFormatter)
     p.add_argument("--version", action="version", version=f"scanner {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -961,8 +982,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "turntable's axis point are the table (left out)")
     g.add_argument("--turntable-model", choices=["free", "axis"], help="free: every view 6 dof; "
                    "axis: each turntable set's views turn about one fitted axis, one angle each")
-    g.add_argument("--max-incidence-deg", type=float, help="leave points seen more obliquely than "
-                   "this out of registration")
+    g.add_argument("--max-incidence-deg", type=_float_or_none, help="leave points seen more "
+                   "obliquely than this out of registration; none: every point (over the rig's value)")
     g.add_argument("--seed", type=int, help="seed of the sampling and the coarse alignment")
     g.set_defaults(func=cmd_register)
 

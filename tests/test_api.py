@@ -38,6 +38,18 @@ def test_a_session_command_checks_its_folder_before_loading_open3d(tmp_path, com
     assert res.stderr.strip() == f"scanner: error: {tmp_path / 'nope'}: no session.json (not a scan session folder)"
 
 
+@pytest.mark.parametrize("args, words", [
+    (["register", "x", "--min-overlap", "abc"], "scanner register: error: argument --min-overlap: invalid float value: 'abc'"),
+    (["capture", "--bogus"], "scanner: error: unrecognized arguments: --bogus"),
+    (["frobnicate"], "scanner: error: argument command: invalid choice: 'frobnicate'"),
+    (["mesh"], "scanner mesh: error: the following arguments are required: session")])
+def test_a_mistyped_command_line_is_one_error_line(args, words):
+    res = subprocess.run([sys.executable, "-m", "scanner", *args], cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 2 and res.stdout == ""
+    assert res.stderr.count("\n") == 1 and res.stderr.startswith(words), res.stderr
+    assert res.stderr.rstrip().endswith("--help)"), res.stderr
+
+
 def test_lens_projection_matches_opencv_and_rays_invert_it():
     lens = Lens.from_params((1280, 1024), 1800, 1795, 644.2, 508.7, [-0.1, 0.05, 0.0008, -0.0005, 0.01])
     rng = np.random.default_rng(0)

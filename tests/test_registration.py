@@ -451,6 +451,29 @@ def test_cli_register_errors_are_one_line(tmp_path):
     run = scanner("register", str(tmp_path / "nothing"))
     assert run.returncode == 2 and run.stderr.count("\n") == 1 and "no session.json" in run.stderr
     assert "Traceback" not in run.stderr
+    run = scanner("register", str(tmp_path / "nothing"), "--max-incidence-deg", "steep")
+    assert run.returncode == 2 and run.stderr.count("\n") == 1 and "Traceback" not in run.stderr
+    assert "--max-incidence-deg: expected a number or none, got 'steep'" in run.stderr
+
+
+def test_cli_register_max_incidence_none_overrides_the_rig(monkeypatch):
+    """``--max-incidence-deg none`` sets the setting to none (every point) over a rig's
+    value (the concave rig ships 70); a number sets it."""
+    import scanner.register_session as register_session
+    from scanner import cli
+
+    seen = []
+
+    def stop(root, overrides):
+        seen.append(overrides)
+        raise ConfigError("stop here")
+
+    monkeypatch.setattr(cli, "_open_session_first", lambda root: None)
+    monkeypatch.setattr(register_session, "register_session", stop)
+    for value, expected in (("none", None), ("NONE", None), ("65", 65.0)):
+        assert cli.main(["register", "somewhere", "--max-incidence-deg", value]) == 2
+        assert seen[-1] == {"max_incidence_deg": expected}
+    assert RegistrationConfig.model_validate({"max_incidence_deg": None}).max_incidence_deg is None
 
 
 @pytest.mark.slow
