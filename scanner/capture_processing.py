@@ -53,7 +53,7 @@ def process_captures(folder: str | Path, calibration: Calibration, codec: Codec,
     views = []
     for i, sub in enumerate(folders):
         stack = load_view(sub, names, order, cal.camera.size_wh)
-        views.append(pipeline.decode_view(i, 0.0, codec, stack, psize))
+        views.append(pipeline.decode_view(i, 0.0, codec, stack, psize, more_views=i + 1 < len(folders)))
         del stack
     cloud = pipeline.merge(views)
     if len(cloud) == 0 and not allow_empty:

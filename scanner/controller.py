@@ -541,8 +541,9 @@ class ScanController:
                                                               self.projector_size, self.stereo,
                                                               timings, set_index=set_index)
                 else:
+                    last = view == len(self.plan.angles_deg) - 1
                     result = self.pipeline.decode_view(view, angle, self.codec, stack, self.projector_size,
-                                                       timings, set_index=set_index)
+                                                       timings, set_index=set_index, more_views=not last)
             except SceneMotionError as exc:  # no cloud for the view; its frames stay on disk
                 if writer is not None and frames_out is not None:
                     add_note(exc, f"frames kept in {view_dir(writer.root, view)}; "

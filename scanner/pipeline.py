@@ -199,7 +199,8 @@ class ScanPipeline:
 
     def decode_view(self, index: int, angle_rad: float, codec: Codec, stack: CaptureStack,
                     projector_size_wh: tuple[int, int],
-                    timings: dict[str, float] | None = None, set_index: int = 0) -> ViewResult:
+                    timings: dict[str, float] | None = None, set_index: int = 0,
+                    more_views: bool = True) -> ViewResult:
         """Decode one view's frame stack with ``codec`` and run every view stage on it:
         what ``scanner process`` calls. Where the codec has a one-pass decode and
         triangulation for this chain's method (``Codec.decode_points``: plain Gray code,
@@ -208,7 +209,8 @@ class ScanPipeline:
         together) with ``triangulate_s`` 0, so decode_s + triangulate_s is the same sum
         either way. Otherwise the codec decodes and every stage runs on the map. After a
         one-pass view, the next view's output arrays are mapped in a background thread
-        (``scanner.point_buffers``: off the next pass's path, while its frames come in).
+        (``scanner.point_buffers``: off the next pass's path, while its frames come in),
+        unless ``more_views`` is False (the scan's last view: none would use them).
 
         First the codec's still-scene test (``Codec.stillness``, its seconds as
         ``stillness_s``): a view whose frames show the scene moving is refused with
@@ -243,7 +245,7 @@ class ScanPipeline:
                                         projector_size_wh)
             result = replace(result, cloud=cloud, albedo=albedo)
             result.timings["albedo_s"] = time.perf_counter() - t0
-        if done is not None:  # the next view's outputs, mapped while its frames come in
+        if done is not None and more_views:  # the next view's, mapped while its frames come in
             point_buffers.POOL.prepare(stack.shape[0] * stack.shape[1])
         return result
 

@@ -95,7 +95,7 @@ def process_session(
     pipeline = ScanPipeline.for_scan(calibration, tri, build_scan_stages(plan, calibration),
                                      albedo_step(plan, _section(m, where, "rig"), calibration))
     views = []
-    for rec in m["views"]:
+    for k, rec in enumerate(m["views"]):
         view = rec["index"]
         stack = stacks.pop(view) if stacks else session.load_frames(view, (h, w))
         angle = float(np.radians(rec["angle_deg"]))
@@ -105,7 +105,7 @@ def process_session(
                                                      rec.get("timings", {}), int(rec.get("set", 0))))
             continue
         views.append(pipeline.decode_view(view, angle, codec, stack, proj, rec.get("timings", {}),
-                                          int(rec.get("set", 0))))
+                                          int(rec.get("set", 0)), more_views=k + 1 < len(m["views"])))
     cloud = pipeline.merge(views)
     merged = {v.index: v for v in pipeline.merged_views}
     if len(cloud) == 0 and not allow_empty:

@@ -225,3 +225,6 @@ def test_decode_view_maps_the_next_views_outputs_ahead(tiny, monkeypatch):
     assert_same_cloud(second.cloud, pipeline.view(1, 0.0, codec.decode(stack, size)).cloud)
     pipeline.merge([first, second])
     assert pool.take(stack.shape[0] * stack.shape[1]) is None
+    pipeline.decode_view(2, 0.0, codec, stack, size, more_views=False)  # a scan's last view
+    pool.wait()
+    assert pool._ready is None and pool._thread is None  # nothing mapped for no next view
