@@ -13,7 +13,14 @@ from .errors import ConfigError
 
 GIB = 1024**3
 PER_PIXEL_WORK_BYTES = 160  # decode maps, rays, points and normals of one camera pixel
-SIM_PLANES = 8  # float32 work planes per supersample in the sim renderer
+# The sim renderer, measured (tracemalloc peak of a view's capture less its stack; the
+# default, turntable and BCSL sim rigs, 320x256 to 1920x1536 cameras, supersampling 1 and
+# 2): 235-310 MB at 1.3 M samples or fewer, 544 MB at 5.2 M, 1185 MB at 11.8 M. Per
+# camera supersample: ray casts, lit-sample maps and their int64 temporaries, unlit planes
+# kept per view, the frame's float planes; besides, whatever the size: the emission cache
+# (sim/emission_cache.py, up to 256 MB a process) and the projector-side planes.
+SIM_BYTES_PER_SAMPLE = 100
+SIM_FIXED_BYTES = 256 << 20
 STACKS_IN_FLIGHT = 2  # frame stacks of a scan (scanner.controller's pool holds as many)
 
 
@@ -29,7 +36,8 @@ def scan_memory_bytes(config: RigConfig) -> int:
     frame stacks (one being captured while the last is decoded and written; with HDR,
     each exposure's pass of the view being captured, and its fused stack, besides the
     fused stack being decoded), per-pixel work, and for a sim camera the renderer's
-    supersampled planes; each of them per camera on a stereo rig (same-sized cameras)."""
+    work per supersample and its emission cache; each of them per camera on a stereo rig
+    (same-sized cameras)."""
     cam = config.camera
     cam_wh = section_size_wh(cam) or (1920, 1200)
     proj_wh = section_size_wh(config.projector) or (1920, 1080)
@@ -43,7 +51,7 @@ def scan_memory_bytes(config: RigConfig) -> int:
     total += cameras * (stacks * n * pixels * channels * depth + 2 * pixels * PER_PIXEL_WORK_BYTES)
     if cam.kind == "sim":
         s = getattr(cam, "supersampling", 1)
-        total += cameras * SIM_PLANES * 4 * pixels * s * s + 4 * proj_wh[0] * proj_wh[1] * 2
+        total += cameras * SIM_BYTES_PER_SAMPLE * pixels * s * s + SIM_FIXED_BYTES
     return int(total)
 
 

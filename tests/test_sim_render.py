@@ -165,3 +165,35 @@ def test_emission_cache_hits_keys_and_bounds(monkeypatch):
     assert world.emission(p) is brighter
     assert len(emission_cache._entries) == 2 and emission_cache._bytes == 2 * first.nbytes
     emission_cache.clear()
+
+
+@pytest.mark.parametrize("name", ["sim-rig.yaml", "sim-rig-bcsl.yaml"])
+def test_memory_budget_covers_the_renderers_peak(name):
+    """``scanner.memory_budget``'s sim terms cover what rendering a view takes beyond its
+    frames (tracemalloc's peak, the emission cache emptied first: a fresh process's
+    case); they were a fifth of it before (32 bytes a supersample and 8 a projector
+    pixel, against 235-300 MB measured at this size)."""
+    import tracemalloc
+
+    from scanner.memory_budget import SIM_BYTES_PER_SAMPLE, SIM_FIXED_BYTES
+
+    cfg = small_rig(name, 320)
+    seq = make_codec(cfg.scan.codec.model_dump(mode="json")).generate(cfg.projector.lens.size_wh)
+    emission_cache.clear()
+    rng = np.random.default_rng(0)
+    tracemalloc.start()
+    try:
+        world = SimWorld(cfg)
+        frames = []
+        for img in seq.images:
+            world.set_pattern(img)
+            frames.append(world.render(rng))
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+        emission_cache.clear()
+    work = peak - sum(f.nbytes for f in frames)
+    w, h = cfg.camera.lens.size_wh
+    budget = SIM_BYTES_PER_SAMPLE * w * h * cfg.camera.supersampling ** 2 + SIM_FIXED_BYTES
+    print(f"{name} {w}x{h}: renderer work {work / 1e6:.0f} MB, budget {budget / 1e6:.0f} MB")
+    assert 0 < work <= budget
