@@ -82,14 +82,15 @@ def extended(plan: ScanPlan, angles_deg: list[float], turn: str | None, prompt: 
     return plan_with(plan, sets=sets, **changes)
 
 
-def session_estimate(root: Path, plan: ScanPlan) -> tuple[SurfaceEstimate, dict, list[np.ndarray], object]:
+def session_estimate(root: Path, plan: ScanPlan
+                     ) -> tuple[SurfaceEstimate, dict, list[np.ndarray], object, Calibration]:
     """The estimate of what a session's views have seen: its scan.ply merged as the mesh
     stage merges it, closed and judged (scanner.planning); with the manifest, the views'
-    poses and the merged cloud."""
+    poses, the merged cloud and the session's calibration."""
     session = SavedSession.open(root)
     m = session.manifest
     where = session.root / MANIFEST
-    calibration = Calibration.model_validate(m["calibration"])
+    calibration = session.calibration()
     poses = view_poses(m, calibration, where)
     cloud = read_ply(session.root / "scan.ply")
     counts = [int(r["points"]) for r in m["views"]]
@@ -104,7 +105,7 @@ def session_estimate(root: Path, plan: ScanPlan) -> tuple[SurfaceEstimate, dict,
     tables = _set_tables(m, calibration, poses)
     taken = [taken_view(calibration, p, rec["angle_deg"], tables[int(rec.get("set", 0))])
              for rec, p in zip(m["views"], poses)]
-    return estimate_surface(merged, taken, calibration, plan.planning), m, poses, merged
+    return estimate_surface(merged, taken, calibration, plan.planning), m, poses, merged, calibration
 
 
 def _set_tables(manifest: dict, calibration: Calibration, poses: list[np.ndarray]) -> dict[int, np.ndarray]:
@@ -151,7 +152,7 @@ def scan_planned(rig: Rig, config: RigConfig, out_dir: Path, *, progress: ScanPr
     added, turns, previous = 0, 0, None
     for r in range(cfg.max_rounds + 1):
         t1 = time.perf_counter()
-        est, m, poses, merged = session_estimate(root, plan)
+        est, m, poses, merged, calibration = session_estimate(root, plan)
         rec = {"round": r, "views": len(m["views"]), "estimate": est.record()}
         if truth is not None:
             rec["true_coverage"] = round(truth(trimmed_mesh(est, merged, plan),
@@ -167,10 +168,9 @@ def scan_planned(rig: Rig, config: RigConfig, out_dir: Path, *, progress: ScanPr
             stop = f"max_views ({cfg.max_views}) added"
         prop = None
         if stop is None:
-            tables = _set_tables(m, Calibration.model_validate(m["calibration"]), poses)
+            tables = _set_tables(m, calibration, poses)
             taken = [v["angle_deg"] for v in m["views"] if int(v.get("set", 0)) == last_set]
-            prop = propose(est, Calibration.model_validate(m["calibration"]), tables[last_set], taken, cfg,
-                           1 - turns)
+            prop = propose(est, calibration, tables[last_set], taken, cfg, 1 - turns)
             prop.angles_deg = prop.angles_deg[:max(0, cfg.max_views - added)]
             prop.gains = prop.gains[:len(prop.angles_deg)]
             rec["proposal"] = prop.record()
@@ -205,8 +205,9 @@ def scan_planned(rig: Rig, config: RigConfig, out_dir: Path, *, progress: ScanPr
     if "mesh" in final_stages:
         out.mesh = mesh_session(root)
         if truth is not None:
-            m = SavedSession.open(root).manifest
-            poses = view_poses(m, Calibration.model_validate(m["calibration"]), root / MANIFEST)
+            saved = SavedSession.open(root)
+            m = saved.manifest
+            poses = view_poses(m, saved.calibration(), root / MANIFEST)
             out.true_coverage = truth(out.mesh.mesh, {v["index"]: p for v, p in zip(m["views"], poses)})
             record["true_coverage_final_mesh"] = round(out.true_coverage, 5)
             write_json_atomic(root / MANIFEST, {**m, "planning": record})
