@@ -735,8 +735,9 @@ def _gray_points(frames, groups, group_bits, group_plane, sizes, robust, absdiff
     the kept points; the counts in band order give each band its offset, and the bands
     then write their kept points, with their confidences from the band's weakest-contrast
     and contrast planes, straight into the outputs, in parallel (no intermediate lists,
-    no copy). Group ``g``
-    holds four bit pairs of byte plane ``group_plane[g]`` (axis * 2 + high byte)."""
+    no copy). Group ``g`` holds four bit pairs of byte plane ``group_plane[g]`` (axis * 2
+    + high byte). ``proj`` and ``plane_cols`` are the projector tables as ``_meet_row``
+    reads them (float32 pairs as float64: ``gray_points`` makes these views)."""
     _, h, w = frames.shape
     two_axes = sizes.shape[0] > 1
     size0 = np.uint16(sizes[0])
