@@ -884,9 +884,21 @@ class _HelpFormatter(argparse.HelpFormatter):
 
 class _Parser(argparse.ArgumentParser):
     """argparse, with a mistyped flag or value reported as one line (argparse prints the
-    whole usage first) that points to the command's --help."""
+    whole usage first) that points to the command's --help: an unknown flag to the
+    command's own (argparse reports it from the top parser), a missing command with the
+    list of commands."""
+
+    def parse_args(self, args=None, namespace=None):  # type: ignore[override]
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            parser = getattr(self, "commands", {}).get(getattr(parsed, "command", None), self)
+            parser.error(f"unrecognized arguments: {' '.join(extras)}")
+        return parsed
 
     def error(self, message: str) -> NoReturn:
+        commands = getattr(self, "commands", None)  # the top parser's: name -> command's parser
+        if commands and "required: command" in message:
+            message = f"no command given (one of: {', '.join(commands)})"
         self.exit(2, f"{self.prog}: error: {message} (see: {self.prog} --help)\n")
 
 
@@ -1062,6 +1074,7 @@ def build_parser() -> argparse.ArgumentParser:
     k = sub.add_parser("check", help="validate a rig file and open and close each device")
     k.add_argument("--rig", required=True, help=_shipped_help("rig file", default=False))
     k.set_defaults(func=cmd_check)
+    p.commands = dict(sub.choices)
     for command in sub.choices.values():
         command.formatter_class = _HelpFormatter
     return p

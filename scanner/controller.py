@@ -318,6 +318,7 @@ class ScanController:
                 placed = None  # the set the object lies for
                 if views and not isinstance(rig.turntable, ObjectPlacer):
                     placed = plan.set_of_view(max(views))  # resumed: it still lies as for the last view
+                todo = [v for v in range(len(plan.angles_deg)) if v not in views]
                 for view, angle_deg in enumerate(plan.angles_deg):
                     if view in views:
                         continue  # finished before the scan was resumed
@@ -377,7 +378,8 @@ class ScanController:
                     pending.append(worker.submit(self._process_view, writer, view, angle, stack,
                                                  timings, views, frames_out, pool, buffer,
                                                  plan.set_of_view(view),
-                                                 {n: (other_pools[n], b) for n, b in other_buffers.items()}))
+                                                 {n: (other_pools[n], b) for n, b in other_buffers.items()},
+                                                 more_views=view != todo[-1]))
                     check()
                 for fut in pending:
                     fut.result()
@@ -528,10 +530,12 @@ class ScanController:
     def _process_view(self, writer: SessionWriter | None, view: int, angle: float, stack: CaptureStack,
                       timings: dict, views: dict, frames_out: FrameWriter | None,
                       pool: StackPool | None, buffer: np.ndarray | None, set_index: int = 0,
-                      others: dict[str, tuple[StackPool, np.ndarray]] | None = None) -> None:
+                      others: dict[str, tuple[StackPool, np.ndarray]] | None = None,
+                      more_views: bool = True) -> None:
         """Decode and triangulate a captured view, then record it once its frames are on
         disk too (a view the manifest lists is whole); its stack goes back to the pool.
-        ``others``: a stereo rig's other camera's stack (and its pool), by name."""
+        ``others``: a stereo rig's other camera's stack (and its pool), by name;
+        ``more_views``: a view is still to be captured after this one."""
         others = others or {}
         try:
             try:
@@ -541,9 +545,8 @@ class ScanController:
                                                               self.projector_size, self.stereo,
                                                               timings, set_index=set_index)
                 else:
-                    last = view == len(self.plan.angles_deg) - 1
                     result = self.pipeline.decode_view(view, angle, self.codec, stack, self.projector_size,
-                                                       timings, set_index=set_index, more_views=not last)
+                                                       timings, set_index=set_index, more_views=more_views)
             except SceneMotionError as exc:  # no cloud for the view; its frames stay on disk
                 if writer is not None and frames_out is not None:
                     add_note(exc, f"frames kept in {view_dir(writer.root, view)}; "

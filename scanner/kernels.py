@@ -30,6 +30,7 @@ PARALLEL_LOCK = _LOCK  # held by every parallel numba call in the process (sim.r
 
 RAY_RAY, RAY_PLANE = 0, 1
 MAX_PIXELS = 2**31 - 1  # camera pixels: a flat pixel index (PointCloud.pixels) is an int32
+MAX_CODE = 2**15  # projector columns and rows: the codes run in 16-bit lanes (_binary_code)
 BAND = 32  # image rows a decode task takes through all bit pairs: long reads, state in cache
 
 
@@ -873,13 +874,14 @@ def gray_points(frames: np.ndarray, pair_frame: np.ndarray, pair_axis: np.ndarra
     if frames.dtype != np.uint8 or not frames.flags.c_contiguous or n_img < 2 \
             or cam.shape != (3, size) or texture.shape != (size, 3) \
             or proj.shape[1] != 2 or wp == 0 or proj.shape[0] % wp or planes.shape[0] != 4 \
+            or proj.dtype != np.float32 or planes.dtype != np.float32 or not proj.flags.c_contiguous \
             or lit_lut.shape != (256,) or thr_lut.shape != (256,) or size > MAX_PIXELS:
         raise ValueError(f"gray_points: frames {frames.shape} {frames.dtype}, camera rays "
                          f"{cam.shape}, texture {texture.shape}, projector tables {proj.shape} "
-                         f"and {planes.shape} do not fit")
+                         f"{proj.dtype} and {planes.shape} {planes.dtype} do not fit")
     hp = proj.shape[0] // wp
     if int(pair_frame.max(initial=0)) + 1 >= n_img or int(sizes[0]) > wp \
-            or (len(sizes) > 1 and int(sizes[1]) > hp):
+            or (len(sizes) > 1 and int(sizes[1]) > hp) or int(sizes.max()) > MAX_CODE:
         raise ValueError("gray_points: pairs or code sizes do not fit the frames and tables")
     groups, group_bits, group_plane = byte_groups(pair_frame, pair_axis, pair_bit)
     # grey (a broadcast view) as one level a pixel, colour as it is: both C-contiguous

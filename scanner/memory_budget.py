@@ -13,13 +13,16 @@ from .errors import ConfigError
 
 GIB = 1024**3
 PER_PIXEL_WORK_BYTES = 160  # decode maps, rays, points and normals of one camera pixel
-# The sim renderer, measured (tracemalloc peak of a view's capture less its stack; the
-# default, turntable and BCSL sim rigs, 320x256 to 1920x1536 cameras, supersampling 1 and
-# 2): 235-310 MB at 1.3 M samples or fewer, 544 MB at 5.2 M, 1185 MB at 11.8 M. Per
-# camera supersample: ray casts, lit-sample maps and their int64 temporaries, unlit planes
-# kept per view, the frame's float planes; besides, whatever the size: the emission cache
-# (sim/emission_cache.py, up to 256 MB a process) and the projector-side planes.
+# The sim renderer, measured (tracemalloc's peak of a view's capture less its frames, the
+# emission cache emptied first; default sim rig): 222 MB with a 160x129 camera, 257 at
+# 480x385, 291 at 640x513, 544 at 1280x1024 and 1185 at 1920x1536 (supersampling 2;
+# 53-98 bytes a camera supersample more: ray casts, lit-sample maps and their int64
+# temporaries, unlit planes kept per view, the frame's float planes); a 2560x1600
+# projector instead of 1280x800 adds 122 MB (40 bytes a projector pixel: the emission in
+# the making); besides, whatever the camera, the emission cache (sim/emission_cache.py:
+# a float32 plane a pattern, 180 MB for Gray code's 44 at 1280x800, capped at 256 MB).
 SIM_BYTES_PER_SAMPLE = 100
+SIM_BYTES_PER_PROJECTOR_PIXEL = 48
 SIM_FIXED_BYTES = 256 << 20
 STACKS_IN_FLIGHT = 2  # frame stacks of a scan (scanner.controller's pool holds as many)
 
@@ -51,7 +54,8 @@ def scan_memory_bytes(config: RigConfig) -> int:
     total += cameras * (stacks * n * pixels * channels * depth + 2 * pixels * PER_PIXEL_WORK_BYTES)
     if cam.kind == "sim":
         s = getattr(cam, "supersampling", 1)
-        total += cameras * SIM_BYTES_PER_SAMPLE * pixels * s * s + SIM_FIXED_BYTES
+        total += (cameras * SIM_BYTES_PER_SAMPLE * pixels * s * s
+                  + SIM_BYTES_PER_PROJECTOR_PIXEL * proj_wh[0] * proj_wh[1] + SIM_FIXED_BYTES)
     return int(total)
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from .config import TriangulationConfig
+from .config import ScanPlan, TriangulationConfig
 from .errors import ConfigError, ScannerError, SessionError
 from .pipeline import ScanPipeline
 from .ply import read_ply
@@ -29,6 +29,17 @@ class RegisterResult:
     views: list[dict]
 
 
+def registration_config(plan: ScanPlan, overrides: dict | None) -> RegistrationConfig:
+    """The plan's ``registration`` section with ``overrides`` (the command line's) over
+    it, where a None sets a setting to none; ConfigError naming the setting when the
+    result does not validate."""
+    wanted = {**plan.registration.model_dump(), **(overrides or {})}
+    try:
+        return RegistrationConfig.model_validate(wanted)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(Path("registration setting"), exc, wanted)) from None
+
+
 def register_session(root: str | Path, overrides: dict | None = None) -> RegisterResult:
     """Register the views of the session at ``root`` with its plan's ``registration``
     section, changed by ``overrides`` (e.g. ``{"method": "posegraph"}``); writes the new
@@ -42,12 +53,7 @@ def register_session(root: str | Path, overrides: dict | None = None) -> Registe
         raise SessionError(f"{root}: registration needs at least two finished views "
                            f"(the session holds {len(m['views'])})")
     calibration = session.calibration()
-    plan = saved_plan(m, where)
-    wanted = {**plan.registration.model_dump(), **(overrides or {})}
-    try:
-        cfg = RegistrationConfig.model_validate(wanted)
-    except ValidationError as exc:
-        raise ConfigError(format_validation_error(Path("registration setting"), exc, wanted)) from None
+    cfg = registration_config(saved_plan(m, where), overrides)
     pipeline = ScanPipeline.for_scan(calibration, TriangulationConfig(), [Register(cfg, calibration)])
     views = []
     for rec in m["views"]:

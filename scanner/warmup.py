@@ -99,7 +99,7 @@ def warm_up(say=print, part: int = 0, parts: int = 1) -> float:
             pipeline = ScanPipeline.for_scan(calibration, TriangulationConfig(method=method))
             points = [len(pipeline.view(0, 0.0, corr).cloud) for corr in maps]
             # decode and triangulate in one pass where the codec has one, grey and colour
-            points += [len(pipeline.decode_view(0, 0.0, codec, frames, size).cloud)
+            points += [len(pipeline.decode_view(0, 0.0, codec, frames, size, more_views=False).cloud)
                        for frames in (stack, colour_stack(stack))
                        if codec.decode_points(frames, size, pipeline.fused_triangulator())]
             say(f"warm-up: {params} {method}: {points[0]} points")
@@ -147,7 +147,7 @@ def warm_albedo(config, calibration, codec, stack, size) -> int:
     pipeline = ScanPipeline.for_scan(calibration, TriangulationConfig(method="ray-plane"),
                                      albedo=AlbedoStep(calibration, settings))
     wide = CaptureStack(stack.frames.astype(np.uint16) * 257, stack.pattern_names)
-    views = [pipeline.decode_view(0, 0.0, codec, frames, size)
+    views = [pipeline.decode_view(0, 0.0, codec, frames, size, more_views=False)
              for frames in (stack, wide, colour_stack(stack))]
     return int(views[0].albedo.stats["albedo_pixels"])
 

@@ -40,7 +40,8 @@ def test_a_session_command_checks_its_folder_before_loading_open3d(tmp_path, com
 
 @pytest.mark.parametrize("args, words", [
     (["register", "x", "--min-overlap", "abc"], "scanner register: error: argument --min-overlap: invalid float value: 'abc'"),
-    (["capture", "--bogus"], "scanner: error: unrecognized arguments: --bogus"),
+    (["capture", "--bogus"], "scanner capture: error: unrecognized arguments: --bogus"),
+    ([], "scanner: error: no command given (one of: capture, process, mesh, "),
     (["frobnicate"], "scanner: error: argument command: invalid choice: 'frobnicate'"),
     (["mesh"], "scanner mesh: error: the following arguments are required: session")])
 def test_a_mistyped_command_line_is_one_error_line(args, words):

@@ -609,3 +609,29 @@ def test_the_scans_own_error_is_reported_first_and_close_failures_after_it(tmp_p
     first, *rest = lines[0].removeprefix("scanner: error: ").split("; ")
     assert first == "camera disconnected"
     assert "No space left on device" in rest[0] and "no reply to M18" in rest[1]
+
+
+def test_no_outputs_are_mapped_ahead_for_a_view_that_none_follows(tmp_path, captured, capsys, monkeypatch):
+    """After each one-pass view the next view's outputs are mapped ahead, except after the
+    last view to be decoded: of ``scanner process``, of a scan, and of a resumed scan
+    whose last unfinished view is not the plan's last."""
+    from scanner.pipeline import ScanPipeline
+
+    flags = []
+    real = ScanPipeline.decode_view
+
+    def recording(self, *args, **kwargs):
+        flags.append(kwargs.get("more_views", True))
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(ScanPipeline, "decode_view", recording)
+    session = copy_session(captured, tmp_path / "s")
+    assert run_here(capsys, "process", session) == (0, "")
+    assert flags == [True, False]
+    m = json.loads((session / "session.json").read_text())
+    shutil.rmtree(session / "view-000")  # view 0 to scan again, view 1 finished
+    _edit_json(session / "session.json", status="aborted by user", views=m["views"][1:])
+    flags.clear()
+    assert run_here(capsys, "capture", "--resume", session, "--quiet") == (0, "")
+    assert flags == [False]
+    assert [v["index"] for v in json.loads((session / "session.json").read_text())["views"]] == [0, 1]

@@ -94,6 +94,24 @@ def test_one_pass_refuses_another_projector_calibration(tiny):
         GrayCodeCodec().decode_points(stack, size, Triangulator(other, "ray-ray", 1.5))
 
 
+def test_one_pass_refuses_tables_it_would_misread(tiny, monkeypatch):
+    """The pass reads the projector tables' float32 pairs as float64 and its codes in
+    16-bit lanes: float64 tables and codes beyond 2**15 are refused, not misread."""
+    stack, size, calibration = tiny
+    seen = []
+    real = kernels.gray_points
+    monkeypatch.setattr(kernels, "gray_points", lambda *a: seen.append(a) or real(*a))
+    GrayCodeCodec().decode_points(stack, size, Triangulator(calibration, "ray-ray", 1.5))
+    args = list(seen[0])
+    for k, value, words in ((9, args[9].astype(np.float64), "do not fit"),
+                            (10, args[10].astype(np.float64), "do not fit"),
+                            (4, np.array([2**15 + 1, 8]), "code sizes")):
+        bad = list(args)
+        bad[k] = value
+        with pytest.raises(ValueError, match=words):
+            real(*bad)
+
+
 @pytest.mark.parametrize("method", ["ray-ray", "ray-plane"])
 def test_decode_view_takes_the_one_pass_and_gives_the_two_step_view(tiny, method):
     stack, size, calibration = tiny

@@ -457,10 +457,16 @@ def test_cli_register_errors_are_one_line(tmp_path):
 
 
 def test_cli_register_max_incidence_none_overrides_the_rig(monkeypatch):
-    """``--max-incidence-deg none`` sets the setting to none (every point) over a rig's
-    value (the concave rig ships 70); a number sets it."""
+    """``--max-incidence-deg none`` reaches the registration as None, a number as that
+    number, and the settings take it over a rig's value (the concave rig ships 70)."""
     import scanner.register_session as register_session
     from scanner import cli
+
+    plan = load_rig(CONFIGS / "sim-turntable-concave.yaml").scan
+    assert register_session.registration_config(plan, {}).max_incidence_deg == 70
+    assert register_session.registration_config(plan, {"max_incidence_deg": None}).max_incidence_deg is None
+    with pytest.raises(ConfigError, match="max_incidence_deg"):
+        register_session.registration_config(plan, {"max_incidence_deg": 120.0})
 
     seen = []
 
@@ -473,7 +479,6 @@ def test_cli_register_max_incidence_none_overrides_the_rig(monkeypatch):
     for value, expected in (("none", None), ("NONE", None), ("65", 65.0)):
         assert cli.main(["register", "somewhere", "--max-incidence-deg", value]) == 2
         assert seen[-1] == {"max_incidence_deg": expected}
-    assert RegistrationConfig.model_validate({"max_incidence_deg": None}).max_incidence_deg is None
 
 
 @pytest.mark.slow

@@ -167,17 +167,11 @@ def test_emission_cache_hits_keys_and_bounds(monkeypatch):
     emission_cache.clear()
 
 
-@pytest.mark.parametrize("name", ["sim-rig.yaml", "sim-rig-bcsl.yaml"])
-def test_memory_budget_covers_the_renderers_peak(name):
-    """``scanner.memory_budget``'s sim terms cover what rendering a view takes beyond its
-    frames (tracemalloc's peak, the emission cache emptied first: a fresh process's
-    case); they were a fifth of it before (32 bytes a supersample and 8 a projector
-    pixel, against 235-300 MB measured at this size)."""
+def renderer_work(cfg: RigConfig) -> int:
+    """Bytes rendering a view of ``cfg`` takes beyond its frames: tracemalloc's peak, the
+    emission cache emptied first (a fresh process's case)."""
     import tracemalloc
 
-    from scanner.memory_budget import SIM_BYTES_PER_SAMPLE, SIM_FIXED_BYTES
-
-    cfg = small_rig(name, 320)
     seq = make_codec(cfg.scan.codec.model_dump(mode="json")).generate(cfg.projector.lens.size_wh)
     emission_cache.clear()
     rng = np.random.default_rng(0)
@@ -192,8 +186,36 @@ def test_memory_budget_covers_the_renderers_peak(name):
     finally:
         tracemalloc.stop()
         emission_cache.clear()
-    work = peak - sum(f.nbytes for f in frames)
-    w, h = cfg.camera.lens.size_wh
-    budget = SIM_BYTES_PER_SAMPLE * w * h * cfg.camera.supersampling ** 2 + SIM_FIXED_BYTES
-    print(f"{name} {w}x{h}: renderer work {work / 1e6:.0f} MB, budget {budget / 1e6:.0f} MB")
-    assert 0 < work <= budget
+    return peak - sum(f.nbytes for f in frames)
+
+
+def test_memory_budget_covers_the_renderers_peak():
+    """``scanner.memory_budget``'s sim terms cover what rendering a view takes, and each
+    term's rate covers how that grows with the camera's supersamples and the projector's
+    pixels (the terms were a fifth of it before: 32 bytes a supersample and 8 a
+    projector pixel)."""
+    from scanner.memory_budget import SIM_BYTES_PER_PROJECTOR_PIXEL, SIM_BYTES_PER_SAMPLE, SIM_FIXED_BYTES
+
+    def with_projector(cfg: RigConfig, width: int) -> RigConfig:
+        data = cfg.model_dump(mode="json")
+        lens = data["projector"]["lens"]
+        k = width / lens["size_wh"][0]
+        lens.update(size_wh=[width, int(lens["size_wh"][1] * k)], fx=lens["fx"] * k,
+                    fy=lens["fy"] * k, cx=lens["cx"] * k, cy=lens["cy"] * k)
+        return RigConfig.model_validate(data)
+
+    cases = [small_rig("sim-rig.yaml", 160), small_rig("sim-rig.yaml", 480),
+             with_projector(small_rig("sim-rig.yaml", 160), 2560), small_rig("sim-rig-bcsl.yaml", 320)]
+    renderer_work(cases[0])  # what a process allocates once (not a view's) out of the figures
+    found = []
+    for cfg in cases:
+        (w, h), (pw, ph) = cfg.camera.lens.size_wh, cfg.projector.lens.size_wh
+        samples, proj = w * h * cfg.camera.supersampling ** 2, pw * ph
+        work = renderer_work(cfg)
+        budget = SIM_BYTES_PER_SAMPLE * samples + SIM_BYTES_PER_PROJECTOR_PIXEL * proj + SIM_FIXED_BYTES
+        print(f"{w}x{h} camera, {pw}x{ph} projector: renderer work {work / 1e6:.0f} MB, budget {budget / 1e6:.0f} MB")
+        assert 0 < work <= budget
+        found.append((samples, proj, work))
+    (s0, p0, w0), (s1, _, w1), (_, p2, w2) = found[:3]
+    assert w1 - w0 <= SIM_BYTES_PER_SAMPLE * (s1 - s0)  # measured 53 bytes a supersample
+    assert w2 - w0 <= SIM_BYTES_PER_PROJECTOR_PIXEL * (p2 - p0)  # measured 40 a projector pixel
