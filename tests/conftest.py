@@ -10,12 +10,23 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-import pytest
+# One compute thread per core between the xdist workers (CI: 2 workers on 2 cores, one
+# thread each; two workers of 2 threads each oversubscribe the cores). Set before numba,
+# OpenCV, OpenBLAS or Open3D's OpenMP read them (at import or first use), and inherited
+# by the CLI's subprocesses; a value already set wins. tests/test_threads.py runs the
+# parallel kernels on 2 threads against 1, since the rest of the suite no longer does.
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0") or 0)
+if _WORKERS > 0:
+    _THREADS = str(max(1, (os.cpu_count() or 1) // _WORKERS))
+    for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "OPENCV_FOR_THREADS_NUM"):
+        os.environ.setdefault(_var, _THREADS)
 
-from scanner import load_rig
-from scanner.codecs import GrayCodeCodec
-from scanner.types import CaptureStack
-from sim.capture import capture_view
+import pytest  # noqa: E402
+
+from scanner import load_rig  # noqa: E402
+from scanner.codecs import GrayCodeCodec  # noqa: E402
+from scanner.types import CaptureStack  # noqa: E402
+from sim.capture import capture_view  # noqa: E402
 
 # the ray tables' disk cache of this test run: its own folder, removed at the end (the
 # CLI's subprocesses inherit it), so tests neither read nor fill the user's cache
