@@ -39,6 +39,25 @@ CONFIGS = ROOT / "configs"
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
 
+# The slowest files, slowest first (a full run's per-file times, under load). pytest-xdist
+# (``--dist loadfile``) hands each worker the next file in collection order as it frees
+# up, so the long files go first and the last ones to run are short: the two workers end
+# close together instead of one waiting on the other's long file. The rest keep their order.
+SLOW_FILES_FIRST = ("test_registration.py", "test_merge_accuracy.py", "test_calibration_sim.py",
+                    "test_motion.py", "test_mesh.py", "test_concave.py", "test_planning.py",
+                    "test_imports.py", "test_calibration_steps.py", "test_viewer.py", "test_brdf.py",
+                    "test_faults.py", "test_salvi1998.py", "test_offline_real.py",
+                    "test_projector_samples.py", "test_texture_blend.py", "test_turntable_scan.py",
+                    "test_calibration_files.py")
+
+
+def pytest_collection_modifyitems(items: list) -> None:
+    """The tests of SLOW_FILES_FIRST first, in that order (a stable sort: each file's own
+    order kept)."""
+    rank = {name: k for k, name in enumerate(SLOW_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 def require_shared(name: str) -> Path:
     """A data set in ../shared/data: missing fails in CI (CI=true), skips elsewhere."""
     path = SHARED_DATA / name
