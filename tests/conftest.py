@@ -39,16 +39,17 @@ CONFIGS = ROOT / "configs"
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
 
-# The slowest files, slowest first (a full run's per-file times, under load). pytest-xdist
+# The slowest files, slowest first (a full run's per-file times, one thread a worker,
+# under load: 342 s test_registration down to 28 s test_stereo, of 1874 s in all). pytest-xdist
 # (``--dist loadfile``) hands each worker the next file in collection order as it frees
 # up, so the long files go first and the last ones to run are short: the two workers end
 # close together instead of one waiting on the other's long file. The rest keep their order.
-SLOW_FILES_FIRST = ("test_registration.py", "test_merge_accuracy.py", "test_calibration_sim.py",
-                    "test_motion.py", "test_mesh.py", "test_concave.py", "test_planning.py",
-                    "test_imports.py", "test_calibration_steps.py", "test_viewer.py", "test_brdf.py",
-                    "test_faults.py", "test_salvi1998.py", "test_offline_real.py",
-                    "test_projector_samples.py", "test_texture_blend.py", "test_turntable_scan.py",
-                    "test_calibration_files.py")
+SLOW_FILES_FIRST = ("test_registration.py", "test_merge_accuracy.py", "test_faults.py",
+                    "test_calibration_sim.py", "test_mesh.py", "test_planning.py",
+                    "test_calibration_faults.py", "test_brdf.py", "test_concave.py",
+                    "test_calibration_steps.py", "test_motion.py", "test_viewer.py",
+                    "test_salvi1998.py", "test_colorgray.py", "test_offline_real.py",
+                    "test_texture_blend.py", "test_fuzz_inputs.py", "test_stereo.py")
 
 
 def pytest_collection_modifyitems(items: list) -> None:
