@@ -10,12 +10,23 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-import pytest
+# One compute thread per core between the xdist workers (CI: 2 workers on 2 cores, one
+# thread each; two workers of 2 threads each oversubscribe the cores). Set before numba,
+# OpenCV, OpenBLAS or Open3D's OpenMP read them (at import or first use), and inherited
+# by the CLI's subprocesses; a value already set wins. tests/test_threads.py runs the
+# parallel kernels on 2 threads against 1, since the rest of the suite no longer does.
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0") or 0)
+if _WORKERS > 0:
+    _THREADS = str(max(1, (os.cpu_count() or 1) // _WORKERS))
+    for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "OPENCV_FOR_THREADS_NUM"):
+        os.environ.setdefault(_var, _THREADS)
 
-from scanner import load_rig
-from scanner.codecs import GrayCodeCodec
-from scanner.types import CaptureStack
-from sim.capture import capture_view
+import pytest  # noqa: E402
+
+from scanner import load_rig  # noqa: E402
+from scanner.codecs import GrayCodeCodec  # noqa: E402
+from scanner.types import CaptureStack  # noqa: E402
+from sim.capture import capture_view  # noqa: E402
 
 # the ray tables' disk cache of this test run: its own folder, removed at the end (the
 # CLI's subprocesses inherit it), so tests neither read nor fill the user's cache
@@ -26,6 +37,26 @@ atexit.register(shutil.rmtree, _CACHE, True)
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 SHARED_DATA = ROOT.parent / "shared" / "data"
+
+
+# The slowest files, slowest first (a full run's per-file times, one thread a worker,
+# under load: 342 s test_registration down to 28 s test_stereo, of 1874 s in all). pytest-xdist
+# (``--dist loadfile``) hands each worker the next file in collection order as it frees
+# up, so the long files go first and the last ones to run are short: the two workers end
+# close together instead of one waiting on the other's long file. The rest keep their order.
+SLOW_FILES_FIRST = ("test_registration.py", "test_merge_accuracy.py", "test_faults.py",
+                    "test_calibration_sim.py", "test_mesh.py", "test_planning.py",
+                    "test_calibration_faults.py", "test_brdf.py", "test_concave.py",
+                    "test_calibration_steps.py", "test_motion.py", "test_viewer.py",
+                    "test_salvi1998.py", "test_colorgray.py", "test_offline_real.py",
+                    "test_texture_blend.py", "test_fuzz_inputs.py", "test_stereo.py")
+
+
+def pytest_collection_modifyitems(items: list) -> None:
+    """The tests of SLOW_FILES_FIRST first, in that order (a stable sort: each file's own
+    order kept)."""
+    rank = {name: k for k, name in enumerate(SLOW_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
 
 
 def require_shared(name: str) -> Path:
