@@ -4,9 +4,11 @@ multi-frequency unwrapping, and any other registered), with the floor
 of that codec's own stack.
 
 Run: .venv/bin/python bench/decode.py [--quick] [--codec KIND]
-(--quick: 1280x1024 only, 5 repeats; --codec: only that codec's variants)
+(--quick: 1280x1024 only, best of 5 but for the one pass's 15; --codec: only that
+codec's variants)
 Prints per codec and resolution: seconds for decode, triangulation and both, megapixels per
-second, the floor (one read pass over the whole frame stack, measured in this run),
+second, the floor (one read pass over the whole frame stack, measured in this run: the
+least of its timings before the codec's and between the one pass's rounds),
 decoding alone over the floor (``decode_ratio``; issue 10 asks at most 3 for phase
 shifting), decoding and triangulation over the floor (``floor_ratio``) and peak extra
 memory as a multiple of the raw frame stack; for a codec with a one-pass decode and
@@ -80,28 +82,36 @@ def render_stack(rig, codec: Codec) -> CaptureStack:
     return CaptureStack(np.stack(frames), seq.names), world
 
 
-def best(fn, repeats=REPEATS) -> float:
+def best(fn, repeats: int | None = None) -> float:
     times = []
-    for _ in range(repeats):
+    for _ in range(repeats or REPEATS):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
     return min(times)
 
 
+FUSED_REPEATS = 15  # the one pass, --quick too: the issue's figure, and the floor is best of 40
+
+
 def fused_times(codec: Codec, stack: CaptureStack, proj: tuple[int, int], tri: Triangulator,
-                repeats: int | None = None) -> tuple[float, float, float]:
+                repeats: int = FUSED_REPEATS) -> tuple[float, float, float, float]:
     """The one pass (``codec.decode_points``), best of ``repeats``, interleaved: into
     fresh outputs as a scan's views get them (every cloud held, so that no freed memory
     is handed out again: the pages are new, the kernel zeroes them inside the pass);
     into outputs mapped ahead (``point_buffers.POOL``, what ``ScanPipeline.decode_view``
-    prepares for each next view: its steady state); and the preparing of one set
-    (off the pass's path in a scan, while the next view's frames come in)."""
-    repeats = repeats or REPEATS
+    prepares for each next view: its steady state); the preparing of one set (off the
+    pass's path in a scan, while the next view's frames come in); and the floor again,
+    once a round (a shared machine's speed drifts: the ratios take the least floor of
+    all, so they are never flattered by a slow moment of the floor's)."""
     size = stack.shape[0] * stack.shape[1]
-    held, fresh, prepared, prepare = [], [], [], []
+    flat = stack.frames.reshape(-1)
+    held, fresh, prepared, prepare, floor = [], [], [], [], []
     point_buffers.POOL.release()
     for _ in range(repeats):
+        t0 = time.perf_counter()
+        flat.max()
+        floor.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         held.append(codec.decode_points(stack, proj, tri))
         fresh.append(time.perf_counter() - t0)
@@ -113,7 +123,7 @@ def fused_times(codec: Codec, stack: CaptureStack, proj: tuple[int, int], tri: T
         held.append(codec.decode_points(stack, proj, tri))
         prepared.append(time.perf_counter() - t0)
     point_buffers.POOL.release()
-    return min(fresh), min(prepared), min(prepare)
+    return min(fresh), min(prepared), min(prepare), min(floor)
 
 
 def codec_variants() -> list[tuple[dict, str]]:
@@ -153,7 +163,8 @@ def measure(width: int, height: int, params: dict, method: str) -> dict:
         ftri = Triangulator(world.true_calibration(), fmethod, 1.5)
         if codec.decode_points(stack, proj, ftri) is None:
             break  # no one-pass decode for this codec
-        t_fused, t_prepared, t_prepare = fused_times(codec, stack, proj, ftri)
+        t_fused, t_prepared, t_prepare, t_floor_round = fused_times(codec, stack, proj, ftri)
+        t_floor = min(t_floor, t_floor_round)
         t_two = t_both if fmethod == method else best(lambda: ftri(codec.decode(stack, proj)))
         tracemalloc.start()
         done = codec.decode_points(stack, proj, ftri)
