@@ -171,11 +171,12 @@ def measure(width: int, height: int, params: dict, method: str) -> dict:
         _, fpeak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         fused[fmethod] = {"fused_s": t_fused, "two_step_s": t_two, "points": len(done.cloud),
-                          "fused_floor_ratio": t_fused / t_floor,
                           "fused_prepared_s": t_prepared, "prepare_s": t_prepare,
-                          "fused_prepared_floor_ratio": t_prepared / t_floor,
-                          "two_step_floor_ratio": t_two / t_floor,
                           "fused_peak_extra_mb": fpeak / 1e6}
+    for f in fused.values():  # against the least floor of the whole run, as floor_s says
+        f.update(fused_floor_ratio=f["fused_s"] / t_floor,
+                 fused_prepared_floor_ratio=f["fused_prepared_s"] / t_floor,
+                 two_step_floor_ratio=f["two_step_s"] / t_floor)
     t_floor_after = best(lambda: flat.max(), repeats=40)  # the floor again: how noisy
     mp = width * height / 1e6
     return {
